@@ -55,11 +55,34 @@ std::unique_ptr<handeye::robot::Robot> make_robot(const handeye::service::Config
   return std::make_unique<modbus::ModbusRobot>(rc);
 }
 
+/// Opens the camera and applies camera.exposure_us, gain_db and trigger. A setting the camera
+/// does not have is a configuration error (78: restarting would not help).
 std::unique_ptr<handeye::camera::Camera> make_camera(const handeye::service::Config& c) {
   using namespace handeye;
-  if (c.camera.kind == "gige") return camera::open_gige_camera(c.camera.address);
-  if (c.camera.kind == "v4l2") return camera::open_v4l2_camera(c.camera.device, {c.camera.width_px, c.camera.height_px, 4});
-  return camera::open_file_camera(c.camera.directory, {true});
+  std::unique_ptr<camera::Camera> cam;
+  if (c.camera.kind == "gige") {
+    cam = camera::open_gige_camera(c.camera.address);
+  } else if (c.camera.kind == "v4l2") {
+    cam = camera::open_v4l2_camera(c.camera.device, {c.camera.width_px, c.camera.height_px, 4});
+  } else {
+    cam = camera::open_file_camera(c.camera.directory, {true});
+  }
+  auto refuse = [&](const std::string& key, const std::string& what) {
+    throw service::ConfigError(c.file.string() + ": camera." + key + ": " + cam->device() + " " + what);
+  };
+  if (c.camera.exposure_us) {
+    if (!cam->has_exposure()) refuse("exposure_us", "has no exposure control");
+    cam->set_exposure_us(*c.camera.exposure_us);
+  }
+  if (c.camera.gain_db) {
+    if (!cam->has_gain()) refuse("gain_db", "has no gain control");
+    cam->set_gain_db(*c.camera.gain_db);
+  }
+  if (c.camera.trigger == "software") {
+    if (!cam->has_trigger()) refuse("trigger", "has no software trigger");
+    cam->set_trigger(camera::TriggerMode::kSoftware);
+  }
+  return cam;
 }
 
 }  // namespace
@@ -98,6 +121,9 @@ int main(int argc, char** argv) {
   }
   try {
     camera = make_camera(config);
+  } catch (const handeye::service::ConfigError& e) {
+    std::cerr << "handeyed: invalid configuration: " << e.what() << "\n";
+    return kExitConfig;
   } catch (const std::exception& e) {
     spdlog::critical("camera: {}", e.what());
     return 69;  // EX_UNAVAILABLE: systemd restarts us

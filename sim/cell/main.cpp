@@ -140,7 +140,7 @@ int main(int argc, char** argv) {
       << "[robot]\nlink = \"modbus\"\nmap = \"" << std::filesystem::absolute(preset_file).string() << "\"\nhost = \"127.0.0.1\"\nport = " << bound
       << "\n# the simulator's reported-pose noise plus the generic map's resolution (1e-6 m, 1e-6 rad)\npose_sigma_m = " << std::sqrt(pose_noise_m * pose_noise_m + 1e-12 / 12)
       << "\npose_sigma_deg = " << std::sqrt(pose_noise_deg * pose_noise_deg + std::pow(1e-6 * 180 / M_PI, 2) / 12) << "\n\n"
-      << "[camera]\nkind = \"gige\"\naddress = \"" << camera_address << "\"\nwidth_px = " << rs.width_px << "\nheight_px = " << rs.height_px
+      << "[camera]\nkind = \"gige\"\naddress = \"" << camera_address << "\"\ntrigger = \"software\"\nwidth_px = " << rs.width_px << "\nheight_px = " << rs.height_px
       << "\nfocal_length_px = 980.0  # the lens's nominal value; the calibration estimates it\nprincipal_point_px = [511.5, 383.5]\n\n"
       << "[mask]\ntype = \"modified_circle_grid\"\nrows = 7\ncols = 9\npitch_m = 0.02\ndot_diameter_m = 0.008\norigin_dot_diameter_m = 0.013\n";
     if (!unknown_mask) c << "base_T_mask = " << pose(base_T_mask) << "\n";

@@ -54,8 +54,24 @@ CalibrationProcedure::CalibrationProcedure(robot::Robot& robot, camera::Camera& 
       s_(std::move(settings)),
       on_progress_(std::move(on_progress)) {}
 
+namespace {
+/// Adds the time until it goes out of scope to a total.
+class Stopwatch {
+ public:
+  explicit Stopwatch(double& total) : total_(total), t0_(Clock::now()) {}
+  ~Stopwatch() { total_ += std::chrono::duration<double>(Clock::now() - t0_).count(); }
+  Stopwatch(const Stopwatch&) = delete;
+  Stopwatch& operator=(const Stopwatch&) = delete;
+
+ private:
+  double& total_;
+  Clock::time_point t0_;
+};
+}  // namespace
+
 Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   Outcome out;
+  const auto started = Clock::now();
   out.session.image_width_px = s_.image_width_px;
   out.session.image_height_px = s_.image_height_px;
   out.session.camera = s_.camera;
@@ -85,6 +101,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     (void)wait_for(f, s_.read_timeout + std::chrono::milliseconds(500), never);
   };
   auto move_to = [&](const core::Pose& target) {
+    const Stopwatch sw(out.timing.move_s);
     robot::MoveRequest req;
     req.base_T_flange = target;
     req.speed_m_s = s_.speed_m_s;
@@ -102,6 +119,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   };
   // Waits until two reads settle-time apart agree within the stillness bounds.
   auto wait_still = [&]() -> robot::FlangeSample {
+    const Stopwatch sw(out.timing.settle_s);
     robot::FlangeSample a = read_pose();
     for (int i = 0; i < 50; ++i) {
       const auto until = Clock::now() + s_.settle;
@@ -122,12 +140,18 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   auto grab_and_detect = [&](vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
     for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
       try {
+        const Stopwatch sw(out.timing.grab_s);
         image = camera_.grab(camera::system_now_ns(), s_.grab_timeout);
-        if (s_.discard_first_frame) image = camera_.grab(camera::system_now_ns(), s_.grab_timeout);
+        ++out.timing.frames;
+        if (s_.discard_first_frame) {
+          image = camera_.grab(camera::system_now_ns(), s_.grab_timeout);
+          ++out.timing.frames;
+        }
       } catch (const camera::CameraError& e) {
         reason = std::string("frame: ") + e.what();
         continue;
       }
+      const Stopwatch sw(out.timing.detect_s);
       auto pts = detector_(image, s_.mask, reason);
       if (pts) return pts;
     }
@@ -191,6 +215,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       // Re-check right before commanding (the scene the plan was made for still holds).
       const core::PoseCheck c = core::check_view_pose(target, scene, s_.limits, plan_options.margin_px);
       if (!c.ok) throw Aborted{"planned view " + std::to_string(k + 1) + " failed its check: " + c.reason};
+      ++out.timing.views;
       if (k > 0 || core::translation_error_m(target, start) > 1e-6) move_to(target);
       const robot::FlangeSample still = wait_still();
       vision::Image image;
@@ -205,6 +230,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       out.images.push_back(image);
       Progress p{"view", k + 1, planned, static_cast<int>(problem.views.size()), "view " + std::to_string(k + 1) + " of " + std::to_string(planned), std::nullopt, {}, {}};
       if (static_cast<int>(problem.views.size()) >= 3) {
+        const Stopwatch sw(out.timing.estimate_s);
         try {
           core::CalibrationOptions lopt;
           lopt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
@@ -234,6 +260,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     core::CalibrationOptions copt;
     copt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
     copt.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
+    const Stopwatch solve_sw(out.timing.solve_s);
     core::CalibrationResult result = core::calibrate(problem, copt);
     if (result.reprojection_rms_px > s_.max_reprojection_rms_px) {
       throw Aborted{"validation failed: reprojection RMS " + std::to_string(result.reprojection_rms_px) + " px exceeds " +
@@ -259,6 +286,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         auto pr = std::make_shared<std::promise<robot::MoveResult>>();  // outlives a timed-out wait
         auto f = pr->get_future();
         ++out.moves_commanded;
+        const Stopwatch sw(out.timing.move_s);
         robot_.async_move(req, [pr](const robot::MoveResult& r) { pr->set_value(r); });
         const auto r = wait_for(f, s_.move_timeout + std::chrono::milliseconds(1000), never);
         progress({"returned", 0, 0, 0, r && r->ok() ? "back at the start pose" : "could not return to the start pose", std::nullopt, {}, {}});
@@ -266,6 +294,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       }
     }
   }
+  out.timing.total_s = std::chrono::duration<double>(Clock::now() - started).count();
   return out;
 }
 

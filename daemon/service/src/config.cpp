@@ -193,6 +193,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   cam.integer("height_px", c.camera.height_px, 16, 20000);
   cam.number("focal_length_px", c.camera.focal_length_px, 1.0, 1e6);
   if (auto pp = cam.vec<2>("principal_point_px")) c.camera.principal_point_px = *pp;
+  cam.string("trigger", c.camera.trigger, {"free_run", "software"});
   c.camera.exposure_us = cam.number("exposure_us", 1.0, 1e7);
   c.camera.gain_db = cam.number("gain_db", -50, 100);
   cam.finish();

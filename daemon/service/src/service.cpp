@@ -359,6 +359,8 @@ void Service::run_calibration(const Responder& respond) {
   s.move_timeout = config_.procedure.move_timeout;
   s.settle = config_.procedure.settle;
   s.grab_timeout = config_.camera.grab_timeout;
+  // A software-triggered frame is exposed after its trigger: no frame from the move can slip in.
+  s.discard_first_frame = config_.camera.trigger != "software";
   s.min_views = config_.procedure.min_views;
   s.target_rotation_deg = config_.procedure.target_rotation_deg;
   s.target_translation_m = config_.procedure.target_translation_m;
@@ -389,6 +391,13 @@ void Service::store_result(const procedure::Outcome& out, const Responder& respo
   const std::string stamp = timestamp();
   // The recorded session is kept whatever happened (a failed run's partial session too).
   json done{{"event", "done"}, {"ok", out.ok}};
+  const procedure::Timing& t = out.timing;
+  done["timing"] = {{"total_s", t.total_s}, {"move_s", t.move_s}, {"settle_s", t.settle_s}, {"grab_s", t.grab_s},
+                    {"detect_s", t.detect_s}, {"estimate_s", t.estimate_s}, {"solve_s", t.solve_s},
+                    {"frames", t.frames}, {"views", t.views}};
+  spdlog::info("calibration took {:.2f} s: moves {:.2f} s, settling {:.2f} s, {} frames {:.2f} s, detection {:.2f} s, "
+               "live estimates {:.2f} s, solve {:.2f} s ({} views)",
+               t.total_s, t.move_s, t.settle_s, t.frames, t.grab_s, t.detect_s, t.estimate_s, t.solve_s, t.views);
   if (!out.session.views.empty()) {
     const auto dir = sessions_dir(config_) / stamp;
     try {
@@ -415,7 +424,12 @@ void Service::store_result(const procedure::Outcome& out, const Responder& respo
   } catch (const std::exception& e) {
     done["ok"] = false;
     done["error"] = std::string("cannot store the result: ") + e.what();
-    respond(done.dump(), true);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      last_error_ = done["error"].get<std::string>();
+    }
+    spdlog::error("{} (the previous result is kept)", done["error"].get<std::string>());
+    broadcast(respond, done.dump(), true);
     return;
   }
   {

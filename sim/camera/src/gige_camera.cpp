@@ -112,6 +112,9 @@ SimGigECamera::SimGigECamera(int width_px, int height_px, const std::string& ser
   arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_HEIGHT,
                                  static_cast<guint32>(height_px));
   arv_fake_camera_set_fill_pattern(fake, &Impl::fill, impl_.get());
+  // In trigger mode the fake camera looks for a trigger at this rate (default 25 Hz: up to 40 ms
+  // from a software trigger to the exposure). A real camera starts exposing within microseconds.
+  arv_fake_camera_set_trigger_frequency(fake, 1000.0);
 }
 
 SimGigECamera::~SimGigECamera() {

@@ -92,9 +92,13 @@ class Scene {
     const double c = std::clamp(std::round(x / p_), 0.0, static_cast<double>(m_.cols - 1));
     const double r = std::clamp(std::round(y / p_), 0.0, static_cast<double>(m_.rows - 1));
     const bool origin = r == 0.0 && c == 0.0;
-    const double d = std::hypot(x - c * p_, y - r * p_) - (origin ? r0_ : r_);
+    // sqrt of the sum of squares, not std::hypot: no overflow at these magnitudes, and hypot's
+    // care costs a third of the render time.
+    const double ex = x - c * p_;
+    const double ey = y - r * p_;
+    const double d = std::sqrt(ex * ex + ey * ey) - (origin ? r0_ : r_);
     // The origin dot may reach past the nearest-point cell.
-    const double d0 = std::hypot(x, y) - r0_;
+    const double d0 = std::sqrt(x * x + y * y) - r0_;
     if (d0 < 0.0) {
       *edge = std::min(-d0, board_edge);
       return ink_;
@@ -160,17 +164,21 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
   std::vector<double> cx(static_cast<std::size_t>(cw) * static_cast<std::size_t>(h + 1));
   std::vector<double> cy(cx.size());
   std::vector<std::uint8_t> cok(cx.size());
-  for (int v = 0; v <= h; ++v) {
-    for (int u = 0; u <= w; ++u) {
-      const std::size_t k =
-          static_cast<std::size_t>(v) * static_cast<std::size_t>(cw) + static_cast<std::size_t>(u);
-      cok[k] = ray.to_plane(u - 0.5, v - 0.5, &cx[k], &cy[k]) ? 1 : 0;
+  cv::parallel_for_(cv::Range(0, h + 1), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      for (int u = 0; u <= w; ++u) {
+        const std::size_t k =
+            static_cast<std::size_t>(v) * static_cast<std::size_t>(cw) + static_cast<std::size_t>(u);
+        cok[k] = ray.to_plane(u - 0.5, v - 0.5, &cx[k], &cy[k]) ? 1 : 0;
+      }
     }
-  }
+  });
 
   cv::Mat img(h, w, CV_64F);
   const int n = s.supersampling;
-  for (int v = 0; v < h; ++v) {
+  // Rows are independent (no random numbers here): render them on OpenCV's thread pool.
+  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+  for (int v = rows.start; v < rows.end; ++v) {
     auto* row = img.ptr<double>(v);
     for (int u = 0; u < w; ++u) {
       const std::size_t k =
@@ -186,9 +194,13 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
         my += 0.25 * cy[c];
       }
       if (all_ok) {
-        double footprint = 0.0;
-        for (const auto c : corner)
-          footprint = std::max(footprint, std::hypot(cx[c] - mx, cy[c] - my));
+        double footprint2 = 0.0;
+        for (const auto c : corner) {
+          const double dx = cx[c] - mx;
+          const double dy = cy[c] - my;
+          footprint2 = std::max(footprint2, dx * dx + dy * dy);
+        }
+        const double footprint = std::sqrt(footprint2);
         double edge = 0.0;
         const double val = scene.value(mx, my, &edge);
         // A pixel whose footprint stays clear of every edge is uniform.
@@ -211,6 +223,7 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
       row[u] = sum / (n * n);
     }
   }
+  });
 
   RenderResult result;
   result.truth.reserve(static_cast<std::size_t>(s.mask.point_count()));
@@ -281,33 +294,40 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
   if (s.lighting_variation > 0.0) {
     const double a = s.lighting_variation;
     const double half_diag2 = 0.25 * (static_cast<double>(w) * w + static_cast<double>(h) * h);
-    for (int v = 0; v < h; ++v) {
-      auto* row = img.ptr<double>(v);
-      for (int u = 0; u < w; ++u) {
-        const double du = u - 0.5 * (w - 1);
-        const double dv = v - 0.5 * (h - 1);
-        const double ramp = 1.0 + 0.5 * a * (du / w + 0.5 * dv / h);
-        const double falloff = 1.0 - 0.5 * a * (du * du + dv * dv) / half_diag2;
-        row[u] *= ramp * falloff;
+    cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+      for (int v = rows.start; v < rows.end; ++v) {
+        auto* row = img.ptr<double>(v);
+        for (int u = 0; u < w; ++u) {
+          const double du = u - 0.5 * (w - 1);
+          const double dv = v - 0.5 * (h - 1);
+          const double ramp = 1.0 + 0.5 * a * (du / w + 0.5 * dv / h);
+          const double falloff = 1.0 - 0.5 * a * (du * du + dv * dv) / half_diag2;
+          row[u] *= ramp * falloff;
+        }
       }
-    }
+    });
   }
   if (s.blur_sigma_px > 0.0) {
     cv::GaussianBlur(img, img, cv::Size(0, 0), s.blur_sigma_px, s.blur_sigma_px,
                      cv::BORDER_REPLICATE);
   }
   vision::Image out = vision::make_mono_image(w, h);
-  std::normal_distribution<double> noise(0.0, s.noise_sigma_grey > 0.0 ? s.noise_sigma_grey : 1.0);
-  for (int v = 0; v < h; ++v) {
-    const auto* row = img.ptr<double>(v);
-    for (int u = 0; u < w; ++u) {
-      double val = row[u];
-      if (s.noise_sigma_grey > 0.0) val += noise(rng);
-      out.pixels[static_cast<std::size_t>(v) * static_cast<std::size_t>(w) +
-                 static_cast<std::size_t>(u)] =
-          static_cast<std::uint8_t>(std::clamp(std::lround(val), 0L, 255L));
+  // Sensor noise: each row draws from its own generator, seeded from the seed and the row, so
+  // rows render in parallel and the image depends on the seed alone.
+  const std::uint64_t noise_seed = rng();
+  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      std::mt19937_64 row_rng(noise_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(v + 1));
+      std::normal_distribution<double> noise(0.0, s.noise_sigma_grey > 0.0 ? s.noise_sigma_grey : 1.0);
+      const auto* row = img.ptr<double>(v);
+      std::uint8_t* o = out.pixels.data() + static_cast<std::size_t>(v) * static_cast<std::size_t>(w);
+      for (int u = 0; u < w; ++u) {
+        double val = row[u];
+        if (s.noise_sigma_grey > 0.0) val += noise(row_rng);
+        o[u] = static_cast<std::uint8_t>(std::clamp(std::lround(val), 0L, 255L));
+      }
     }
-  }
+  });
   result.image = std::move(out);
   return result;
 }

@@ -76,6 +76,19 @@ struct Progress {
 using Detector = std::function<std::optional<std::vector<core::PointObservation>>(
     const vision::Image& image, const vision::MaskSpec& mask, std::string& reason)>;
 
+/// Where a calibration's time went (seconds, summed over the views).
+struct Timing {
+  double total_s = 0.0;     ///< run() from start to return
+  double move_s = 0.0;      ///< commanded moves until the robot reported them complete
+  double settle_s = 0.0;    ///< waiting for the pose to be still (pose reads included)
+  double grab_s = 0.0;      ///< from the grab request to the frame in hand (exposure, transfer)
+  double detect_s = 0.0;    ///< mask detection and bias correction
+  double estimate_s = 0.0;  ///< live estimates after each view
+  double solve_s = 0.0;     ///< the final solve and validation
+  int frames = 0;           ///< frames grabbed (discarded ones included)
+  int views = 0;            ///< views visited
+};
+
 struct Outcome {
   bool ok = false;
   std::string error;                            ///< why the calibration failed or was aborted
@@ -84,6 +97,7 @@ struct Outcome {
   io::Session session;                          ///< what was seen: one view per grabbed frame
   std::vector<vision::Image> images;            ///< the frames, in session order
   int moves_commanded = 0;
+  Timing timing;
 };
 
 class CalibrationProcedure {

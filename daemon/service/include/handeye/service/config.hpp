@@ -47,6 +47,7 @@ struct CameraConfig {
   int height_px = 0;
   double focal_length_px = 0.0;
   Eigen::Vector2d principal_point_px{0.0, 0.0};
+  std::string trigger = "free_run";  ///< "free_run" or "software" (one frame per grab)
   std::optional<double> exposure_us;
   std::optional<double> gain_db;
 };
