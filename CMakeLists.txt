@@ -17,6 +17,7 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
+include(GNUInstallDirs)
 include(cmake/warnings.cmake)
 
 # Third-party packages (Debian 12; scripts/install-deps.sh installs them) ---------------------
@@ -58,7 +59,6 @@ if(HANDEYE_BUILD_BENCH)
 endif()
 
 # Installation and the Debian package (cpack -G DEB) -------------------------------------------
-include(GNUInstallDirs)
 install(FILES systemd/handeyed.service DESTINATION lib/systemd/system)
 install(FILES systemd/handeye.sysusers DESTINATION lib/sysusers.d RENAME handeye.conf)
 install(FILES systemd/handeye.tmpfiles DESTINATION lib/tmpfiles.d RENAME handeye.conf)

@@ -40,8 +40,10 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
   handeye_set_warnings(handeye_service)
 
   add_executable(handeyed handeyed/main.cpp)
-  target_link_libraries(handeyed PRIVATE handeye::service handeye_modbus CLI11::CLI11 spdlog::spdlog)
-  target_compile_definitions(handeyed PRIVATE HANDEYE_PRESETS_DIR="${PROJECT_SOURCE_DIR}/config/presets")
+  target_link_libraries(handeyed PRIVATE handeye::service handeye_modbus handeye::can CLI11::CLI11 spdlog::spdlog)
+  # Presets: installed next to the program (../share/handeye/presets); run from the build tree,
+  # the source tree's.
+  target_compile_definitions(handeyed PRIVATE HANDEYE_SOURCE_PRESETS_DIR="${PROJECT_SOURCE_DIR}/config/presets")
   handeye_set_warnings(handeyed)
   install(TARGETS handeyed RUNTIME DESTINATION sbin)
 endif()

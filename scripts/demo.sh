@@ -3,21 +3,25 @@
 #
 #   scripts/demo.sh              taught mask: the paper's translation-only plan
 #   scripts/demo.sh --tilted     mask pose unknown: tilted views, the mask pose estimated too
+#   scripts/demo.sh --can        the robot over CAN (PiPER frames) instead of Modbus/TCP
 #   scripts/demo.sh --offline    no processes: synthetic observations solved by handeyectl solve
 #
 # Installs what is missing and builds (Release). Then starts handeye-sim (a robot controller on
-# Modbus/TCP 127.0.0.1 and a GigE Vision camera on 127.0.0.1, one process), handeyed (the service,
+# Modbus/TCP 127.0.0.1, or with --can on a CAN seam socket, and a GigE Vision camera on
+# 127.0.0.1, one process), handeyed (the service,
 # configured for that cell) and runs `handeyectl calibrate`, printing progress, then the stored
 # result next to the simulator's ground truth. Everything it starts stops when it ends.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 mode=taught
+link=modbus
 for arg in "$@"; do
   case "$arg" in
     --tilted) mode=tilted ;;
+    --can) link=can ;;
     --offline) mode=offline ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
     *) echo "demo.sh: unknown argument $arg (see --help)" >&2; exit 64 ;;
   esac
 done
@@ -36,7 +40,7 @@ if [ "$mode" = offline ]; then
   exit 0
 fi
 
-out="$build/demo-cell-$mode"
+out="$build/demo-cell-$mode-$link"
 rm -rf "$out"
 mkdir -p "$out"
 pids=()
@@ -47,6 +51,7 @@ cleanup() {
 trap cleanup EXIT
 extra=()
 [ "$mode" = tilted ] && extra+=(--unknown-mask)
+[ "$link" = can ] && extra+=(--link can --can-socket "$out/can.sock")
 "$build/sim/handeye-sim" --port 0 --map config/presets/generic.toml --camera-address 127.0.0.1 \
   --truth "$out/truth.json" --daemon-config "$out/handeyed.toml" --lifetime 300 "${extra[@]}" >"$out/sim.log" 2>&1 &
 pids+=($!)

@@ -5,7 +5,17 @@
 
 #include <iostream>
 
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <system_error>
+
 #include "handeye/camera/camera.hpp"
+#include "handeye/can/can_bus.hpp"
+#include "handeye/can/can_robot.hpp"
 #include "handeye/modbus/modbus_robot.hpp"
 #include "handeye/modbus/register_map.hpp"
 #include "handeye/service/config.hpp"
@@ -16,21 +26,65 @@ namespace {
 
 constexpr int kExitConfig = 78;
 
+constexpr int kExitUnavailable = 69;  // EX_UNAVAILABLE: systemd restarts us
+
 std::filesystem::path presets_dir(const handeye::service::Config& c) {
   if (!c.presets_dir.empty()) return c.presets_dir;
-#ifdef HANDEYE_PRESETS_DIR
-  return HANDEYE_PRESETS_DIR;
-#else
-  return "/usr/share/handeye/presets";
-#endif
+  std::error_code ec;
+  // Installed: PREFIX/sbin/handeyed and PREFIX/share/handeye/presets.
+  const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const auto installed = exe.parent_path().parent_path() / "share" / "handeye" / "presets";
+    if (std::filesystem::is_directory(installed, ec)) return installed;
+  }
+  return HANDEYE_SOURCE_PRESETS_DIR;
+}
+
+/// The link is not there (no such interface, nothing listening): not a configuration error.
+class LinkUnavailable : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// robot.can_socket: a Unix SOCK_SEQPACKET socket carrying one struct can_frame per packet (the
+/// simulator's CAN seam); otherwise SocketCAN on robot.can_interface.
+std::unique_ptr<handeye::can::CanBus> open_can_bus(const handeye::service::Config& c) {
+  using namespace handeye;
+  if (c.robot.can_socket.empty()) {
+    try {
+      return can::CanBus::open_socketcan(c.robot.can_interface);
+    } catch (const std::system_error& e) {
+      throw LinkUnavailable(std::string("robot.can_interface: ") + e.what());
+    }
+  }
+  const std::string path = c.robot.can_socket.string();
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  std::strncpy(addr.sun_path, path.c_str(), sizeof addr.sun_path - 1);
+  const int fd = ::socket(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0);
+  if (fd < 0 || ::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+    const int e = errno;
+    if (fd >= 0) ::close(fd);
+    throw LinkUnavailable("robot.can_socket " + path + ": connect: " + std::strerror(e));
+  }
+  return can::CanBus::adopt_fd(fd, "unix:" + path);
+}
+
+std::unique_ptr<handeye::robot::Robot> make_can_robot(const handeye::service::Config& c) {
+  using namespace handeye;
+  can::CanRobotConfig rc;
+  rc.limits.workspace_min_m = c.limits.plan.workspace_min_m;
+  rc.limits.workspace_max_m = c.limits.plan.workspace_max_m;
+  rc.limits.max_speed_m_s = c.limits.max_speed_m_s;
+  if (c.robot.flange_T_tcp) rc.flange_T_tcp = *c.robot.flange_T_tcp;
+  auto bus = open_can_bus(c);
+  spdlog::info("robot: CAN (PiPER frames) on {}", bus->name());
+  return std::make_unique<can::CanRobot>(rc, std::move(bus));
 }
 
 std::unique_ptr<handeye::robot::Robot> make_robot(const handeye::service::Config& c) {
   using namespace handeye;
-  if (c.robot.link != "modbus") {
-    throw service::ConfigError(c.file.string() + ": robot.link = \"" + c.robot.link +
-                               "\": this build of handeyed drives Modbus/TCP only (CAN: see docs/daemon.md)");
-  }
+  if (c.robot.link == "can") return make_can_robot(c);
   const std::filesystem::path map_file =
       c.robot.map_file.empty() ? presets_dir(c) / (c.robot.preset + ".toml") : c.robot.map_file;
   modbus::ModbusRobotConfig rc;
@@ -52,6 +106,7 @@ std::unique_ptr<handeye::robot::Robot> make_robot(const handeye::service::Config
   } catch (const std::invalid_argument& e) {
     throw service::ConfigError(c.file.string() + ": robot: " + e.what());
   }
+  spdlog::info("robot: Modbus/TCP {}:{} unit {}, register map {}", rc.host, rc.port, rc.unit_id, map_file.string());
   return std::make_unique<modbus::ModbusRobot>(rc);
 }
 
@@ -82,6 +137,7 @@ std::unique_ptr<handeye::camera::Camera> make_camera(const handeye::service::Con
     if (!cam->has_trigger()) refuse("trigger", "has no software trigger");
     cam->set_trigger(camera::TriggerMode::kSoftware);
   }
+  spdlog::info("camera: {} ({} trigger)", cam->device(), c.camera.trigger);
   return cam;
 }
 
@@ -118,6 +174,9 @@ int main(int argc, char** argv) {
   } catch (const handeye::service::ConfigError& e) {
     std::cerr << "handeyed: invalid configuration: " << e.what() << "\n";
     return kExitConfig;
+  } catch (const LinkUnavailable& e) {
+    spdlog::critical("robot link: {}", e.what());
+    return kExitUnavailable;
   }
   try {
     camera = make_camera(config);
@@ -126,7 +185,7 @@ int main(int argc, char** argv) {
     return kExitConfig;
   } catch (const std::exception& e) {
     spdlog::critical("camera: {}", e.what());
-    return 69;  // EX_UNAVAILABLE: systemd restarts us
+    return kExitUnavailable;
   }
   robot->start();
   try {

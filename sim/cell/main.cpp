@@ -1,7 +1,8 @@
 // handeye-sim: the simulated cell in one process, speaking the real protocols on loopback: a
-// robot controller serving Modbus/TCP (sim/robot) and a GigE Vision camera (sim/camera, Aravis's
-// fake camera) whose frames render the mask from the robot's true flange pose. Writes the ground
-// truth (handeye-truth/1) and runs until SIGTERM/SIGINT or its lifetime ends.
+// robot controller serving Modbus/TCP (sim/robot) or the PiPER CAN protocol on a Unix
+// SOCK_SEQPACKET socket (struct can_frame packets, can_server.hpp), and a GigE Vision camera
+// (sim/camera, Aravis's fake camera) whose frames render the mask from the robot's true flange
+// pose. Writes the ground truth (handeye-truth/1) and runs until SIGTERM/SIGINT or its lifetime ends.
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
@@ -19,6 +20,7 @@
 #include "handeye/sim/gige_camera.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/sim/sim_robot.hpp"
+#include "can_server.hpp"
 
 namespace {
 std::atomic<bool> g_stop{false};
@@ -40,7 +42,12 @@ int main(int argc, char** argv) {
   bool unknown_mask = false;
   unsigned long long seed = 1;
   app.add_option("--port", port, "Modbus/TCP port on 127.0.0.1 (0: pick one)")->check(CLI::Range(0, 65535));
-  app.add_option("--map", preset_file, "Register map (TOML preset file)")->required();
+  app.add_option("--map", preset_file, "Register map (TOML preset file; --link modbus)");
+  std::string link = "modbus";
+  std::string can_socket = "can.sock";
+  app.add_option("--link", link, "Robot link: modbus (Modbus/TCP) or can (PiPER CAN frames on --can-socket)")
+      ->check(CLI::IsMember({"modbus", "can"}));
+  app.add_option("--can-socket", can_socket, "Unix SOCK_SEQPACKET socket path of the CAN link");
   app.add_option("--camera-address", camera_address, "Loopback address of the GigE camera (127.x.y.z)");
   app.add_option("--truth", truth_file, "Write the ground truth here (handeye-truth/1)");
   app.add_option("--lifetime", lifetime_s, "Stop by itself after this many seconds")->check(CLI::Range(1.0, 86400.0));
@@ -78,12 +85,19 @@ int main(int argc, char** argv) {
   rs.supersampling = 8;
   rs.seed = seed;
 
+  const bool can_link = link == "can";
   sim::SimRobotConfig sc;
-  try {
-    sc.map = modbus::load_register_map(preset_file);
-  } catch (const std::exception& e) {
-    std::cerr << "handeye-sim: --map: " << e.what() << "\n";
-    return 66;
+  if (!can_link) {
+    if (preset_file.empty()) {
+      std::cerr << "handeye-sim: --map: required with --link modbus\n";
+      return 64;
+    }
+    try {
+      sc.map = modbus::load_register_map(preset_file);
+    } catch (const std::exception& e) {
+      std::cerr << "handeye-sim: --map: " << e.what() << "\n";
+      return 66;
+    }
   }
   sc.port = port;
   sc.initial_base_T_flange = start_camera * flange_T_camera.inverse();
@@ -92,8 +106,30 @@ int main(int argc, char** argv) {
   sc.max_accel_m_s2 = 2.0;
   sc.seed = seed;
   sc.max_lifetime = std::chrono::milliseconds(static_cast<long long>(lifetime_s * 1000));
-  sim::SimRobot robot(sc);
-  const int bound = robot.start();
+  // One robot or the other; the camera and the record ask whichever runs.
+  std::unique_ptr<sim::SimRobot> modbus_robot;
+  std::unique_ptr<sim::SimCanServer> can_robot;
+  int bound = 0;
+  if (can_link) {
+    sim::SimCanConfig cc;
+    cc.initial_base_T_flange = sc.initial_base_T_flange;
+    cc.noise_translation_m = sc.noise_translation_m;
+    cc.noise_rotation_rad = sc.noise_rotation_rad;
+    cc.max_accel_m_s2 = sc.max_accel_m_s2;
+    cc.seed = seed;
+    cc.max_lifetime = sc.max_lifetime;
+    try {
+      can_robot = std::make_unique<sim::SimCanServer>(cc, can_socket);
+    } catch (const std::exception& e) {
+      std::cerr << "handeye-sim: --can-socket: " << e.what() << "\n";
+      return 71;
+    }
+    can_robot->start();
+  } else {
+    modbus_robot = std::make_unique<sim::SimRobot>(sc);
+    bound = modbus_robot->start();
+  }
+  auto true_base_T_flange = [&] { return can_link ? can_robot->true_base_T_flange() : modbus_robot->true_base_T_flange(); };
 
   std::unique_ptr<sim::SimGigECamera> camera;
   try {
@@ -106,7 +142,7 @@ int main(int argc, char** argv) {
   camera->set_frame_source([&] {
     sim::RenderSettings s = rs;
     s.seed = frame_seed++;
-    const core::Pose camera_T_mask = (robot.true_base_T_flange() * flange_T_camera).inverse() * base_T_mask;
+    const core::Pose camera_T_mask = (true_base_T_flange() * flange_T_camera).inverse() * base_T_mask;
     return sim::render_mask(s, camera_T_mask).image;
   });
 
@@ -136,10 +172,18 @@ int main(int argc, char** argv) {
     const core::Pose guess =
         core::perturb_left(flange_T_camera, (Eigen::Matrix<double, 6, 1>() << 0.0, 0.02, 0.025, 0.004, -0.003, 0.0).finished());
     std::ostringstream c;
-    c << "# handeyed configuration for the simulated cell (written by handeye-sim)\n"
-      << "[robot]\nlink = \"modbus\"\nmap = \"" << std::filesystem::absolute(preset_file).string() << "\"\nhost = \"127.0.0.1\"\nport = " << bound
-      << "\n# the simulator's reported-pose noise plus the generic map's resolution (1e-6 m, 1e-6 rad)\npose_sigma_m = " << std::sqrt(pose_noise_m * pose_noise_m + 1e-12 / 12)
-      << "\npose_sigma_deg = " << std::sqrt(pose_noise_deg * pose_noise_deg + std::pow(1e-6 * 180 / M_PI, 2) / 12) << "\n\n"
+    c << "# handeyed configuration for the simulated cell (written by handeye-sim)\n";
+    if (can_link) {
+      c << "[robot]\nlink = \"can\"\ncan_socket = \"" << std::filesystem::absolute(can_socket).string()
+        << "\"\n# the simulator's reported-pose noise plus PiPER's resolution (0.001 mm, 0.001 deg)\npose_sigma_m = "
+        << std::sqrt(pose_noise_m * pose_noise_m + 1e-12 / 12)
+        << "\npose_sigma_deg = " << std::sqrt(pose_noise_deg * pose_noise_deg + 1e-6 / 12) << "\n\n";
+    } else {
+      c << "[robot]\nlink = \"modbus\"\nmap = \"" << std::filesystem::absolute(preset_file).string() << "\"\nhost = \"127.0.0.1\"\nport = " << bound
+        << "\n# the simulator's reported-pose noise plus the generic map's resolution (1e-6 m, 1e-6 rad)\npose_sigma_m = " << std::sqrt(pose_noise_m * pose_noise_m + 1e-12 / 12)
+        << "\npose_sigma_deg = " << std::sqrt(pose_noise_deg * pose_noise_deg + std::pow(1e-6 * 180 / M_PI, 2) / 12) << "\n\n";
+    }
+    c
       << "[camera]\nkind = \"gige\"\naddress = \"" << camera_address << "\"\ntrigger = \"software\"\nwidth_px = " << rs.width_px << "\nheight_px = " << rs.height_px
       << "\nfocal_length_px = 980.0  # the lens's nominal value; the calibration estimates it\nprincipal_point_px = [511.5, 383.5]\n\n"
       << "[mask]\ntype = \"modified_circle_grid\"\nrows = 7\ncols = 9\npitch_m = 0.02\ndot_diameter_m = 0.008\norigin_dot_diameter_m = 0.013\n";
@@ -153,19 +197,27 @@ int main(int argc, char** argv) {
   }
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
-  std::cout << "handeye-sim: robot Modbus/TCP on 127.0.0.1:" << bound << ", GigE camera on " << camera_address << std::endl;
+  if (can_link) {
+    std::cout << "handeye-sim: robot CAN (PiPER frames) on " << can_socket << ", GigE camera on " << camera_address << std::endl;
+  } else {
+    std::cout << "handeye-sim: robot Modbus/TCP on 127.0.0.1:" << bound << ", GigE camera on " << camera_address << std::endl;
+  }
   const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<long long>(lifetime_s * 1000));
-  while (!g_stop && std::chrono::steady_clock::now() < until && robot.running()) {
+  while (!g_stop && std::chrono::steady_clock::now() < until && (can_link || modbus_robot->running())) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   camera.reset();
-  robot.stop();
+  if (can_link) {
+    can_robot->stop();
+  } else {
+    modbus_robot->stop();
+  }
   if (!record_file.empty()) {
     std::ostringstream o;
     o.precision(17);
     o << "{\"format\": \"handeye-sim-commands/1\", \"commands\": [";
     bool first = true;
-    for (const auto& c : robot.commands()) {
+    for (const auto& c : can_link ? can_robot->commands() : modbus_robot->commands()) {
       const char* kind = c.kind == sim::CommandRecord::Kind::kMove ? "move" : c.kind == sim::CommandRecord::Kind::kStop ? "stop" : "unknown";
       const Eigen::Vector3d t = c.base_T_flange.translation();
       const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(c.base_T_flange.linear());

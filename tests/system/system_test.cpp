@@ -155,14 +155,18 @@ core::Pose pose_of(const json& p) {
 }
 
 // The whole procedure through the processes; checks the result and what the robot was told.
-void calibrate_cell(bool unknown_mask, bool restart_check) {
-  const fs::path dir = fresh_dir(unknown_mask ? "unknown" : "taught");
+void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false) {
+  const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
   std::vector<std::string> sim_args = {HANDEYE_SIM_PATH, "--port", "0", "--map",
                                        std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                                        "--truth", (dir / "truth.json").string(), "--daemon-config",
                                        (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
                                        "--lifetime", "240"};
   if (unknown_mask) sim_args.push_back("--unknown-mask");
+  if (can_link) {
+    for (const std::string a : {"--link", "can", "--can-socket"}) sim_args.push_back(a);
+    sim_args.push_back((dir / "can.sock").string());
+  }
   Process sim(sim_args, dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
@@ -187,8 +191,14 @@ void calibrate_cell(bool unknown_mask, bool restart_check) {
   const core::Pose X = pose_of(result["flange_T_camera"]);
   const double rot_err = core::rotation_error_deg(X, truth.flange_T_camera);
   const double tr_err = core::translation_error_m(X, truth.flange_T_camera);
-  std::printf("%s mask: rotation error %.4f deg, translation error %.3f mm, %d views, RMS %.3f px\n",
-              unknown_mask ? "unknown" : "taught", rot_err, tr_err * 1e3, result["views_used"].get<int>(),
+  if (can_link) {
+    const service::Config written = service::load_config(dir / "handeyed.toml");
+    EXPECT_EQ(written.robot.link, "can");
+    EXPECT_NE(io::read_file(dir / "handeyed.log").find("unix:" + (dir / "can.sock").string()), std::string::npos)
+        << "the daemon's log does not name the CAN link";
+  }
+  std::printf("%s%s mask: rotation error %.4f deg, translation error %.3f mm, %d views, RMS %.3f px\n",
+              can_link ? "CAN, " : "", unknown_mask ? "unknown" : "taught", rot_err, tr_err * 1e3, result["views_used"].get<int>(),
               result["reprojection_rms_px"].get<double>());
   EXPECT_LT(rot_err, 0.05);
   EXPECT_LT(tr_err, 3e-4);
@@ -252,6 +262,9 @@ void calibrate_cell(bool unknown_mask, bool restart_check) {
 TEST(System, TaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, true); }
 
 TEST(System, UnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false); }
+
+// The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).
+TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true); }
 
 TEST(System, InvalidConfigurationIsRefusedWithStatus78) {
   const fs::path dir = fresh_dir("badconfig");

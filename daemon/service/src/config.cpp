@@ -177,6 +177,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   robot.integer("port", c.robot.port, 1, 65535);
   robot.integer("unit_id", c.robot.unit_id, 0, 255);
   robot.string("can_interface", c.robot.can_interface);
+  robot.path("can_socket", c.robot.can_socket, base);
   robot.millis("response_timeout_ms", c.robot.response_timeout, 10, 10000);
   c.robot.flange_T_tcp = robot.pose("flange_T_tcp");
   robot.number("pose_sigma_m", c.robot.pose_sigma_m, 0.0, 0.01);

@@ -31,6 +31,9 @@ struct RobotConfig {
   int port = 502;
   int unit_id = 1;
   std::string can_interface = "can0";
+  /// Instead of SocketCAN: a Unix SOCK_SEQPACKET socket carrying struct can_frame packets
+  /// (handeye-sim's CAN side).
+  std::filesystem::path can_socket;
   std::chrono::milliseconds response_timeout{250};
   std::optional<core::Pose> flange_T_tcp;  ///< controllers that report the TCP
   double pose_sigma_m = 0.0;    ///< reported flange position noise, per axis (repeatability, resolution)
