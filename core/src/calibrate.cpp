@@ -4,6 +4,7 @@
 #include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <set>
 #include <sstream>
@@ -594,6 +595,45 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
   }
   if (options.estimate_aspect) result.stddev.scale_factor_x = sd("scale_factor_x");
   return result;
+}
+
+LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationResult& full, const CalibrationOptions& options) {
+  LeaveOneOut out;
+  CalibrationOptions once = options;
+  once.outlier_view_factor = 0.0;
+  const Eigen::Matrix3d R = full.flange_T_camera.linear();
+  for (const int left_out : full.views_used_index) {
+    CalibrationProblem reduced = problem;
+    reduced.views.clear();
+    for (const int k : full.views_used_index) {
+      if (k != left_out) reduced.views.push_back(problem.views[static_cast<std::size_t>(k)]);
+    }
+    LeaveOneOutView v;
+    v.view = left_out;
+    try {
+      const CalibrationResult r = calibrate(reduced, once);
+      const Eigen::Vector3d dw =
+          matrix_to_rotation_vector(r.flange_T_camera.linear() * R.transpose()) / kDeg;  // left update, as the stddevs
+      const Eigen::Vector3d dt = r.flange_T_camera.translation() - full.flange_T_camera.translation();
+      v.rotation_deg = dw.norm();
+      v.translation_m = dt.norm();
+      for (int a = 0; a < 3; ++a) {
+        if (full.stddev.rotation_deg[a] > 0) v.normalised = std::max(v.normalised, std::abs(dw[a]) / full.stddev.rotation_deg[a]);
+        if (full.stddev.translation_m[a] > 0) v.normalised = std::max(v.normalised, std::abs(dt[a]) / full.stddev.translation_m[a]);
+      }
+    } catch (const CalibrationError& e) {
+      v.normalised = std::numeric_limits<double>::infinity();
+      v.refused = e.what();
+    }
+    out.max_rotation_deg = std::max(out.max_rotation_deg, v.rotation_deg);
+    out.max_translation_m = std::max(out.max_translation_m, v.translation_m);
+    if (out.worst_view < 0 || v.normalised > out.max_normalised) {
+      out.max_normalised = v.normalised;
+      out.worst_view = left_out;
+    }
+    out.views.push_back(v);
+  }
+  return out;
 }
 
 }  // namespace handeye::core

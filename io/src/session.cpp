@@ -332,6 +332,22 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   j["solver"]["converged"] = r.refinement.converged;
   j["solver"]["huber_threshold_px"] = r.refinement.huber_threshold_px;
   j["solver"]["residual_sigma_px"] = r.refinement.sigma_px;
+  if (ctx.leave_one_out) {
+    const core::LeaveOneOut& l = *ctx.leave_one_out;
+    auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+    nlohmann::json views = nlohmann::json::array();
+    for (const auto& v : l.views) {
+      nlohmann::json e{{"view", session_index(v.view)}, {"rotation_deg", v.rotation_deg}, {"translation_m", v.translation_m},
+                       {"normalised", finite(v.normalised)}};
+      if (!v.refused.empty()) e["refused"] = v.refused;
+      views.push_back(e);
+    }
+    j["validation"]["leave_one_out"] = {{"max_rotation_deg", l.max_rotation_deg},
+                                        {"max_translation_m", l.max_translation_m},
+                                        {"max_normalised", finite(l.max_normalised)},
+                                        {"worst_view", l.worst_view < 0 ? -1 : session_index(l.worst_view)},
+                                        {"views", views}};
+  }
   return j.dump(2) + "\n";
 }
 

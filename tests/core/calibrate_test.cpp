@@ -356,3 +356,46 @@ TEST(Calibrate, AViewWhoseFrameDoesNotBelongToItsPoseIsDropped) {
   EXPECT_NEAR(r.reprojection_rms_px, 0.2 * std::sqrt(2.0), 0.05);
   EXPECT_LT(translation_error_m(r.flange_T_camera, s.true_flange_T_camera), 5 * r.stddev.translation_m.norm());
 }
+
+// ---- Leave-one-out stability ------------------------------------------------------------------
+
+TEST(LeaveOneOut, CleanDataIsStableAndTheChangesHaveTheExpectedSize) {
+  // Removing one of n comparable views moves each axis by about sigma / sqrt(n - 1): the largest
+  // of six axes stays well under 3 sigma, and well above zero.
+  for (Plan plan : {Plan::kTranslations, Plan::kTiltedViews}) {
+    std::vector<double> all;
+    for (int seed = 1; seed <= 3; ++seed) {
+      const SyntheticScene s = make_synthetic_scene(scene_options(plan, 0.3, static_cast<std::uint64_t>(seed)));
+      const CalibrationResult r = calibrate(s.problem);
+      const LeaveOneOut loo = leave_one_out(s.problem, r);
+      ASSERT_EQ(static_cast<int>(loo.views.size()), r.views_used);
+      EXPECT_LT(loo.max_normalised, 3.0) << "seed " << seed << ", worst view " << loo.worst_view;
+      for (const auto& v : loo.views) {
+        EXPECT_TRUE(v.refused.empty()) << v.refused;
+        all.push_back(v.normalised);
+      }
+    }
+    std::sort(all.begin(), all.end());
+    const double median = all[all.size() / 2];
+    EXPECT_GT(median, 0.05);
+    EXPECT_LT(median, 1.5);
+  }
+}
+
+TEST(LeaveOneOut, FindsTheViewTheResultRestsOn) {
+  // One flange pose reported 0.25 mm off: too little for the outlier-view rule (under 1 px), but
+  // leaving that view out moves the answer by many sigma.
+  SyntheticScene s = make_synthetic_scene(scene_options(Plan::kTranslations, 0.1, 7));
+  const int bad = 3;
+  s.problem.views[bad].base_T_flange.translation() += Eigen::Vector3d(0.00025, -0.00015, 0.0);
+  const CalibrationResult r = calibrate(s.problem);
+  ASSERT_EQ(r.views_used, static_cast<int>(s.problem.views.size())) << "the outlier rule took it already";
+  const LeaveOneOut loo = leave_one_out(s.problem, r);
+  EXPECT_EQ(loo.worst_view, bad);
+  EXPECT_GT(loo.max_normalised, 3.0);
+  // Every other view's removal changes the answer by much less.
+  for (const auto& v : loo.views) {
+    if (v.view == bad) continue;
+    EXPECT_LT(v.normalised, 0.5 * loo.max_normalised) << "view " << v.view;
+  }
+}

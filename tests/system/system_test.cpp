@@ -209,6 +209,14 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
     EXPECT_LE(std::abs(dw[i]), 3 * result["stddev"]["rotation_deg"][i].get<double>()) << "rotation axis " << i;
   }
   EXPECT_EQ(result["base_T_mask"]["estimated"].get<bool>(), unknown_mask);
+  // Leave-one-out stability was checked: one entry per used view, every one under the limit.
+  const json& loo = result["validation"]["leave_one_out"];
+  ASSERT_TRUE(loo.is_object()) << result.dump();
+  EXPECT_EQ(loo["views"].size(), result["views_used"].get<std::size_t>());
+  EXPECT_LE(loo["max_normalised"].get<double>(), 3.0);
+  EXPECT_GT(loo["max_translation_m"].get<double>(), 0.0);
+  std::printf("leave-one-out: at most %.2f sigma (%.4f deg, %.3f mm)\n", loo["max_normalised"].get<double>(),
+              loo["max_rotation_deg"].get<double>(), loo["max_translation_m"].get<double>() * 1e3);
 
   // The recorded session replays offline to the same answer.
   std::error_code ec;

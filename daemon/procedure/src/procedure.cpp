@@ -268,6 +268,23 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
     // The result's view indices are the session's already.
     out.context.session_index.clear();
+    if (s_.max_leave_one_out_sigma > 0) {
+      const core::LeaveOneOut loo = core::leave_one_out(problem, result, copt);
+      out.context.leave_one_out = loo;
+      if (loo.max_normalised > s_.max_leave_one_out_sigma) {
+        const auto& w = *std::find_if(loo.views.begin(), loo.views.end(), [&](const core::LeaveOneOutView& v) { return v.view == loo.worst_view; });
+        std::ostringstream m;
+        m.precision(3);
+        m << "validation failed: the result rests on recorded view " << w.view << ": ";
+        if (!w.refused.empty()) {
+          m << "without it the calibration is refused (" << w.refused << ")";
+        } else {
+          m << "without it flange_T_camera moves by " << w.normalised << " standard deviations (" << w.rotation_deg
+            << " deg, " << w.translation_m * 1e3 << " mm; the limit is " << s_.max_leave_one_out_sigma << ")";
+        }
+        throw Aborted{m.str()};
+      }
+    }
     progress({"solved", 0, planned, result.views_used, "solved", result.flange_T_camera, result.stddev.rotation_deg, result.stddev.translation_m});
     out.result = result;
     out.ok = true;

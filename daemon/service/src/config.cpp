@@ -254,6 +254,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   proc.number("target_rotation_deg", c.procedure.target_rotation_deg, 0.0, 10.0);
   proc.number("target_translation_m", c.procedure.target_translation_m, 0.0, 0.1);
   proc.number("max_reprojection_rms_px", c.procedure.max_reprojection_rms_px, 0.01, 100.0);
+  proc.number("max_leave_one_out_sigma", c.procedure.max_leave_one_out_sigma, 0.0, 1000.0);
   if (auto g = proc.pose("flange_T_camera_guess")) c.procedure.flange_T_camera_guess = *g;
   proc.finish();
   if (c.procedure.speed_m_s > c.limits.max_speed_m_s) {

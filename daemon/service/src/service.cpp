@@ -365,6 +365,7 @@ void Service::run_calibration(const Responder& respond) {
   s.target_rotation_deg = config_.procedure.target_rotation_deg;
   s.target_translation_m = config_.procedure.target_translation_m;
   s.max_reprojection_rms_px = config_.procedure.max_reprojection_rms_px;
+  s.max_leave_one_out_sigma = config_.procedure.max_leave_one_out_sigma;
   s.flange_translation_sigma_m = config_.robot.pose_sigma_m;
   s.flange_rotation_sigma_deg = config_.robot.pose_sigma_deg;
   procedure::CalibrationProcedure proc(*robot_, *camera_, detector_, s, [this, &respond](const procedure::Progress& p) {

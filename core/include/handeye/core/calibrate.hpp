@@ -93,6 +93,29 @@ struct CalibrationResult {
 
 CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options = {});
 
+/// Leave-one-out stability: the calibration solved again without each used view in turn.
+struct LeaveOneOutView {
+  int view = 0;               ///< index into problem.views
+  double rotation_deg = 0.0;  ///< how far flange_T_camera moved without it
+  double translation_m = 0.0;
+  /// The largest change over the six axes in units of the full result's standard deviation;
+  /// +infinity when the calibration is refused without this view (`refused` says why).
+  double normalised = 0.0;
+  std::string refused;
+};
+struct LeaveOneOut {
+  std::vector<LeaveOneOutView> views;  ///< one per used view
+  double max_rotation_deg = 0.0;
+  double max_translation_m = 0.0;
+  double max_normalised = 0.0;
+  int worst_view = -1;                 ///< the view with the largest normalised change
+};
+/// Solves once per used view of `full` (with options, outlier rejection off). Removing one of n
+/// comparable views moves the answer by about sigma / sqrt(n - 1) per axis, so a change of several
+/// sigma means the result rests on that view.
+LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationResult& full,
+                          const CalibrationOptions& options = {});
+
 /// One view alone, through the reduced line system and eq. 14: mask_T_camera. camera.focal_length_px
 /// is used when the view cannot observe the focal length (near fronto-parallel), or always with
 /// fix_focal. Returns nullopt with `reason` set when the view cannot give a pose.

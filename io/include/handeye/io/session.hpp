@@ -66,6 +66,8 @@ struct ResultContext {
   std::vector<core::ViewRejection> views_rejected_before_solve;
   /// Session index of each view passed to the solver (core indices map through this).
   std::vector<int> session_index;
+  /// Leave-one-out stability, when it was checked (written as validation.leave_one_out).
+  std::optional<core::LeaveOneOut> leave_one_out;
 };
 
 /// The result as handeye-result/1 JSON text (pretty-printed).

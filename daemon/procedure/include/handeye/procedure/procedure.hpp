@@ -57,6 +57,9 @@ struct ProcedureSettings {
   double target_rotation_deg = 0.0;
   double target_translation_m = 0.0;
   double max_reprojection_rms_px = 3.0; ///< validation: a larger RMS fails the calibration
+  /// Validation: leaving out any one view may move flange_T_camera by at most this many of its
+  /// standard deviations on any axis (0: not checked).
+  double max_leave_one_out_sigma = 3.0;
   double flange_translation_sigma_m = 0.0;  ///< reported flange pose noise, into the stddevs
   double flange_rotation_sigma_deg = 0.0;
   bool return_to_start = true;

@@ -65,6 +65,7 @@ struct ProcedureConfig {
   double target_rotation_deg = 0.0;
   double target_translation_m = 0.0;
   double max_reprojection_rms_px = 3.0;
+  double max_leave_one_out_sigma = 3.0;
   core::Pose flange_T_camera_guess = core::Pose::Identity();
 };
 
