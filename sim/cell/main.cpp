@@ -58,6 +58,8 @@ int main(int argc, char** argv) {
   app.add_option("--daemon-config", daemon_config, "Write a handeyed configuration for this cell here");
   app.add_option("--state-dir", state_dir, "state_dir of that configuration");
   app.add_flag("--unknown-mask", unknown_mask, "In that configuration, leave base_T_mask out (tilted plan)");
+  int views = 0;
+  app.add_option("--views", views, "In that configuration, procedure.views (default 18, 24 with --unknown-mask)")->check(CLI::Range(3, 200));
   std::string record_file;
   app.add_option("--record", record_file, "At exit, write every command the robot received here (JSON)");
   CLI11_PARSE(app, argc, argv);
@@ -188,7 +190,7 @@ int main(int argc, char** argv) {
       << "\nfocal_length_px = 980.0  # the lens's nominal value; the calibration estimates it\nprincipal_point_px = [511.5, 383.5]\n\n"
       << "[mask]\ntype = \"modified_circle_grid\"\nrows = 7\ncols = 9\npitch_m = 0.02\ndot_diameter_m = 0.008\norigin_dot_diameter_m = 0.013\n";
     if (!unknown_mask) c << "base_T_mask = " << pose(base_T_mask) << "\n";
-    c << "\n[procedure]\nviews = " << (unknown_mask ? 24 : 18) << "\ntranslation_m = 0.07\ntilt_deg = 25\nspeed_m_s = 0.2\nsettle_ms = 100\nmin_views = 6\n"
+    c << "\n[procedure]\nviews = " << (views > 0 ? views : unknown_mask ? 24 : 18) << "\ntranslation_m = 0.07\ntilt_deg = 25\nspeed_m_s = 0.2\nsettle_ms = 100\nmin_views = " << (views > 0 ? std::min(6, views) : 6) << "\n"
       << "flange_T_camera_guess = " << pose(guess) << "\n\n"
       << "[limits]\nworkspace_min_m = " << vec(st - Eigen::Vector3d(0.35, 0.35, 0.35)) << "\nworkspace_max_m = "
       << vec(st + Eigen::Vector3d(0.35, 0.35, 0.35)) << "\nmax_distance_from_start_m = 0.3\nmax_rotation_from_start_deg = 40\nmax_speed_m_s = 0.25\n\n"

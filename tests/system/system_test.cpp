@@ -51,6 +51,7 @@ class Process {
     }
   }
   ~Process() { stop(); }
+  [[nodiscard]] pid_t pid() const { return pid_; }
   // SIGTERM and wait (bounded); returns the exit status (-1 if it had to be killed).
   int stop(int sig = SIGTERM) {
     if (pid_ <= 0) return status_;
@@ -432,5 +433,77 @@ TEST(System, SigtermDuringACalibrationStopsTheRobotAndExitsCleanly) {
   std::string last;
   for (const auto& c : cmds["commands"]) last = c["kind"];
   EXPECT_EQ(last, "stop");
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+namespace {
+int open_fds(pid_t pid) {
+  std::error_code ec;
+  int n = 0;
+  for (auto it = fs::directory_iterator("/proc/" + std::to_string(pid) + "/fd", ec); !ec && it != fs::directory_iterator(); it.increment(ec)) ++n;
+  return n;
+}
+long rss_kib(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) return std::stol(line.substr(6));
+  }
+  return -1;
+}
+}  // namespace
+
+// Calibrations back to back against one daemon: no descriptor leak, bounded memory growth, every
+// result within its own 3-sigma of the truth. HANDEYE_SOAK_RUNS sets the count (default 5;
+// scripts/soak.sh runs 100 and writes the table in docs/benchmarks.md).
+TEST(Soak, CalibrationsBackToBackLeakNothing) {
+  const char* env = std::getenv("HANDEYE_SOAK_RUNS");
+  const int runs = env != nullptr ? std::max(2, std::atoi(env)) : 5;
+  const fs::path dir = fresh_dir("soak");
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+               "--truth", (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(), "--views", "8",
+               "--lifetime", std::to_string(120 + 60 * runs)},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
+  int fds_after_first = 0;
+  long rss_after_first = 0;
+  int within = 0;
+  double worst_sigma = 0.0;
+  std::printf("run  fds  rss_kib  rotation_deg  translation_mm  max_sigma\n");
+  for (int i = 1; i <= runs; ++i) {
+    const CmdRun cal = run(ctl(dir) + " --json calibrate");
+    ASSERT_EQ(cal.status, 0) << "run " << i << ": " << cal.out << io::read_file(dir / "handeyed.log");
+    const json result = json::parse(io::read_file(dir / "state" / "result.json"));
+    const core::Pose X = pose_of(result["flange_T_camera"]);
+    const Eigen::Vector3d dt = X.translation() - truth.flange_T_camera.translation();
+    const Eigen::Vector3d dw = core::matrix_to_rotation_vector(X.linear() * truth.flange_T_camera.linear().transpose()) * 180 / M_PI;
+    double sigma = 0.0;
+    for (int a = 0; a < 3; ++a) {
+      sigma = std::max(sigma, std::abs(dt[a]) / result["stddev"]["translation_m"][a].get<double>());
+      sigma = std::max(sigma, std::abs(dw[a]) / result["stddev"]["rotation_deg"][a].get<double>());
+    }
+    worst_sigma = std::max(worst_sigma, sigma);
+    within += sigma <= 3.0;
+    const int fds = open_fds(daemon.pid());
+    const long rss = rss_kib(daemon.pid());
+    std::printf("%3d  %3d  %7ld  %12.4f  %14.3f  %9.2f\n", i, fds, rss, dw.norm(), dt.norm() * 1e3, sigma);
+    std::fflush(stdout);
+    if (i == 1) {
+      fds_after_first = fds;
+      rss_after_first = rss;
+    } else {
+      EXPECT_LE(fds, fds_after_first) << "run " << i << ": descriptors grew";
+    }
+    if (i == runs) {
+      std::printf("soak: %d runs, descriptors %d -> %d, resident memory %ld -> %ld KiB (%+ld KiB), %d of %d within 3 sigma (worst %.2f sigma)\n",
+                  runs, fds_after_first, fds, rss_after_first, rss, rss - rss_after_first, within, runs, worst_sigma);
+      EXPECT_LT(rss - rss_after_first, 1024) << "resident memory grew by more than 1 MB after the first calibration";
+    }
+  }
+  EXPECT_EQ(within, runs) << "worst " << worst_sigma << " sigma";
+  EXPECT_EQ(daemon.stop(), 0);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
