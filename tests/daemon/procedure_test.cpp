@@ -236,3 +236,45 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   EXPECT_FALSE(rig.sim->moving());
 }
+
+TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {
+  // The robot moves on while a frame is detected: a view whose frame fails detection (here the
+  // third frame of the run, view 2) is reported, visited again after the last planned view, and used.
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  const auto s = settings_for(rig.cell, true);
+  const procedure::Detector real = procedure::vision_detector(s.camera);
+  int calls = 0;
+  const procedure::Detector flaky = [&](const vision::Image& image, const vision::MaskSpec& mask, std::string& reason)
+      -> std::optional<std::vector<core::PointObservation>> {
+    if (++calls == 3) {
+      reason = "mask not found (injected)";
+      return std::nullopt;
+    }
+    return real(image, mask, reason);
+  };
+  std::vector<procedure::Progress> events;
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, flaky, s, [&](const procedure::Progress& p) { events.push_back(p); });
+  std::atomic<bool> abort{false};
+  const procedure::Outcome out = proc.run(abort);
+  ASSERT_TRUE(out.ok) << out.error;
+  int retried_view = 0, planned = 0;
+  for (const auto& e : events) {
+    if (e.stage == "retry") retried_view = e.view;
+    if (e.stage == "planned") planned = e.views_planned;
+    EXPECT_NE(e.stage, "skipped") << e.message;
+  }
+  ASSERT_EQ(retried_view, 2);
+  EXPECT_EQ(static_cast<int>(out.session.views.size()), planned);  // every planned view in the end
+  // The robot went back to view 2 after the last planned view, then to the start.
+  std::vector<core::Pose> moves;
+  for (const auto& c : rig.sim->commands()) {
+    if (c.kind == sim::CommandRecord::Kind::kMove) moves.push_back(c.base_T_flange);
+  }
+  // View 1 is the start pose (no move): moves[0] went to view 2.
+  ASSERT_GE(moves.size(), 3u);
+  EXPECT_LT(core::translation_error_m(moves[0], moves[moves.size() - 2]), 1e-9) << "view 2's pose, commanded again";
+  EXPECT_LT(core::translation_error_m(moves.back(), rig.cell.start_flange()), 1e-6);
+  expect_commands_within_limits(rig, s);
+  EXPECT_LT(core::translation_error_m(out.result->flange_T_camera, rig.cell.flange_T_camera), 3e-4);
+}

@@ -100,22 +100,41 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     std::atomic<bool> never{false};
     (void)wait_for(f, s_.read_timeout + std::chrono::milliseconds(500), never);
   };
-  auto move_to = [&](const core::Pose& target) {
-    const Stopwatch sw(out.timing.move_s);
+  // A commanded move, waited for later (the frame of the previous view is processed meanwhile).
+  struct PendingMove {
+    std::shared_ptr<std::promise<robot::MoveResult>> promise;  // outlives a timed-out wait
+    std::future<robot::MoveResult> done;
+    Clock::time_point commanded;
+  };
+  auto start_move = [&](const core::Pose& target) {
     robot::MoveRequest req;
     req.base_T_flange = target;
     req.speed_m_s = s_.speed_m_s;
     req.timeout = s_.move_timeout;
-    auto pr = std::make_shared<std::promise<robot::MoveResult>>();  // outlives a timed-out wait
-    auto f = pr->get_future();
+    PendingMove m;
+    m.promise = std::make_shared<std::promise<robot::MoveResult>>();
+    m.done = m.promise->get_future();
+    m.commanded = Clock::now();
     ++out.moves_commanded;
-    robot_.async_move(req, [pr](const robot::MoveResult& r) { pr->set_value(r); });
-    const auto r = wait_for(f, s_.move_timeout + std::chrono::milliseconds(1000), abort);
+    robot_.async_move(req, [pr = m.promise](const robot::MoveResult& r) { pr->set_value(r); });
+    return m;
+  };
+  std::optional<PendingMove> moving;  // a move in flight while a frame is processed
+  // Waits for the move in flight; a failure stops the robot (once) and throws.
+  auto finish_move = [&]() {
+    PendingMove m = std::move(*moving);
+    moving.reset();
+    const auto r = wait_for(m.done, s_.move_timeout + std::chrono::milliseconds(1000), abort);
+    out.timing.move_s += std::chrono::duration<double>(Clock::now() - m.commanded).count();
     if (!r) {
       stop_robot();
       throw Aborted{abort.load() ? "aborted during a move (robot stopped)" : "move not completed in time (robot stopped)"};
     }
     if (!r->ok()) throw Aborted{std::string("move failed: ") + std::string(robot::to_string(r->error.code)) + ": " + r->error.message};
+  };
+  auto move_to = [&](const core::Pose& target) {
+    moving = start_move(target);
+    finish_move();
   };
   // Waits until two reads settle-time apart agree within the stillness bounds.
   auto wait_still = [&]() -> robot::FlangeSample {
@@ -136,8 +155,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
     throw Aborted{"the flange pose did not settle"};
   };
-  // Grabs a frame exposed after now and detects the mask; nullopt with reason when it fails.
-  auto grab_and_detect = [&](vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
+  // Grabs a frame exposed after now (retried on camera errors); false with reason when none came.
+  auto grab_frame = [&](vision::Image& image, std::string& reason) -> bool {
     for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
       try {
         const Stopwatch sw(out.timing.grab_s);
@@ -147,17 +166,31 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
           image = camera_.grab(camera::system_now_ns(), s_.grab_timeout);
           ++out.timing.frames;
         }
+        return true;
       } catch (const camera::CameraError& e) {
         reason = std::string("frame: ") + e.what();
-        continue;
       }
-      const Stopwatch sw(out.timing.detect_s);
-      auto pts = detector_(image, s_.mask, reason);
+    }
+    return false;
+  };
+  auto detect = [&](const vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
+    const Stopwatch sw(out.timing.detect_s);
+    try {
+      return detector_(image, s_.mask, reason);
+    } catch (const std::exception& e) {
+      reason = std::string("detection failed: ") + e.what();
+      return std::nullopt;
+    }
+  };
+  // Grabs and detects at the current pose, grab_attempts times; nullopt with reason when it fails.
+  auto grab_and_detect = [&](vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
+    for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
+      if (!grab_frame(image, reason)) return std::nullopt;
+      auto pts = detect(image, reason);
       if (pts) return pts;
     }
     return std::nullopt;
   };
-
   core::Pose start = core::Pose::Identity();
   try {
     const auto st = robot_.status();
@@ -209,25 +242,19 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     problem.camera = s_.camera;
     problem.mask = geometry(s_.mask);
     problem.base_T_mask = s_.base_T_mask;
-    for (int k = 0; k < planned; ++k) {
-      if (abort.load()) throw Aborted{"aborted"};
+    // Checked right before it is commanded (the scene the plan was made for still holds).
+    auto checked_target = [&](int k) -> const core::Pose& {
       const core::Pose& target = plan.base_T_flange[static_cast<std::size_t>(k)];
-      // Re-check right before commanding (the scene the plan was made for still holds).
       const core::PoseCheck c = core::check_view_pose(target, scene, s_.limits, plan_options.margin_px);
       if (!c.ok) throw Aborted{"planned view " + std::to_string(k + 1) + " failed its check: " + c.reason};
       ++out.timing.views;
-      if (k > 0 || core::translation_error_m(target, start) > 1e-6) move_to(target);
-      const robot::FlangeSample still = wait_still();
-      vision::Image image;
-      const auto pts = grab_and_detect(image, reason);
-      if (!pts) {
-        progress({"skipped", k + 1, planned, static_cast<int>(problem.views.size()), reason, std::nullopt, {}, {}});
-        spdlog::warn("view {} of {} skipped: {}", k + 1, planned, reason);
-        continue;
-      }
-      problem.views.push_back({still.base_T_flange, *pts});
-      out.session.views.push_back({still.base_T_flange, *pts, std::nullopt});
-      out.images.push_back(image);
+      return target;
+    };
+    // Adds a detected view, updates the live estimate; true when the uncertainty target is met.
+    auto add_view = [&](int k, const robot::FlangeSample& still, std::vector<core::PointObservation> pts, vision::Image image) {
+      problem.views.push_back({still.base_T_flange, pts});
+      out.session.views.push_back({still.base_T_flange, std::move(pts), std::nullopt});
+      out.images.push_back(std::move(image));
       Progress p{"view", k + 1, planned, static_cast<int>(problem.views.size()), "view " + std::to_string(k + 1) + " of " + std::to_string(planned), std::nullopt, {}, {}};
       if (static_cast<int>(problem.views.size()) >= 3) {
         const Stopwatch sw(out.timing.estimate_s);
@@ -250,8 +277,50 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
           p.stddev_rotation_deg.maxCoeff() <= s_.target_rotation_deg &&
           p.stddev_translation_m.maxCoeff() <= s_.target_translation_m) {
         progress({"estimate", k + 1, planned, static_cast<int>(problem.views.size()), "uncertainty target met: stopping early", p.flange_T_camera, p.stddev_rotation_deg, p.stddev_translation_m});
-        break;
+        return true;
       }
+      return false;
+    };
+
+    // Each view: arrive, settle, grab; then the next move is commanded and this frame is detected
+    // and solved while the robot travels. A frame whose detection fails is taken again at the end.
+    std::vector<int> deferred;
+    bool done = false;
+    if (planned > 0) {
+      const core::Pose& first_target = checked_target(0);
+      if (core::translation_error_m(first_target, start) > 1e-6) moving = start_move(first_target);
+    }
+    for (int k = 0; k < planned && !done; ++k) {
+      if (moving) finish_move();  // throws "aborted during a move (robot stopped)" on abort
+      if (abort.load()) throw Aborted{"aborted"};
+      const robot::FlangeSample still = wait_still();
+      vision::Image image;
+      const bool grabbed = grab_frame(image, reason);
+      if (k + 1 < planned) moving = start_move(checked_target(k + 1));
+      std::optional<std::vector<core::PointObservation>> pts;
+      if (grabbed) pts = detect(image, reason);
+      if (!pts) {
+        deferred.push_back(k);
+        progress({"retry", k + 1, planned, static_cast<int>(problem.views.size()), reason + " (taken again at the end)", std::nullopt, {}, {}});
+        spdlog::warn("view {} of {}: {} (taken again at the end)", k + 1, planned, reason);
+        continue;
+      }
+      done = add_view(k, still, std::move(*pts), std::move(image));
+    }
+    if (moving) finish_move();  // stopped early: the robot completes the move it is on
+    for (const int k : deferred) {
+      if (done) break;
+      if (abort.load()) throw Aborted{"aborted"};
+      move_to(checked_target(k));
+      const robot::FlangeSample still = wait_still();
+      vision::Image image;
+      const auto pts = grab_and_detect(image, reason);
+      if (!pts) {
+        progress({"skipped", k + 1, planned, static_cast<int>(problem.views.size()), reason, std::nullopt, {}, {}});
+        spdlog::warn("view {} of {} skipped: {}", k + 1, planned, reason);
+        continue;
+      }
+      done = add_view(k, still, *pts, image);
     }
     if (static_cast<int>(problem.views.size()) < s_.min_views) {
       throw Aborted{"too few good views: " + std::to_string(problem.views.size()) + " of " + std::to_string(planned) +
@@ -292,6 +361,10 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     out.error = a.why;
   } catch (const core::CalibrationError& e) {
     out.error = std::string("calibration refused: ") + e.what();
+  }
+  if (moving) {  // failed while a move was in flight: stop it before anything else
+    stop_robot();
+    moving.reset();
   }
   // Return to the start pose unless the link or the controller forbids motion.
   if (s_.return_to_start && out.moves_commanded > 0 && !abort.load()) {

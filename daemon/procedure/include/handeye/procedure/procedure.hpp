@@ -66,7 +66,7 @@ struct ProcedureSettings {
 };
 
 struct Progress {
-  std::string stage;        ///< "start", "planned", "view", "skipped", "estimate", "solved", "returned"
+  std::string stage;        ///< "start", "planned", "view", "retry", "skipped", "estimate", "solved", "returned"
   int view = 0;             ///< 1-based index of the planned view
   int views_planned = 0;
   int views_used = 0;

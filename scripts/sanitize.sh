@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The tests under the sanitizers, each in its own build folder:
+#
+#   scripts/sanitize.sh address   AddressSanitizer + UndefinedBehaviorSanitizer, the whole suite (build-asan)
+#   scripts/sanitize.sh thread    ThreadSanitizer, the threaded parts: robot links, procedure, daemon
+#                                 processes (build-tsan)
+#
+# Any report fails the run: UBSan halts on its first finding, ASan and TSan make the process fail
+# (a daemon under test that exits non-zero fails its system test). Leak detection is off: OpenCV,
+# Aravis and GLib keep global allocations for the life of the process. Third-party libraries are
+# not instrumented; tests/tsan.supp lists the reports from inside them that TSan cannot judge.
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+cd "$here"
+kind=${1:?usage: scripts/sanitize.sh address|thread}
+jobs=${HANDEYE_JOBS:-$(nproc)}
+bash scripts/install-deps.sh >/dev/null
+case "$kind" in
+  address)
+    build=build-asan
+    cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=address,undefined \
+      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=ON >/dev/null
+    cmake --build "$build" -j "$jobs"
+    ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+      ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900
+    ;;
+  thread)
+    build=build-tsan
+    cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
+      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=ON >/dev/null
+    cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests system_tests handeyed handeyectl handeye-sim
+    TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
+      ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 \
+      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|System|Soak)\.'
+    ;;
+  *) echo "sanitize.sh: $kind: must be address or thread" >&2; exit 64 ;;
+esac
