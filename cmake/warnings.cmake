@@ -18,4 +18,12 @@ endif()
 if(HANDEYE_SANITIZE)
   add_compile_options(-fsanitize=${HANDEYE_SANITIZE} -fno-omit-frame-pointer)
   add_link_options(-fsanitize=${HANDEYE_SANITIZE})
+  if(HANDEYE_SANITIZE MATCHES "undefined")
+    add_compile_options(-fno-sanitize-recover=undefined)  # a finding fails the test
+  endif()
+  if(HANDEYE_SANITIZE MATCHES "thread")
+    # ThreadSanitizer does not model standalone fences; Boost.Asio's fenced blocks only add
+    # fences around handlers that its mutexes already order.
+    add_compile_definitions(BOOST_ASIO_DISABLE_FENCED_BLOCK)
+  endif()
 endif()
