@@ -30,7 +30,13 @@ int main(int argc, char** argv) {
   handeye::cli::ClientOptions client;
   std::string socket_path = client.socket.string();
   bool raw_json = false;
-  app.add_option("--socket", socket_path, "handeyed's control socket");
+  std::string tcp_target, token_file;
+  auto* socket_opt = app.add_option("--socket", socket_path, "handeyed's control socket");
+  auto* tcp_opt = app.add_option("--tcp", tcp_target, "handeyed's TCP listener, HOST:PORT ([IPV6]:PORT), instead of --socket");
+  auto* token_opt = app.add_option("--token-file", token_file, "With --tcp: the file holding the token (sent first)");
+  tcp_opt->excludes(socket_opt);
+  tcp_opt->needs(token_opt);
+  token_opt->needs(tcp_opt);
   app.add_flag("--json", raw_json, "Print the daemon's JSON lines as they come");
 
   // ---- offline -----------------------------------------------------------------------------
@@ -114,6 +120,8 @@ int main(int argc, char** argv) {
     return rc == 0 ? 0 : handeye::cli::kExitUsage;
   }
   client.socket = socket_path;
+  client.tcp = tcp_target;
+  client.token_file = token_file;
   try {
     if (*s) {
       solve.session = solve_dir;

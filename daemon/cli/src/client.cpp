@@ -1,5 +1,6 @@
 #include "handeye/cli/client.hpp"
 
+#include <netdb.h>
 #include <poll.h>
 #include <sys/socket.h>
 #include <sys/un.h>
@@ -14,6 +15,7 @@
 #include <ostream>
 #include <sstream>
 
+#include "handeye/cli/commands.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
 #include "handeye/io/session.hpp"
@@ -22,56 +24,90 @@ namespace handeye::cli {
 
 using json = nlohmann::json;
 
-int request(const ClientOptions& o, const std::string& request_json, const std::function<void(const std::string&)>& on_line,
-            std::ostream& err) {
+namespace {
+
+// Connects to the Unix socket; -1 with a message on err.
+int connect_unix(const std::filesystem::path& socket_path, std::ostream& err, int& status) {
   const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
   if (fd < 0) {
     err << "handeyectl: socket: " << std::strerror(errno) << "\n";
-    return 69;
+    return -1;
   }
   sockaddr_un addr{};
   addr.sun_family = AF_UNIX;
-  const std::string path = o.socket.string();
+  const std::string path = socket_path.string();
   if (path.size() >= sizeof addr.sun_path) {
     err << "handeyectl: socket path too long: " << path << "\n";
     ::close(fd);
-    return 64;
+    status = 64;
+    return -1;
   }
   std::memcpy(addr.sun_path, path.c_str(), path.size() + 1);
   if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
     err << "handeyectl: cannot reach handeyed at " << path << ": " << std::strerror(errno)
         << " (is the service running? --socket sets the path)\n";
     ::close(fd);
-    return 69;
+    return -1;
   }
-  const std::string line = request_json + "\n";
-  if (::send(fd, line.data(), line.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(line.size())) {
-    err << "handeyectl: cannot send to " << path << ": " << std::strerror(errno) << "\n";
-    ::close(fd);
-    return 69;
+  return fd;
+}
+
+// Connects to HOST:PORT ([V6]:PORT); -1 with a message on err.
+int connect_tcp(const std::string& target, std::ostream& err, int& status) {
+  std::string host, port;
+  if (!target.empty() && target.front() == '[') {
+    const auto close = target.find("]:");
+    if (close != std::string::npos) {
+      host = target.substr(1, close - 1);
+      port = target.substr(close + 2);
+    }
+  } else if (const auto colon = target.rfind(':'); colon != std::string::npos) {
+    host = target.substr(0, colon);
+    port = target.substr(colon + 1);
   }
-  std::string buf;
-  int status = 69;
+  if (host.empty() || port.empty() || port.find_first_not_of("0123456789") != std::string::npos) {
+    err << "handeyectl: --tcp " << target << ": expected HOST:PORT (or [IPV6]:PORT)\n";
+    status = 64;
+    return -1;
+  }
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  hints.ai_flags = AI_NUMERICSERV;
+  addrinfo* res = nullptr;
+  if (const int rc = ::getaddrinfo(host.c_str(), port.c_str(), &hints, &res); rc != 0) {
+    err << "handeyectl: --tcp " << target << ": " << ::gai_strerror(rc) << "\n";
+    return -1;
+  }
+  int fd = -1;
+  std::string why = "no address";
+  for (addrinfo* a = res; a && fd < 0; a = a->ai_next) {
+    fd = ::socket(a->ai_family, a->ai_socktype | SOCK_CLOEXEC, a->ai_protocol);
+    if (fd < 0) {
+      why = std::strerror(errno);
+      continue;
+    }
+    if (::connect(fd, a->ai_addr, a->ai_addrlen) != 0) {
+      why = std::strerror(errno);
+      ::close(fd);
+      fd = -1;
+    }
+  }
+  ::freeaddrinfo(res);
+  if (fd < 0) err << "handeyectl: cannot reach handeyed at " << target << ": " << why << " (is control.tcp_port set?)\n";
+  return fd;
+}
+
+bool send_line(int fd, const std::string& json_line) {
+  const std::string line = json_line + "\n";
+  return ::send(fd, line.data(), line.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(line.size());
+}
+
+// Reads the lines of one request until its final line; returns 0 / 1 by its "ok", or 69.
+int read_answer(int fd, std::string& buf, std::chrono::milliseconds timeout, const std::function<void(const std::string&)>& on_line,
+                std::ostream& err) {
   for (;;) {
-    pollfd p{fd, POLLIN, 0};
-    const int r = ::poll(&p, 1, static_cast<int>(o.timeout.count()));
-    if (r == 0) {
-      err << "handeyectl: no answer from handeyed within " << o.timeout.count() << " ms\n";
-      break;
-    }
-    if (r < 0) {
-      if (errno == EINTR) continue;
-      break;
-    }
-    char chunk[4096];
-    const ssize_t n = ::recv(fd, chunk, sizeof chunk, 0);
-    if (n <= 0) {
-      err << "handeyectl: handeyed closed the connection\n";
-      break;
-    }
-    buf.append(chunk, static_cast<std::size_t>(n));
     std::size_t pos;
-    bool final_seen = false;
     while ((pos = buf.find('\n')) != std::string::npos) {
       const std::string l = buf.substr(0, pos);
       buf.erase(0, pos + 1);
@@ -79,12 +115,70 @@ int request(const ClientOptions& o, const std::string& request_json, const std::
       json j = json::parse(l, nullptr, false);
       const std::string ev = j.is_object() ? j.value("event", std::string()) : std::string();
       if (ev == "accepted" || ev == "progress") continue;
-      status = j.is_object() && j.value("ok", false) ? 0 : 1;
-      final_seen = true;
-      break;
+      return j.is_object() && j.value("ok", false) ? 0 : 1;
     }
-    if (final_seen) break;
+    pollfd p{fd, POLLIN, 0};
+    const int r = ::poll(&p, 1, static_cast<int>(timeout.count()));
+    if (r == 0) {
+      err << "handeyectl: no answer from handeyed within " << timeout.count() << " ms\n";
+      return kExitUnavailable;
+    }
+    if (r < 0) {
+      if (errno == EINTR) continue;
+      return kExitUnavailable;
+    }
+    char chunk[4096];
+    const ssize_t n = ::recv(fd, chunk, sizeof chunk, 0);
+    if (n <= 0) {
+      err << "handeyectl: handeyed closed the connection\n";
+      return kExitUnavailable;
+    }
+    buf.append(chunk, static_cast<std::size_t>(n));
   }
+}
+
+}  // namespace
+
+int request(const ClientOptions& o, const std::string& request_json, const std::function<void(const std::string&)>& on_line,
+            std::ostream& err) {
+  std::string token;
+  if (!o.tcp.empty()) {
+    try {
+      token = io::read_file(o.token_file);
+    } catch (const std::exception& e) {
+      err << "handeyectl: --token-file: " << e.what() << "\n";
+      return kExitNoInput;
+    }
+    while (!token.empty() && (token.back() == '\n' || token.back() == '\r')) token.pop_back();
+  }
+  int status = kExitUnavailable;
+  const int fd = o.tcp.empty() ? connect_unix(o.socket, err, status) : connect_tcp(o.tcp, err, status);
+  if (fd < 0) return status;
+  const std::string where = o.tcp.empty() ? o.socket.string() : o.tcp;
+  std::string buf;
+  if (!o.tcp.empty()) {
+    std::string refusal;
+    if (!send_line(fd, json{{"cmd", "auth"}, {"token", token}}.dump())) {
+      err << "handeyectl: cannot send to " << where << ": " << std::strerror(errno) << "\n";
+      ::close(fd);
+      return kExitUnavailable;
+    }
+    const int auth = read_answer(fd, buf, o.timeout, [&](const std::string& l) {
+      const json j = json::parse(l, nullptr, false);
+      refusal = j.is_object() ? j.value("error", l) : l;
+    }, err);
+    if (auth != 0) {
+      if (auth == 1) err << "handeyectl: handeyed at " << where << " refused the token from " << o.token_file.string() << ": " << refusal << "\n";
+      ::close(fd);
+      return auth == 1 ? kExitNoPermission : auth;
+    }
+  }
+  if (!send_line(fd, request_json)) {
+    err << "handeyectl: cannot send to " << where << ": " << std::strerror(errno) << "\n";
+    ::close(fd);
+    return kExitUnavailable;
+  }
+  status = read_answer(fd, buf, o.timeout, on_line, err);
   ::close(fd);
   return status;
 }

@@ -1,6 +1,15 @@
 #include "handeye/service/config.hpp"
 
+#include <arpa/inet.h>
+#include <sys/stat.h>
+
 #include <toml++/toml.h>
+
+#include <algorithm>
+#include <array>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
 
 #include <set>
 #include <sstream>
@@ -51,6 +60,12 @@ class Table {
     const auto v = *n->value<int64_t>();
     if (v < min || v > max) fail(key, describe(n), "must be in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
     out = static_cast<int>(v);
+  }
+  void boolean(const std::string& key, bool& out) {
+    const toml::node* n = get(key);
+    if (!n) return;
+    if (!n->is_boolean()) fail(key, describe(n), "must be true or false");
+    out = *n->value<bool>();
   }
   void millis(const std::string& key, std::chrono::milliseconds& out, int min, int max) {
     int v = static_cast<int>(out.count());
@@ -287,6 +302,25 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   int max_req = static_cast<int>(c.control.max_request_bytes);
   control.integer("max_request_bytes", max_req, 256, 16 << 20);
   c.control.max_request_bytes = static_cast<std::size_t>(max_req);
+  control.integer("tcp_port", c.control.tcp_port, 0, 65535);
+  control.boolean("tcp_allow_remote", c.control.tcp_allow_remote);
+  control.string("tcp_address", c.control.tcp_address);
+  {
+    std::array<unsigned char, 16> b{};
+    const std::string& a = c.control.tcp_address;
+    if (::inet_pton(AF_INET, a.c_str(), b.data()) != 1 && ::inet_pton(AF_INET6, a.c_str(), b.data()) != 1) {
+      control.fail("tcp_address", "\"" + a + "\"", "must be a numeric IPv4 or IPv6 address such as \"127.0.0.1\" or \"::1\"");
+    }
+    if (!c.control.tcp_allow_remote && !is_loopback_address(a)) {
+      control.fail("tcp_address", "\"" + a + "\"",
+                   "is not a loopback address: peers on other hosts could reach the robot; set control.tcp_allow_remote = true "
+                   "to listen there anyway");
+    }
+  }
+  control.path("token_file", c.control.token_file, base);
+  if (c.control.tcp_port != 0 && c.control.token_file.empty()) {
+    control.fail("token_file", "", "required when control.tcp_port is set (the file holding the token TCP clients must send)");
+  }
   control.finish();
 
   Table log = top.table("log");
@@ -303,7 +337,48 @@ Config load_config(const std::filesystem::path& file) {
   } catch (const std::exception& e) {
     throw ConfigError(e.what());
   }
-  return parse_config(text, file);
+  Config c = parse_config(text, file);
+  load_token(c);
+  return c;
+}
+
+bool is_loopback_address(const std::string& address) {
+  std::array<unsigned char, 16> b{};
+  if (::inet_pton(AF_INET, address.c_str(), b.data()) == 1) return b[0] == 127;
+  if (::inet_pton(AF_INET6, address.c_str(), b.data()) != 1) return false;
+  static constexpr std::array<unsigned char, 16> kLoopback{0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1};
+  static constexpr std::array<unsigned char, 12> kMapped{0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0xff, 0xff};
+  if (b == kLoopback) return true;
+  return std::equal(kMapped.begin(), kMapped.end(), b.begin()) && b[12] == 127;
+}
+
+void load_token(Config& c) {
+  if (c.control.tcp_port == 0) return;
+  const std::string where = c.file.string() + ": control.token_file = \"" + c.control.token_file.string() + "\": ";
+  struct stat st {};
+  if (::stat(c.control.token_file.c_str(), &st) != 0) throw ConfigError(where + "cannot read it: " + std::strerror(errno));
+  if (!S_ISREG(st.st_mode)) throw ConfigError(where + "must be a regular file");
+  if ((st.st_mode & 077) != 0) {
+    char mode[8];
+    std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
+    throw ConfigError(where + "is accessible by group or others (mode " + mode + "): the token must be private to the service (chmod 600)");
+  }
+  std::string token;
+  try {
+    token = io::read_file(c.control.token_file);
+  } catch (const std::exception& e) {
+    throw ConfigError(where + "cannot read it: " + e.what());
+  }
+  while (!token.empty() && (token.back() == '\n' || token.back() == '\r')) token.pop_back();
+  if (std::any_of(token.begin(), token.end(), [](char ch) { return static_cast<unsigned char>(ch) < 0x20 || ch == 0x7f; })) {
+    throw ConfigError(where + "must hold one line of printable characters (the token)");
+  }
+  if (token.size() < 16) {
+    throw ConfigError(where + "the token is " + std::to_string(token.size()) + " characters long: at least 16 are required");
+  }
+  // An auth line with the longest token, every character escaped, fits the smallest request bound.
+  if (token.size() > 100) throw ConfigError(where + "the token is longer than 100 characters");
+  c.control.token = std::move(token);
 }
 
 }  // namespace handeye::service

@@ -17,6 +17,10 @@ namespace handeye::service {
 
 using json = nlohmann::ordered_json;
 
+struct Service::Request {
+  nlohmann::ordered_json body;
+};
+
 std::filesystem::path result_path(const Config& c) { return c.state_dir / "result.json"; }
 std::filesystem::path history_dir(const Config& c) { return c.state_dir / "history"; }
 std::filesystem::path sessions_dir(const Config& c) { return c.state_dir / "sessions"; }
@@ -141,35 +145,98 @@ std::string Service::status_json() const {
   return j.dump();
 }
 
-void Service::handle(const std::string& line, const Peer& peer, Responder respond) {
+std::string describe(const Peer& peer) {
+  if (peer.transport == Peer::Transport::kTcp) return "tcp " + (peer.address.empty() ? std::string("peer") : peer.address);
+  return "uid " + std::to_string(peer.uid);
+}
+
+bool constant_time_equal(const std::string& secret, const std::string& candidate) {
+  // No early exit: every candidate byte is compared (with the secret repeated), lengths included.
+  std::size_t diff = secret.size() ^ candidate.size();
+  if (secret.empty()) return candidate.empty();
+  for (std::size_t i = 0; i < candidate.size(); ++i) {
+    diff |= static_cast<unsigned char>(secret[i % secret.size()]) ^ static_cast<unsigned char>(candidate[i]);
+  }
+  return diff == 0;
+}
+
+Next Service::handle(const std::string& line, Peer& peer, Responder respond) {
   // Anything malformed in a request (a field of the wrong type, say) is answered, never fatal.
   try {
-    handle_request(line, peer, respond);
+    return handle_request(line, peer, respond);
   } catch (const std::exception& e) {
     respond(error_line(std::string("malformed request: ") + e.what()), true);
   }
+  return Next::kRead;
 }
 
-void Service::handle_request(const std::string& line, const Peer& peer, const Responder& respond) {
+Next Service::handle_request(const std::string& line, Peer& peer, const Responder& respond) {
   json req;
+  std::string parse_error;
   try {
     req = json::parse(line);
   } catch (const json::exception& e) {  // parse_error, and out_of_range for number overflow
-    respond(error_line(std::string("request is not valid JSON: ") + e.what()), true);
-    return;
+    parse_error = e.what();
   }
-  if (!req.is_object() || !req.contains("cmd") || !req["cmd"].is_string()) {
+  const bool has_cmd = parse_error.empty() && req.is_object() && req.contains("cmd") && req["cmd"].is_string();
+  const bool is_auth = has_cmd && req["cmd"].get<std::string>() == "auth";
+  // A TCP peer proves the token before anything else is served.
+  if (peer.transport == Peer::Transport::kTcp && !peer.authenticated && !is_auth) {
+    spdlog::warn("control: {}: request before auth refused", describe(peer));
+    respond(error_line("not authenticated: on TCP the first request must be {\"cmd\": \"auth\", \"token\": \"...\"} "
+                       "(control.token_file holds the token)"),
+            true);
+    return Next::kRead;
+  }
+  if (!parse_error.empty()) {
+    respond(error_line("request is not valid JSON: " + parse_error), true);
+    return Next::kRead;
+  }
+  if (!has_cmd) {
     respond(error_line("request needs a \"cmd\" string"), true);
-    return;
+    return Next::kRead;
   }
   const std::string cmd = req["cmd"];
+  if (cmd == "auth") {
+    if (peer.transport != Peer::Transport::kTcp) {
+      respond(error_line("auth: only TCP peers authenticate; on the Unix socket the peer's credentials decide"), true);
+      return Next::kRead;
+    }
+    const auto it = req.find("token");
+    const bool right = it != req.end() && it->is_string() && !config_.control.token.empty() &&
+                       constant_time_equal(config_.control.token, it->get<std::string>());
+    if (!right) {
+      peer.authenticated = false;
+      peer.may_move = false;
+      spdlog::warn("control: {} refused: {} (connection closed)", describe(peer),
+                   it == req.end() || !it->is_string() ? "auth without a token string" : "wrong token");
+      respond(error_line(it == req.end() || !it->is_string() ? "auth: needs a \"token\" string (connection closed)"
+                                                             : "auth: wrong token (connection closed)"),
+              true);
+      return Next::kClose;
+    }
+    const bool already = peer.authenticated;
+    peer.authenticated = true;
+    peer.may_move = true;  // the token is the permission to move the robot
+    if (!already) spdlog::info("control: {} authenticated", describe(peer));
+    respond(json{{"ok", true}, {"authenticated", true}, {"may_move", true}}.dump(), true);
+    return Next::kRead;
+  }
   const bool moves = cmd == "jog" || cmd == "calibrate";
   if (moves && !peer.may_move) {
-    respond(error_line(cmd + ": not permitted: only root and the group \"" + config_.control.group +
-                       "\" may move the robot (peer uid " + std::to_string(peer.uid) + ")"),
-            true);
-    return;
+    const std::string who = config_.control.group.empty()
+                                ? std::string("only root may move the robot (control.group is not set)")
+                                : "only root and the group \"" + config_.control.group + "\" may move the robot";
+    spdlog::warn("control: {} refused to {} (gid {}): {}", cmd, describe(peer), peer.gid, who);
+    respond(error_line(cmd + ": not permitted: " + who + " (peer " + describe(peer) + ")"), true);
+    return Next::kRead;
   }
+  handle_command(cmd, Request{std::move(req)}, respond);
+  return Next::kRead;
+}
+
+void Service::handle_command(const std::string& cmd, const Request& request, const Responder& respond) {
+  const json& req = request.body;
   if (cmd == "status") {
     respond(status_json(), true);
   } else if (cmd == "watch") {
@@ -247,12 +314,12 @@ void Service::handle_request(const std::string& line, const Peer& peer, const Re
     Eigen::Vector3d dt = Eigen::Vector3d::Zero(), dr = Eigen::Vector3d::Zero();
     try {
       if (req.contains("translation_m")) {
-        const auto v = req["translation_m"].get<std::vector<double>>();
+        const auto v = req.at("translation_m").get<std::vector<double>>();
         if (v.size() != 3) throw std::invalid_argument("translation_m");
         dt = {v[0], v[1], v[2]};
       }
       if (req.contains("rotation_deg")) {
-        const auto v = req["rotation_deg"].get<std::vector<double>>();
+        const auto v = req.at("rotation_deg").get<std::vector<double>>();
         if (v.size() != 3) throw std::invalid_argument("rotation_deg");
         dr = {v[0], v[1], v[2]};
       }
@@ -339,7 +406,7 @@ void Service::handle_request(const std::string& line, const Peer& peer, const Re
     respond(json{{"event", "accepted"}}.dump(), false);
     enqueue([this, respond] { run_calibration(respond); });
   } else {
-    respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, abort, result, history, export)"), true);
+    respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, watch, abort, result, history, export, auth)"), true);
   }
 }
 

@@ -13,12 +13,17 @@ namespace handeye::cli {
 
 struct ClientOptions {
   std::filesystem::path socket = "/run/handeye/control.sock";
+  /// "HOST:PORT" ("[::1]:PORT" for IPv6): handeyed's TCP listener instead of the socket.
+  std::string tcp;
+  std::filesystem::path token_file;  ///< with tcp: its first line is sent as {"cmd": "auth"}
   std::chrono::milliseconds timeout{60000};  ///< without any line from the daemon
 };
 
 /// Sends `request` (one JSON object) and calls on_line for every response line, the final one
-/// last. Returns 0 if the final line has "ok": true, 1 if false, 69 (EX_UNAVAILABLE) if the daemon
-/// cannot be reached or goes silent; messages on err.
+/// last; over TCP, authenticates first. Returns 0 if the final line has "ok": true, 1 if false,
+/// 69 (EX_UNAVAILABLE) if the daemon cannot be reached or goes silent, 66 (EX_NOINPUT) if the token
+/// file cannot be read, 77 (EX_NOPERM) if the daemon refused the token, 64 for a malformed --tcp;
+/// messages on err.
 int request(const ClientOptions& options, const std::string& request_json,
             const std::function<void(const std::string& line)>& on_line, std::ostream& err);
 

@@ -20,8 +20,10 @@ enum ExitStatus : int {
   kExitUsage = 64,      ///< EX_USAGE
   kExitDataError = 65,  ///< EX_DATAERR: malformed or degenerate input
   kExitNoInput = 66,    ///< EX_NOINPUT: a file cannot be read
+  kExitUnavailable = 69,  ///< EX_UNAVAILABLE: handeyed cannot be reached
   kExitSoftware = 70,   ///< EX_SOFTWARE: internal error
   kExitCantCreate = 73, ///< EX_CANTCREAT: the output cannot be written
+  kExitNoPermission = 77,  ///< EX_NOPERM: handeyed refused the token
   kExitConfig = 78,     ///< EX_CONFIG
 };
 

@@ -76,8 +76,14 @@ struct ControlConfig {
   std::filesystem::path socket = "/run/handeye/control.sock";
   std::string group;          ///< may move the robot besides root; empty: root only
   unsigned mode = 0660;
-  int max_clients = 8;
+  int max_clients = 8;        ///< per listener (the Unix socket, the TCP port)
   std::size_t max_request_bytes = 65536;
+  /// The optional TCP listener: 0 = none (the default). Its peers authenticate with the token.
+  int tcp_port = 0;
+  std::string tcp_address = "127.0.0.1";  ///< a numeric IPv4 or IPv6 address
+  bool tcp_allow_remote = false;          ///< without it only loopback addresses are accepted
+  std::filesystem::path token_file;       ///< required with tcp_port
+  std::string token;                      ///< read from token_file by load_config (never logged)
 };
 
 struct Config {
@@ -96,7 +102,17 @@ struct Config {
 
 /// Parses and validates; `file` names the source in messages and resolves relative paths.
 Config parse_config(const std::string& toml_text, const std::filesystem::path& file);
-/// Reads and parses a file; throws ConfigError (also when it cannot be read).
+/// Reads and parses a file, then reads control.token_file (load_token); throws ConfigError (also
+/// when a file cannot be read).
 Config load_config(const std::filesystem::path& file);
+
+/// Reads the TCP token into config.control.token when control.tcp_port is set. The file must be a
+/// regular file with no permission for group or others, holding one line of 16 to 100 printable
+/// characters (a trailing newline is ignored); otherwise a ConfigError naming the file.
+void load_token(Config& config);
+
+/// True for 127.0.0.0/8, ::1 and ::ffff:127.0.0.0/104; false for anything else, including text
+/// that is not a numeric address.
+bool is_loopback_address(const std::string& address);
 
 }  // namespace handeye::service

@@ -1,6 +1,7 @@
 // The control socket: JSON lines over a Unix stream socket, served on the daemon's event loop.
-// The peer's credentials (SO_PEERCRED) decide whether it may move the robot. Request size and the
-// number of clients are bounded.
+// The peer's credentials (SO_PEERCRED) decide whether it may move the robot. Optionally the same
+// requests over TCP (control.tcp_port), whose peers must send the token first. Request size and the
+// number of clients (per listener) are bounded. Boost.Asio stays in server.cpp.
 #pragma once
 
 #include <memory>

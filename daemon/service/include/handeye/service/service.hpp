@@ -4,7 +4,10 @@
 // what needs no hardware (status, abort, result, history, export) and queues the rest (pose, jog,
 // grab, calibrate) on the service's one worker thread, so that nothing waits on the robot or the
 // camera on the caller's thread. Responses and events go to the Responder, from either thread.
-// Requests that move the robot (jog, calibrate) are allowed to root and to the configured group.
+// Requests that move the robot (jog, calibrate) are allowed to root and to the configured group on
+// the Unix socket, and to TCP peers that sent the token. A TCP peer's first request must be
+// {"cmd": "auth", "token": "..."}: until then every request is refused, and a wrong token ends the
+// connection (handle() says so).
 #pragma once
 
 #include <atomic>
@@ -27,14 +30,30 @@
 namespace handeye::service {
 
 struct Peer {
-  int uid = -1;
+  enum class Transport { kUnix, kTcp };
+  Transport transport = Transport::kUnix;
+  int uid = -1;             ///< Unix socket: SO_PEERCRED; TCP: -1
   int gid = -1;
   std::vector<int> groups;  ///< supplementary groups
-  bool may_move = false;    ///< set by the server from uid, gid and the configured group
+  bool may_move = false;    ///< Unix: set by the server from uid, gid and the group; TCP: after auth
+  bool authenticated = false;  ///< TCP: the token was sent (handle() sets it)
+  std::string address;      ///< TCP: "ADDRESS:PORT" of the peer
 };
+
+/// How a peer is named in logs and messages: "uid 1000" or "tcp 127.0.0.1:41234".
+std::string describe(const Peer& peer);
+
+/// Compares a secret with a candidate in time that depends only on the candidate's length.
+bool constant_time_equal(const std::string& secret, const std::string& candidate);
 
 /// Sends one JSON line to the requesting client; `last` ends that request's stream.
 using Responder = std::function<void(const std::string& json_line, bool last)>;
+
+/// What the connection does after a request line.
+enum class Next {
+  kRead,   ///< read the next request
+  kClose,  ///< the answer just sent is the last: close once it is written (a wrong token)
+};
 
 class Service {
  public:
@@ -44,8 +63,9 @@ class Service {
   Service(const Service&) = delete;
   Service& operator=(const Service&) = delete;
 
-  /// One request line from a client.
-  void handle(const std::string& line, const Peer& peer, Responder respond);
+  /// One request line from a client. `peer` is the connection's state (an auth request
+  /// authenticates a TCP peer). Never throws: a malformed request is answered with an error line.
+  Next handle(const std::string& line, Peer& peer, Responder respond);
 
   /// Aborts a calibration in progress and stops the robot; waits (bounded) for the worker.
   void shutdown();
@@ -59,7 +79,9 @@ class Service {
   const Config& config() const { return config_; }
 
  private:
-  void handle_request(const std::string& line, const Peer& peer, const Responder& respond);
+  struct Request;  ///< a parsed request (service.cpp)
+  Next handle_request(const std::string& line, Peer& peer, const Responder& respond);
+  void handle_command(const std::string& cmd, const Request& request, const Responder& respond);
   void enqueue(std::function<void()> job);
   void worker_loop();
   std::string status_json() const;
