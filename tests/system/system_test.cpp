@@ -1,8 +1,13 @@
 // System tests: handeye-sim (robot on Modbus/TCP and GigE camera, 127.0.0.1), handeyed and
 // handeyectl as separate processes, as an operator runs them; the systemd unit; sd_notify.
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <grp.h>
+#include <netinet/in.h>
+#include <poll.h>
 #include <signal.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -14,6 +19,7 @@
 #include <chrono>
 #include <fstream>
 #include <regex>
+#include <set>
 #include <thread>
 
 #include "handeye/core/rotation.hpp"
@@ -51,6 +57,7 @@ class Process {
     }
   }
   ~Process() { stop(); }
+  [[nodiscard]] pid_t pid() const { return pid_; }
   // SIGTERM and wait (bounded); returns the exit status (-1 if it had to be killed).
   int stop(int sig = SIGTERM) {
     if (pid_ <= 0) return status_;
@@ -411,5 +418,432 @@ TEST(System, SigtermDuringACalibrationStopsTheRobotAndExitsCleanly) {
   std::string last;
   for (const auto& c : cmds["commands"]) last = c["kind"];
   EXPECT_EQ(last, "stop");
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// ---- The control listeners: TCP with a token, and who may move the robot -------------------------
+
+namespace {
+
+// The TCP sockets a process listens on, as "ADDRESS:PORT" (IPv4 and IPv6), from /proc.
+std::set<std::string> listening_tcp(pid_t pid) {
+  std::set<std::string> inodes;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator("/proc/" + std::to_string(pid) + "/fd", ec)) {
+    std::error_code lec;
+    const std::string target = fs::read_symlink(e.path(), lec).string();
+    if (target.rfind("socket:[", 0) == 0) inodes.insert(target.substr(8, target.size() - 9));
+  }
+  std::set<std::string> out;
+  for (const char* table : {"/proc/net/tcp", "/proc/net/tcp6"}) {
+    std::ifstream in(table);
+    std::string line;
+    std::getline(in, line);  // header
+    for (int n = 0; n < 100000 && std::getline(in, line); ++n) {
+      std::istringstream f(line);
+      std::string slot, local, remote, state, queues, timer, retr, uid, timeout, inode;
+      if (!(f >> slot >> local >> remote >> state >> queues >> timer >> retr >> uid >> timeout >> inode)) continue;
+      if (state != "0A" || !inodes.count(inode)) continue;  // 0A: LISTEN
+      const auto colon = local.find(':');
+      const std::string hex = local.substr(0, colon);
+      const int port = std::stoi(local.substr(colon + 1), nullptr, 16);
+      char text[INET6_ADDRSTRLEN] = "?";
+      if (hex.size() == 8) {
+        in_addr a{};
+        a.s_addr = static_cast<in_addr_t>(std::stoul(hex, nullptr, 16));  // the kernel prints the raw word
+        ::inet_ntop(AF_INET, &a, text, sizeof text);
+      } else if (hex.size() == 32) {
+        in6_addr a{};
+        for (int w = 0; w < 4; ++w) {
+          const auto word = static_cast<std::uint32_t>(std::stoul(hex.substr(static_cast<std::size_t>(w) * 8, 8), nullptr, 16));
+          std::memcpy(a.s6_addr + w * 4, &word, 4);
+        }
+        ::inet_ntop(AF_INET6, &a, text, sizeof text);
+      }
+      out.insert(std::string(text) + ":" + std::to_string(port));
+    }
+  }
+  return out;
+}
+
+// A port nothing listens on right now (the kernel's pick for a socket bound to port 0).
+int free_tcp_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t len = sizeof a;
+  int port = 0;
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 && ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) == 0) {
+    port = ntohs(a.sin_port);
+  }
+  ::close(fd);
+  return port;
+}
+
+// A raw JSON-lines client on 127.0.0.1:PORT; every read is bounded (10 s).
+class TcpClient {
+ public:
+  enum class Read { kLine, kClosed, kTimeout };
+  explicit TcpClient(int port) {
+    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = htons(static_cast<std::uint16_t>(port));
+    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+    timeval tv{10, 0};
+    ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  }
+  ~TcpClient() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  // Closes at once with a reset (SO_LINGER 0), as a client that gives up does.
+  void reset() {
+    linger l{1, 0};
+    ::setsockopt(fd_, SOL_SOCKET, SO_LINGER, &l, sizeof l);
+    ::close(fd_);
+    fd_ = -1;
+  }
+  [[nodiscard]] bool connected() const { return connected_; }
+  void send(const std::string& line) {
+    const std::string l = line + "\n";
+    (void)::send(fd_, l.data(), l.size(), MSG_NOSIGNAL);
+  }
+  Read read(std::string& line) {
+    for (int i = 0; i < 1000; ++i) {
+      if (const auto pos = buf_.find('\n'); pos != std::string::npos) {
+        line = buf_.substr(0, pos);
+        buf_.erase(0, pos + 1);
+        return Read::kLine;
+      }
+      char b[4096];
+      const ssize_t n = ::recv(fd_, b, sizeof b, 0);
+      if (n == 0) return Read::kClosed;
+      if (n < 0) return errno == EINTR ? Read::kTimeout : (errno == EAGAIN || errno == EWOULDBLOCK) ? Read::kTimeout : Read::kClosed;
+      buf_.append(b, static_cast<std::size_t>(n));
+    }
+    return Read::kTimeout;
+  }
+  // One request, its first answer line ("" if none came).
+  std::string ask(const std::string& request) {
+    send(request);
+    std::string line;
+    return read(line) == Read::kLine ? line : std::string();
+  }
+
+ private:
+  int fd_ = -1;
+  bool connected_ = false;
+  std::string buf_;
+};
+
+void write_private(const fs::path& p, const std::string& text, unsigned mode) {
+  std::error_code ec;
+  fs::remove(p, ec);
+  {
+    std::ofstream f(p);
+    f << text;
+  }
+  ::chmod(p.c_str(), mode);
+}
+
+// Waits (bounded) until a log file holds `text`.
+bool wait_for_log(const fs::path& log, const std::string& text) {
+  for (int i = 0; i < 400; ++i) {
+    std::error_code ec;
+    if (fs::exists(log, ec) && io::read_file(log).find(text) != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+std::string sim_map() { return std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml"; }
+
+int count_moves(const fs::path& commands) {
+  const json cmds = json::parse(io::read_file(commands));
+  int moves = 0;
+  for (const auto& c : cmds["commands"]) moves += c["kind"] == "move";
+  return moves;
+}
+
+}  // namespace
+
+TEST(System, TcpControlListenerIsOffByDefault) {
+  const fs::path dir = fresh_dir("tcp_off");
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "60"},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  // The simulator's configuration sets no tcp key: the defaults apply.
+  ASSERT_EQ(io::read_file(dir / "handeyed.toml").find("tcp_"), std::string::npos);
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_log(dir / "handeyed.log", "ready: control socket")) << io::read_file(dir / "handeyed.log");
+  const std::set<std::string> listening = listening_tcp(daemon.pid());
+  std::string all;
+  for (const auto& l : listening) all += l + " ";
+  EXPECT_TRUE(listening.empty()) << "handeyed listens on TCP without control.tcp_port: " << all;
+  EXPECT_EQ(daemon.stop(), 0);
+  const std::string log = io::read_file(dir / "handeyed.log");
+  EXPECT_NE(log.find("ready: control socket " + (dir / "control.sock").string() + "\n"), std::string::npos) << log;
+  EXPECT_EQ(log.find("control: tcp"), std::string::npos) << log;
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+TEST(System, TcpControlRequiresTheToken) {
+  const fs::path dir = fresh_dir("tcp_token");
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config", (dir / "handeyed.toml").string(), "--record",
+               (dir / "commands.json").string(), "--lifetime", "120"},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  const std::string token = "tcp-test-token-5f1c9a7e";
+  write_private(dir / "token", token + "\n", 0600);
+  write_private(dir / "wrong-token", "tcp-test-token-5f1c9a7f\n", 0600);
+  const std::string generated = io::read_file(dir / "handeyed.toml");
+  // The port is picked free just before the daemon binds it; should another program take it in
+  // between, the daemon exits (71, naming the listener) and the test tries another (at most 3).
+  int port = 0;
+  std::unique_ptr<Process> daemon;
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    port = free_tcp_port();
+    ASSERT_GT(port, 0);
+    io::write_file_atomic(dir / "handeyed.toml", generated + "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\n");
+    daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
+                                       dir / "handeyed.log");
+    if (wait_for_daemon(dir)) break;
+    const std::string log = io::read_file(dir / "handeyed.log");
+    daemon->stop();
+    daemon.reset();
+    ASSERT_NE(log.find("tcp listener"), std::string::npos) << "handeyed did not start: " << log;
+  }
+  ASSERT_TRUE(daemon) << "no free port after 3 attempts";
+  const std::string endpoint = "127.0.0.1:" + std::to_string(port);
+  // Exactly one TCP listener, on the configured loopback address and port.
+  const std::set<std::string> listening = listening_tcp(daemon->pid());
+  EXPECT_EQ(listening, std::set<std::string>{endpoint});
+
+  // No token: every request is refused, nothing is served, the connection stays open.
+  {
+    TcpClient c(port);
+    ASSERT_TRUE(c.connected());
+    for (const std::string req : {R"({"cmd": "status"})", R"({"cmd": "jog", "translation_m": [0.01, 0, 0]})", R"({"cmd": "calibrate"})"}) {
+      const std::string reply = c.ask(req);
+      EXPECT_NE(reply.find("\"ok\":false"), std::string::npos) << req << " -> " << reply;
+      EXPECT_NE(reply.find("not authenticated"), std::string::npos) << req << " -> " << reply;
+      EXPECT_EQ(reply.find("state"), std::string::npos) << req << " -> " << reply;
+    }
+  }
+  // Until a new client is served (bounded): the daemon frees a slot when it sees a client go.
+  auto served_again = [&] {
+    for (int i = 0; i < 100; ++i) {
+      TcpClient c(port);
+      if (c.ask(R"({"cmd": "status"})").find("not authenticated") != std::string::npos) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return false;
+  };
+  // Eight unauthenticated clients fill the TCP listener (control.max_clients = 8): a ninth is
+  // turned away, while the Unix socket, counted apart, still serves.
+  {
+    std::vector<std::unique_ptr<TcpClient>> idle;
+    for (int i = 0; i < 8; ++i) {
+      idle.push_back(std::make_unique<TcpClient>(port));
+      EXPECT_NE(idle.back()->ask(R"({"cmd": "status"})").find("not authenticated"), std::string::npos) << "client " << i;
+    }
+    TcpClient ninth(port);
+    std::string line;
+    EXPECT_EQ(ninth.read(line), TcpClient::Read::kLine);
+    EXPECT_NE(line.find("too many clients"), std::string::npos) << line;
+    EXPECT_EQ(run(ctl(dir) + " status").status, 0);
+  }
+  EXPECT_TRUE(served_again()) << "the slots of eight clients that left were not freed";
+  // Clients that send a wrong token and reset the connection at once leave no slot behind.
+  for (int i = 0; i < 12; ++i) {
+    TcpClient c(port);
+    c.send(R"({"cmd": "auth", "token": "tcp-test-token-5f1c9a7f"})");
+    c.reset();
+  }
+  EXPECT_TRUE(served_again()) << "wrong-token clients that reset their connection kept their slots";
+  // A wrong token: an error line, then the daemon closes the connection.
+  {
+    TcpClient c(port);
+    ASSERT_TRUE(c.connected());
+    const std::string reply = c.ask(R"({"cmd": "auth", "token": "tcp-test-token-5f1c9a7f"})");
+    EXPECT_NE(reply.find("\"ok\":false"), std::string::npos) << reply;
+    EXPECT_NE(reply.find("wrong token"), std::string::npos) << reply;
+    c.send(R"({"cmd": "status"})");
+    std::string line;
+    EXPECT_EQ(c.read(line), TcpClient::Read::kClosed) << "after a wrong token the daemon still answered: " << line;
+  }
+  // The right token: status, and the token holder may jog.
+  {
+    TcpClient c(port);
+    ASSERT_TRUE(c.connected());
+    const std::string auth = c.ask(json{{"cmd", "auth"}, {"token", token}}.dump());
+    EXPECT_NE(auth.find("\"ok\":true"), std::string::npos) << auth;
+    const std::string st = c.ask(R"({"cmd": "status"})");
+    EXPECT_NE(st.find("\"state\":\"idle\""), std::string::npos) << st;
+  }
+  const std::string ctl_tcp = std::string(HANDEYECTL_PATH) + " --tcp " + endpoint + " --token-file ";
+  const CmdRun st = run(ctl_tcp + (dir / "token").string() + " --json status");
+  EXPECT_EQ(st.status, 0) << st.out;
+  EXPECT_NE(st.out.find("\"state\":\"idle\""), std::string::npos) << st.out;
+  const CmdRun jog = run(ctl_tcp + (dir / "token").string() + " --json jog --translation 0.01 0 0");
+  EXPECT_EQ(jog.status, 0) << jog.out;
+  EXPECT_NE(jog.out.find("base_T_flange"), std::string::npos) << jog.out;
+  const CmdRun refused = run(ctl_tcp + (dir / "wrong-token").string() + " status");
+  EXPECT_EQ(refused.status, 77) << refused.out;
+  EXPECT_NE(refused.out.find("refused the token"), std::string::npos) << refused.out;
+  EXPECT_NE(refused.out.find("wrong token"), std::string::npos) << refused.out;
+
+  EXPECT_EQ(daemon->stop(), 0);
+  const std::string log = io::read_file(dir / "handeyed.log");
+  EXPECT_NE(log.find("tcp " + endpoint), std::string::npos) << log;
+  EXPECT_NE(log.find("request before auth refused"), std::string::npos) << log;
+  EXPECT_NE(log.find("refused: wrong token (connection closed)"), std::string::npos) << log;
+  EXPECT_NE(log.find("authenticated"), std::string::npos) << log;
+  EXPECT_EQ(log.find(token), std::string::npos) << "the token was logged";
+  // Only the authenticated jog reached the robot.
+  EXPECT_EQ(sim.stop(), 0);
+  ASSERT_TRUE(wait_for_file(dir / "commands.json", std::chrono::seconds(5)));
+  EXPECT_EQ(count_moves(dir / "commands.json"), 1);
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+TEST(System, TcpConfigurationIsRefusedWithStatus78) {
+  const fs::path dir = fresh_dir("tcp_config");
+  const std::string good = "[robot]\nport = 1502\n[camera]\nwidth_px = 640\nheight_px = 480\nfocal_length_px = 500\n"
+                           "[mask]\nrows = 7\ncols = 9\npitch_m = 0.02\n[storage]\nstate_dir = \"state\"\n"
+                           "[control]\nsocket = \"control.sock\"\ntcp_port = 7000\ntoken_file = \"token\"\n";
+  const std::string token_path = (dir / "token").string();
+  struct Case {
+    std::string text;
+    unsigned token_mode;
+    std::string token;
+    std::string expected;  // empty: valid
+  };
+  const std::vector<Case> cases = {
+      {good, 0600, "0123456789abcdef\n", ""},
+      {good + "tcp_address = \"192.0.2.10\"\n", 0600, "0123456789abcdef\n",
+       "control.tcp_address = \"192.0.2.10\": is not a loopback address"},
+      {good + "tcp_address = \"0.0.0.0\"\ntcp_allow_remote = true\n", 0600, "0123456789abcdef\n", ""},
+      {good, 0644, "0123456789abcdef\n", "control.token_file = \"" + token_path + "\": is accessible by group or others (mode 0644)"},
+      {good, 0600, "short\n", "control.token_file = \"" + token_path + "\": the token is 5 characters long: at least 16 are required"},
+      {good.substr(0, good.find("token_file")), 0600, "0123456789abcdef\n", "control.token_file: required when control.tcp_port is set"},
+  };
+  for (const auto& c : cases) {
+    io::write_file_atomic(dir / "h.toml", c.text);
+    write_private(dir / "token", c.token, c.token_mode);
+    const CmdRun r = run(std::string(HANDEYED_PATH) + " --check-config --config " + (dir / "h.toml").string());
+    EXPECT_EQ(r.status, c.expected.empty() ? 0 : 78) << r.out;
+    EXPECT_NE(r.out.find(c.expected.empty() ? ": valid" : c.expected), std::string::npos) << "message: " << r.out << "expected: " << c.expected;
+  }
+  // Started for real (not --check-config), a world-readable token stops it before anything else.
+  io::write_file_atomic(dir / "h.toml", good);
+  write_private(dir / "token", "0123456789abcdef\n", 0644);
+  Process daemon({HANDEYED_PATH, "--config", (dir / "h.toml").string()}, dir / "handeyed.log");
+  const auto status = daemon.wait_exit(std::chrono::seconds(20));
+  ASSERT_TRUE(status.has_value()) << "handeyed kept running with a world-readable token file";
+  EXPECT_EQ(*status, 78);
+  EXPECT_NE(io::read_file(dir / "handeyed.log").find(token_path + "\": is accessible by group or others"), std::string::npos)
+      << io::read_file(dir / "handeyed.log");
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+TEST(System, UnprivilegedUnixPeerMayNotMoveTheRobot) {
+  if (::geteuid() != 0) {
+    GTEST_SKIP() << "needs root: the test switches a child process to uid/gid 65534 (nobody) to be an unprivileged peer "
+                    "of the control socket; run the system tests as root to cover it";
+  }
+  const fs::path dir = fresh_dir("nobody");
+  ::chmod(dir.c_str(), 0755);  // nobody may reach the socket inside
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config", (dir / "handeyed.toml").string(), "--record",
+               (dir / "commands.json").string(), "--lifetime", "120"},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  // Anyone may connect (mode 0666): the credentials, not the file mode, decide who moves the robot.
+  io::write_file_atomic(dir / "handeyed.toml", io::read_file(dir / "handeyed.toml") + "mode = \"0666\"\n");
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+
+  // A child that drops to nobody asks for a jog, a calibration and the status; its answers come
+  // back through a pipe. Everything it needs is prepared before the fork.
+  const std::string socket_path = (dir / "control.sock").string();
+  const std::vector<std::string> requests = {R"({"cmd": "jog", "translation_m": [0.01, 0, 0]})" "\n", R"({"cmd": "calibrate"})" "\n",
+                                             R"({"cmd": "status"})" "\n"};
+  int fds[2];
+  ASSERT_EQ(::pipe(fds), 0);
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  std::strncpy(addr.sun_path, socket_path.c_str(), sizeof addr.sun_path - 1);
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    ::close(fds[0]);
+    auto say = [&](const char* s, std::size_t n) { (void)!::write(fds[1], s, n); };
+    if (::setgroups(0, nullptr) != 0 || ::setgid(65534) != 0 || ::setuid(65534) != 0 || ::getuid() != 65534) {
+      say("cannot become uid 65534\n", 24);
+      ::_exit(3);
+    }
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+      say("connect failed\n", 15);
+      ::_exit(4);
+    }
+    timeval tv{10, 0};
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    static char line[65536];  // one answer line, passed on whole
+    for (const auto& r : requests) {
+      (void)::send(fd, r.data(), r.size(), MSG_NOSIGNAL);
+      std::size_t n = 0;
+      while (n < sizeof line && ::recv(fd, line + n, 1, 0) == 1 && line[n++] != '\n') {
+      }
+      say(line, n);
+    }
+    ::_exit(0);
+  }
+  ::close(fds[1]);
+  std::string answers;
+  for (int i = 0; i < 10000; ++i) {  // bounded: each read waits at most 10 s, the child writes 3 lines
+    pollfd p{fds[0], POLLIN, 0};
+    if (::poll(&p, 1, 10000) <= 0) break;
+    char b[4096];
+    const ssize_t n = ::read(fds[0], b, sizeof b);
+    if (n <= 0) break;
+    answers.append(b, static_cast<std::size_t>(n));
+  }
+  ::close(fds[0]);
+  int child_status = -1;
+  for (int i = 0; i < 100 && ::waitpid(child, &child_status, WNOHANG) != child; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    if (i == 99) {
+      ::kill(child, SIGKILL);
+      ::waitpid(child, &child_status, 0);
+    }
+  }
+  ASSERT_TRUE(WIFEXITED(child_status) && WEXITSTATUS(child_status) == 0)
+      << "child status " << child_status << " (signal " << (WIFSIGNALED(child_status) ? WTERMSIG(child_status) : 0) << "): " << answers;
+  std::vector<std::string> lines;
+  std::istringstream in(answers);
+  for (std::string l; lines.size() < 10 && std::getline(in, l);) lines.push_back(l);
+  ASSERT_EQ(lines.size(), 3u) << answers;
+  for (int i = 0; i < 2; ++i) {
+    const std::string cmd = i == 0 ? "jog" : "calibrate";
+    EXPECT_NE(lines[static_cast<std::size_t>(i)].find("\"ok\":false"), std::string::npos) << lines[static_cast<std::size_t>(i)];
+    EXPECT_NE(lines[static_cast<std::size_t>(i)].find(cmd + ": not permitted: only root may move the robot (control.group is not set) (peer uid 65534)"),
+              std::string::npos)
+        << lines[static_cast<std::size_t>(i)];
+  }
+  EXPECT_NE(lines[2].find("\"ok\":true"), std::string::npos) << lines[2];
+  EXPECT_NE(lines[2].find("\"state\":\"idle\""), std::string::npos) << lines[2];
+  // Root still may: the same socket, the test's own credentials.
+  EXPECT_NE(raw_request(dir / "control.sock", R"({"cmd": "status"})").find("\"ok\":true"), std::string::npos);
+  EXPECT_EQ(daemon.stop(), 0);
+  const std::string log = io::read_file(dir / "handeyed.log");
+  EXPECT_NE(log.find("control: jog refused to uid 65534 (gid 65534)"), std::string::npos) << log;
+  EXPECT_NE(log.find("control: calibrate refused to uid 65534 (gid 65534)"), std::string::npos) << log;
+  EXPECT_EQ(sim.stop(), 0);
+  ASSERT_TRUE(wait_for_file(dir / "commands.json", std::chrono::seconds(5)));
+  EXPECT_EQ(count_moves(dir / "commands.json"), 0) << "the robot was commanded to move";
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }

@@ -1,0 +1,104 @@
+// A robot and a camera that answer at once and never block, and a configuration for them: the
+// service's unit tests and its request fuzzer (fuzz/fuzz_request.cpp) drive Service::handle with
+// these instead of a controller and a GigE camera.
+#pragma once
+
+#include <filesystem>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "handeye/camera/camera.hpp"
+#include "handeye/procedure/procedure.hpp"
+#include "handeye/robot/robot.hpp"
+#include "handeye/service/config.hpp"
+
+namespace handeye::fake {
+
+/// Reports a fixed pose (the last target), completes every move and stop at once, and records
+/// the moves it was given.
+class Robot final : public robot::Robot {
+ public:
+  void start() override {}
+  void shutdown() override {}
+  [[nodiscard]] robot::LinkStatus status() const override { return {robot::LinkState::kReady, "", 0, 0}; }
+  void async_read_pose(robot::PoseCallback done) override {
+    robot::FlangeSample s;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      s.base_T_flange = pose_;
+      s.sequence = ++sequence_;
+    }
+    s.heartbeat = s.sequence;
+    s.stamp = robot::Clock::now();
+    done({s, {}});
+  }
+  void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      moves_.push_back(request.base_T_flange);
+      pose_ = request.base_T_flange;
+    }
+    done({});
+  }
+  void async_stop(robot::StopCallback done) override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++stops_;
+    }
+    done(robot::Error::none());
+  }
+  [[nodiscard]] std::size_t moves() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return moves_.size();
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  core::Pose pose_ = core::make_pose(Eigen::Matrix3d::Identity(), {0.4, 0.0, 0.3});
+  std::uint64_t sequence_ = 0;
+  std::vector<core::Pose> moves_;
+  int stops_ = 0;
+};
+
+/// Hands over a grey frame at once (no mask in it).
+class Camera final : public camera::Camera {
+ public:
+  Camera(int width, int height) : width_(width), height_(height) {}
+  [[nodiscard]] std::string device() const override { return "fake"; }
+  vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds) override {
+    vision::Image img;
+    img.width = width_;
+    img.height = height_;
+    img.pixels.assign(static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_), 128);
+    img.timestamp_ns = std::max(camera::system_now_ns(), not_before_ns);
+    return img;
+  }
+
+ private:
+  int width_, height_;
+};
+
+/// A detector that never finds the mask.
+inline procedure::Detector no_mask_detector() {
+  return [](const vision::Image&, const vision::MaskSpec&, std::string& reason) {
+    reason = "fake detector: no mask";
+    return std::optional<std::vector<core::PointObservation>>();
+  };
+}
+
+/// A small valid configuration whose state lives in `state_dir`, with TCP on and `token` set
+/// (as load_token would from a file); nothing waits (settle_ms = 0).
+inline service::Config config(const std::filesystem::path& state_dir, const std::string& token) {
+  const std::string text = "[camera]\nwidth_px = 64\nheight_px = 48\nfocal_length_px = 50\n"
+                           "[mask]\nrows = 3\ncols = 3\npitch_m = 0.02\n"
+                           "[procedure]\nsettle_ms = 0\nmove_timeout_ms = 1000\nmin_views = 3\nviews = 3\n"
+                           "[limits]\nworkspace_min_m = [-1, -1, 0]\nworkspace_max_m = [1, 1, 1]\n"
+                           "[storage]\nstate_dir = \"" + state_dir.string() + "\"\n"
+                           "[control]\nsocket = \"control.sock\"\ntcp_port = 1\ntoken_file = \"unused\"\n";
+  service::Config c = service::parse_config(text, state_dir / "handeyed.toml");
+  c.control.token = token;
+  return c;
+}
+
+}  // namespace handeye::fake
