@@ -15,6 +15,12 @@ target_link_libraries(handeye_sim_camera
   PRIVATE opencv_core opencv_imgproc nlohmann_json::nlohmann_json PkgConfig::ARAVIS)
 target_compile_features(handeye_sim_camera PUBLIC cxx_std_20)
 handeye_set_warnings(handeye_sim_camera)
+if(HANDEYE_SANITIZE MATCHES "thread")
+  # The renderer is pure arithmetic; instrumented it would take seconds a frame and prove nothing,
+  # and OpenCV's thread pool (oneTBB, uninstrumented) synchronises where TSan cannot see: serial.
+  set_source_files_properties(src/renderer.cpp PROPERTIES COMPILE_OPTIONS "-fno-sanitize=thread"
+                                                          COMPILE_DEFINITIONS HANDEYE_RENDER_SERIAL)
+endif()
 
 # handeye-sim-camera: serves a rendered mask (or a PNG) as a GigE Vision camera on 127.0.0.1 for a
 # bounded time.

@@ -14,6 +14,19 @@
 
 namespace handeye::sim {
 
+namespace {
+/// Runs body over row ranges on OpenCV's thread pool; serially where the pool's synchronisation
+/// is invisible (a ThreadSanitizer build, HANDEYE_RENDER_SERIAL).
+template <typename Body>
+void for_rows(const cv::Range& rows, const Body& body) {
+#ifdef HANDEYE_RENDER_SERIAL
+  body(rows);
+#else
+  cv::parallel_for_(rows, body);
+#endif
+}
+}  // namespace
+
 void RenderSettings::validate() const {
   auto fail = [](const char* field, double v, const char* rule) {
     std::ostringstream os;
@@ -164,7 +177,7 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
   std::vector<double> cx(static_cast<std::size_t>(cw) * static_cast<std::size_t>(h + 1));
   std::vector<double> cy(cx.size());
   std::vector<std::uint8_t> cok(cx.size());
-  cv::parallel_for_(cv::Range(0, h + 1), [&](const cv::Range& rows) {
+  for_rows(cv::Range(0, h + 1), [&](const cv::Range& rows) {
     for (int v = rows.start; v < rows.end; ++v) {
       for (int u = 0; u <= w; ++u) {
         const std::size_t k =
@@ -177,7 +190,7 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
   cv::Mat img(h, w, CV_64F);
   const int n = s.supersampling;
   // Rows are independent (no random numbers here): render them on OpenCV's thread pool.
-  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+  for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
   for (int v = rows.start; v < rows.end; ++v) {
     auto* row = img.ptr<double>(v);
     for (int u = 0; u < w; ++u) {
@@ -294,7 +307,7 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
   if (s.lighting_variation > 0.0) {
     const double a = s.lighting_variation;
     const double half_diag2 = 0.25 * (static_cast<double>(w) * w + static_cast<double>(h) * h);
-    cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+    for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
       for (int v = rows.start; v < rows.end; ++v) {
         auto* row = img.ptr<double>(v);
         for (int u = 0; u < w; ++u) {
@@ -315,7 +328,7 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
   // Sensor noise: each row draws from its own generator, seeded from the seed and the row, so
   // rows render in parallel and the image depends on the seed alone.
   const std::uint64_t noise_seed = rng();
-  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+  for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
     for (int v = rows.start; v < rows.end; ++v) {
       std::mt19937_64 row_rng(noise_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(v + 1));
       std::normal_distribution<double> noise(0.0, s.noise_sigma_grey > 0.0 ? s.noise_sigma_grey : 1.0);
