@@ -6,11 +6,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
+#include <string_view>
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/session.hpp"
@@ -21,52 +24,107 @@ namespace {
 [[noreturn]] void sys_fail(const std::string& what, const std::filesystem::path& p) {
   throw std::runtime_error(what + " " + p.string() + ": " + std::strerror(errno));
 }
+
+constexpr std::string_view kTemporaryMarker = ".tmp.";
+constexpr std::size_t kTemporarySuffix = 6;  // mkstemp's XXXXXX
+
+/// Closes a descriptor on every path out (errors on that close are not interesting).
+struct Fd {
+  int fd = -1;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
 }  // namespace
+
+bool is_atomic_write_temporary(const std::filesystem::path& file) {
+  // "." + target name (at least one character) + ".tmp." + six letters or digits.
+  const std::string n = file.filename().string();
+  if (n.size() < 1 + 1 + kTemporaryMarker.size() + kTemporarySuffix || n[0] != '.') return false;
+  const std::size_t marker = n.size() - kTemporarySuffix - kTemporaryMarker.size();
+  if (n.compare(marker, kTemporaryMarker.size(), kTemporaryMarker) != 0) return false;
+  for (std::size_t i = n.size() - kTemporarySuffix; i < n.size(); ++i) {
+    if (!std::isalnum(static_cast<unsigned char>(n[i]))) return false;
+  }
+  return true;
+}
+
+std::vector<std::filesystem::path> remove_stale_temporaries(const std::filesystem::path& dir) {
+  std::vector<std::filesystem::path> removed;
+  std::error_code ec;
+  std::filesystem::directory_iterator it(dir, ec);
+  if (ec) {
+    if (ec == std::errc::no_such_file_or_directory) return removed;
+    throw std::runtime_error("cannot list " + dir.string() + ": " + ec.message());
+  }
+  for (const auto& e : it) {
+    if (!is_atomic_write_temporary(e.path())) continue;
+    const auto st = e.symlink_status(ec);
+    if (ec || std::filesystem::is_directory(st)) continue;
+    if (::unlink(e.path().c_str()) != 0) {
+      if (errno == ENOENT) continue;
+      sys_fail("cannot remove the stale temporary file", e.path());
+    }
+    removed.push_back(e.path());
+  }
+  std::sort(removed.begin(), removed.end());
+  return removed;
+}
 
 void write_file_atomic(const std::filesystem::path& path, const std::string& text) {
   const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
+  // The directory is opened first, so that a directory that cannot be flushed changes nothing.
+  Fd dfd{::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)};
+  if (dfd.fd < 0) sys_fail("cannot open the directory of", path);
   std::string name = path.filename().string();
   name.insert(0, 1, '.');
-  name.append(".tmp.XXXXXX");
+  name.append(kTemporaryMarker);
+  name.append(kTemporarySuffix, 'X');
   std::string tmpl = (dir / name).string();
-  const int fd = ::mkstemp(tmpl.data());
-  if (fd < 0) sys_fail("cannot create a temporary file for", path);
+  Fd fd{::mkostemp(tmpl.data(), O_CLOEXEC)};
+  if (fd.fd < 0) sys_fail("cannot create a temporary file for", path);
   const std::filesystem::path tmp = tmpl;
-  auto cleanup = [&] { ::unlink(tmp.c_str()); };
+  // Every failure before the rename: the temporary is removed, the previous file is untouched, and
+  // the message names the target, the system error and what became of the temporary.
+  auto fail = [&](const std::string& what) {
+    const int saved = errno;
+    ::close(fd.fd);
+    fd.fd = -1;
+    const bool removed = ::unlink(tmp.c_str()) == 0;
+    throw std::runtime_error(what + " " + path.string() + ": " + std::strerror(saved) +
+                             " (the previous file is unchanged; the temporary " + tmp.string() +
+                             (removed ? " was removed)" : " could not be removed)"));
+  };
   std::size_t done = 0;
   while (done < text.size()) {
-    const ssize_t n = ::write(fd, text.data() + done, text.size() - done);
+    const ssize_t n = ::write(fd.fd, text.data() + done, text.size() - done);
     if (n < 0) {
       if (errno == EINTR) continue;
-      const int saved = errno;
-      ::close(fd);
-      cleanup();
-      errno = saved;
-      sys_fail("cannot write", tmp);
+      fail("cannot write");
     }
     done += static_cast<std::size_t>(n);
   }
-  if (::fchmod(fd, 0644) != 0 || ::fsync(fd) != 0) {
+  if (::fchmod(fd.fd, 0644) != 0) fail("cannot set the mode of");
+  if (::fsync(fd.fd) != 0) fail("cannot flush to disk");
+  const int closed = ::close(fd.fd);
+  fd.fd = -1;
+  if (closed != 0) {
     const int saved = errno;
-    ::close(fd);
-    cleanup();
+    ::unlink(tmp.c_str());
     errno = saved;
-    sys_fail("cannot flush", tmp);
-  }
-  if (::close(fd) != 0) {
-    cleanup();
-    sys_fail("cannot close", tmp);
+    sys_fail("cannot close the temporary file for", path);
   }
   if (::rename(tmp.c_str(), path.c_str()) != 0) {
     const int saved = errno;
-    cleanup();
+    ::unlink(tmp.c_str());
     errno = saved;
     sys_fail("cannot replace", path);
   }
-  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
-  if (dfd >= 0) {
-    ::fsync(dfd);
-    ::close(dfd);
+  // The rename is durable once the directory is flushed. If that fails the new contents are in
+  // place (and served) but might not survive a power cut: the caller is told.
+  if (::fsync(dfd.fd) != 0) {
+    throw std::runtime_error("replaced " + path.string() + " but cannot flush its directory " + dir.string() + ": " +
+                             std::strerror(errno) + " (the new file may not survive a power cut)");
   }
 }
 
