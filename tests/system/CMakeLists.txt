@@ -6,11 +6,16 @@ if(TARGET handeyed AND TARGET handeye-sim AND TARGET handeye_service)
     LIBS handeye::service handeye::io nlohmann_json::nlohmann_json
     LABELS system
     RESOURCE_LOCK gige_loopback)
-  add_dependencies(system_tests handeyed handeyectl handeye-sim)
+  # A fault injector preloaded into handeyed: SIGKILL at a chosen point of replacing a file.
+  add_library(handeye_kill_shim MODULE kill_shim.cpp)
+  target_link_libraries(handeye_kill_shim PRIVATE ${CMAKE_DL_LIBS})
+  handeye_set_warnings(handeye_kill_shim)
+  add_dependencies(system_tests handeyed handeyectl handeye-sim handeye_kill_shim)
   target_compile_definitions(system_tests PRIVATE
     HANDEYED_PATH="$<TARGET_FILE:handeyed>"
     HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>"
-    HANDEYE_SIM_PATH="$<TARGET_FILE:handeye-sim>")
+    HANDEYE_SIM_PATH="$<TARGET_FILE:handeye-sim>"
+    HANDEYE_KILL_SHIM_PATH="$<TARGET_FILE:handeye_kill_shim>")
 endif()
 
 # cpack -G DEB: the package builds and installs what the service needs.

@@ -14,7 +14,10 @@
 #include <chrono>
 #include <fstream>
 #include <regex>
+#include <sstream>
 #include <thread>
+
+#include "../support/private_tmpfs.hpp"
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
@@ -60,6 +63,7 @@ class Process {
       if (::waitpid(pid_, &st, WNOHANG) == pid_) {
         pid_ = 0;
         status_ = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+        signal_ = WIFSIGNALED(st) ? WTERMSIG(st) : 0;
         return status_;
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -77,16 +81,20 @@ class Process {
       if (::waitpid(pid_, &st, WNOHANG) == pid_) {
         pid_ = 0;
         status_ = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+        signal_ = WIFSIGNALED(st) ? WTERMSIG(st) : 0;
         return status_;
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
     return std::nullopt;
   }
+  // The signal that ended the process (0 if it exited, or has not ended).
+  [[nodiscard]] int signal() const { return signal_; }
 
  private:
   pid_t pid_ = -1;
   int status_ = -1;
+  int signal_ = 0;
 };
 
 struct CmdRun {
@@ -146,6 +154,60 @@ std::string raw_request(const fs::path& socket_path, const std::string& line) {
   }
   ::close(fd);
   return out;
+}
+
+// Temporary files of interrupted writes anywhere under dir.
+std::vector<fs::path> temporaries_under(const fs::path& dir) {
+  std::vector<fs::path> found;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (io::is_atomic_write_temporary(it->path())) found.push_back(it->path());
+  }
+  return found;
+}
+
+// The newest file in dir (names are timestamps), or "".
+fs::path newest_in(const fs::path& dir) {
+  fs::path newest;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    if (e.path().filename().string()[0] != '.' && (newest.empty() || e.path().filename() > newest.filename())) newest = e.path();
+  }
+  return newest;
+}
+
+// A result to start from: a synthetic session solved offline into `file`.
+std::string seed_result(const fs::path& dir, const fs::path& file) {
+  fs::create_directories(file.parent_path());
+  const CmdRun sim = run(std::string(HANDEYECTL_PATH) + " simulate " + (dir / "offline").string());
+  EXPECT_EQ(sim.status, 0) << sim.out;
+  const CmdRun solve = run(std::string(HANDEYECTL_PATH) + " solve " + (dir / "offline").string() + " --output " + file.string() + " >/dev/null");
+  EXPECT_EQ(solve.status, 0) << solve.out;
+  return io::read_file(file);
+}
+
+// The JSON lines a handeyectl --json command printed (others skipped).
+std::vector<json> json_lines(const std::string& out) {
+  std::vector<json> lines;
+  std::istringstream in(out);
+  for (std::string l; std::getline(in, l);) {
+    json j = json::parse(l, nullptr, false);
+    if (j.is_object()) lines.push_back(j);
+  }
+  return lines;
+}
+
+// Writes to `file` until its file system is full; returns errno of the write that failed.
+int fill_until_full(const fs::path& file) {
+  const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return errno;
+  const std::string chunk(1 << 16, 'f');
+  int err = 0;
+  for (int i = 0; i < 1 << 16 && err == 0; ++i) {  // bounded: 4 GiB
+    if (::write(fd, chunk.data(), chunk.size()) < 0) err = errno;
+  }
+  ::close(fd);
+  return err;
 }
 
 core::Pose pose_of(const json& p) {
@@ -411,5 +473,124 @@ TEST(System, SigtermDuringACalibrationStopsTheRobotAndExitsCleanly) {
   std::string last;
   for (const auto& c : cmds["commands"]) last = c["kind"];
   EXPECT_EQ(last, "stop");
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// handeyed killed with SIGKILL at three moments of storing a result (tests/system/kill_shim.cpp,
+// preloaded): half-way through writing result.json's temporary file, just before the rename, just
+// after it. After each kill result.json is complete: the previous result for the first two, the
+// new one for the last. A restarted daemon serves that, removes the temporary the kill left, and
+// never lists it in the history.
+TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
+  const fs::path dir = fresh_dir("sigkill");
+  const fs::path state = dir / "state";
+  const fs::path result = state / "result.json";
+  std::string previous = seed_result(dir, result);
+  ASSERT_FALSE(previous.empty());
+  struct Case {
+    std::string at;
+    bool new_result;  // the rename happened before the kill
+  };
+  int runs = 0;
+  for (const Case& c : {Case{"write", false}, Case{"rename", false}, Case{"dirsync", true}}) {
+    SCOPED_TRACE("killed at " + c.at);
+    // A simulator per case: Aravis's fake camera keeps a killed client as its controller (any
+    // client's heartbeat read renews it), so a restarted daemon could not stream from it.
+    fs::remove(dir / "handeyed.toml");
+    Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+                 "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
+                dir / ("sim_" + c.at + ".log"));
+    ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / ("sim_" + c.at + ".log"));
+    {
+      Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_" + c.at + ".log"),
+                     {"LD_PRELOAD=" HANDEYE_KILL_SHIM_PATH, "HANDEYE_KILL_AT=" + c.at, "HANDEYE_KILL_FILE=" + result.string(),
+                      "ASAN_OPTIONS=verify_asan_link_order=0"});
+      ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / ("handeyed_" + c.at + ".log"));
+      const CmdRun cal = run(ctl(dir) + " calibrate");
+      EXPECT_NE(cal.status, 0) << cal.out;  // the daemon died before it answered
+      ASSERT_TRUE(daemon.wait_exit(std::chrono::seconds(10)).has_value()) << cal.out;
+      ASSERT_EQ(daemon.signal(), SIGKILL) << io::read_file(dir / ("handeyed_" + c.at + ".log"));
+    }
+    ++runs;
+    // What the kill left: the history copy (written first), result.json complete, and the
+    // temporary if the kill came before the rename.
+    const fs::path entry = newest_in(state / "history");
+    ASSERT_FALSE(entry.empty());
+    const std::string stored = io::read_file(entry);
+    ASSERT_NE(stored, previous);
+    const std::string expected = c.new_result ? stored : previous;
+    EXPECT_EQ(io::read_file(result), expected);
+    EXPECT_EQ(temporaries_under(state).size(), c.new_result ? 0u : 1u);
+
+    Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_after_" + c.at + ".log"));
+    ASSERT_TRUE(wait_for_daemon(dir));
+    const json served = json::parse(run(ctl(dir) + " --json result").out, nullptr, false);
+    ASSERT_TRUE(served.is_object() && served.contains("text")) << served;
+    EXPECT_EQ(served["text"].get<std::string>(), expected);
+    EXPECT_FALSE(json::parse(expected, nullptr, false).is_discarded());
+    EXPECT_TRUE(temporaries_under(state).empty());
+    const json history = json::parse(run(ctl(dir) + " --json history").out, nullptr, false);
+    ASSERT_TRUE(history.is_object() && history.contains("history")) << history;
+    EXPECT_EQ(history["history"].size(), static_cast<std::size_t>(runs)) << history;
+    for (const auto& n : history["history"]) EXPECT_NE(n.get<std::string>()[0], '.') << history;
+    EXPECT_EQ(daemon.stop(), 0);
+    EXPECT_EQ(sim.stop(), 0);
+    previous = expected;
+  }
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// The disk fills up: the state directory on a 64 MiB tmpfs that only this test sees
+// (tests/support/private_tmpfs.hpp), filled before a calibration. The calibration ends with
+// ok = false, an error naming the file that could not be written and the system's reason, and
+// the session that could not be recorded is removed; the previous result is still served and no
+// temporary is left. Once space is freed the next calibration is stored, without a restart.
+TEST(System, FullDiskDuringAStoreKeepsThePreviousResultAndNamesTheFile) {
+  const fs::path dir = fresh_dir("fulldisk");
+  fs::create_directories(dir / "disk");
+  test::PrivateTmpfs disk(dir / "disk", "size=64m");
+  if (!disk.ok()) GTEST_SKIP() << "no private tmpfs here (" << disk.error() << ")";
+  const fs::path state = disk.path() / "state";
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+               "--daemon-config", (dir / "handeyed.toml").string(), "--state-dir", state.string(), "--lifetime", "240"},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  const std::string previous = seed_result(dir, state / "result.json");
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+
+  ASSERT_EQ(fill_until_full(disk.path() / "filler"), ENOSPC);
+  const CmdRun cal = run(ctl(dir) + " --json calibrate");
+  EXPECT_NE(cal.status, 0) << cal.out;
+  const auto lines = json_lines(cal.out);
+  ASSERT_FALSE(lines.empty()) << cal.out;
+  const json& done = lines.back();
+  ASSERT_EQ(done.value("event", ""), "done") << done;
+  EXPECT_FALSE(done.value("ok", true)) << done;
+  const std::string error = done.value("error", "");
+  std::printf("full disk: %s\n", error.c_str());
+  EXPECT_NE(error.find("cannot store the result"), std::string::npos) << error;
+  EXPECT_NE(error.find("No space left on device"), std::string::npos) << error;
+  EXPECT_NE(error.find((state / "history").string() + "/"), std::string::npos) << error;  // the file
+  EXPECT_NE(done.value("session_error", "").find("No space left on device"), std::string::npos) << done;
+  const json served = json::parse(run(ctl(dir) + " --json result").out, nullptr, false);
+  ASSERT_TRUE(served.is_object() && served.contains("text")) << served;
+  EXPECT_EQ(served["text"].get<std::string>(), previous);
+  const json status = json::parse(run(ctl(dir) + " --json status").out, nullptr, false);
+  EXPECT_NE(status.value("last_error", "").find("No space left on device"), std::string::npos) << status;
+  EXPECT_TRUE(temporaries_under(state).empty());
+  EXPECT_TRUE(newest_in(state / "sessions").empty()) << newest_in(state / "sessions");  // removed
+  EXPECT_TRUE(newest_in(state / "history").empty()) << newest_in(state / "history");
+
+  // Space again.
+  fs::remove(disk.path() / "filler");
+  const CmdRun again = run(ctl(dir) + " calibrate");
+  EXPECT_EQ(again.status, 0) << again.out << io::read_file(dir / "handeyed.log");
+  const std::string stored = io::read_file(state / "result.json");
+  EXPECT_NE(stored, previous);
+  EXPECT_EQ(io::read_file(newest_in(state / "history")), stored);
+  EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+  disk.stop();
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }

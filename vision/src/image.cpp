@@ -1,9 +1,15 @@
 #include "handeye/vision/image.hpp"
 
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "cv_bridge.hpp"
 
@@ -120,13 +126,36 @@ void save_png(const Image& image, const std::filesystem::path& path) {
                     ? cv::Mat(image.height, image.width, CV_8UC1,
                               const_cast<std::uint8_t*>(image.pixels.data()))
                     : detail::to_bgr_mat(image);
+  // Encoded in memory (the format the extension names, as cv::imwrite would choose it), then
+  // written here, so that a failed write (a full disk) reports the system's reason and leaves no
+  // truncated file.
+  std::vector<uchar> encoded;
   bool ok = false;
   try {
-    ok = cv::imwrite(path.string(), mat);
+    ok = cv::imencode(path.extension().string(), mat, encoded);
   } catch (const cv::Exception& e) {
     throw std::runtime_error("cannot write PNG '" + path.string() + "': " + e.what());
   }
-  if (!ok) throw std::runtime_error("cannot write PNG '" + path.string() + "'");
+  if (!ok) throw std::runtime_error("cannot write PNG '" + path.string() + "': cannot encode it");
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error("cannot write PNG '" + path.string() + "': " + std::strerror(errno));
+  std::size_t done = 0;
+  while (done < encoded.size()) {
+    const ssize_t n = ::write(fd, encoded.data() + done, encoded.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int saved = errno;
+      ::close(fd);
+      ::unlink(path.c_str());
+      throw std::runtime_error("cannot write PNG '" + path.string() + "': " + std::strerror(saved));
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  if (::close(fd) != 0) {
+    const int saved = errno;
+    ::unlink(path.c_str());
+    throw std::runtime_error("cannot write PNG '" + path.string() + "': " + std::strerror(saved));
+  }
 }
 
 }  // namespace handeye::vision

@@ -64,10 +64,30 @@ Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique
   std::filesystem::create_directories(history_dir(config_));
   std::filesystem::create_directories(sessions_dir(config_));
   std::filesystem::create_directories(exports_dir(config_));
+  remove_stale_temporaries();
   worker_ = std::thread([this] { worker_loop(); });
 }
 
 Service::~Service() { shutdown(); }
+
+void Service::remove_stale_temporaries() {
+  // A daemon killed while writing (write_file_atomic) leaves its temporary file: never a result,
+  // and nothing else writes here before the worker starts.
+  std::vector<std::filesystem::path> dirs{config_.state_dir, history_dir(config_), exports_dir(config_)};
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(sessions_dir(config_), ec)) {
+    if (e.is_directory(ec)) dirs.push_back(e.path());
+  }
+  for (const auto& d : dirs) {
+    try {
+      for (const auto& f : io::remove_stale_temporaries(d)) {
+        spdlog::warn("removed {}: a temporary file left by a write that was interrupted", f.string());
+      }
+    } catch (const std::exception& e) {
+      spdlog::warn("{}", e.what());
+    }
+  }
+}
 
 void Service::shutdown() {
   abort_ = true;
@@ -223,7 +243,10 @@ void Service::handle_request(const std::string& line, const Peer& peer, const Re
     json list = json::array();
     std::error_code ec;
     std::vector<std::string> names;
-    for (const auto& e : std::filesystem::directory_iterator(history_dir(config_), ec)) names.push_back(e.path().filename().string());
+    for (const auto& e : std::filesystem::directory_iterator(history_dir(config_), ec)) {
+      const std::string n = e.path().filename().string();
+      if (!n.empty() && n[0] != '.') names.push_back(n);  // not a write in progress (.NAME.tmp.XXXXXX)
+    }
     std::sort(names.begin(), names.end());
     for (const auto& n : names) list.push_back(n);
     respond(json{{"ok", true}, {"history", list}}.dump(), true);
@@ -388,7 +411,18 @@ void Service::run_calibration(const Responder& respond) {
 }
 
 void Service::store_result(const procedure::Outcome& out, const Responder& respond) {
-  const std::string stamp = timestamp();
+  // A stamp no stored session or result has yet (two runs ending in the same second would
+  // otherwise replace the first one's history entry and session).
+  std::string stamp = timestamp();
+  {
+    std::error_code ec;
+    const std::string base = stamp;
+    for (int n = 2; n < 1000 && (std::filesystem::exists(sessions_dir(config_) / stamp, ec) ||
+                                 std::filesystem::exists(history_dir(config_) / (stamp + ".json"), ec));
+         ++n) {
+      stamp = base + "-" + std::to_string(n);
+    }
+  }
   // The recorded session is kept whatever happened (a failed run's partial session too).
   json done{{"event", "done"}, {"ok", out.ok}};
   const procedure::Timing& t = out.timing;
@@ -404,7 +438,12 @@ void Service::store_result(const procedure::Outcome& out, const Responder& respo
       procedure::write_recorded_session(dir, out.session, out.images);
       done["session"] = dir.string();
     } catch (const std::exception& e) {
-      spdlog::error("cannot record the session: {}", e.what());
+      // An incomplete session (a full disk, say) is removed: it could not be replayed, and it
+      // would keep the disk full. The folder is this run's own (the stamp is new).
+      std::error_code ec;
+      std::filesystem::remove_all(dir, ec);
+      spdlog::error("cannot record the session in {} (removed): {}", dir.string(), e.what());
+      done["session_error"] = std::string("cannot record the session in ") + dir.string() + ": " + e.what();
     }
   }
   if (!out.ok) {
