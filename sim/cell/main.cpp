@@ -51,6 +51,9 @@ int main(int argc, char** argv) {
   app.add_option("--daemon-config", daemon_config, "Write a handeyed configuration for this cell here");
   app.add_option("--state-dir", state_dir, "state_dir of that configuration");
   app.add_flag("--unknown-mask", unknown_mask, "In that configuration, leave base_T_mask out (tilted plan)");
+  double packet_loss = 0.0;
+  app.add_option("--packet-loss", packet_loss, "Drop each GigE Vision stream packet with this probability (the camera never resends)")
+      ->check(CLI::Range(0.0, 1.0));
   std::string record_file;
   app.add_option("--record", record_file, "At exit, write every command the robot received here (JSON)");
   CLI11_PARSE(app, argc, argv);
@@ -102,6 +105,7 @@ int main(int argc, char** argv) {
     std::cerr << "handeye-sim: camera: " << e.what() << "\n";
     return 69;
   }
+  camera->set_packet_loss(packet_loss);
   std::atomic<std::uint64_t> frame_seed{seed};
   camera->set_frame_source([&] {
     sim::RenderSettings s = rs;
@@ -153,7 +157,9 @@ int main(int argc, char** argv) {
   }
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
-  std::cout << "handeye-sim: robot Modbus/TCP on 127.0.0.1:" << bound << ", GigE camera on " << camera_address << std::endl;
+  std::cout << "handeye-sim: robot Modbus/TCP on 127.0.0.1:" << bound << ", GigE camera on " << camera_address;
+  if (packet_loss > 0) std::cout << " (dropping " << packet_loss << " of its stream packets)";
+  std::cout << std::endl;
   const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<long long>(lifetime_s * 1000));
   while (!g_stop && std::chrono::steady_clock::now() < until && robot.running()) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));

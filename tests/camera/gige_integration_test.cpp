@@ -18,6 +18,7 @@
 #include <fstream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <regex>
 #include <thread>
 
 #include "handeye/camera/camera.hpp"
@@ -239,6 +240,78 @@ TEST(GigELoopback, StandaloneProgramServesItsRenderingAndStops) {
 TEST(GigELoopback, SimulatedCameraSettingsAreChecked) {
   EXPECT_THROW(hs::SimGigECamera(640, 480, "A-SERIAL-OF-16-CH"), std::invalid_argument);
   EXPECT_THROW(hs::SimGigECamera(4096, 480), std::invalid_argument);
+}
+
+// Lost stream packets: the fake camera drops each GVSP packet with a probability and never
+// resends, so a frame that lost one arrives incomplete. Every grab either returns the frame
+// bit-exact (incomplete frames are skipped and the next one waited for) or fails within its
+// timeout with an error naming the camera and counting the incomplete frames; never a corrupt
+// image. The fraction of grabs that succeed is measured per loss ratio, free-running and
+// software-triggered.
+TEST(GigELoopback, LostPacketsGiveCompleteFramesOrAClearErrorNeverACorruptOne) {
+  const LoopbackLock lock;
+  ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
+  const auto s = scene(11);
+  const auto rendered = hs::render_mask(s, hs::look_at_mask(s.mask, 0.45, 15.0, 20.0, 3.0));
+  hs::SimGigECamera server(s.width_px, s.height_px, "HANDEYE-LOSS");
+  server.set_frame(rendered.image);
+  EXPECT_THROW(server.set_packet_loss(-0.1), std::invalid_argument);
+  EXPECT_THROW(server.set_packet_loss(1.5), std::invalid_argument);
+  EXPECT_THROW(server.set_packet_loss(std::nan("")), std::invalid_argument);
+
+  auto cam = hc::open_gige_camera("127.0.0.1");
+  (void)cam->grab(hc::system_now_ns(), milliseconds(5000));  // streaming, packet size set up
+  const std::uint32_t packet = server.stream_packet_size();
+  ASSERT_GT(packet, 36u);
+  // Leader + payload packets + trailer; IP, UDP and GVSP headers take 36 bytes of each.
+  const std::size_t pixels = static_cast<std::size_t>(s.width_px) * static_cast<std::size_t>(s.height_px);
+  const std::size_t packets = 2 + (pixels + packet - 37) / (packet - 36);
+  std::printf("%d x %d Mono8 frames in %zu GVSP packets of %u bytes\n", s.width_px, s.height_px, packets, packet);
+
+  const int grabs = 8;
+  const auto timeout = milliseconds(600);
+  std::regex counted(R"(within 600 ms \(([0-9]+) incomplete frames)");
+  for (const bool software : {false, true}) {
+    cam->set_trigger(software ? hc::TriggerMode::kSoftware : hc::TriggerMode::kFreeRun);
+    for (const double ratio : {0.0, 0.0005, 0.002, 0.01, 0.3}) {
+      server.set_packet_loss(ratio);
+      const std::uint64_t incomplete_before = cam->incomplete_frames();
+      int ok = 0;
+      std::string last_error;
+      for (int g = 0; g < grabs; ++g) {
+        try {
+          const auto frame = cam->grab(hc::system_now_ns(), timeout);
+          ASSERT_EQ(frame.width, s.width_px);
+          ASSERT_EQ(frame.height, s.height_px);
+          ASSERT_EQ(frame.pixels, rendered.image.pixels) << "a corrupt frame at packet loss " << ratio;
+          ++ok;
+        } catch (const hc::CameraError& e) {
+          last_error = e.what();
+          EXPECT_NE(last_error.find("gige:127.0.0.1"), std::string::npos) << last_error;
+          std::smatch m;
+          ASSERT_TRUE(std::regex_search(last_error, m, counted)) << last_error;
+          if (ratio >= 0.3) {
+            EXPECT_GT(std::stoi(m[1].str()), 0) << last_error;
+          }
+        }
+      }
+      const double frame_ok = std::pow(1.0 - ratio, static_cast<double>(packets));
+      std::printf("%s, packet loss %.4f: %d of %d grabs succeeded; %llu incomplete frames discarded "
+                  "(a frame arrives whole with probability %.3f)%s%s\n",
+                  software ? "software trigger" : "free run", ratio, ok, grabs,
+                  static_cast<unsigned long long>(cam->incomplete_frames() - incomplete_before), frame_ok,
+                  last_error.empty() ? "" : "; last error: ", last_error.c_str());
+      if (ratio == 0.0) {
+        EXPECT_EQ(ok, grabs) << last_error;  // nothing lost: every grab succeeds
+      }
+      if (ratio >= 0.3) {
+        EXPECT_EQ(ok, 0);  // every frame loses packets
+      }
+    }
+  }
+  server.set_packet_loss(0.0);
+  cam->set_trigger(hc::TriggerMode::kFreeRun);
+  EXPECT_EQ(cam->grab(hc::system_now_ns(), milliseconds(5000)).pixels, rendered.image.pixels);
 }
 
 TEST(GigELoopback, SecondSimulatedCameraOnTheSameAddressIsRefused) {

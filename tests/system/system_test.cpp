@@ -594,3 +594,41 @@ TEST(System, FullDiskDuringAStoreKeepsThePreviousResultAndNamesTheFile) {
   disk.stop();
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
+
+// Lost GigE packets during a calibration: the simulator's camera drops 0.1 % of its stream packets
+// and never resends, so about 40 % of its 1024 x 768 frames (580 packets each) arrive incomplete.
+// The driver skips them; the calibration succeeds as accurately as without loss, and the done
+// event counts the frames discarded.
+TEST(System, CalibrationUnderPacketLossSucceeds) {
+  const fs::path dir = fresh_dir("loss");
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+               "--truth", (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(),
+               "--packet-loss", "0.001", "--lifetime", "240"},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  const CmdRun cal = run(ctl(dir) + " --json calibrate");
+  ASSERT_EQ(cal.status, 0) << cal.out << io::read_file(dir / "handeyed.log");
+  const auto lines = json_lines(cal.out);
+  ASSERT_FALSE(lines.empty());
+  const json& done = lines.back();
+  ASSERT_TRUE(done.value("ok", false)) << done;
+  int skipped = 0;
+  for (const auto& l : lines) skipped += l.value("stage", "") == "skipped";
+  const auto incomplete = done["timing"].value("incomplete_frames", 0);
+  const auto frames = done["timing"].value("frames", 0);
+  const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
+  const core::Pose X = pose_of(done["result"]["flange_T_camera"]);
+  const double rot_err = core::rotation_error_deg(X, truth.flange_T_camera);
+  const double tr_err = core::translation_error_m(X, truth.flange_T_camera);
+  std::printf("0.1 %% packet loss: %d frames used, %d incomplete frames discarded, %d views skipped, %d views used; "
+              "rotation error %.4f deg, translation error %.3f mm\n",
+              frames, incomplete, skipped, done["result"]["views_used"].get<int>(), rot_err, tr_err * 1e3);
+  EXPECT_GT(incomplete, 0);  // the loss was in effect
+  EXPECT_LT(rot_err, 0.05);
+  EXPECT_LT(tr_err, 3e-4);
+  EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}

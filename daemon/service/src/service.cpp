@@ -405,12 +405,13 @@ void Service::run_calibration(const Responder& respond) {
     broadcast(respond, e.dump(), false);
   });
   spdlog::info("calibration started");
+  const std::uint64_t incomplete_before = camera_->incomplete_frames();
   const procedure::Outcome out = proc.run(abort_);
-  store_result(out, respond);
+  store_result(out, camera_->incomplete_frames() - incomplete_before, respond);
   calibrating_ = false;
 }
 
-void Service::store_result(const procedure::Outcome& out, const Responder& respond) {
+void Service::store_result(const procedure::Outcome& out, std::uint64_t incomplete_frames, const Responder& respond) {
   // A stamp no stored session or result has yet (two runs ending in the same second would
   // otherwise replace the first one's history entry and session).
   std::string stamp = timestamp();
@@ -428,10 +429,13 @@ void Service::store_result(const procedure::Outcome& out, const Responder& respo
   const procedure::Timing& t = out.timing;
   done["timing"] = {{"total_s", t.total_s}, {"move_s", t.move_s}, {"settle_s", t.settle_s}, {"grab_s", t.grab_s},
                     {"detect_s", t.detect_s}, {"estimate_s", t.estimate_s}, {"solve_s", t.solve_s},
-                    {"frames", t.frames}, {"views", t.views}};
+                    {"frames", t.frames}, {"incomplete_frames", incomplete_frames}, {"views", t.views}};
   spdlog::info("calibration took {:.2f} s: moves {:.2f} s, settling {:.2f} s, {} frames {:.2f} s, detection {:.2f} s, "
                "live estimates {:.2f} s, solve {:.2f} s ({} views)",
                t.total_s, t.move_s, t.settle_s, t.frames, t.grab_s, t.detect_s, t.estimate_s, t.solve_s, t.views);
+  if (incomplete_frames > 0) {
+    spdlog::warn("{} incomplete frames from {} were discarded (lost packets)", incomplete_frames, camera_->device());
+  }
   if (!out.session.views.empty()) {
     const auto dir = sessions_dir(config_) / stamp;
     try {

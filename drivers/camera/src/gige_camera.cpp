@@ -5,6 +5,8 @@
 #include <arv.h>
 
 #include <cstring>
+#include <map>
+#include <string>
 #include <thread>
 
 #include "handeye/camera/camera.hpp"
@@ -12,6 +14,19 @@
 namespace handeye::camera {
 
 namespace {
+
+const char* status_name(ArvBufferStatus status) {
+  switch (status) {
+    case ARV_BUFFER_STATUS_MISSING_PACKETS: return "missing packets";
+    case ARV_BUFFER_STATUS_TIMEOUT: return "timed out";
+    case ARV_BUFFER_STATUS_WRONG_PACKET_ID: return "wrong packet id";
+    case ARV_BUFFER_STATUS_SIZE_MISMATCH: return "size mismatch";
+    case ARV_BUFFER_STATUS_FILLING: return "still filling";
+    case ARV_BUFFER_STATUS_ABORTED: return "aborted";
+    case ARV_BUFFER_STATUS_CLEARED: return "cleared";
+    default: return "other errors";
+  }
+}
 
 /// Takes a GError and throws a CameraError naming the device and the action.
 void check(GError* error, const std::string& device, const char* what) {
@@ -68,6 +83,7 @@ class GigECamera final : public Camera {
   [[nodiscard]] bool has_exposure() const override { return has_exposure_; }
   [[nodiscard]] bool has_gain() const override { return has_gain_; }
   [[nodiscard]] bool has_trigger() const override { return has_trigger_; }
+  [[nodiscard]] std::uint64_t incomplete_frames() const override { return incomplete_; }
 
   void set_exposure_us(double exposure_us) override {
     if (!has_exposure_) Camera::set_exposure_us(exposure_us);
@@ -103,14 +119,21 @@ class GigECamera final : public Camera {
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds timeout) override {
     if (stream_ == nullptr) start();
     const auto deadline = std::chrono::steady_clock::now() + timeout;
-    int failed = 0;
+    // Incomplete frames (lost packets: the buffer's status says which kind) are never handed
+    // over; they are counted for the error, and the next frame is waited for.
+    std::map<std::string, int> failed;
+    int failed_total = 0;
     while (true) {
       const auto left = std::chrono::duration_cast<std::chrono::microseconds>(
           deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0) {
+        std::string detail;
+        for (const auto& [status, n] : failed) {
+          detail += (detail.empty() ? ": " : ", ") + std::to_string(n) + " " + status;
+        }
         throw CameraError(device() + ": no frame exposed after the requested time within " +
-                          std::to_string(timeout.count()) + " ms (" + std::to_string(failed) +
-                          " incomplete frames)");
+                          std::to_string(timeout.count()) + " ms (" + std::to_string(failed_total) +
+                          " incomplete frames" + detail + ")");
       }
       if (trigger_ == TriggerMode::kSoftware) {
         GError* error = nullptr;
@@ -120,8 +143,10 @@ class GigECamera final : public Camera {
       ArvBuffer* buffer =
           arv_stream_timeout_pop_buffer(stream_, static_cast<guint64>(left.count()));
       if (buffer == nullptr) continue;  // timed out; the loop ends at the deadline
-      if (arv_buffer_get_status(buffer) != ARV_BUFFER_STATUS_SUCCESS) {
-        ++failed;
+      if (const ArvBufferStatus status = arv_buffer_get_status(buffer); status != ARV_BUFFER_STATUS_SUCCESS) {
+        ++failed[status_name(status)];
+        ++failed_total;
+        ++incomplete_;
         arv_stream_push_buffer(stream_, buffer);
         continue;
       }
@@ -206,6 +231,7 @@ class GigECamera final : public Camera {
   bool has_gain_ = false;
   bool has_trigger_ = false;
   double exposure_us_ = 0.0;
+  std::uint64_t incomplete_ = 0;
   TriggerMode trigger_ = TriggerMode::kFreeRun;
 };
 

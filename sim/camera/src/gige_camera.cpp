@@ -16,6 +16,8 @@ namespace handeye::sim {
 namespace {
 /// The GigE Vision bootstrap register for the serial number is 16 bytes, NUL included.
 constexpr std::size_t kSerialNumberSize = 16;
+/// GigE Vision bootstrap register SCPS0 (stream channel 0 packet size): size in the low 16 bits.
+constexpr guint32 kStreamChannel0PacketSize = 0x0d04;
 }  // namespace
 
 struct SimGigECamera::Impl {
@@ -28,6 +30,7 @@ struct SimGigECamera::Impl {
   vision::Image frame;
   FrameSource source;
   std::atomic<std::uint64_t> served{0};
+  std::atomic<double> packet_loss{0.0};
 
   // Aravis's fill-pattern hook: copies the current frame into the buffer. arv_buffer_get_data
   // reports size 0 here (see docs/NOTES), so the size comes from the buffer's image geometry.
@@ -141,6 +144,24 @@ void SimGigECamera::set_frame(const vision::Image& frame) {
 void SimGigECamera::set_frame_source(FrameSource source) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   impl_->source = std::move(source);
+}
+
+void SimGigECamera::set_packet_loss(double ratio) {
+  if (!(ratio >= 0.0 && ratio <= 1.0)) {
+    throw std::invalid_argument("sim camera " + impl_->address + ": packet loss " + std::to_string(ratio) +
+                                " must be in [0, 1]");
+  }
+  // Read by the fake camera's thread per packet (a plain double on its side).
+  g_object_set(G_OBJECT(impl_->gv), "gvsp-lost-ratio", ratio, nullptr);
+  impl_->packet_loss = ratio;
+}
+
+double SimGigECamera::packet_loss() const { return impl_->packet_loss.load(); }
+
+std::uint32_t SimGigECamera::stream_packet_size() const {
+  guint32 value = 0;
+  arv_fake_camera_read_register(arv_gv_fake_camera_get_fake_camera(impl_->gv), kStreamChannel0PacketSize, &value);
+  return value & 0xffffu;
 }
 
 const std::string& SimGigECamera::address() const { return impl_->address; }

@@ -64,7 +64,7 @@ class Service {
   void worker_loop();
   std::string status_json() const;
   void run_calibration(const Responder& respond);
-  void store_result(const procedure::Outcome& out, const Responder& respond);
+  void store_result(const procedure::Outcome& out, std::uint64_t incomplete_frames, const Responder& respond);
   /// Removes the temporary files of interrupted writes from the state directory (at start).
   void remove_stale_temporaries();
   /// Sends an event line to the requesting client and to every watcher.

@@ -53,6 +53,10 @@ class Camera {
   virtual void set_exposure_us(double exposure_us);
   virtual void set_gain_db(double gain_db);
   virtual void set_trigger(TriggerMode mode);
+
+  /// Frames that arrived incomplete (lost packets) and were discarded by grab, since the camera
+  /// was opened. 0 for cameras that cannot lose part of a frame.
+  [[nodiscard]] virtual std::uint64_t incomplete_frames() const { return 0; }
 };
 
 // ---- files -------------------------------------------------------------------------------------

@@ -34,6 +34,15 @@ class SimGigECamera {
   /// A callback producing each frame instead (replaces set_frame's frame; nullptr to stop).
   void set_frame_source(FrameSource source);
 
+  /// From now on each GVSP packet (leader, payload or trailer) is dropped with probability
+  /// `ratio`, as on a lossy link (Aravis's fake camera: property gvsp-lost-ratio; it never resends,
+  /// so a frame that lost a packet reaches the client incomplete). Not seeded: which packets go is
+  /// random. 0 (the default) sends everything; std::invalid_argument outside [0, 1].
+  void set_packet_loss(double ratio);
+  [[nodiscard]] double packet_loss() const;
+  /// The GVSP packet size the client set up (bytes, headers included; 0 before a client streams).
+  [[nodiscard]] std::uint32_t stream_packet_size() const;
+
   [[nodiscard]] const std::string& address() const;
   [[nodiscard]] int width_px() const;
   [[nodiscard]] int height_px() const;
