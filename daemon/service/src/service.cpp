@@ -68,10 +68,30 @@ Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique
   std::filesystem::create_directories(history_dir(config_));
   std::filesystem::create_directories(sessions_dir(config_));
   std::filesystem::create_directories(exports_dir(config_));
+  remove_stale_temporaries();
   worker_ = std::thread([this] { worker_loop(); });
 }
 
 Service::~Service() { shutdown(); }
+
+void Service::remove_stale_temporaries() {
+  // A daemon killed while writing (write_file_atomic) leaves its temporary file: never a result,
+  // and nothing else writes here before the worker starts.
+  std::vector<std::filesystem::path> dirs{config_.state_dir, history_dir(config_), exports_dir(config_)};
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(sessions_dir(config_), ec)) {
+    if (e.is_directory(ec)) dirs.push_back(e.path());
+  }
+  for (const auto& d : dirs) {
+    try {
+      for (const auto& f : io::remove_stale_temporaries(d)) {
+        spdlog::warn("removed {}: a temporary file left by a write that was interrupted", f.string());
+      }
+    } catch (const std::exception& e) {
+      spdlog::warn("{}", e.what());
+    }
+  }
+}
 
 void Service::shutdown() {
   abort_ = true;
@@ -290,7 +310,10 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     json list = json::array();
     std::error_code ec;
     std::vector<std::string> names;
-    for (const auto& e : std::filesystem::directory_iterator(history_dir(config_), ec)) names.push_back(e.path().filename().string());
+    for (const auto& e : std::filesystem::directory_iterator(history_dir(config_), ec)) {
+      const std::string n = e.path().filename().string();
+      if (!n.empty() && n[0] != '.') names.push_back(n);  // not a write in progress (.NAME.tmp.XXXXXX)
+    }
     std::sort(names.begin(), names.end());
     for (const auto& n : names) list.push_back(n);
     respond(json{{"ok", true}, {"history", list}}.dump(), true);
@@ -450,29 +473,49 @@ void Service::run_calibration(const Responder& respond) {
     broadcast(respond, e.dump(), false);
   });
   spdlog::info("calibration started");
+  const std::uint64_t incomplete_before = camera_->incomplete_frames();
   const procedure::Outcome out = proc.run(abort_);
-  store_result(out, respond);
+  store_result(out, camera_->incomplete_frames() - incomplete_before, respond);
   calibrating_ = false;
 }
 
-void Service::store_result(const procedure::Outcome& out, const Responder& respond) {
-  const std::string stamp = timestamp();
+void Service::store_result(const procedure::Outcome& out, std::uint64_t incomplete_frames, const Responder& respond) {
+  // A stamp no stored session or result has yet (two runs ending in the same second would
+  // otherwise replace the first one's history entry and session).
+  std::string stamp = timestamp();
+  {
+    std::error_code ec;
+    const std::string base = stamp;
+    for (int n = 2; n < 1000 && (std::filesystem::exists(sessions_dir(config_) / stamp, ec) ||
+                                 std::filesystem::exists(history_dir(config_) / (stamp + ".json"), ec));
+         ++n) {
+      stamp = base + "-" + std::to_string(n);
+    }
+  }
   // The recorded session is kept whatever happened (a failed run's partial session too).
   json done{{"event", "done"}, {"ok", out.ok}};
   const procedure::Timing& t = out.timing;
   done["timing"] = {{"total_s", t.total_s}, {"move_s", t.move_s}, {"settle_s", t.settle_s}, {"grab_s", t.grab_s},
                     {"detect_s", t.detect_s}, {"estimate_s", t.estimate_s}, {"solve_s", t.solve_s},
-                    {"frames", t.frames}, {"views", t.views}};
+                    {"frames", t.frames}, {"incomplete_frames", incomplete_frames}, {"views", t.views}};
   spdlog::info("calibration took {:.2f} s: moves {:.2f} s, settling {:.2f} s, {} frames {:.2f} s, detection {:.2f} s, "
                "live estimates {:.2f} s, solve {:.2f} s ({} views)",
                t.total_s, t.move_s, t.settle_s, t.frames, t.grab_s, t.detect_s, t.estimate_s, t.solve_s, t.views);
+  if (incomplete_frames > 0) {
+    spdlog::warn("{} incomplete frames from {} were discarded (lost packets)", incomplete_frames, camera_->device());
+  }
   if (!out.session.views.empty()) {
     const auto dir = sessions_dir(config_) / stamp;
     try {
       procedure::write_recorded_session(dir, out.session, out.images);
       done["session"] = dir.string();
     } catch (const std::exception& e) {
-      spdlog::error("cannot record the session: {}", e.what());
+      // An incomplete session (a full disk, say) is removed: it could not be replayed, and it
+      // would keep the disk full. The folder is this run's own (the stamp is new).
+      std::error_code ec;
+      std::filesystem::remove_all(dir, ec);
+      spdlog::error("cannot record the session in {} (removed): {}", dir.string(), e.what());
+      done["session_error"] = std::string("cannot record the session in ") + dir.string() + ": " + e.what();
     }
   }
   if (!out.ok) {

@@ -31,6 +31,8 @@ struct CanRobot::Impl {
     robot::MoveCallback cb;
     Clock::time_point started, deadline;
     bool seen_moving = false;
+    /// Sent after our own stop: the arm reports the emergency stop until it has taken the resume.
+    bool resuming = false;
   };
 
   Impl(CanRobotConfig c, std::unique_ptr<CanBus> b) : cfg(std::move(c)), bus(std::move(b)), assembler(cfg.preset) {
@@ -159,6 +161,12 @@ struct CanRobot::Impl {
       os << "arm status 0x" << std::hex << int{s.arm_status} << ": " << arm_status_text(s.arm_status);
       if (s.err_code != 0) os << " (error code 0x" << s.err_code << ")";
       reason = os.str();
+    }
+    if (move && move->resuming) {
+      // Status frames sent before the arm took our resume still show our stop: not a new one,
+      // for at most start_grace.
+      if (s.arm_status == 0x01 && t - move->started < cfg.start_grace) return;
+      move->resuming = false;
     }
     if (s.arm_status == 0x01) {
       link.state = LinkState::kEmergencyStop;
@@ -297,6 +305,7 @@ struct CanRobot::Impl {
       m.cb = std::move(cb);
       m.started = Clock::now();
       m.deadline = m.started + req.timeout;
+      m.resuming = stopped_by_us;
       move = std::move(m);
       stopped_by_us = false;
       link.state = LinkState::kMoving;
