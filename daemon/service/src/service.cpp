@@ -427,7 +427,15 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     if (calibrating_.exchange(true)) return respond(error_line("calibrate: a calibration is already running"), true);
     abort_ = false;
     respond(json{{"event", "accepted"}}.dump(), false);
-    enqueue([this, respond] { run_calibration(respond); });
+    enqueue([this, respond] {
+      try {
+        run_calibration(respond);
+      } catch (const std::exception& e) {  // never leave the daemon "calibrating" for ever
+        spdlog::error("calibration: {}", e.what());
+        calibrating_ = false;
+        broadcast(respond, json{{"event", "done"}, {"ok", false}, {"error", std::string("internal error: ") + e.what()}}.dump(), true);
+      }
+    });
   } else {
     respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, watch, abort, result, history, export, auth)"), true);
   }
