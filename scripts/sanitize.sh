@@ -7,7 +7,8 @@
 #
 # Any report fails the run: UBSan halts on its first finding, ASan and TSan make the process fail
 # (a daemon under test that exits non-zero fails its system test). Leak detection is off: OpenCV,
-# Aravis and GLib keep global allocations for the life of the process. Third-party libraries are
+# Aravis and GLib keep global allocations for the life of the process. verify_asan_link_order=0:
+# the SIGKILL system test preloads a small library into handeyed ahead of the ASan runtime. Third-party libraries are
 # not instrumented; tests/tsan.supp lists the reports from inside them that TSan cannot judge.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -21,17 +22,17 @@ case "$kind" in
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=address,undefined \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=ON >/dev/null
     cmake --build "$build" -j "$jobs"
-    ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+    ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
       ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900
     ;;
   thread)
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=ON >/dev/null
-    cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests system_tests handeyed handeyectl handeye-sim
+    cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests daemon_tests system_tests handeyed handeyectl handeye-sim
     TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
       ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 \
-      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|System|Soak)\.'
+      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|System|Soak)\.'
     ;;
   *) echo "sanitize.sh: $kind: must be address or thread" >&2; exit 64 ;;
 esac

@@ -15,7 +15,9 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <chrono>
 #include <fstream>
 #include <regex>
@@ -521,12 +523,20 @@ long rss_kib(pid_t pid) {
 }
 }  // namespace
 
-// Calibrations back to back against one daemon: no descriptor leak, bounded memory growth, every
-// result within its own 3-sigma of the truth. HANDEYE_SOAK_RUNS sets the count (default 5;
-// scripts/soak.sh runs 100 and writes the table in docs/benchmarks.md).
+// Calibrations back to back against one daemon: no descriptor leak, no memory growth, results
+// within their own 3-sigma of the truth. HANDEYE_SOAK_RUNS sets the count (default 5;
+// scripts/soak.sh runs 100; figures in docs/benchmarks.md).
+//
+// Memory: resident memory moves by one 1024 x 768 frame (768 KiB) depending on whether a frame
+// buffer is held at the moment it is read, so growth is the lowest value over the last runs
+// against the lowest over the first runs after the warm-up calibration (a leak lifts the lowest).
+// 3-sigma: with correct standard deviations an axis falls outside 3 sigma with probability
+// 0.27 %, so one of 6 axes in 1.6 % of the runs; the test allows what that rate gives with a
+// margin (n p + 3.5 sqrt(n p), 6 of 100) and reports the mean of the squared largest normalised
+// error (3.03 for exact standard deviations).
 TEST(Soak, CalibrationsBackToBackLeakNothing) {
   const char* env = std::getenv("HANDEYE_SOAK_RUNS");
-  const int runs = env != nullptr ? std::max(2, std::atoi(env)) : 5;
+  const int runs = env != nullptr ? std::max(3, std::atoi(env)) : 5;
   const fs::path dir = fresh_dir("soak");
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                "--truth", (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(), "--views", "8",
@@ -536,10 +546,10 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
-  int fds_after_first = 0;
-  long rss_after_first = 0;
-  int within = 0;
-  double worst_sigma = 0.0;
+  std::vector<int> fds;
+  std::vector<long> rss;
+  int outside = 0;
+  double worst_sigma = 0.0, sum_max2 = 0.0;
   std::printf("run  fds  rss_kib  rotation_deg  translation_mm  max_sigma\n");
   for (int i = 1; i <= runs; ++i) {
     const CmdRun cal = run(ctl(dir) + " --json calibrate");
@@ -554,24 +564,27 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
       sigma = std::max(sigma, std::abs(dw[a]) / result["stddev"]["rotation_deg"][a].get<double>());
     }
     worst_sigma = std::max(worst_sigma, sigma);
-    within += sigma <= 3.0;
-    const int fds = open_fds(daemon.pid());
-    const long rss = rss_kib(daemon.pid());
-    std::printf("%3d  %3d  %7ld  %12.4f  %14.3f  %9.2f\n", i, fds, rss, dw.norm(), dt.norm() * 1e3, sigma);
+    sum_max2 += sigma * sigma;
+    outside += sigma > 3.0;
+    fds.push_back(open_fds(daemon.pid()));
+    rss.push_back(rss_kib(daemon.pid()));
+    std::printf("%3d  %3d  %7ld  %12.4f  %14.3f  %9.2f\n", i, fds.back(), rss.back(), dw.norm(), dt.norm() * 1e3, sigma);
     std::fflush(stdout);
-    if (i == 1) {
-      fds_after_first = fds;
-      rss_after_first = rss;
-    } else {
-      EXPECT_LE(fds, fds_after_first) << "run " << i << ": descriptors grew";
-    }
-    if (i == runs) {
-      std::printf("soak: %d runs, descriptors %d -> %d, resident memory %ld -> %ld KiB (%+ld KiB), %d of %d within 3 sigma (worst %.2f sigma)\n",
-                  runs, fds_after_first, fds, rss_after_first, rss, rss - rss_after_first, within, runs, worst_sigma);
-      EXPECT_LT(rss - rss_after_first, 1024) << "resident memory grew by more than 1 MB after the first calibration";
-    }
+    EXPECT_LE(fds.back(), fds.front()) << "run " << i << ": descriptors grew";
   }
-  EXPECT_EQ(within, runs) << "worst " << worst_sigma << " sigma";
+  const std::size_t w = std::min<std::size_t>(10, static_cast<std::size_t>(runs - 1) / 2);
+  const long early = *std::min_element(rss.begin() + 1, rss.begin() + 1 + static_cast<long>(w));
+  const long late = *std::min_element(rss.end() - static_cast<long>(w), rss.end());
+  const double p = 1.0 - std::pow(1.0 - 0.0027, 6);
+  const int allowed = static_cast<int>(std::ceil(runs * p + 3.5 * std::sqrt(runs * p)));
+  std::printf("soak: %d runs, descriptors %d -> %d, resident memory after the first run %ld KiB, lowest of runs 2-%zu %ld KiB, "
+              "lowest of the last %zu %ld KiB (%+ld KiB), %d of %d with an axis outside 3 sigma (allowed %d; worst %.2f sigma, "
+              "mean squared largest %.2f, 3.03 if exact)\n",
+              runs, fds.front(), fds.back(), rss.front(), w + 1, early, w, late, late - early, outside, runs, allowed, worst_sigma,
+              sum_max2 / runs);
+  EXPECT_LT(late - early, 1024) << "resident memory grew by 1 MB or more";
+  EXPECT_LE(outside, allowed) << "more results outside their 3 sigma than correct standard deviations give";
+  EXPECT_LT(sum_max2 / runs, 3.03 * 2.0) << "normalised errors too large on average: the standard deviations are too small";
   EXPECT_EQ(daemon.stop(), 0);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }

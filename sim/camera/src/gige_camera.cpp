@@ -116,8 +116,10 @@ SimGigECamera::SimGigECamera(int width_px, int height_px, const std::string& ser
                                  static_cast<guint32>(height_px));
   arv_fake_camera_set_fill_pattern(fake, &Impl::fill, impl_.get());
   // In trigger mode the fake camera looks for a trigger at this rate (default 25 Hz: up to 40 ms
-  // from a software trigger to the exposure). A real camera starts exposing within microseconds.
-  arv_fake_camera_set_trigger_frequency(fake, 1000.0);
+  // from a software trigger to the exposure; a real camera starts within microseconds). Its
+  // thread polls its sockets until the next look, which costs CPU: at 1 kHz it took 60 % of a
+  // core; 200 Hz (at most 5 ms) costs a few percent.
+  arv_fake_camera_set_trigger_frequency(fake, 200.0);
 }
 
 SimGigECamera::~SimGigECamera() {
