@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
 #include <thread>
 
 #include "handeye/core/rotation.hpp"
@@ -277,4 +278,78 @@ TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {
   EXPECT_LT(core::translation_error_m(moves.back(), rig.cell.start_flange()), 1e-6);
   expect_commands_within_limits(rig, s);
   EXPECT_LT(core::translation_error_m(out.result->flange_T_camera, rig.cell.flange_T_camera), 3e-4);
+}
+
+// Motion safety as properties over generated cells: random workspace boxes (some cutting the plan),
+// distance, rotation and speed limits, both plan kinds, and an abort at a random moment in some
+// runs. Asserted on what the simulated robot recorded: every move inside the box, within the
+// distance and rotation from the start, at or under the speed; after an abort, a stop is the last
+// command and no move follows it.
+TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
+  std::mt19937_64 rng(2026);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  int runs_with_moves = 0, aborted_runs = 0, refused_runs = 0;
+  for (int trial = 0; trial < 10; ++trial) {
+    Rig rig{Cell{}};
+    ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady) << "trial " << trial;
+    const bool taught = trial % 2 == 0;
+    auto s = settings_for(rig.cell, taught);
+    const Eigen::Vector3d st = rig.cell.start_flange().translation();
+    for (int a = 0; a < 3; ++a) {
+      s.limits.workspace_min_m[a] = st[a] - (0.01 + 0.09 * u(rng));
+      s.limits.workspace_max_m[a] = st[a] + (0.01 + 0.09 * u(rng));
+    }
+    s.limits.max_distance_from_start_m = 0.02 + 0.08 * u(rng);
+    s.limits.max_rotation_from_start_deg = 5 + 25 * u(rng);
+    s.speed_m_s = 0.05 + 0.2 * u(rng);
+    s.plan.views = 8;
+    s.min_views = 4;
+    s.plan.translation_m = 0.02 + 0.03 * u(rng);
+    const bool abort_midway = trial % 3 == 2;
+    std::atomic<bool> abort{false};
+    std::thread trigger;
+    if (abort_midway) {
+      const auto after = std::chrono::milliseconds(300 + static_cast<int>(1500 * u(rng)));
+      trigger = std::thread([&abort, after] {
+        std::this_thread::sleep_for(after);
+        abort = true;
+      });
+    }
+    procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
+    const procedure::Outcome out = proc.run(abort);
+    if (trigger.joinable()) trigger.join();
+    const auto commands = rig.sim->commands();
+    int moves = 0;
+    bool stopped = false, moved_after_stop = false;
+    for (const auto& c : commands) {
+      if (c.kind == sim::CommandRecord::Kind::kStop) stopped = true;
+      if (c.kind != sim::CommandRecord::Kind::kMove) continue;
+      ++moves;
+      if (stopped && abort_midway && !out.ok) moved_after_stop = true;
+      const Eigen::Vector3d t = c.base_T_flange.translation();
+      for (int a = 0; a < 3; ++a) {
+        EXPECT_GE(t[a], s.limits.workspace_min_m[a] - 1e-6) << "trial " << trial << " axis " << a;
+        EXPECT_LE(t[a], s.limits.workspace_max_m[a] + 1e-6) << "trial " << trial << " axis " << a;
+      }
+      EXPECT_LE((t - st).norm(), s.limits.max_distance_from_start_m + 1e-6) << "trial " << trial;
+      EXPECT_LE(core::rotation_error_deg(c.base_T_flange, rig.cell.start_flange()), s.limits.max_rotation_from_start_deg + 1e-3)
+          << "trial " << trial;
+      EXPECT_LE(c.speed_m_s, s.speed_m_s + 1e-9) << "trial " << trial;
+    }
+    if (abort_midway && !out.ok && out.error.find("abort") != std::string::npos) {
+      ++aborted_runs;
+      if (out.moves_commanded > 0 && out.error.find("during a move") != std::string::npos) {
+        ASSERT_FALSE(commands.empty());
+        EXPECT_EQ(commands.back().kind, sim::CommandRecord::Kind::kStop) << "trial " << trial << ": " << out.error;
+      }
+      EXPECT_FALSE(moved_after_stop) << "trial " << trial << ": a move after the abort's stop";
+    }
+    if (!out.ok && out.error.find("views fit the limits") != std::string::npos) ++refused_runs;
+    runs_with_moves += moves > 0;
+  }
+  // Not vacuous: the robot moved in most runs, and aborts happened.
+  EXPECT_GE(runs_with_moves, 5);
+  EXPECT_GE(aborted_runs, 1);
+  std::printf("motion safety: %d of 10 runs moved, %d aborted, %d refused for too few views inside the limits\n", runs_with_moves,
+              aborted_runs, refused_runs);
 }

@@ -103,7 +103,7 @@ TEST(CanDriver, MoveCompletesAndTheArmWasToldExactlyThat) {
   ASSERT_EQ(cmds.size(), 1u);
   EXPECT_LE(core::translation_error_m(cmds[0].base_T_flange, target), kTransBound);
   EXPECT_LE(core::rotation_error_deg(cmds[0].base_T_flange, target) * M_PI / 180.0, kRotBoundRad);
-  // Speed goes as a whole percentage of full speed (0.2 m/s), rounded up: 50 %.
+  // Speed goes as a whole percentage of full speed (0.2 m/s), rounded down: 50 %.
   EXPECT_NEAR(cmds[0].speed_m_s, 0.1, 0.002);
 }
 

@@ -120,7 +120,9 @@ CanFrame encode_estop(bool stop, const PiperPreset& p) {
 }
 
 std::uint8_t speed_percent(double speed_m_s, const PiperPreset& p) {
-  const double pc = std::ceil(100.0 * speed_m_s / p.full_speed_m_s);
+  // Rounded down, never above the request (the speed limit is checked on the request): a
+  // request of 1 % or less gets the slowest, 1 %.
+  const double pc = std::floor(100.0 * speed_m_s / p.full_speed_m_s + 1e-9);
   return static_cast<std::uint8_t>(std::clamp(pc, 1.0, 100.0));
 }
 

@@ -494,7 +494,13 @@ struct ModbusRobot::Impl {
       const auto wire = tool.reported_from_flange(j.request.base_T_flange);
       const auto v = pose_to_values(wire, cfg.map.target_rotation);
       for (std::size_t i = 0; i < v.size(); ++i) values.emplace_back(&cfg.map.target[i], v[i]);
-      if (cfg.map.speed) values.emplace_back(&*cfg.map.speed, j.request.speed_m_s);
+      // The speed is rounded down to the register's resolution: the controller never receives
+      // more than was requested (and checked against the limit).
+      if (cfg.map.speed) {
+        const double q = cfg.map.speed->quantum_si();
+        const double speed = q > 0 ? std::max(q, std::floor(j.request.speed_m_s / q + 1e-9) * q) : j.request.speed_m_s;
+        values.emplace_back(&*cfg.map.speed, speed);
+      }
       if (cfg.map.angular_speed) values.emplace_back(&*cfg.map.angular_speed, cfg.map.angular_speed_rad_s);
       for (const auto& k : cfg.map.move_constants) values.emplace_back(&k.reg, k.value);
       std::uint16_t scratch[2];
