@@ -10,6 +10,8 @@
 # Aravis and GLib keep global allocations for the life of the process. verify_asan_link_order=0:
 # the SIGKILL system test preloads a small library into handeyed ahead of the ASan runtime. Third-party libraries are
 # not instrumented; tests/tsan.supp lists the reports from inside them that TSan cannot judge.
+# Warnings are not errors here: GCC's flow warnings (-Wmaybe-uninitialized inside std::regex)
+# misfire on instrumented code; the release build of scripts/test.sh keeps -Werror.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -20,7 +22,7 @@ case "$kind" in
   address)
     build=build-asan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=address,undefined \
-      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=ON >/dev/null
+      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
     cmake --build "$build" -j "$jobs"
     ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
       ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900
@@ -28,7 +30,7 @@ case "$kind" in
   thread)
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
-      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=ON >/dev/null
+      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
     cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests daemon_tests system_tests handeyed handeyectl handeye-sim
     TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
       ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 \
