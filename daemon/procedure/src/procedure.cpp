@@ -372,13 +372,9 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     if (st.state == robot::LinkState::kReady || st.state == robot::LinkState::kMoving) {
       try {
         std::atomic<bool> never{false};
-        robot::MoveRequest req{start, s_.speed_m_s, s_.move_timeout};
-        auto pr = std::make_shared<std::promise<robot::MoveResult>>();  // outlives a timed-out wait
-        auto f = pr->get_future();
-        ++out.moves_commanded;
-        const Stopwatch sw(out.timing.move_s);
-        robot_.async_move(req, [pr](const robot::MoveResult& r) { pr->set_value(r); });
-        const auto r = wait_for(f, s_.move_timeout + std::chrono::milliseconds(1000), never);
+        PendingMove m = start_move(start);
+        const auto r = wait_for(m.done, s_.move_timeout + std::chrono::milliseconds(1000), never);
+        out.timing.move_s += std::chrono::duration<double>(Clock::now() - m.commanded).count();
         progress({"returned", 0, 0, 0, r && r->ok() ? "back at the start pose" : "could not return to the start pose", std::nullopt, {}, {}});
       } catch (...) {
       }
