@@ -7,3 +7,8 @@ add_executable(bench_vision bench_detection.cpp)
 target_link_libraries(bench_vision PRIVATE handeye::vision handeye_sim_camera benchmark::benchmark)
 target_compile_definitions(bench_vision PRIVATE HANDEYE_TESTDATA_DIR="${HANDEYE_TESTDATA_DIR}")
 handeye_set_warnings(bench_vision)
+
+# Trigger-to-frame time over GigE Vision on loopback against the simulated camera.
+add_executable(bench_gige bench_gige.cpp)
+target_link_libraries(bench_gige PRIVATE handeye::camera handeye_sim_camera benchmark::benchmark)
+handeye_set_warnings(bench_gige)

@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <system_error>
 
@@ -97,6 +98,7 @@ std::unique_ptr<handeye::robot::Robot> make_robot(const handeye::service::Config
   rc.port = c.robot.port;
   rc.unit_id = c.robot.unit_id;
   rc.response_timeout = c.robot.response_timeout;
+  rc.poll_period = c.robot.poll_period;
   rc.limits.workspace_min_m = c.limits.plan.workspace_min_m;
   rc.limits.workspace_max_m = c.limits.plan.workspace_max_m;
   rc.limits.max_speed_m_s = c.limits.max_speed_m_s;
@@ -136,6 +138,18 @@ std::unique_ptr<handeye::camera::Camera> make_camera(const handeye::service::Con
   if (c.camera.trigger == "software") {
     if (!cam->has_trigger()) refuse("trigger", "has no software trigger");
     cam->set_trigger(camera::TriggerMode::kSoftware);
+  }
+  if (c.camera.kind == "gige") {
+    // The stream is proven before READY: a camera that answers control packets but whose frames
+    // never arrive (the stream port filtered, a packet size the path cannot carry) fails here,
+    // by name, rather than at the first calibration. It also starts the camera's stream clock.
+    const auto began = std::chrono::steady_clock::now();
+    try {
+      (void)cam->grab(camera::system_now_ns(), c.camera.grab_timeout);
+    } catch (const camera::CameraError& e) {
+      throw camera::CameraError(std::string("no frame arrives at start (is the GVSP stream port filtered?): ") + e.what());
+    }
+    spdlog::info("camera: first frame in {:.0f} ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - began).count());
   }
   spdlog::info("camera: {} ({} trigger)", cam->device(), c.camera.trigger);
   return cam;

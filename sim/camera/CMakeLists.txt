@@ -1,11 +1,13 @@
 # handeye::sim_camera: the mask as a simulated camera sees it (renderer with ground truth) and a
-# GigE Vision camera on loopback serving rendered frames (Aravis fake camera).
+# GigE Vision camera on loopback serving rendered frames (Aravis fake camera), and the frames of a
+# still scene prepared ahead (still_scene_frames.hpp).
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc)
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET aravis-0.8)
 
 add_library(handeye_sim_camera
   src/renderer.cpp
   src/gige_camera.cpp
+  src/still_scene_frames.cpp
 )
 add_library(handeye::sim_camera ALIAS handeye_sim_camera)
 target_include_directories(handeye_sim_camera PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -24,6 +24,7 @@ struct SimCanServer::Impl {
   std::unique_ptr<SimCanRobot> robot;     // the current connection's arm
   std::vector<CommandRecord> earlier;     // commands of closed connections
   core::Pose pose;                        // where the arm is when no connection holds it
+  MotionTotals earlier_motion;            // moves of closed connections
   int connections = 0;
 
   // Serves each new connection with a fresh SimCanRobot that starts at the arm's current pose.
@@ -38,6 +39,9 @@ struct SimCanServer::Impl {
         pose = robot->true_base_T_flange();
         auto c = robot->commands();
         earlier.insert(earlier.end(), c.begin(), c.end());
+        const MotionTotals m = robot->completed_motion();
+        earlier_motion.moves += m.moves;
+        earlier_motion.seconds += m.seconds;
         robot->stop();
         robot.reset();
       }
@@ -90,6 +94,9 @@ void SimCanServer::stop() {
     impl_->pose = impl_->robot->true_base_T_flange();
     auto c = impl_->robot->commands();
     impl_->earlier.insert(impl_->earlier.end(), c.begin(), c.end());
+    const MotionTotals m = impl_->robot->completed_motion();
+    impl_->earlier_motion.moves += m.moves;
+    impl_->earlier_motion.seconds += m.seconds;
     impl_->robot->stop();
     impl_->robot.reset();
   }
@@ -100,6 +107,23 @@ void SimCanServer::stop() {
 core::Pose SimCanServer::true_base_T_flange() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->robot ? impl_->robot->true_base_T_flange() : impl_->pose;
+}
+
+std::optional<core::Pose> SimCanServer::resting_base_T_flange() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  if (impl_->robot) return impl_->robot->resting_base_T_flange();
+  return impl_->pose;
+}
+
+MotionTotals SimCanServer::completed_motion() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  MotionTotals t = impl_->earlier_motion;
+  if (impl_->robot) {
+    const MotionTotals m = impl_->robot->completed_motion();
+    t.moves += m.moves;
+    t.seconds += m.seconds;
+  }
+  return t;
 }
 
 std::vector<CommandRecord> SimCanServer::commands() const {

@@ -24,6 +24,10 @@ class SimCanServer {
   void stop();  ///< bounded; idempotent; removes the socket file
 
   [[nodiscard]] core::Pose true_base_T_flange() const;
+  /// SimCanRobot::resting_base_T_flange of the connected arm; between connections, where it was left.
+  [[nodiscard]] std::optional<core::Pose> resting_base_T_flange() const;
+  /// SimCanRobot::completed_motion over every connection.
+  [[nodiscard]] MotionTotals completed_motion() const;
   /// Every command of every connection, in order.
   [[nodiscard]] std::vector<CommandRecord> commands() const;
   [[nodiscard]] int connections() const;

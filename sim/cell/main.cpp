@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <sstream>
 #include <cmath>
+#include <optional>
 #include <thread>
 
 #include "handeye/core/rotation.hpp"
@@ -20,6 +21,7 @@
 #include "handeye/sim/gige_camera.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/sim/sim_robot.hpp"
+#include "handeye/sim/still_scene_frames.hpp"
 #include "can_server.hpp"
 
 namespace {
@@ -63,6 +65,9 @@ int main(int argc, char** argv) {
   double packet_loss = 0.0;
   app.add_option("--packet-loss", packet_loss, "Drop each GigE Vision stream packet with this probability (the camera never resends)")
       ->check(CLI::Range(0.0, 1.0));
+  bool render_on_trigger = false;
+  app.add_flag("--render-on-trigger", render_on_trigger,
+               "Render each frame when it is triggered, never ahead while the arm rests (a frame then costs a render)");
   std::string record_file;
   app.add_option("--record", record_file, "At exit, write every command the robot received here (JSON)");
   CLI11_PARSE(app, argc, argv);
@@ -136,6 +141,7 @@ int main(int argc, char** argv) {
   }
   auto true_base_T_flange = [&] { return can_link ? can_robot->true_base_T_flange() : modbus_robot->true_base_T_flange(); };
 
+  std::unique_ptr<sim::StillSceneFrames> frames;  // declared first, destroyed after the camera that asks it
   std::unique_ptr<sim::SimGigECamera> camera;
   try {
     camera = std::make_unique<sim::SimGigECamera>(rs.width_px, rs.height_px, "HANDEYE-SIM-0", camera_address);
@@ -144,13 +150,34 @@ int main(int argc, char** argv) {
     return 69;
   }
   camera->set_packet_loss(packet_loss);
-  std::atomic<std::uint64_t> frame_seed{seed};
-  camera->set_frame_source([&] {
-    sim::RenderSettings s = rs;
-    s.seed = frame_seed++;
-    const core::Pose camera_T_mask = (true_base_T_flange() * flange_T_camera).inverse() * base_T_mask;
-    return sim::render_mask(s, camera_T_mask).image;
-  });
+  // Each frame shows the mask from the flange's true pose when the frame is taken. While the arm
+  // rests (or settles towards where it will rest) that image is rendered ahead, so that a frame
+  // costs about what a real camera's does (exposure and transfer) instead of a render.
+  auto camera_T_mask_at = [&](const core::Pose& base_T_flange) {
+    return (base_T_flange * flange_T_camera).inverse() * base_T_mask;
+  };
+  if (!render_on_trigger) {
+    frames = std::make_unique<sim::StillSceneFrames>(
+        [&] { return camera_T_mask_at(true_base_T_flange()); },
+        [&]() -> std::optional<core::Pose> {
+          const auto rest = can_link ? can_robot->resting_base_T_flange() : modbus_robot->resting_base_T_flange();
+          if (!rest) return std::nullopt;
+          return camera_T_mask_at(*rest);
+        },
+        [&](const core::Pose& camera_T_mask, std::uint64_t frame_seed) {
+          sim::RenderSettings s = rs;
+          s.seed = frame_seed;
+          return sim::render_mask(s, camera_T_mask).image;
+        },
+        seed);
+    camera->set_frame_source([&] { return frames->frame(); });
+  } else {
+    camera->set_frame_source([&, frame_seed = seed]() mutable {
+      sim::RenderSettings s = rs;
+      s.seed = frame_seed++;
+      return sim::render_mask(s, camera_T_mask_at(true_base_T_flange())).image;
+    });
+  }
 
   if (!truth_file.empty()) {
     io::Truth t;
@@ -214,7 +241,16 @@ int main(int argc, char** argv) {
   while (!g_stop && std::chrono::steady_clock::now() < until && (can_link || modbus_robot->running())) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  camera.reset();
+  if (frames) {
+    const auto st = frames->stats();
+    spdlog::info("camera frames: {} from images prepared while the arm rested, {} rendered when asked, {} prepared and discarded",
+                 st.handed_prepared, st.rendered_on_demand, st.discarded);
+  }
+  const sim::MotionTotals motion = can_link ? can_robot->completed_motion() : modbus_robot->completed_motion();
+  spdlog::info("robot: {} moves completed in {:.3f} s of motion (command received to in position and settled)", motion.moves,
+               motion.seconds);
+  camera.reset();  // no more frames asked for
+  frames.reset();
   if (can_link) {
     can_robot->stop();
   } else {

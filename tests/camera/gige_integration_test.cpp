@@ -166,6 +166,37 @@ TEST(GigELoopback, RenderedFrameGrabbedDetectedAndMatchesTheTruth) {
   server.set_frame_source(nullptr);
 }
 
+// The simulated sensor integrates before it reads out: a triggered frame leaves the camera no
+// sooner than its exposure time after the trigger, and the driver's estimate of when its exposure
+// began (receipt minus exposure) is after the trigger was asked for. The first grab after the
+// trigger is armed is the first frame the camera sends (set_trigger arms the stream).
+TEST(GigELoopback, ATriggeredFrameArrivesNoSoonerThanItsExposure) {
+  const LoopbackLock lock;
+  ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
+  const auto s = scene(11);
+  hs::SimGigECamera server(s.width_px, s.height_px, "HANDEYE-TEST-2");
+  server.set_frame(hs::render_mask(s, hs::look_at_mask(s.mask, 0.45, 10.0, 0.0, 0.0)).image);
+  auto cam = hc::open_gige_camera("127.0.0.1");
+  ASSERT_TRUE(cam->has_exposure() && cam->has_trigger());
+  for (const double exposure_us : {40'000.0, 5'000.0}) {
+    cam->set_exposure_us(exposure_us);
+    cam->set_trigger(hc::TriggerMode::kSoftware);
+    for (int i = 0; i < 3; ++i) {
+      const std::uint64_t served = server.frames_served();
+      const auto t0 = std::chrono::steady_clock::now();
+      const std::int64_t asked = hc::system_now_ns();
+      const auto frame = cam->grab(asked, milliseconds(5000));
+      const auto took = std::chrono::steady_clock::now() - t0;
+      std::printf("exposure %.0f us: frame %d in hand after %.1f ms\n", exposure_us, i,
+                  std::chrono::duration<double, std::milli>(took).count());
+      EXPECT_GE(took, std::chrono::microseconds(static_cast<long long>(exposure_us)));
+      EXPECT_GE(frame.timestamp_ns, asked);
+      EXPECT_EQ(server.frames_served(), served + 1) << "one trigger, one frame: none discarded";
+    }
+    cam->set_trigger(hc::TriggerMode::kFreeRun);
+  }
+}
+
 // The standalone program: serves a rendering for a bounded time, writes its ground truth, and
 // exits by itself.
 TEST(GigELoopback, StandaloneProgramServesItsRenderingAndStops) {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <random>
+#include <optional>
 #include <thread>
 
 #include "handeye/core/rotation.hpp"
@@ -236,6 +237,48 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   // Bounded wait for the stop to take effect.
   for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   EXPECT_FALSE(rig.sim->moving());
+}
+
+TEST(Procedure, TheRobotReturnsWhileTheSolveRunsAndAnAbortThenStopsIt) {
+  // With every frame in hand the return to the start pose is commanded first, and the final solve
+  // and its validation run while the robot travels; an abort then stops that move, and the
+  // result stands. Slow moves so that the return is still under way when the solve is done.
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  auto s = settings_for(rig.cell, true);
+  s.plan.views = 6;
+  s.min_views = 4;
+  s.speed_m_s = 0.02;
+  s.max_leave_one_out_sigma = 0;  // six views leave one out-of-plane translation: not what this is about
+  std::atomic<bool> abort{false};
+  std::optional<sim::CommandRecord> last_at_solved;
+  bool moving_at_solved = false;
+  std::vector<procedure::Progress> events;
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s,
+                                       [&](const procedure::Progress& p) {
+                                         events.push_back(p);
+                                         if (p.stage != "solved") return;
+                                         const auto commands = rig.sim->commands();
+                                         if (!commands.empty()) last_at_solved = commands.back();
+                                         moving_at_solved = rig.sim->moving();
+                                         abort = true;
+                                       });
+  const procedure::Outcome out = proc.run(abort);
+  ASSERT_TRUE(out.ok) << out.error;  // the abort came after the result: it stands
+  ASSERT_TRUE(last_at_solved.has_value());
+  EXPECT_EQ(last_at_solved->kind, sim::CommandRecord::Kind::kMove);
+  EXPECT_LT(core::translation_error_m(last_at_solved->base_T_flange, rig.cell.start_flange()), 1e-6)
+      << "the return was not commanded before the solve";
+  EXPECT_TRUE(moving_at_solved) << "the solve did not overlap the return";
+  const auto commands = rig.sim->commands();
+  ASSERT_FALSE(commands.empty());
+  EXPECT_EQ(commands.back().kind, sim::CommandRecord::Kind::kStop) << "the abort did not stop the return";
+  ASSERT_FALSE(events.empty());
+  EXPECT_EQ(events.back().stage, "returned");
+  EXPECT_NE(events.back().message.find("could not return"), std::string::npos) << events.back().message;
+  for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  EXPECT_FALSE(rig.sim->moving());
+  expect_commands_within_limits(rig, s);
 }
 
 TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {

@@ -373,6 +373,7 @@ socket = "control.sock"
       {"[robot]\nport = \"x\"\n", "robot.port = \"x\": must be an integer"},
       {good + "[limits]\nworkspace_min_m = [1, 0, 0]\nworkspace_max_m = [0, 1, 1]\n", "every minimum must be below its maximum (axis x)"},
       {"[robot\n", "not valid TOML"},
+      {"[robot]\npoll_period_ms = 1\n", "robot.poll_period_ms = 1: must be in [2, 1000]"},
   };
   for (const auto& c : cases) {
     io::write_file_atomic(dir / "h.toml", c.text);
@@ -1062,8 +1063,17 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
     EXPECT_EQ(io::read_file(result), expected);
     EXPECT_EQ(temporaries_under(state).size(), c.new_result ? 0u : 1u);
 
+    // The restarted daemon takes the camera before READY. Aravis's fake camera still holds the
+    // killed daemon as its controller (a real camera lets it go after its heartbeat timeout, and
+    // systemd's next restart gets it), so the cell is restarted as well.
+    EXPECT_EQ(sim.stop(), 0);
+    fs::remove(dir / "handeyed.toml");
+    Process sim_again({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+                       "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
+                      dir / ("sim_after_" + c.at + ".log"));
+    ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / ("sim_after_" + c.at + ".log"));
     Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_after_" + c.at + ".log"));
-    ASSERT_TRUE(wait_for_daemon(dir));
+    ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / ("handeyed_after_" + c.at + ".log"));
     const json served = json::parse(run(ctl(dir) + " --json result").out, nullptr, false);
     ASSERT_TRUE(served.is_object() && served.contains("text")) << served;
     EXPECT_EQ(served["text"].get<std::string>(), expected);
@@ -1074,7 +1084,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
     EXPECT_EQ(history["history"].size(), static_cast<std::size_t>(runs)) << history;
     for (const auto& n : history["history"]) EXPECT_NE(n.get<std::string>()[0], '.') << history;
     EXPECT_EQ(daemon.stop(), 0);
-    EXPECT_EQ(sim.stop(), 0);
+    EXPECT_EQ(sim_again.stop(), 0);
     previous = expected;
   }
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
@@ -1169,6 +1179,28 @@ TEST(System, CalibrationUnderPacketLossSucceeds) {
   EXPECT_LT(rot_err, 0.05);
   EXPECT_LT(tr_err, 3e-4);
   EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// A camera that answers control packets but whose frames never arrive (here the simulator drops
+// every stream packet, as a filtered GVSP port would) stops handeyed before READY with the
+// reason, status 69 (systemd retries), instead of failing the first calibration.
+TEST(System, ACameraWhoseFramesNeverArriveStopsTheDaemonAtStart) {
+  const fs::path dir = fresh_dir("noframes");
+  Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+               "--daemon-config", (dir / "handeyed.toml").string(), "--packet-loss", "1", "--lifetime", "60"},
+              dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  const auto status = daemon.wait_exit(std::chrono::seconds(30));
+  const std::string log = io::read_file(dir / "handeyed.log");
+  ASSERT_TRUE(status.has_value()) << "handeyed kept running without frames: " << log;
+  EXPECT_EQ(*status, 69) << log;
+  EXPECT_NE(log.find("gige:127.0.0.1"), std::string::npos) << log;
+  EXPECT_NE(log.find("no frame arrives at start"), std::string::npos) << log;
+  EXPECT_NE(log.find("incomplete frames"), std::string::npos) << log;
+  EXPECT_FALSE(fs::exists(dir / "control.sock")) << "the control socket was served without a camera";
   EXPECT_EQ(sim.stop(), 0);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }

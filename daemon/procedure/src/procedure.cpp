@@ -120,6 +120,14 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     return m;
   };
   std::optional<PendingMove> moving;  // a move in flight while a frame is processed
+  std::optional<PendingMove> returning;  // the return to the start pose, in flight while the solve runs
+  // Whether the robot goes back to the start pose at the end: configured, moved, not aborted, and
+  // the link and the controller allow motion.
+  auto may_return = [&]() {
+    if (!s_.return_to_start || out.moves_commanded == 0 || abort.load()) return false;
+    const auto st = robot_.status();
+    return st.state == robot::LinkState::kReady || st.state == robot::LinkState::kMoving;
+  };
   // Waits for the move in flight; a failure stops the robot (once) and throws.
   auto finish_move = [&]() {
     PendingMove m = std::move(*moving);
@@ -142,9 +150,9 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     robot::FlangeSample a = read_pose();
     for (int i = 0; i < 50; ++i) {
       const auto until = Clock::now() + s_.settle;
-      while (Clock::now() < until) {
+      for (auto now = Clock::now(); now < until; now = Clock::now()) {  // to the settle time, not past it
         if (abort.load()) throw Aborted{"aborted"};
-        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        std::this_thread::sleep_until(std::min(until, now + std::chrono::milliseconds(5)));
       }
       robot::FlangeSample b = read_pose();
       if (core::translation_error_m(a.base_T_flange, b.base_T_flange) <= s_.still_m &&
@@ -326,6 +334,13 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       throw Aborted{"too few good views: " + std::to_string(problem.views.size()) + " of " + std::to_string(planned) +
                     " (need " + std::to_string(s_.min_views) + ")"};
     }
+    // Every frame is in hand: the robot goes back while the solve and its validation run.
+    if (may_return()) {
+      try {
+        returning = start_move(start);
+      } catch (...) {  // tried again, and reported, after the solve
+      }
+    }
     core::CalibrationOptions copt;
     copt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
     copt.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
@@ -366,19 +381,20 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     stop_robot();
     moving.reset();
   }
-  // Return to the start pose unless the link or the controller forbids motion.
-  if (s_.return_to_start && out.moves_commanded > 0 && !abort.load()) {
-    const auto st = robot_.status();
-    if (st.state == robot::LinkState::kReady || st.state == robot::LinkState::kMoving) {
-      try {
-        std::atomic<bool> never{false};
-        PendingMove m = start_move(start);
-        const auto r = wait_for(m.done, s_.move_timeout + std::chrono::milliseconds(1000), never);
-        out.timing.move_s += std::chrono::duration<double>(Clock::now() - m.commanded).count();
-        progress({"returned", 0, 0, 0, r && r->ok() ? "back at the start pose" : "could not return to the start pose", std::nullopt, {}, {}});
-      } catch (...) {
-      }
+  // Return to the start pose (already on its way after a solve) unless the link or the
+  // controller forbids motion; an abort stops it.
+  if (!returning && may_return()) {
+    try {
+      returning = start_move(start);
+    } catch (...) {
     }
+  }
+  if (returning) {
+    const auto r = wait_for(returning->done, s_.move_timeout + std::chrono::milliseconds(1000), abort);
+    out.timing.move_s += std::chrono::duration<double>(Clock::now() - returning->commanded).count();
+    if (!r) stop_robot();  // aborted or not done in time
+    progress({"returned", 0, 0, 0, r && r->ok() ? "back at the start pose" : "could not return to the start pose", std::nullopt, {}, {}});
+    returning.reset();
   }
   out.timing.total_s = std::chrono::duration<double>(Clock::now() - started).count();
   return out;

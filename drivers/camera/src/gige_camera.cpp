@@ -113,7 +113,9 @@ class GigECamera final : public Camera {
       check(error, device(), "clearing the triggers");
     }
     trigger_ = mode;
-    if (was_streaming) start();
+    // Triggered, an armed stream carries nothing until asked, so it is armed now: the first grab
+    // then costs a frame, not the stream's setup (tens of milliseconds of control round trips).
+    if (was_streaming || mode == TriggerMode::kSoftware) start();
   }
 
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds timeout) override {

@@ -5,11 +5,14 @@
 #include <sys/file.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <mutex>
 #include <stdexcept>
+#include <thread>
 
 namespace handeye::sim {
 
@@ -18,6 +21,8 @@ namespace {
 constexpr std::size_t kSerialNumberSize = 16;
 /// GigE Vision bootstrap register SCPS0 (stream channel 0 packet size): size in the low 16 bits.
 constexpr guint32 kStreamChannel0PacketSize = 0x0d04;
+/// Longer exposures are served after this long: the camera's thread also answers control packets.
+constexpr guint32 kMaxModelledExposureUs = 1'000'000;
 }  // namespace
 
 struct SimGigECamera::Impl {
@@ -34,8 +39,13 @@ struct SimGigECamera::Impl {
 
   // Aravis's fill-pattern hook: copies the current frame into the buffer. arv_buffer_get_data
   // reports size 0 here (see docs/NOTES), so the size comes from the buffer's image geometry.
-  static void fill(ArvBuffer* buffer, void* user, guint32 /*exposure_us*/, guint32 /*gain*/,
+  // The exposure starts when the hook is called (the trigger, or the free-running frame clock);
+  // the hook returns, and the first packet leaves, no sooner than the ExposureTime register says,
+  // as a sensor integrates before it reads out (Aravis's own fake camera sends at once).
+  static void fill(ArvBuffer* buffer, void* user, guint32 exposure_us, guint32 /*gain*/,
                    ArvPixelFormat format) {
+    const auto exposed_until = std::chrono::steady_clock::now() +
+                               std::chrono::microseconds(std::min<guint32>(exposure_us, kMaxModelledExposureUs));
     auto* self = static_cast<Impl*>(user);
     if (format != ARV_PIXEL_FORMAT_MONO_8) return;
     const int w = arv_buffer_get_image_width(buffer);
@@ -72,6 +82,7 @@ struct SimGigECamera::Impl {
       }
     }
     self->served.fetch_add(1);
+    std::this_thread::sleep_until(exposed_until);
   }
 };
 

@@ -76,6 +76,8 @@ bool Motion::step(Clock::time_point now, double dt) {
   if (t >= move_->profile.total && in_window) {
     if (!move_->in_window_since) move_->in_window_since = now;
     if (now - *move_->in_window_since >= lim_.settle) {
+      ++completed_moves_;
+      completed_motion_s_ += std::chrono::duration<double>(now - move_->started).count();
       move_.reset();
       return true;
     }

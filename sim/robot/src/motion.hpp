@@ -5,6 +5,7 @@
 #pragma once
 
 #include <chrono>
+#include <cstdint>
 #include <optional>
 
 #include "handeye/core/pose.hpp"
@@ -44,6 +45,11 @@ class Motion {
   /// Fraction of the path covered by the commanded pose (0..1), 0 when idle.
   [[nodiscard]] double progress(Clock::time_point now) const;
   [[nodiscard]] const core::Pose& truth() const { return truth_; }
+  /// Moves completed so far and their time from the command to done (profile, lag and settle).
+  [[nodiscard]] std::uint64_t completed_moves() const { return completed_moves_; }
+  [[nodiscard]] double completed_motion_s() const { return completed_motion_s_; }
+  /// Where the flange is commanded to be; with no move in progress the actual pose converges to it.
+  [[nodiscard]] const core::Pose& commanded() const { return commanded_; }
 
  private:
   struct Move {
@@ -56,6 +62,8 @@ class Motion {
   MotionLimitsSim lim_;
   core::Pose truth_, commanded_;
   std::optional<Move> move_;
+  std::uint64_t completed_moves_ = 0;
+  double completed_motion_s_ = 0.0;
 };
 
 }  // namespace handeye::sim

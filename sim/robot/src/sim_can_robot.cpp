@@ -210,6 +210,15 @@ core::Pose SimCanRobot::true_base_T_flange() const {
   std::lock_guard lk(impl_->mu);
   return impl_->motion.truth();
 }
+std::optional<core::Pose> SimCanRobot::resting_base_T_flange() const {
+  std::lock_guard lk(impl_->mu);
+  if (impl_->motion.moving()) return std::nullopt;
+  return impl_->motion.commanded();
+}
+MotionTotals SimCanRobot::completed_motion() const {
+  std::lock_guard lk(impl_->mu);
+  return {impl_->motion.completed_moves(), impl_->motion.completed_motion_s()};
+}
 bool SimCanRobot::moving() const {
   std::lock_guard lk(impl_->mu);
   return impl_->motion.moving();

@@ -410,6 +410,15 @@ core::Pose SimRobot::true_base_T_flange() const {
   std::lock_guard lk(impl_->mu);
   return impl_->motion.truth();
 }
+std::optional<core::Pose> SimRobot::resting_base_T_flange() const {
+  std::lock_guard lk(impl_->mu);
+  if (impl_->motion.moving()) return std::nullopt;
+  return impl_->motion.commanded();
+}
+MotionTotals SimRobot::completed_motion() const {
+  std::lock_guard lk(impl_->mu);
+  return {impl_->motion.completed_moves(), impl_->motion.completed_motion_s()};
+}
 bool SimRobot::moving() const {
   std::lock_guard lk(impl_->mu);
   return impl_->motion.moving();

@@ -35,6 +35,7 @@ struct RobotConfig {
   /// (handeye-sim's CAN side).
   std::filesystem::path can_socket;
   std::chrono::milliseconds response_timeout{250};
+  std::chrono::milliseconds poll_period{10};  ///< Modbus: status polling during a move
   std::optional<core::Pose> flange_T_tcp;  ///< controllers that report the TCP
   double pose_sigma_m = 0.0;    ///< reported flange position noise, per axis (repeatability, resolution)
   double pose_sigma_deg = 0.0;  ///< reported flange rotation noise

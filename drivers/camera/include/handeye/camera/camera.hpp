@@ -47,6 +47,8 @@ class Camera {
   virtual vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds timeout) = 0;
 
   /// Controls where the camera has them; the set_* throw CameraError where it has not.
+  /// set_trigger(kSoftware) may arm the acquisition at once (GigE does: nothing flows until a
+  /// grab triggers), so that the first grab costs a frame rather than the stream's setup.
   [[nodiscard]] virtual bool has_exposure() const { return false; }
   [[nodiscard]] virtual bool has_gain() const { return false; }
   [[nodiscard]] virtual bool has_trigger() const { return false; }

@@ -27,7 +27,7 @@ struct ModbusRobotConfig {
   core::Pose flange_T_tcp = core::Pose::Identity();
 
   std::chrono::milliseconds response_timeout{250};
-  std::chrono::milliseconds poll_period{20};     ///< status polling while a move is active
+  std::chrono::milliseconds poll_period{10};     ///< status polling while a move is active
   std::chrono::milliseconds status_period{100};  ///< status/heartbeat polling when idle
   std::chrono::milliseconds backoff_initial{100};
   std::chrono::milliseconds backoff_max{2000};

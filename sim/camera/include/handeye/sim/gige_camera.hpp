@@ -2,6 +2,8 @@
 // (GVCP control on UDP 3956, GVSP stream) on 127.0.0.1, serving frames of a fixed size that the
 // owner sets (set_frame) or renders on demand (set_frame_source). Clients open it by address:
 // open_gige_camera("127.0.0.1"). One instance per address at a time (the GVCP port is fixed).
+// A frame's first packet leaves no sooner than its exposure time (ExposureTime) after the
+// exposure began (the trigger), as with a real sensor.
 #pragma once
 
 #include <cstdint>

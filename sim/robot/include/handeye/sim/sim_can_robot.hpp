@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "handeye/can/piper_codec.hpp"
@@ -43,6 +44,12 @@ class SimCanRobot {
 
   [[nodiscard]] core::Pose true_base_T_flange() const;
   [[nodiscard]] bool moving() const;
+  /// Where the flange comes to rest: the commanded pose once no move is in progress (the actual
+  /// pose converges to it through the servo lag); std::nullopt during a move.
+  [[nodiscard]] std::optional<core::Pose> resting_base_T_flange() const;
+  /// Moves completed so far and their total time from the command's arrival to done (the motion
+  /// profile, the servo lag and the in-position settle): the robot's own share of a calibration.
+  [[nodiscard]] MotionTotals completed_motion() const;
   [[nodiscard]] std::vector<CommandRecord> commands() const;
   [[nodiscard]] std::uint64_t cycles_sent() const;
 

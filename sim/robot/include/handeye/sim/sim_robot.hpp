@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -58,6 +59,11 @@ struct CommandRecord {
   std::chrono::steady_clock::time_point when;
 };
 
+struct MotionTotals {
+  std::uint64_t moves = 0;
+  double seconds = 0.0;
+};
+
 class SimRobot {
  public:
   explicit SimRobot(SimRobotConfig config);
@@ -75,6 +81,12 @@ class SimRobot {
 
   [[nodiscard]] core::Pose true_base_T_flange() const;
   [[nodiscard]] bool moving() const;
+  /// Where the flange comes to rest: the commanded pose once no move is in progress (the actual
+  /// pose converges to it through the servo lag); std::nullopt during a move.
+  [[nodiscard]] std::optional<core::Pose> resting_base_T_flange() const;
+  /// Moves completed so far and their total time from the command's arrival to done (the motion
+  /// profile, the servo lag and the in-position settle): the robot's own share of a calibration.
+  [[nodiscard]] MotionTotals completed_motion() const;
   [[nodiscard]] std::vector<CommandRecord> commands() const;
   [[nodiscard]] std::uint64_t requests_served() const;
   /// TCP connections accepted so far, including those refused during a link drop.
