@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "handeye/sim/cell_scene.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/image.hpp"
@@ -81,18 +82,11 @@ void BM_Detect_Real_rct_10x10_view0(benchmark::State& state) {
 }
 BENCHMARK(BM_Detect_Real_rct_10x10_view0)->Unit(benchmark::kMillisecond);
 
-/// The simulated cell's frame (sim/cell: 1024 x 768, f 1000 px, supersampling 8, blur 0.6 px,
+/// The simulated cell's frame (sim::cell_render_settings: 1024 x 768, f 1000 px, blur 0.6 px,
 /// noise 2 grey levels, lighting 0.15) seen from its start pose, 0.35 m above the mask.
 void BM_Render_SimCell_1024x768(benchmark::State& state) {
   // Argument: supersampling of the pixels near an edge (the cell uses 8).
-  hs::RenderSettings s;
-  s.width_px = 1024;
-  s.height_px = 768;
-  s.intrinsics = {1000.0, 1000.0, 511.5, 383.5, 0.0, 0.0};
-  s.mask = hv::MaskSpec{hv::MaskType::kModifiedCircleGrid, 7, 9, 0.02, 0.008, 0.013, hv::Polarity::kAuto};
-  s.noise_sigma_grey = 2.0;
-  s.lighting_variation = 0.15;
-  s.blur_sigma_px = 0.6;
+  hs::RenderSettings s = hs::cell_render_settings();
   s.supersampling = static_cast<int>(state.range(0));
   const handeye::core::Pose pose = hs::look_at_mask(s.mask, 0.35, 10.0, 30.0, 5.0);
   for (auto _ : state) {

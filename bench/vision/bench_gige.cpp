@@ -9,33 +9,20 @@
 #include <memory>
 
 #include "handeye/camera/camera.hpp"
+#include "handeye/sim/cell_scene.hpp"
 #include "handeye/sim/gige_camera.hpp"
 #include "handeye/sim/renderer.hpp"
 
 namespace {
 namespace hc = handeye::camera;
 namespace hs = handeye::sim;
-namespace hv = handeye::vision;
-
-hs::RenderSettings cell_scene() {
-  hs::RenderSettings s;
-  s.width_px = 1024;
-  s.height_px = 768;
-  s.intrinsics = {1000.0, 1000.0, 511.5, 383.5, 0.0, 0.0};
-  s.mask = hv::MaskSpec{hv::MaskType::kModifiedCircleGrid, 7, 9, 0.02, 0.008, 0.013, hv::Polarity::kAuto};
-  s.noise_sigma_grey = 2.0;
-  s.lighting_variation = 0.15;
-  s.blur_sigma_px = 0.6;
-  s.supersampling = 8;
-  return s;
-}
 
 /// First argument 0: the camera serves a fixed frame (exposure, trigger latency and transfer);
 /// 1: it renders the frame when triggered (what handeye-sim does with --render-on-trigger).
 /// Second argument: the exposure time (us); the simulated camera sends a frame no sooner than its
 /// exposure after the trigger, and the driver takes no frame whose exposure began before the grab.
 void BM_GigE_SoftwareTriggerGrab_1024x768(benchmark::State& state) {
-  hs::RenderSettings s = cell_scene();
+  hs::RenderSettings s = hs::cell_render_settings();
   const handeye::core::Pose pose = hs::look_at_mask(s.mask, 0.35, 10.0, 30.0, 5.0);
   hs::SimGigECamera server(s.width_px, s.height_px, "HANDEYE-BENCH");
   server.set_frame(hs::render_mask(s, pose).image);

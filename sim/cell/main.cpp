@@ -18,6 +18,7 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
 #include "handeye/modbus/register_map.hpp"
+#include "handeye/sim/cell_scene.hpp"
 #include "handeye/sim/gige_camera.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/sim/sim_robot.hpp"
@@ -81,18 +82,10 @@ int main(int argc, char** argv) {
       core::euler_to_matrix(Eigen::Vector3d(91.0, 2.0, -1.5) * M_PI / 180, core::kIntrinsicZYX), {0.035, -0.02, 0.075});
   const core::Pose base_T_mask =
       core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, 0.2), {0.5, 0.05, 0.0});
-  const vision::MaskSpec mask{vision::MaskType::kModifiedCircleGrid, 7, 9, 0.02, 0.008, 0.013, vision::Polarity::kAuto};
   const Eigen::Vector3d centre = base_T_mask * Eigen::Vector3d(0.08, 0.06, 0);
   const core::Pose start_camera = core::make_pose(base_T_mask.linear(), centre - 0.35 * base_T_mask.linear().col(2));
-  sim::RenderSettings rs;
-  rs.width_px = 1024;
-  rs.height_px = 768;
-  rs.intrinsics = {1000.0, 1000.0, 511.5, 383.5, 0.0, 0.0};
-  rs.mask = mask;
+  sim::RenderSettings rs = sim::cell_render_settings();
   rs.noise_sigma_grey = noise_grey;
-  rs.lighting_variation = 0.15;
-  rs.blur_sigma_px = 0.6;
-  rs.supersampling = 8;
   rs.seed = seed;
 
   const bool can_link = link == "can";

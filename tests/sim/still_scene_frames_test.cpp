@@ -63,8 +63,7 @@ struct Scene {
     rest = r;
   }
   Pose pose_of(const handeye::vision::Image& image) {
-    std::uint64_t seed = 0;
-    for (int i = 0; i < 8; ++i) seed |= static_cast<std::uint64_t>(image.pixels[static_cast<std::size_t>(i)]) << (8 * i);
+    const std::uint64_t seed = seed_of(image);
     std::lock_guard<std::mutex> lock(mutex);
     const auto it = rendered.find(seed);
     EXPECT_NE(it, rendered.end()) << "seed " << seed << " was never rendered";

@@ -223,16 +223,14 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
       return Next::kRead;
     }
     const auto it = req.find("token");
-    const bool right = it != req.end() && it->is_string() && !config_.control.token.empty() &&
+    const bool has_token = it != req.end() && it->is_string();
+    const bool right = has_token && !config_.control.token.empty() &&
                        constant_time_equal(config_.control.token, it->get<std::string>());
     if (!right) {
       peer.authenticated = false;
       peer.may_move = false;
-      spdlog::warn("control: {} refused: {} (connection closed)", describe(peer),
-                   it == req.end() || !it->is_string() ? "auth without a token string" : "wrong token");
-      respond(error_line(it == req.end() || !it->is_string() ? "auth: needs a \"token\" string (connection closed)"
-                                                             : "auth: wrong token (connection closed)"),
-              true);
+      spdlog::warn("control: {} refused: {} (connection closed)", describe(peer), has_token ? "wrong token" : "auth without a token string");
+      respond(error_line(has_token ? "auth: wrong token (connection closed)" : "auth: needs a \"token\" string (connection closed)"), true);
       return Next::kClose;
     }
     const bool already = peer.authenticated;
