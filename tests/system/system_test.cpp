@@ -583,7 +583,14 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
               "mean squared largest %.2f, 3.03 if exact)\n",
               runs, fds.front(), fds.back(), rss.front(), w + 1, early, w, late, late - early, outside, runs, allowed, worst_sigma,
               sum_max2 / runs);
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  // Sanitized, handeyed's resident memory is the sanitizer's: ASan keeps freed blocks in its
+  // quarantine (up to 256 MB) and TSan grows shadow memory, so growth says nothing about leaks
+  // here (18 MB over 5 runs seen under ASan). The figure is printed; the release suite asserts it.
+  std::printf("soak: resident memory not checked in a sanitizer build (the release build checks it)\n");
+#else
   EXPECT_LT(late - early, 1024) << "resident memory grew by 1 MB or more";
+#endif
   EXPECT_LE(outside, allowed) << "more results outside their 3 sigma than correct standard deviations give";
   EXPECT_LT(sum_max2 / runs, 3.03 * 2.0) << "normalised errors too large on average: the standard deviations are too small";
   EXPECT_EQ(daemon.stop(), 0);
