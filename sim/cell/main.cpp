@@ -57,6 +57,18 @@ int main(int argc, char** argv) {
   app.add_option("--noise-grey", noise_grey, "Sensor noise (grey levels)")->check(CLI::NonNegativeNumber);
   app.add_option("--pose-noise-m", pose_noise_m, "Reported flange position noise (m, per axis)")->check(CLI::NonNegativeNumber);
   app.add_option("--pose-noise-deg", pose_noise_deg, "Reported flange rotation noise (deg)")->check(CLI::NonNegativeNumber);
+  double arm_repeatability_m = 0.0, arm_repeatability_deg = 0.0, joint_offset_sigma_deg = 0.0;
+  app.add_option("--pose-error-m", arm_repeatability_m,
+                 "The arm's repeatability: each move comes to rest off by this much per axis (m, sigma); not declared in "
+                 "--daemon-config")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--pose-error-deg", arm_repeatability_deg,
+                 "The arm's orientation repeatability per move (deg, sigma per axis); not declared in --daemon-config")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--joint-offset-deg", joint_offset_sigma_deg,
+                 "Kinematic error: encoder zero offsets of a six-axis arm drawn with this sigma (deg) from --seed; the "
+                 "controller reports its nominal model's pose; not declared in --daemon-config")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--seed", seed, "Random seed");
   app.add_option("--daemon-config", daemon_config, "Write a handeyed configuration for this cell here");
   app.add_option("--state-dir", state_dir, "state_dir of that configuration");
@@ -108,6 +120,16 @@ int main(int argc, char** argv) {
   sc.noise_rotation_rad = pose_noise_deg * M_PI / 180;
   sc.max_accel_m_s2 = 2.0;
   sc.seed = seed;
+  sc.arm_error.repeatability_m = arm_repeatability_m;
+  sc.arm_error.repeatability_deg = arm_repeatability_deg;
+  sc.arm_error.joint_offset_deg = sim::ArmError::draw_joint_offsets_deg(joint_offset_sigma_deg, seed);
+  sc.arm_error.seed = seed;
+  if (sim::ArmError(sc.arm_error).enabled()) {
+    const auto& o = sc.arm_error.joint_offset_deg;
+    spdlog::info("robot: undeclared arm error: repeatability {} m / {} deg per move, joint offsets [{:.4f}, {:.4f}, {:.4f}, "
+                 "{:.4f}, {:.4f}, {:.4f}] deg",
+                 arm_repeatability_m, arm_repeatability_deg, o[0], o[1], o[2], o[3], o[4], o[5]);
+  }
   sc.max_lifetime = std::chrono::milliseconds(static_cast<long long>(lifetime_s * 1000));
   // One robot or the other; the camera and the record ask whichever runs.
   std::unique_ptr<sim::SimRobot> modbus_robot;
@@ -118,6 +140,7 @@ int main(int argc, char** argv) {
     cc.initial_base_T_flange = sc.initial_base_T_flange;
     cc.noise_translation_m = sc.noise_translation_m;
     cc.noise_rotation_rad = sc.noise_rotation_rad;
+    cc.arm_error = sc.arm_error;
     cc.max_accel_m_s2 = sc.max_accel_m_s2;
     cc.seed = seed;
     cc.max_lifetime = sc.max_lifetime;

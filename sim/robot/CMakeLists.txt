@@ -4,7 +4,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus>=3.1)
 find_package(Threads REQUIRED)
 
-add_library(handeye_sim_robot src/motion.cpp src/sim_robot.cpp src/sim_can_robot.cpp)
+add_library(handeye_sim_robot src/arm_error.cpp src/motion.cpp src/sim_robot.cpp src/sim_can_robot.cpp)
 add_library(handeye::sim_robot ALIAS handeye_sim_robot)
 target_include_directories(handeye_sim_robot PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(handeye_sim_robot

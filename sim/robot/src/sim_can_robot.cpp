@@ -32,7 +32,8 @@ struct SimCanRobot::Impl {
     return l;
   }
 
-  Impl(SimCanConfig c, int f) : cfg(std::move(c)), fd(f), rng(cfg.seed), motion(limits_of(cfg), cfg.initial_base_T_flange) {}
+  Impl(SimCanConfig c, int f)
+      : cfg(std::move(c)), fd(f), rng(cfg.seed), motion(limits_of(cfg), cfg.initial_base_T_flange), arm_error(cfg.arm_error) {}
   ~Impl() {
     stop();
     if (fd >= 0) ::close(fd);
@@ -62,7 +63,7 @@ struct SimCanRobot::Impl {
       if (cfg.noise_translation_m > 0) dt[i] = cfg.noise_translation_m * n01(rng);
       if (cfg.noise_rotation_rad > 0) dr[i] = cfg.noise_rotation_rad * n01(rng);
     }
-    const core::Pose& t = motion.truth();
+    const core::Pose t = arm_error.believed(motion.truth());
     return core::make_pose(core::rotation_vector_to_matrix(dr) * t.linear(), t.translation() + dt);
   }
 
@@ -91,6 +92,7 @@ struct SimCanRobot::Impl {
       commands.push_back(rec);
       if (status.arm_status != 0x00 || rec.speed_m_s <= 0) return;  // faulted or stopped: ignore
       motion.start(rec.base_T_flange, rec.speed_m_s, speed_factor, now);
+      arm_error.on_move();
     } else if (f.id == p.estop_id) {
       CommandRecord rec;
       rec.kind = f.data[0] == 0x01 ? CommandRecord::Kind::kStop : CommandRecord::Kind::kUnknown;
@@ -186,6 +188,7 @@ struct SimCanRobot::Impl {
   std::mt19937_64 rng;
   mutable std::mutex mu;
   Motion motion;
+  ArmError arm_error;
   std::thread thread;
   std::atomic<bool> stop_flag{false};
   Clock::time_point last = Clock::now();

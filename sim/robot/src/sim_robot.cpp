@@ -49,7 +49,7 @@ struct SimRobot::Impl {
   }
 
   explicit Impl(SimRobotConfig c)
-      : cfg(std::move(c)), rng(cfg.seed), motion(limits_of(cfg), cfg.initial_base_T_flange) {
+      : cfg(std::move(c)), rng(cfg.seed), motion(limits_of(cfg), cfg.initial_base_T_flange), arm_error(cfg.arm_error) {
     for (const RegisterSpec* r : cfg.map.all_registers()) {
       auto& n = r->table == Table::kHolding ? n_holding : n_input;
       n = std::max(n, r->address + r->width());
@@ -131,8 +131,8 @@ struct SimRobot::Impl {
       if (cfg.noise_translation_m > 0) dt[i] += cfg.noise_translation_m * n01(rng);
       if (cfg.noise_rotation_rad > 0) dr[i] += cfg.noise_rotation_rad * n01(rng);
     }
-    const core::Pose& truth = motion.truth();
-    core::Pose p = core::make_pose(core::rotation_vector_to_matrix(dr) * truth.linear(), truth.translation() + dt);
+    const core::Pose believed = arm_error.believed(motion.truth());
+    core::Pose p = core::make_pose(core::rotation_vector_to_matrix(dr) * believed.linear(), believed.translation() + dt);
     return cfg.map.reports_tcp ? core::Pose(p * cfg.flange_T_tcp) : p;
   }
 
@@ -213,6 +213,7 @@ struct SimRobot::Impl {
 
   void start_move(const core::Pose& to, double speed, Clock::time_point now) {
     motion.start(to, speed, speed_factor, now);
+    arm_error.on_move();
     set_status(StatusKind::kMoving);
     reason_code = 0;
   }
@@ -378,6 +379,7 @@ struct SimRobot::Impl {
   Clock::time_point started_at;
 
   Motion motion;
+  ArmError arm_error;
   std::vector<CommandRecord> commands;
   std::uint64_t served = 0;
   std::uint64_t accepted = 0;

@@ -26,6 +26,7 @@ struct SimCanConfig {
   std::chrono::milliseconds settle{20};
   double noise_translation_m = 0.0;
   double noise_rotation_rad = 0.0;
+  ArmErrorConfig arm_error;  ///< the arm's own error (arm_error.hpp), before the per-read noise
   std::uint64_t seed = 1;
   std::chrono::milliseconds cycle{10};  ///< feedback period
   std::chrono::milliseconds max_lifetime{60000};

@@ -6,7 +6,8 @@
 // factor), the linear acceleration and the angular speed/acceleration limits; the actual pose
 // follows the commanded one through a first-order servo lag; a move is done once the profile has
 // ended and the actual pose has stayed inside the in-position window for the settling time.
-// Reported pose = truth with a fixed bias and Gaussian noise, then the map's quantisation.
+// Reported pose = the pose the controller believes in (arm_error.hpp: repeatability and kinematic
+// error), with a fixed bias and Gaussian noise per read, then the map's quantisation.
 // Faults are injected on command. Every command received is recorded. The server thread stops by
 // itself after max_lifetime.
 #pragma once
@@ -21,6 +22,7 @@
 
 #include "handeye/core/pose.hpp"
 #include "handeye/modbus/register_map.hpp"
+#include "handeye/sim/arm_error.hpp"
 
 namespace handeye::sim {
 
@@ -43,6 +45,9 @@ struct SimRobotConfig {
   Eigen::Vector3d bias_rotation_rad = Eigen::Vector3d::Zero();  ///< rotation vector, left-applied
   double noise_translation_m = 0.0;  ///< sigma per axis
   double noise_rotation_rad = 0.0;   ///< sigma per rotation-vector axis
+  /// The arm's own error (repeatability per move, kinematic error), applied before the bias, the
+  /// per-read noise and the quantisation.
+  ArmErrorConfig arm_error;
   std::uint64_t seed = 1;
 
   std::chrono::milliseconds tick{2};
