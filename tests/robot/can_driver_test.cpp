@@ -278,3 +278,54 @@ TEST(CanDriver, RealSocketCanOnVcan0) {
   ASSERT_TRUE(m.has_value());
   EXPECT_TRUE(m->ok()) << m->error.message;
 }
+
+// Issue 12, class 7 over CAN: the cable is pulled during a move (no feedback, and what is sent
+// meanwhile is lost). The move fails at once; once the arm is heard from again the first command it
+// receives is the quick stop, and it does not reach the old target.
+TEST(CanDriver, AfterTheLinkIsLostDuringAMoveTheFirstCommandTheArmGetsIsAStop) {
+  auto c = make_can_cell();
+  const core::Pose target = shifted({0.30, 0, 0});
+  auto h = start_move(*c->robot, req(target, 0.05, 20000ms));  // 6 s of travel
+  ASSERT_TRUE(eventually([&] { return c->sim->moving(); }, 1000ms));
+  std::this_thread::sleep_for(200ms);
+  c->sim->cut_link(600ms);
+  auto failed = wait_for(h.future, 2000ms);
+  ASSERT_TRUE(failed.has_value()) << "the move did not fail when the link was lost";
+  EXPECT_EQ(failed->error.code, ErrorCode::kNotConnected) << failed->error.message;
+  EXPECT_NE(failed->error.message.find("sent again first"), std::string::npos) << failed->error.message;
+  // While the arm is unheard no move is sent.
+  auto refused = move(*c->robot, req(shifted({0.01, 0, 0})));
+  ASSERT_TRUE(refused.has_value());
+  EXPECT_FALSE(refused->ok());
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r && r->ok(); }, 3000ms));
+  ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }, 1000ms)) << "the arm is still finishing the failed move";
+  const auto cmds = c->sim->commands();
+  ASSERT_EQ(cmds.size(), 2u);
+  EXPECT_EQ(cmds[0].kind, sim::CommandRecord::Kind::kMove);
+  EXPECT_EQ(cmds[1].kind, sim::CommandRecord::Kind::kStop);
+  EXPECT_EQ(cmds[1].raw_command, 0x01);
+  const double short_by = core::translation_error_m(c->sim->true_base_T_flange(), target);
+  std::printf("stopped %.3f m short of the failed move's target\n", short_by);
+  EXPECT_GT(short_by, 0.1);
+  // The next move resumes first, then moves.
+  auto m = move(*c->robot, req(shifted({0.01, 0, 0})));
+  ASSERT_TRUE(m.has_value());
+  EXPECT_TRUE(m->ok()) << m->error.message;
+  const auto after = c->sim->commands();
+  ASSERT_EQ(after.size(), 4u);
+  EXPECT_EQ(after[2].raw_command, 0x02);  // resume
+  EXPECT_EQ(after[3].kind, sim::CommandRecord::Kind::kMove);
+}
+
+// Issue 12, class 9 over CAN: PiPER's speed step is 1 % of full speed; below it nothing is sent.
+TEST(CanDriver, SpeedBelowOnePercentIsRefusedAndNothingIsSent) {
+  auto c = make_can_cell();
+  const robot::SpeedResolution res = c->robot->speed_resolution();
+  EXPECT_NEAR(res.step_m_s, 0.002, 1e-12);
+  EXPECT_NE(res.source.find("0x151"), std::string::npos) << res.source;
+  auto m = move(*c->robot, req(shifted({0.01, 0, 0}), 0.001));
+  ASSERT_TRUE(m.has_value());
+  EXPECT_EQ(m->error.code, ErrorCode::kOutOfLimits);
+  EXPECT_NE(m->error.message.find("0.002 m/s"), std::string::npos) << m->error.message;
+  EXPECT_TRUE(c->sim->commands().empty()) << "a move below 1 % reached the arm";
+}

@@ -392,3 +392,87 @@ TEST(ModbusDriver, KinovaPresetMovesAndReportsFaultFlags) {
   EXPECT_EQ(e->error.code, ErrorCode::kEmergencyStop);
   EXPECT_NE(e->error.message.find("emergency stop activated"), std::string::npos) << e->error.message;
 }
+
+// Issue 12, class 7: after the link drops during a move, the first command on the new connection
+// is a stop, before any other command, and the arm does not finish the move the caller was told
+// had failed. Asserted on what the simulated controller recorded.
+TEST(ModbusDriver, AfterALinkDropDuringAMoveTheFirstCommandOnReconnectIsAStop) {
+  auto cell = make_cell("generic", {}, [](modbus::ModbusRobotConfig& c) {
+    c.backoff_initial = 50ms;
+    c.backoff_max = 200ms;
+  });
+  const core::Pose target = offset(home_pose(), {0.30, 0, 0});
+  auto h = start_move(*cell->robot, request_to(target, 0.05, 20000ms));  // 6 s of travel
+  ASSERT_TRUE(eventually([&] { return cell->sim->moving(); }, 2000ms));
+  std::this_thread::sleep_for(200ms);
+  cell->sim->drop_link(400ms);
+  auto failed = wait_for(h.future, 3000ms);
+  ASSERT_TRUE(failed.has_value()) << "the move did not fail when the link dropped";
+  EXPECT_EQ(failed->error.code, ErrorCode::kNotConnected) << failed->error.message;
+  EXPECT_NE(failed->error.message.find("stop is sent first"), std::string::npos) << failed->error.message;
+  // The link comes back; the stop reaches the controller before anything else.
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot, 500ms); return r && r->ok(); }, 5000ms))
+      << cell->robot->status().reason;
+  ASSERT_TRUE(eventually([&] { return !cell->sim->moving(); }, 2000ms)) << "the arm is still finishing the failed move";
+  const auto cmds = cell->sim->commands();
+  ASSERT_EQ(cmds.size(), 2u);
+  EXPECT_EQ(cmds[0].kind, sim::CommandRecord::Kind::kMove);
+  EXPECT_EQ(cmds[1].kind, sim::CommandRecord::Kind::kStop);
+  // The arm stopped short of the old target, and stays there.
+  const double short_by = core::translation_error_m(cell->sim->true_base_T_flange(), target);
+  std::printf("stopped %.3f m short of the failed move's target\n", short_by);
+  EXPECT_GT(short_by, 0.1);
+  std::this_thread::sleep_for(500ms);
+  EXPECT_FALSE(cell->sim->moving());
+  EXPECT_NEAR(core::translation_error_m(cell->sim->true_base_T_flange(), target), short_by, 1e-4);
+  // A new move goes out after the stop, and completes.
+  auto m = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
+  ASSERT_TRUE(m.has_value());
+  EXPECT_TRUE(m->ok()) << m->error.message;
+  const auto after = cell->sim->commands();
+  ASSERT_EQ(after.size(), 3u);
+  EXPECT_EQ(after[2].kind, sim::CommandRecord::Kind::kMove);
+}
+
+// A stop asked for while the link is down is owed too: it is the first command once the link is back.
+TEST(ModbusDriver, AStopAskedForWhileTheLinkIsDownIsSentOnReconnect) {
+  auto cell = make_cell("generic", {}, [](modbus::ModbusRobotConfig& c) {
+    c.backoff_initial = 100ms;
+    c.backoff_max = 200ms;
+  });
+  cell->sim->drop_link(600ms);
+  ASSERT_TRUE(eventually([&] { return cell->robot->status().state == LinkState::kDisconnected; }, 2000ms));
+  auto e = stop(*cell->robot);
+  ASSERT_TRUE(e.has_value());
+  EXPECT_EQ(e->code, ErrorCode::kNotConnected);
+  EXPECT_NE(e->message.find("sent first when the link is back"), std::string::npos) << e->message;
+  ASSERT_TRUE(eventually([&] { return !cell->sim->commands().empty(); }, 5000ms)) << cell->robot->status().reason;
+  EXPECT_EQ(cell->sim->commands().front().kind, sim::CommandRecord::Kind::kStop);
+}
+
+// Issue 12, class 9: a speed below the speed register's resolution is refused with the resolution
+// in the message and never reaches the controller (it went out rounded up to one count, faster
+// than asked, and a controller taking 0 reports moving until the timeout).
+TEST(ModbusDriver, SpeedBelowTheRegisterResolutionIsRefusedAndNothingIsSent) {
+  auto cell = make_cell("ur");  // target.speed: uint16 mm/s
+  const robot::SpeedResolution res = cell->robot->speed_resolution();
+  EXPECT_NEAR(res.step_m_s, 0.001, 1e-12);
+  EXPECT_NE(res.source.find("target.speed"), std::string::npos) << res.source;
+  const core::Pose target = offset(home_pose(), {0.002, 0, 0});
+  auto m = move(*cell->robot, request_to(target, 0.0005));
+  ASSERT_TRUE(m.has_value());
+  EXPECT_EQ(m->error.code, ErrorCode::kOutOfLimits);
+  EXPECT_NE(m->error.message.find("0.001 m/s"), std::string::npos) << m->error.message;
+  EXPECT_NE(m->error.message.find("holding register 136"), std::string::npos) << m->error.message;
+  EXPECT_TRUE(cell->sim->commands().empty()) << "a move below the resolution reached the controller";
+  // 1.5 counts goes out as one count: rounded down, never above the request, never 0.
+  auto slow = move(*cell->robot, request_to(target, 0.0015, 10000ms), 10000ms);
+  ASSERT_TRUE(slow.has_value());
+  ASSERT_TRUE(slow->ok()) << slow->error.message;
+  const auto cmds = cell->sim->commands();
+  ASSERT_EQ(cmds.size(), 1u);
+  EXPECT_NEAR(cmds[0].speed_m_s, 0.001, 1e-9);
+  // The other presets: generic's 0.001 mm/s register, Kinova's float32 (continuous).
+  EXPECT_NEAR(modbus::speed_resolution(modbus::load_register_map(preset_path("generic"))).step_m_s, 1e-6, 1e-15);
+  EXPECT_EQ(modbus::speed_resolution(modbus::load_register_map(preset_path("kinova_gen3"))).step_m_s, 0.0);
+}

@@ -63,3 +63,20 @@ TEST(ToolOffset, ConvertsTcpToFlangeAndBack) {
   ToolOffset none;
   EXPECT_TRUE(none.flange_from_reported(reported).isApprox(reported));
 }
+
+// Issue 12, class 9: a speed below the link's step would be commanded as 0.
+TEST(SpeedResolution, ASpeedBelowTheStepIsRefusedWithTheStepAndItsSource) {
+  const SpeedResolution mm_s{0.001, "target.speed (holding register 136, uint16 ABCD, 1 mm/s)"};
+  const Error e = check_speed_resolution(0.0005, mm_s);
+  EXPECT_EQ(e.code, ErrorCode::kOutOfLimits);
+  EXPECT_NE(e.message.find("speed 0.0005 m/s"), std::string::npos) << e.message;
+  EXPECT_NE(e.message.find("0.001 m/s"), std::string::npos) << e.message;
+  EXPECT_NE(e.message.find("holding register 136"), std::string::npos) << e.message;
+  EXPECT_NE(e.message.find("commanded as 0"), std::string::npos) << e.message;
+  // The step itself (written in decimal: 0.001 is not exactly representable) and above pass.
+  EXPECT_TRUE(check_speed_resolution(0.001, mm_s).ok());
+  EXPECT_TRUE(check_speed_resolution(0.0015, mm_s).ok());
+  EXPECT_FALSE(check_speed_resolution(0.000999, mm_s).ok());
+  // A continuous link (float register, or no speed register) refuses nothing here.
+  EXPECT_TRUE(check_speed_resolution(1e-9, SpeedResolution{}).ok());
+}

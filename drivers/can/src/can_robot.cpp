@@ -25,6 +25,13 @@ double epoch_s() {
 }
 }  // namespace
 
+robot::SpeedResolution speed_resolution(const PiperPreset& p) {
+  std::ostringstream os;
+  os << "PiPER speed percent, byte 2 of 0x" << std::hex << std::uppercase << p.motion_mode_id << std::dec << ": 1 % of "
+     << p.full_speed_m_s << " m/s";
+  return {p.full_speed_m_s / 100.0, os.str()};
+}
+
 struct CanRobot::Impl {
   struct ActiveMove {
     robot::MoveRequest request;
@@ -95,9 +102,36 @@ struct CanRobot::Impl {
     if (m.cb) deliver([cb = std::move(m.cb), e, dur] { cb(robot::MoveResult{e, dur}); });
   }
 
+  // mu held: the link was lost during a move; the quick stop is owed until the arm is heard again.
+  void owe_stop(const std::string& why) {
+    if (!stop_owed) spdlog::warn("robot[can {}]: a quick stop is owed to the arm: {}", bus->name(), why);
+    stop_owed = true;
+    stop_owed_why = why;
+  }
+
+  // The arm is heard from again: the owed quick stop goes out before anything else.
+  void send_owed_stop() {
+    std::string why;
+    {
+      std::lock_guard lk(mu);
+      if (!stop_owed) return;
+      stop_owed = false;
+      stopped_by_us = true;  // the next move resumes first
+      why = stop_owed_why;
+    }
+    const std::string err = send(encode_estop(true, cfg.preset));
+    if (!err.empty()) {
+      std::lock_guard lk(mu);
+      stop_owed = true;  // tried again with the next frame
+      return;
+    }
+    spdlog::warn("robot[can {}]: the arm is heard from again: quick stop sent before anything else ({})", bus->name(), why);
+  }
+
   // ---- bus thread ----
   void on_frame(const CanFrame& f, Clock::time_point t) {
     if (cfg.recorder) cfg.recorder({epoch_s(), bus->name(), f});
+    if (!f.error) send_owed_stop();
     std::optional<ActiveMove> done;
     Error result;
     {
@@ -112,7 +146,8 @@ struct CanRobot::Impl {
           bus_off = true;
           if (move) {
             done.swap(move);
-            result = {ErrorCode::kNotConnected, link.reason + " during the move", 0};
+            owe_stop("bus-off during a move");
+            result = {ErrorCode::kNotConnected, link.reason + " during the move (a quick stop is sent first when the bus is back)", 0};
           }
         } else {
           spdlog::warn("robot[can {}]: {}", bus->name(), counters.last_problem);
@@ -210,6 +245,7 @@ struct CanRobot::Impl {
       link.reason = e;
       bus_off = true;
       done.swap(move);
+      if (done) owe_stop("the CAN socket failed during a move");
     }
     spdlog::error("robot[can]: {}", e);
     if (done) finish(*done, {ErrorCode::kNotConnected, e, 0});
@@ -228,6 +264,23 @@ struct CanRobot::Impl {
         link.state = LinkState::kDisconnected;
         link.reason = "no feedback from the arm on " + bus->name() + " for more than " +
                       std::to_string(cfg.stale_after.count()) + " ms";
+      }
+      const auto lost_after = std::max(cfg.lost_after, cfg.stale_after);
+      if (move && (bus_off || ms_between(last, now) > static_cast<double>(lost_after.count()))) {
+        // The link is lost during the move: it fails now, and the arm is told to stop now (it may
+        // not hear it) and again, before anything else, once it is heard from.
+        ActiveMove m = std::move(*move);
+        move.reset();
+        owe_stop("the link was lost during a move");
+        const std::string why = link.reason;
+        lk.unlock();
+        const std::string err = send(encode_estop(true, cfg.preset));
+        finish(m, {ErrorCode::kNotConnected, "link lost during the move: " + why + "; quick stop sent" +
+                                                 (err.empty() ? "" : " (failed: " + err + ")") +
+                                                 ", and sent again first when the arm is heard from",
+                   0});
+        lk.lock();
+        continue;
       }
       if (move && now >= move->deadline) {
         ActiveMove m = std::move(*move);
@@ -281,6 +334,7 @@ struct CanRobot::Impl {
   void start_move(const robot::MoveRequest& req, robot::MoveCallback cb) {
     auto fail = [&](Error e) { deliver([cb = std::move(cb), e] { cb(robot::MoveResult{e, milliseconds{0}}); }); };
     if (Error e = robot::check_move(req, cfg.limits); !e.ok()) return fail(e);
+    if (Error e = robot::check_speed_resolution(req.speed_m_s, can::speed_resolution(cfg.preset)); !e.ok()) return fail(e);
     std::array<CanFrame, 3> target;
     try {
       target = encode_pose(tool.reported_from_flange(req.base_T_flange), cfg.preset.target_xy_id,
@@ -293,6 +347,10 @@ struct CanRobot::Impl {
       std::lock_guard lk(mu);
       if (!running) return fail({ErrorCode::kShutdown, "driver not started", 0});
       if (move) return fail({ErrorCode::kBusy, "another move is in progress", 0});
+      if (stop_owed) {
+        return fail({ErrorCode::kNotConnected, "move not sent: the quick stop owed to the arm (" + stop_owed_why +
+                                                   ") goes first, once the arm is heard from", 0});
+      }
       if (!latest_at || ms_between(*latest_at, Clock::now()) > static_cast<double>(cfg.stale_after.count())) {
         return fail({ErrorCode::kStale, "move not sent: no fresh feedback from the arm", 0});
       }
@@ -331,8 +389,11 @@ struct CanRobot::Impl {
     std::optional<ActiveMove> m;
     {
       std::lock_guard lk(mu);
-      if (err.empty()) stopped_by_us = true;
-      if (err.empty()) m.swap(move);
+      if (err.empty()) {
+        stopped_by_us = true;
+        stop_owed = false;  // an owed stop is this one
+        m.swap(move);
+      }
     }
     if (m) finish(*m, {ErrorCode::kAborted, "stopped on request", 0});
     const Error e = err.empty() ? Error::none() : Error{ErrorCode::kNotConnected, err, 0};
@@ -356,6 +417,8 @@ struct CanRobot::Impl {
   std::optional<PiperStatus> last_status;
   std::optional<ActiveMove> move;
   bool stopped_by_us = false;
+  bool stop_owed = false;  ///< the link was lost during a move: a quick stop before anything else
+  std::string stop_owed_why;
   bool bus_off = false;
   std::uint64_t sequence = 0;
 };
@@ -369,6 +432,7 @@ robot::LinkStatus CanRobot::status() const {
   std::lock_guard lk(impl_->mu);
   return impl_->link;
 }
+robot::SpeedResolution CanRobot::speed_resolution() const { return can::speed_resolution(impl_->cfg.preset); }
 void CanRobot::async_read_pose(robot::PoseCallback done) { impl_->read_pose(std::move(done)); }
 void CanRobot::async_move(const robot::MoveRequest& request, robot::MoveCallback done) {
   impl_->start_move(request, std::move(done));

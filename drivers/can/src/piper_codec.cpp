@@ -120,8 +120,8 @@ CanFrame encode_estop(bool stop, const PiperPreset& p) {
 }
 
 std::uint8_t speed_percent(double speed_m_s, const PiperPreset& p) {
-  // Rounded down, never above the request (the speed limit is checked on the request): a
-  // request of 1 % or less gets the slowest, 1 %.
+  // Rounded down, never above the request (the speed limit is checked on the request). Below 1 %
+  // the driver refuses the move (speed_resolution); the clamp only keeps the byte from being 0.
   const double pc = std::floor(100.0 * speed_m_s / p.full_speed_m_s + 1e-9);
   return static_cast<std::uint8_t>(std::clamp(pc, 1.0, 100.0));
 }

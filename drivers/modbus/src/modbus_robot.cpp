@@ -53,6 +53,11 @@ void validate(const ModbusRobotConfig& c) {
   for (const auto& k : c.map.move_constants) writable(k.reg);
 }
 
+robot::SpeedResolution speed_resolution(const RegisterMap& map) {
+  if (!map.speed || !(map.speed->quantum_si() > 0.0)) return {};
+  return {map.speed->quantum_si(), map.speed->describe()};
+}
+
 namespace {
 
 struct Block {
@@ -244,6 +249,7 @@ struct ModbusRobot::Impl {
       }
       const auto now = Clock::now();
       if (ctx == nullptr && now >= next_connect) connect();
+      if (ctx != nullptr) (void)deliver_owed_stop();  // a stop that failed on a link still up
       for (auto& j : batch) handle(j);
       if (ctx != nullptr && move && Clock::now() >= next_poll) poll_move();
       if (ctx != nullptr && !move && Clock::now() >= next_status) poll_status();
@@ -289,7 +295,34 @@ struct ModbusRobot::Impl {
         return;
       }
     }
+    // Before anything else: the stop owed since the link dropped during a move.
+    if (!deliver_owed_stop()) return;
     next_status = Clock::now();
+  }
+
+  // Sends stop; a stop that cannot be sent is owed (sent first on the next connection).
+  void send_stop(const std::string& why) {
+    Error err;
+    if (send_command(cfg.map.stop_code, err) == Io::kOk) return;
+    owe_stop(why + " (stop not sent: " + err.message + ")");
+  }
+  void owe_stop(const std::string& why) {
+    if (!stop_owed) spdlog::warn("robot[{}]: a stop is owed to the controller: {}", cfg.map.name, why);
+    stop_owed = true;
+    stop_owed_why = why;
+  }
+  // Sends the owed stop, if any; false while it is still owed (the link may be down again).
+  bool deliver_owed_stop() {
+    if (!stop_owed) return true;
+    if (ctx == nullptr) return false;
+    Error err;
+    if (send_command(cfg.map.stop_code, err) != Io::kOk) {
+      spdlog::warn("robot[{}]: the owed stop could not be sent: {}", cfg.map.name, err.message);
+      return false;
+    }
+    stop_owed = false;
+    spdlog::warn("robot[{}]: stop sent before any other command on the new connection ({})", cfg.map.name, stop_owed_why);
+    return true;
   }
 
   void schedule_reconnect(const std::string& why) {
@@ -305,7 +338,11 @@ struct ModbusRobot::Impl {
       modbus_free(ctx);
       ctx = nullptr;
     }
-    if (move) finish_move({ErrorCode::kNotConnected, "link lost during the move: " + why, 0});
+    if (move) {
+      owe_stop("the link dropped during a move");
+      finish_move({ErrorCode::kNotConnected,
+                   "link lost during the move: " + why + " (a stop is sent first when the link is back)", 0});
+    }
     if (reconnect) {
       schedule_reconnect(why);
     } else {
@@ -438,7 +475,9 @@ struct ModbusRobot::Impl {
         std::lock_guard lk(mu);
         why = link.reason;
       }
-      fail_job(j, {ErrorCode::kNotConnected, "not connected: " + why, 0});
+      if (j.kind == JobKind::kStop) owe_stop("a stop was asked for while the link was down");
+      fail_job(j, {ErrorCode::kNotConnected,
+                   "not connected: " + why + (j.kind == JobKind::kStop ? " (the stop is sent first when the link is back)" : ""), 0});
       return;
     }
     switch (j.kind) {
@@ -484,6 +523,11 @@ struct ModbusRobot::Impl {
       fail_job(j, {ErrorCode::kBusy, "another move is in progress", 0});
       return;
     }
+    if (!deliver_owed_stop()) {
+      fail_job(j, {ErrorCode::kNotConnected, "move not sent: the stop owed to the controller (" + stop_owed_why +
+                                                 ") could not be sent yet", 0});
+      return;
+    }
     if (auto stale = heartbeat_stale(Clock::now())) {
       fail_job(j, {ErrorCode::kStale, "move not sent: " + stale->message, 0});
       return;
@@ -495,10 +539,12 @@ struct ModbusRobot::Impl {
       const auto v = pose_to_values(wire, cfg.map.target_rotation);
       for (std::size_t i = 0; i < v.size(); ++i) values.emplace_back(&cfg.map.target[i], v[i]);
       // The speed is rounded down to the register's resolution: the controller never receives
-      // more than was requested (and checked against the limit).
+      // more than was requested (and checked against the limit), and never 0 (a speed below the
+      // resolution was refused before it was queued).
       if (cfg.map.speed) {
         const double q = cfg.map.speed->quantum_si();
-        const double speed = q > 0 ? std::max(q, std::floor(j.request.speed_m_s / q + 1e-9) * q) : j.request.speed_m_s;
+        const double speed = q > 0 ? std::floor(j.request.speed_m_s / q + 1e-9) * q : j.request.speed_m_s;
+        if (!(speed > 0)) throw RegisterError(robot::check_speed_resolution(j.request.speed_m_s, modbus::speed_resolution(cfg.map)).message);
         values.emplace_back(&*cfg.map.speed, speed);
       }
       if (cfg.map.angular_speed) values.emplace_back(&*cfg.map.angular_speed, cfg.map.angular_speed_rad_s);
@@ -529,9 +575,11 @@ struct ModbusRobot::Impl {
   void stop(Job& j) {
     Error err;
     if (send_command(cfg.map.stop_code, err) != Io::kOk) {
+      owe_stop("a stop asked for could not be sent: " + err.message);
       fail_job(j, err);
       return;
     }
+    stop_owed = false;
     if (move) {
       move->stop_sent = true;
       if (cfg.map.ack) move->expected_ack = request_counter;
@@ -616,8 +664,7 @@ struct ModbusRobot::Impl {
     if (auto e = read_status(kind, raw, reason, code, ack)) {
       if (!move) return;  // the link dropped and the move already completed
       if (e->code == ErrorCode::kStale || e->code == ErrorCode::kProtocol) {
-        Error ignored;
-        send_command(cfg.map.stop_code, ignored);
+        send_stop("the move failed: " + e->message);
         set_link(LinkState::kFault, e->message, 0);
         finish_move(*e);
         return;
@@ -661,8 +708,7 @@ struct ModbusRobot::Impl {
       }
     }
     if (now >= move->deadline) {
-      Error ignored;
-      send_command(cfg.map.stop_code, ignored);
+      send_stop("the move timed out");
       if (!move) return;
       std::ostringstream os;
       os << "move did not complete within " << move->request.timeout.count()
@@ -694,6 +740,8 @@ struct ModbusRobot::Impl {
   bool ever_connected = false;
   bool proven = false;
   int request_counter = 0;
+  bool stop_owed = false;      ///< a stop to send before any other command (the link dropped during a move)
+  std::string stop_owed_why;
   std::optional<double> hb_value;
   Clock::time_point hb_changed;
   std::uint64_t sequence = 0;
@@ -704,6 +752,7 @@ ModbusRobot::~ModbusRobot() { impl_->shutdown(); }
 void ModbusRobot::start() { impl_->start(); }
 void ModbusRobot::shutdown() { impl_->shutdown(); }
 robot::LinkStatus ModbusRobot::status() const { return impl_->status(); }
+robot::SpeedResolution ModbusRobot::speed_resolution() const { return modbus::speed_resolution(impl_->cfg.map); }
 
 void ModbusRobot::async_read_pose(robot::PoseCallback done) {
   Impl::Job j{Impl::JobKind::kRead, std::move(done), {}, {}, {}};
@@ -712,7 +761,9 @@ void ModbusRobot::async_read_pose(robot::PoseCallback done) {
 
 void ModbusRobot::async_move(const robot::MoveRequest& request, robot::MoveCallback done) {
   Impl::Job j{Impl::JobKind::kMove, {}, request, std::move(done), {}};
-  if (Error e = robot::check_move(request, impl_->cfg.limits); !e.ok()) {
+  Error e = robot::check_move(request, impl_->cfg.limits);
+  if (e.ok()) e = robot::check_speed_resolution(request.speed_m_s, speed_resolution());
+  if (!e.ok()) {
     spdlog::warn("robot[{}]: move refused: {}", impl_->cfg.map.name, e.message);
     impl_->fail_job(j, e);
     return;

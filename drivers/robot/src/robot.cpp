@@ -62,6 +62,15 @@ Error check_move(const MoveRequest& request, const MotionLimits& limits) {
   return Error::none();
 }
 
+Error check_speed_resolution(double speed_m_s, const SpeedResolution& resolution) {
+  // A relative margin: a speed equal to the step, written in decimal, must pass.
+  if (!(resolution.step_m_s > 0.0) || speed_m_s >= resolution.step_m_s * (1.0 - 1e-9)) return Error::none();
+  std::ostringstream os;
+  os << "speed " << speed_m_s << " m/s is below the speed resolution of the robot link, " << resolution.step_m_s
+     << " m/s (" << resolution.source << "): it would be commanded as 0";
+  return Error{ErrorCode::kOutOfLimits, os.str(), 0};
+}
+
 core::Pose ToolOffset::flange_from_reported(const core::Pose& reported) const {
   return controller_uses_tcp ? core::Pose(reported * flange_T_tcp.inverse()) : reported;
 }

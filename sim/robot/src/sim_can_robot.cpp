@@ -121,7 +121,7 @@ struct SimCanRobot::Impl {
         if (r == 0) break;  // the driver's end closed
         if (r == static_cast<ssize_t>(sizeof wire)) {
           std::lock_guard lk(mu);
-          on_command(can::from_wire(wire), Clock::now());
+          if (Clock::now() >= cut_until) on_command(can::from_wire(wire), Clock::now());  // else lost on the cut cable
         }
       } else if (n > 0 && (pfd.revents & (POLLHUP | POLLERR)) != 0) {
         break;
@@ -155,7 +155,7 @@ struct SimCanRobot::Impl {
         out.push_back(e);
         pending_error.reset();
       }
-      if (!feedback_stopped) {
+      if (!feedback_stopped && now >= cut_until) {
         out.push_back(can::encode_status(status, cfg.preset));
         const auto frames = can::encode_pose(reported(), cfg.preset.pose_xy_id, cfg.preset.pose_zrx_id,
                                              cfg.preset.pose_ryrz_id, cfg.preset);
@@ -198,6 +198,7 @@ struct SimCanRobot::Impl {
   std::map<std::uint32_t, int> drops;
   std::optional<std::pair<std::uint32_t, std::chrono::microseconds>> delayed;
   bool feedback_stopped = false;
+  Clock::time_point cut_until{};
   std::optional<std::uint32_t> pending_error;
   std::optional<std::pair<std::uint8_t, double>> pending_fault;
 };
@@ -242,6 +243,10 @@ void SimCanRobot::delay_frame(std::uint32_t id, std::chrono::microseconds delay)
 void SimCanRobot::stop_feedback(bool stopped) {
   std::lock_guard lk(impl_->mu);
   impl_->feedback_stopped = stopped;
+}
+void SimCanRobot::cut_link(std::chrono::milliseconds duration) {
+  std::lock_guard lk(impl_->mu);
+  impl_->cut_until = Clock::now() + duration;
 }
 void SimCanRobot::send_error_frame(std::uint32_t error_class) {
   std::lock_guard lk(impl_->mu);

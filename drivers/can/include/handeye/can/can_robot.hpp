@@ -1,7 +1,10 @@
 // A Robot over CAN with the PiPER protocol (piper_codec.hpp). The arm streams its status and end
 // pose every control cycle; the driver keeps the latest pose assembled from one complete cycle
 // (freshness proof: the cycle counter and the age of the last cycle) and commands moves with
-// 0x151 + 0x152..0x154, stop with 0x150 (quick stop; the next move resumes first).
+// 0x151 + 0x152..0x154, stop with 0x150 (quick stop; the next move resumes first). A move during
+// which the link is lost (no feedback for lost_after, bus-off, the socket failing) fails at once
+// with kNotConnected and the quick stop is sent; it is owed until the arm is heard from again, and
+// then sent before anything else, so the arm does not finish a move the caller was told had failed.
 #pragma once
 
 #include <chrono>
@@ -20,12 +23,18 @@ struct CanRobotConfig {
   bool controller_uses_tcp = false;  ///< PiPER's end pose is taken as the flange (ASSUMED)
   core::Pose flange_T_tcp = core::Pose::Identity();
   std::chrono::milliseconds stale_after{100};  ///< no complete feedback cycle for this long: stale
+  /// No feedback for this long during a move: the link is lost, the move fails and the arm is told
+  /// to stop (and again once it is heard from). At least stale_after (the larger of the two counts).
+  std::chrono::milliseconds lost_after{300};
   std::chrono::milliseconds start_grace{300};  ///< trust "target reached" without having seen "moving"
   std::chrono::milliseconds watchdog_period{10};
   robot::Dispatcher dispatcher;
   /// Called (on the bus thread or the caller's) for every frame sent and received.
   std::function<void(const CandumpRecord&)> recorder;
 };
+
+/// PiPER's speed step: one percent of full_speed_m_s (the speed byte of 0x151).
+robot::SpeedResolution speed_resolution(const PiperPreset& preset);
 
 class CanRobot final : public robot::Robot {
  public:
@@ -37,6 +46,7 @@ class CanRobot final : public robot::Robot {
   void start() override;
   void shutdown() override;
   [[nodiscard]] robot::LinkStatus status() const override;
+  [[nodiscard]] robot::SpeedResolution speed_resolution() const override;
   void async_read_pose(robot::PoseCallback done) override;
   void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override;
   void async_stop(robot::StopCallback done) override;

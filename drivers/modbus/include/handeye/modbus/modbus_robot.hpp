@@ -5,7 +5,10 @@
 // bounded by response_timeout; after a timeout stale replies are flushed; after
 // max_consecutive_timeouts timeouts or any broken connection the link is closed and reopened with
 // exponential backoff (backoff_initial doubling up to backoff_max). While the link is down, reads
-// and moves fail at once with kNotConnected.
+// and moves fail at once with kNotConnected. A move that fails because the link dropped (and a stop
+// asked for while it was down) leaves a stop owed: the first command on the new connection is that
+// stop, so the controller does not finish a move the caller was told had failed; until it is sent
+// no move is.
 #pragma once
 
 #include <chrono>
@@ -41,6 +44,10 @@ struct ModbusRobotConfig {
 /// Checks the configuration; throws std::invalid_argument naming the field and its value.
 void validate(const ModbusRobotConfig& config);
 
+/// The speed step of a map: its speed register's scale in m/s (0 for a float32 register or a map
+/// without one), named by the register.
+robot::SpeedResolution speed_resolution(const RegisterMap& map);
+
 class ModbusRobot final : public robot::Robot {
  public:
   explicit ModbusRobot(ModbusRobotConfig config);
@@ -51,6 +58,7 @@ class ModbusRobot final : public robot::Robot {
   void start() override;
   void shutdown() override;
   [[nodiscard]] robot::LinkStatus status() const override;
+  [[nodiscard]] robot::SpeedResolution speed_resolution() const override;
   void async_read_pose(robot::PoseCallback done) override;
   void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override;
   void async_stop(robot::StopCallback done) override;

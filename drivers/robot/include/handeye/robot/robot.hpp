@@ -109,6 +109,19 @@ struct MotionLimits {
 /// Checks a request against the limits; the error names the offending axis or value.
 Error check_move(const MoveRequest& request, const MotionLimits& limits);
 
+/// The smallest speed step a link can command: the scale of a Modbus map's speed register, the
+/// PiPER's one percent of full speed. A speed below it would reach the controller as 0 (which
+/// controllers take as "never arrive") or rounded up, faster than asked; drivers refuse it
+/// (kOutOfLimits) and the daemon refuses it in its configuration and in jog requests.
+struct SpeedResolution {
+  double step_m_s = 0.0;  ///< 0: continuous (a float register) or no speed is sent at all
+  std::string source;     ///< what sets it, for messages, e.g. "target.speed (holding register 136, uint16 ABCD, 1 mm/s)"
+};
+
+/// kOutOfLimits when speed_m_s is below resolution.step_m_s; the message names the speed, the step
+/// and its source. Error::none() otherwise (and for a continuous link).
+Error check_speed_resolution(double speed_m_s, const SpeedResolution& resolution);
+
 /// Converts between the flange and the point the controller reports and targets. Controllers such
 /// as UR report the tool centre point (base_T_tcp); with flange_T_tcp configured,
 /// base_T_flange = base_T_tcp * flange_T_tcp^-1.
@@ -141,12 +154,16 @@ class Robot {
   virtual void shutdown() = 0;
 
   [[nodiscard]] virtual LinkStatus status() const = 0;
+  /// The link's speed step (see SpeedResolution); a move slower than it is refused.
+  [[nodiscard]] virtual SpeedResolution speed_resolution() const { return {}; }
 
   /// Reads the flange pose. Fails with kStale if the heartbeat has not changed for longer than
   /// the configured bound.
   virtual void async_read_pose(PoseCallback done) = 0;
   /// Moves the flange to request.base_T_flange. One move at a time (kBusy otherwise); refused
-  /// with kOutOfLimits before anything is sent if outside the limits.
+  /// with kOutOfLimits before anything is sent if outside the limits or slower than the link's
+  /// speed resolution. A move that fails because the link dropped is stopped: the driver's first
+  /// command once the link is back is a stop, before anything else is sent.
   virtual void async_move(const MoveRequest& request, MoveCallback done) = 0;
   /// Stops the current motion. A move in progress completes with kAborted.
   virtual void async_stop(StopCallback done) = 0;

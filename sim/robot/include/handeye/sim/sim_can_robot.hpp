@@ -56,7 +56,10 @@ class SimCanRobot {
   // Faults.
   void drop_frames(std::uint32_t id, int count);         ///< skip the next count frames with this id
   void delay_frame(std::uint32_t id, std::chrono::microseconds delay);  ///< once: send it late
-  void stop_feedback(bool stopped);                      ///< arm silent (cable pulled)
+  void stop_feedback(bool stopped);                      ///< arm silent (it still hears commands)
+  /// The cable is pulled for the duration: no feedback goes out, and commands sent meanwhile are
+  /// lost (never recorded); the arm carries on with the move it has.
+  void cut_link(std::chrono::milliseconds duration);
   void send_error_frame(std::uint32_t error_class);      ///< e.g. can::kErrBusOff
   void fault_during_next_move(std::uint8_t arm_status, double at_fraction = 0.5);
   void set_speed_factor(double factor);
