@@ -1,11 +1,15 @@
 #include "handeye/io/session.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <nlohmann/json.hpp>
 
 #include <cerrno>
 #include <cmath>
 #include <cstring>
-#include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 
@@ -15,10 +19,11 @@ namespace handeye::io {
 
 using json = nlohmann::ordered_json;
 
-InputError::InputError(std::string file, std::string json_path, const std::string& problem)
+InputError::InputError(std::string file, std::string json_path, const std::string& problem, Kind kind)
     : std::runtime_error(file + ": " + (json_path.empty() ? std::string("(top level)") : json_path) + ": " + problem),
       file_(std::move(file)),
-      json_path_(std::move(json_path)) {}
+      json_path_(std::move(json_path)),
+      kind_(kind) {}
 
 std::string to_string(MaskType type) {
   switch (type) {
@@ -30,6 +35,34 @@ std::string to_string(MaskType type) {
 }
 
 namespace {
+
+// The ranges the reader holds every number of a session to (docs/formats.md): wide enough for any
+// real camera, mask and cell, narrow enough that a unit slip (millimetres for metres), an overflow
+// or a stray value is refused here, by name, instead of deep inside the solver.
+constexpr int kMinImageSidePx = 16;
+constexpr int kMaxImageSidePx = 100000;
+constexpr double kMinFocalPerSide = 0.1;    // focal length in px, times the longer image side
+constexpr double kMaxFocalPerSide = 100.0;
+constexpr double kMinPixelSizeM = 1e-7;
+constexpr double kMaxPixelSizeM = 1e-3;
+constexpr double kMinScaleFactorX = 0.5;
+constexpr double kMaxScaleFactorX = 2.0;
+constexpr double kMinPitchM = 1e-4;
+constexpr double kMaxPitchM = 10.0;
+constexpr int kMaxMaskSide = 1000;
+constexpr double kMaxTranslationM = 100.0;  // any translation of a pose, from its frame's origin
+constexpr double kMaxSigmaTranslationM = 0.1;
+constexpr double kMaxSigmaRotationDeg = 10.0;
+constexpr double kPointMarginPx = 1.0;      // how far beyond the image's edge a point may lie
+constexpr std::size_t kMaxSessionBytes = std::size_t{256} << 20;
+
+std::string num(double v) {
+  std::ostringstream os;
+  os << v;
+  return os.str();
+}
+
+std::string pair_text(const Eigen::Vector2d& v) { return "[" + num(v.x()) + ", " + num(v.y()) + "]"; }
 
 // A JSON value with the path that led to it, for messages.
 class Node {
@@ -69,13 +102,21 @@ class Node {
   }
   double positive() const {
     const double v = number();
-    if (!(v > 0)) fail("must be positive, got " + std::to_string(v));
+    if (!(v > 0)) fail("must be positive, got " + num(v));
     return v;
   }
-  int integer(int min_value) const {
+  /// A number in [min, max] (unit for the message).
+  double in_range(double min, double max, const std::string& unit) const {
+    const double v = number();
+    if (!(v >= min && v <= max)) fail("must be in [" + num(min) + ", " + num(max) + "] " + unit + ", got " + num(v));
+    return v;
+  }
+  int integer(int min_value, int max_value = 1000000) const {
     if (!j_.is_number_integer()) fail("expected an integer, got " + describe());
     const auto v = j_.get<long long>();
-    if (v < min_value || v > 1000000) fail("must be an integer >= " + std::to_string(min_value) + ", got " + std::to_string(v));
+    if (v < min_value || v > max_value) {
+      fail("must be an integer in [" + std::to_string(min_value) + ", " + std::to_string(max_value) + "], got " + std::to_string(v));
+    }
     return static_cast<int>(v);
   }
   std::string string() const {
@@ -98,7 +139,12 @@ class Node {
 
   core::Pose pose() const {
     only_keys({"translation_m", "quaternion_xyzw", "matrix"});
-    const Eigen::Vector3d t = (*this)["translation_m"].vec<3>();
+    const Node tn = (*this)["translation_m"];
+    const Eigen::Vector3d t = tn.vec<3>();
+    if (!(t.stableNorm() <= kMaxTranslationM)) {  // stableNorm: 1e300 does not overflow to inf
+      tn.fail("is " + num(t.stableNorm()) + " m from the origin: more than " + num(kMaxTranslationM) +
+              " m is no robot cell (translations are in metres)");
+    }
     const Node qn = (*this)["quaternion_xyzw"];
     const Eigen::Vector4d q = qn.vec<4>();
     if (std::abs(q.norm() - 1.0) > 1e-3) {
@@ -147,6 +193,113 @@ json vec_json(const Eigen::VectorXd& v) {
 
 }  // namespace
 
+namespace {
+
+void parse_camera(const Node& cam, Session& s) {
+  cam.only_keys({"image_size_px", "principal_point_px", "focal_length_px", "pixel_size_m", "scale_factor_x"});
+  const Node size = cam["image_size_px"];
+  const Eigen::Vector2d wh = size.vec<2>();
+  if (!(wh.x() >= kMinImageSidePx && wh.y() >= kMinImageSidePx && wh.x() <= kMaxImageSidePx && wh.y() <= kMaxImageSidePx) ||
+      wh.x() != std::floor(wh.x()) || wh.y() != std::floor(wh.y())) {
+    size.fail("expected two integers [width, height] in [" + std::to_string(kMinImageSidePx) + ", " +
+              std::to_string(kMaxImageSidePx) + "], got " + pair_text(wh));
+  }
+  s.image_width_px = static_cast<int>(wh.x());
+  s.image_height_px = static_cast<int>(wh.y());
+  // The principal point lies on the sensor: inside the image, pixel centres at integers.
+  const Node ppn = cam["principal_point_px"];
+  const Eigen::Vector2d pp = ppn.vec<2>();
+  if (!(pp.x() >= -0.5 && pp.x() <= wh.x() - 0.5 && pp.y() >= -0.5 && pp.y() <= wh.y() - 0.5)) {
+    ppn.fail(pair_text(pp) + " is outside the image (" + num(wh.x()) + " x " + num(wh.y()) + " px: u in [-0.5, " +
+             num(wh.x() - 0.5) + "], v in [-0.5, " + num(wh.y() - 0.5) + "])");
+  }
+  s.camera.principal_point_px = pp;
+  const double side = std::max(wh.x(), wh.y());
+  s.camera.focal_length_px =
+      cam["focal_length_px"].in_range(kMinFocalPerSide * side, kMaxFocalPerSide * side,
+                                      "px (" + num(kMinFocalPerSide) + " to " + num(kMaxFocalPerSide) + " times the longer image side)");
+  if (cam.has("pixel_size_m")) {
+    const Node ps = cam["pixel_size_m"];
+    const Eigen::Vector2d v = ps.vec<2>();
+    if (!(v.x() >= kMinPixelSizeM && v.x() <= kMaxPixelSizeM && v.y() >= kMinPixelSizeM && v.y() <= kMaxPixelSizeM)) {
+      ps.fail("pixel sizes must be in [" + num(kMinPixelSizeM) + ", " + num(kMaxPixelSizeM) + "] m, got " + pair_text(v));
+    }
+    s.camera.pixel_size_m = v;
+  }
+  if (cam.has("scale_factor_x")) s.camera.scale_factor_x = cam["scale_factor_x"].in_range(kMinScaleFactorX, kMaxScaleFactorX, "");
+}
+
+void parse_mask(const Node& mask, Session& s) {
+  mask.only_keys({"type", "rows", "cols", "pitch_m", "base_T_mask"});
+  const std::string type = mask["type"].string();
+  if (type == "dot_grid") {
+    s.mask_type = MaskType::kDotGrid;
+  } else if (type == "modified_circle_grid") {
+    s.mask_type = MaskType::kModifiedCircleGrid;
+  } else if (type == "chessboard") {
+    s.mask_type = MaskType::kChessboard;
+  } else {
+    mask["type"].fail("unknown mask type \"" + type + "\" (dot_grid, modified_circle_grid or chessboard)");
+  }
+  s.mask.rows = mask["rows"].integer(2, kMaxMaskSide);
+  s.mask.cols = mask["cols"].integer(2, kMaxMaskSide);
+  s.mask.pitch_m = mask["pitch_m"].in_range(kMinPitchM, kMaxPitchM, "m");
+  if (mask.has("base_T_mask")) s.base_T_mask = mask["base_T_mask"].pose();
+}
+
+// One detected point: its label inside the mask, its pixel inside the image (with a margin).
+core::PointObservation parse_point(const Node& p, const Session& s) {
+  p.only_keys({"row", "col", "px"});
+  core::PointObservation o;
+  o.row = p["row"].integer(0);
+  o.col = p["col"].integer(0);
+  if (o.row >= s.mask.rows) p["row"].fail("row " + std::to_string(o.row) + " is outside the mask (rows = " + std::to_string(s.mask.rows) + ")");
+  if (o.col >= s.mask.cols) p["col"].fail("col " + std::to_string(o.col) + " is outside the mask (cols = " + std::to_string(s.mask.cols) + ")");
+  const Node px = p["px"];
+  o.px = px.vec<2>();
+  const double lo = -0.5 - kPointMarginPx;
+  const double w = s.image_width_px, h = s.image_height_px;
+  if (!(o.px.x() >= lo && o.px.x() <= w - 0.5 + kPointMarginPx && o.px.y() >= lo && o.px.y() <= h - 0.5 + kPointMarginPx)) {
+    px.fail(pair_text(o.px) + " is outside the image (" + num(w) + " x " + num(h) + " px: a point must lie in u [" + num(lo) +
+            ", " + num(w - 0.5 + kPointMarginPx) + "], v [" + num(lo) + ", " + num(h - 0.5 + kPointMarginPx) + "], " +
+            num(kPointMarginPx) + " px beyond its edge at most)");
+  }
+  return o;
+}
+
+SessionView parse_view(const Node& v, const Session& s) {
+  v.only_keys({"base_T_flange", "points", "image", "comment"});
+  SessionView sv;
+  sv.base_T_flange = v["base_T_flange"].pose();
+  if (v.has("points")) {
+    const Node pts = v["points"].array();
+    std::vector<core::PointObservation> obs;
+    std::map<std::pair<int, int>, std::size_t> seen;  // label -> first index
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+      const Node p = pts.at(i);
+      core::PointObservation o = parse_point(p, s);
+      const auto [it, fresh] = seen.emplace(std::make_pair(o.row, o.col), i);
+      if (!fresh) {
+        p.fail("row " + std::to_string(o.row) + ", col " + std::to_string(o.col) + " is given twice in this view (first at points[" +
+               std::to_string(it->second) + "])");
+      }
+      obs.push_back(o);
+    }
+    sv.points = std::move(obs);
+  }
+  if (v.has("image")) {
+    const Node img = v["image"];
+    const std::filesystem::path rel = img.string();
+    if (rel.empty()) img.fail("empty path");
+    if (rel.is_absolute()) img.fail("must be relative to the session's directory");
+    sv.image = s.file.parent_path() / rel;
+  }
+  if (!sv.points && !sv.image) v.fail("a view needs \"points\" or \"image\"");
+  return sv;
+}
+
+}  // namespace
+
 Session parse_session(const std::string& text, const std::filesystem::path& file) {
   const std::string file_name = file.string();
   json doc;
@@ -163,95 +316,86 @@ Session parse_session(const std::string& text, const std::filesystem::path& file
   }
   Session s;
   s.file = file;
-
-  const Node cam = root["camera"];
-  cam.only_keys({"image_size_px", "principal_point_px", "focal_length_px", "pixel_size_m", "scale_factor_x"});
-  const Node size = cam["image_size_px"];
-  const Eigen::Vector2d wh = size.vec<2>();
-  if (!(wh.x() >= 1 && wh.y() >= 1) || wh.x() != std::floor(wh.x()) || wh.y() != std::floor(wh.y())) {
-    size.fail("expected two positive integers [width, height]");
-  }
-  s.image_width_px = static_cast<int>(wh.x());
-  s.image_height_px = static_cast<int>(wh.y());
-  s.camera.principal_point_px = cam["principal_point_px"].vec<2>();
-  s.camera.focal_length_px = cam["focal_length_px"].positive();
-  if (cam.has("pixel_size_m")) {
-    const Node ps = cam["pixel_size_m"];
-    const Eigen::Vector2d v = ps.vec<2>();
-    if (!(v.x() > 0 && v.y() > 0)) ps.fail("pixel sizes must be positive");
-    s.camera.pixel_size_m = v;
-  }
-  if (cam.has("scale_factor_x")) s.camera.scale_factor_x = cam["scale_factor_x"].positive();
-
-  const Node mask = root["mask"];
-  mask.only_keys({"type", "rows", "cols", "pitch_m", "base_T_mask"});
-  const std::string type = mask["type"].string();
-  if (type == "dot_grid") {
-    s.mask_type = MaskType::kDotGrid;
-  } else if (type == "modified_circle_grid") {
-    s.mask_type = MaskType::kModifiedCircleGrid;
-  } else if (type == "chessboard") {
-    s.mask_type = MaskType::kChessboard;
-  } else {
-    mask["type"].fail("unknown mask type \"" + type + "\" (dot_grid, modified_circle_grid or chessboard)");
-  }
-  s.mask.rows = mask["rows"].integer(2);
-  s.mask.cols = mask["cols"].integer(2);
-  s.mask.pitch_m = mask["pitch_m"].positive();
-  if (mask.has("base_T_mask")) s.base_T_mask = mask["base_T_mask"].pose();
-
+  parse_camera(root["camera"], s);
+  parse_mask(root["mask"], s);
   if (root.has("flange_pose_sigma")) {
     const Node fs = root["flange_pose_sigma"];
     fs.only_keys({"translation_m", "rotation_deg"});
-    if (fs.has("translation_m")) s.flange_translation_sigma_m = fs["translation_m"].number();
-    if (fs.has("rotation_deg")) s.flange_rotation_sigma_deg = fs["rotation_deg"].number();
-    if (s.flange_translation_sigma_m < 0 || s.flange_rotation_sigma_deg < 0) fs.fail("sigmas must not be negative");
+    if (fs.has("translation_m")) s.flange_translation_sigma_m = fs["translation_m"].in_range(0.0, kMaxSigmaTranslationM, "m");
+    if (fs.has("rotation_deg")) s.flange_rotation_sigma_deg = fs["rotation_deg"].in_range(0.0, kMaxSigmaRotationDeg, "deg");
   }
   const Node views = root["views"].array();
   if (views.size() == 0) views.fail("no views");
-  for (std::size_t k = 0; k < views.size(); ++k) {
-    const Node v = views.at(k);
-    v.only_keys({"base_T_flange", "points", "image", "comment"});
-    SessionView sv;
-    sv.base_T_flange = v["base_T_flange"].pose();
-    if (v.has("points")) {
-      const Node pts = v["points"].array();
-      std::vector<core::PointObservation> obs;
-      for (std::size_t i = 0; i < pts.size(); ++i) {
-        const Node p = pts.at(i);
-        p.only_keys({"row", "col", "px"});
-        core::PointObservation o;
-        o.row = p["row"].integer(0);
-        o.col = p["col"].integer(0);
-        if (o.row >= s.mask.rows) p["row"].fail("row " + std::to_string(o.row) + " is outside the mask (rows = " + std::to_string(s.mask.rows) + ")");
-        if (o.col >= s.mask.cols) p["col"].fail("col " + std::to_string(o.col) + " is outside the mask (cols = " + std::to_string(s.mask.cols) + ")");
-        o.px = p["px"].vec<2>();
-        obs.push_back(o);
-      }
-      sv.points = std::move(obs);
-    }
-    if (v.has("image")) {
-      const Node img = v["image"];
-      const std::filesystem::path rel = img.string();
-      if (rel.empty()) img.fail("empty path");
-      if (rel.is_absolute()) img.fail("must be relative to the session's directory");
-      sv.image = file.parent_path() / rel;
-    }
-    if (!sv.points && !sv.image) v.fail("a view needs \"points\" or \"image\"");
-    s.views.push_back(std::move(sv));
-  }
+  for (std::size_t k = 0; k < views.size(); ++k) s.views.push_back(parse_view(views.at(k), s));
   return s;
+}
+
+namespace {
+
+std::string file_kind(mode_t mode) {
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISDIR(mode)) return "a directory";
+  if (S_ISSOCK(mode)) return "a socket";
+  return "not a regular file";
+}
+
+// Reads a session file: opened without blocking (a FIFO opens at once and is refused), checked
+// with fstat, bounded in size.
+std::string read_session_file(const std::filesystem::path& file) {
+  const auto unreadable = [&](const std::string& why) {
+    return InputError(file.string(), "", why, InputError::Kind::kUnreadable);
+  };
+  const int fd = ::open(file.c_str(), O_RDONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
+  if (fd < 0) throw unreadable("cannot be opened (" + std::string(std::strerror(errno)) + ")");
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } const closer{fd};
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) throw unreadable("cannot be read (" + std::string(std::strerror(errno)) + ")");
+  if (!S_ISREG(st.st_mode)) throw unreadable("is " + file_kind(st.st_mode) + ", not a regular file (only regular files are read)");
+  if (static_cast<std::uintmax_t>(st.st_size) > kMaxSessionBytes) {
+    throw unreadable("is " + std::to_string(st.st_size) + " bytes: larger than the " + std::to_string(kMaxSessionBytes >> 20) +
+                     " MiB a session may have");
+  }
+  std::string text;
+  char buf[1 << 16];
+  for (;;) {
+    const ssize_t n = ::read(fd, buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw unreadable("cannot be read (" + std::string(std::strerror(errno)) + ")");
+    if (n == 0) break;
+    text.append(buf, static_cast<std::size_t>(n));
+    if (text.size() > kMaxSessionBytes) throw unreadable("grew beyond " + std::to_string(kMaxSessionBytes >> 20) + " MiB while it was read");
+  }
+  return text;
+}
+
+}  // namespace
+
+std::string not_a_regular_file(const std::filesystem::path& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) return "";  // missing (or unreachable): left to whoever opens it
+  return S_ISREG(st.st_mode) ? "" : file_kind(st.st_mode) + ", not a regular file";
 }
 
 Session load_session(const std::filesystem::path& dir_or_file) {
   std::filesystem::path file = dir_or_file;
   std::error_code ec;
   if (std::filesystem::is_directory(dir_or_file, ec)) file = dir_or_file / "session.json";
-  std::ifstream in(file, std::ios::binary);
-  if (!in) throw InputError(file.string(), "", "cannot be opened (" + std::string(std::strerror(errno)) + ")");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return parse_session(ss.str(), file);
+  Session s = parse_session(read_session_file(file), file);
+  for (std::size_t k = 0; k < s.views.size(); ++k) {
+    if (!s.views[k].image) continue;
+    const std::string problem = not_a_regular_file(*s.views[k].image);
+    if (!problem.empty()) {
+      throw InputError(file.string(), "views[" + std::to_string(k) + "].image",
+                       s.views[k].image->string() + " is " + problem + " (only regular files are read)",
+                       InputError::Kind::kUnreadable);
+    }
+  }
+  return s;
 }
 
 std::string session_to_json(const Session& s) {

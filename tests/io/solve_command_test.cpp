@@ -2,6 +2,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include <sys/stat.h>
+
 #include <array>
 #include <cstdio>
 #include <sstream>
@@ -168,5 +170,48 @@ TEST(HandeyectlProgram, DetectPrintsPointsAndWritesAnOverlay) {
   r = run_program("detect " + img + " --mask modified_circle_grid --rows 4 --cols 3 --pitch 0.0254");
   EXPECT_EQ(r.status, cli::kExitDataError) << r.out;
   EXPECT_NE(r.out.find("\"reason\""), std::string::npos) << r.out;
+  std::filesystem::remove_all(dir);
+}
+
+// Issue 12, class 8: a session whose every point lies far outside the image is refused at the reader,
+// exit 65, naming the view and the point (it solved to t_z = -6.9 m with exit 0).
+TEST(HandeyectlProgram, PointsOutsideTheImageExit65NamingTheViewAndThePoint) {
+  const auto dir = fresh_dir("outside");
+  ASSERT_EQ(run_program("simulate " + dir.string() + " --views 8").status, 0);
+  json s = json::parse(io::read_file(dir / "session.json"));
+  const double w = s["camera"]["image_size_px"][0];
+  for (auto& v : s["views"]) {
+    for (auto& p : v["points"]) p["px"][0] = p["px"][0].get<double>() + 20 * w;
+  }
+  io::write_file_atomic(dir / "session.json", s.dump());
+  io::write_file_atomic(dir / "previous.json", "previous");
+  const ProgramRun r = run_program("solve " + dir.string() + " --output " + (dir / "previous.json").string());
+  EXPECT_EQ(r.status, cli::kExitDataError) << r.out;
+  EXPECT_NE(r.out.find("session.json: views[0].points[0].px: ["), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("is outside the image"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("\"format\": \"handeye-result/1\""), std::string::npos) << "a result was printed: " << r.out;
+  EXPECT_EQ(io::read_file(dir / "previous.json"), "previous");
+  std::filesystem::remove_all(dir);
+}
+
+// An image path naming a FIFO: refused by name, exit 66, and solve does not hang (it hung for ever).
+TEST(HandeyectlProgram, AnImageNamingAFifoIsRefusedWithoutHanging) {
+  const auto dir = fresh_dir("fifo_image");
+  json s = json::parse(io::read_file(std::string(HANDEYE_TESTDATA_DIR) + "/rct_10x10/session.json"));
+  s["views"] = json::array({s["views"][0]});
+  s["views"][0]["image"] = "frame.png";
+  io::write_file_atomic(dir / "session.json", s.dump());
+  ASSERT_EQ(::mkfifo((dir / "frame.png").c_str(), 0600), 0);
+  // Bounded by timeout(1): on a hang it exits 124 instead of blocking the suite.
+  const std::string cmd = "timeout 20 " + std::string(HANDEYECTL_PATH) + " solve " + dir.string() + " 2>&1";
+  std::string out;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  std::array<char, 4096> buf{};
+  while (p && std::fgets(buf.data(), buf.size(), p)) out += buf.data();
+  const int st = p ? ::pclose(p) : -1;
+  const int status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  EXPECT_NE(status, 124) << "handeyectl solve hung on a FIFO";
+  EXPECT_EQ(status, cli::kExitNoInput) << out;
+  EXPECT_NE(out.find("views[0].image: " + (dir / "frame.png").string() + " is a FIFO, not a regular file"), std::string::npos) << out;
   std::filesystem::remove_all(dir);
 }

@@ -56,8 +56,7 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
     session = io::load_session(args.session);
   } catch (const io::InputError& e) {
     err << "handeyectl solve: " << e.what() << "\n";
-    return e.json_path().empty() && std::string(e.what()).find("cannot be opened") != std::string::npos ? kExitNoInput
-                                                                                                         : kExitDataError;
+    return e.kind() == io::InputError::Kind::kUnreadable ? kExitNoInput : kExitDataError;
   }
   core::CalibrationProblem problem;
   problem.camera = session.camera;

@@ -16,16 +16,23 @@ namespace handeye::io {
 inline constexpr const char* kSessionFormat = "handeye-session/1";
 inline constexpr const char* kResultFormat = "handeye-result/1";
 
-/// A malformed input file. what() reads "FILE: JSON.PATH: what is wrong".
+/// A malformed input file, or one that cannot be read. what() reads "FILE: JSON.PATH: what is
+/// wrong" ("FILE: (top level): ..." when no JSON path applies).
 class InputError : public std::runtime_error {
  public:
-  InputError(std::string file, std::string json_path, const std::string& problem);
+  enum class Kind {
+    kMalformed,   ///< the text breaks a rule of the format (a number out of range, a missing key ...)
+    kUnreadable,  ///< the file cannot be read: missing, unreadable, not a regular file, too large
+  };
+  InputError(std::string file, std::string json_path, const std::string& problem, Kind kind = Kind::kMalformed);
   [[nodiscard]] const std::string& file() const { return file_; }
   [[nodiscard]] const std::string& json_path() const { return json_path_; }
+  [[nodiscard]] Kind kind() const { return kind_; }
 
  private:
   std::string file_;
   std::string json_path_;
+  Kind kind_;
 };
 
 enum class MaskType { kDotGrid, kModifiedCircleGrid, kChessboard };
@@ -52,10 +59,21 @@ struct Session {
 };
 
 /// Reads DIR/session.json (or the file itself when given a file). Throws InputError naming the
-/// file, the JSON path and what is wrong; unknown keys are refused.
+/// file, the JSON path and what is wrong; unknown keys are refused. Only regular files are read:
+/// the session file is opened without blocking (O_NONBLOCK) and checked (fstat) before it is read,
+/// and every view's image must be a regular file if it exists (a FIFO, a device or a directory is
+/// refused by name; reading a FIFO would wait for a writer for ever). A missing image is left to
+/// the detector, which skips the view with the reason.
 Session load_session(const std::filesystem::path& dir_or_file);
-/// Parses session text; `file` is used in messages and to resolve image paths.
+/// Parses session text; `file` is used in messages and to resolve image paths. Every number is
+/// range-checked here (docs/formats.md lists the rules): image size, focal length, principal point
+/// inside the image, pixel size, scale factor, pitch, mask size, translations, flange pose sigmas,
+/// every point finite and inside the image (1 px margin), labels inside the mask and not repeated.
 Session parse_session(const std::string& text, const std::filesystem::path& file);
+
+/// "" when `path` is a regular file (following symbolic links) or does not exist; otherwise what
+/// it is ("a FIFO, not a regular file"). Never opens it.
+std::string not_a_regular_file(const std::filesystem::path& path);
 
 /// Writes a session (e.g. a recorded calibration) as handeye-session/1 text.
 std::string session_to_json(const Session& session);
