@@ -3,6 +3,8 @@
 // SOCK_SEQPACKET socket (struct can_frame packets, can_server.hpp), and a GigE Vision camera
 // (sim/camera, Aravis's fake camera) whose frames render the mask from the robot's true flange
 // pose. Writes the ground truth (handeye-truth/1) and runs until SIGTERM/SIGINT or its lifetime ends.
+// Camera faults on signals: SIGUSR1 takes the camera off the network, or brings it back as after a
+// power cycle (a stall of any length); SIGUSR2 restarts it.
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
@@ -28,6 +30,28 @@
 namespace {
 std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop = true; }
+std::atomic<int> g_camera_toggles{0};   // SIGUSR1: off the network / back
+std::atomic<int> g_camera_restarts{0};  // SIGUSR2: restart
+void on_usr1(int) { g_camera_toggles.fetch_add(1); }
+void on_usr2(int) { g_camera_restarts.fetch_add(1); }
+static_assert(std::atomic<int>::is_always_lock_free, "signal handlers need a lock-free counter");
+
+// The camera faults asked for by signal since the last call.
+void apply_camera_faults(handeye::sim::SimGigECamera& camera) {
+  for (int n = g_camera_toggles.exchange(0); n > 0; --n) {
+    if (camera.online()) {
+      camera.go_offline();
+      std::cout << "handeye-sim: camera " << camera.address() << " off the network (SIGUSR1)" << std::endl;
+    } else {
+      camera.come_back();
+      std::cout << "handeye-sim: camera " << camera.address() << " back, as after a power cycle (SIGUSR1)" << std::endl;
+    }
+  }
+  if (g_camera_restarts.exchange(0) > 0) {
+    camera.restart();
+    std::cout << "handeye-sim: camera " << camera.address() << " restarted (SIGUSR2)" << std::endl;
+  }
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -72,6 +96,8 @@ int main(int argc, char** argv) {
   std::string record_file;
   app.add_option("--record", record_file, "At exit, write every command the robot received here (JSON)");
   CLI11_PARSE(app, argc, argv);
+  std::signal(SIGUSR1, on_usr1);  // before anything can ask (the system tests send these)
+  std::signal(SIGUSR2, on_usr2);
   if (camera_address.rfind("127.", 0) != 0) {
     std::cerr << "handeye-sim: --camera-address " << camera_address << ": must be a loopback address (127.x.y.z)\n";
     return 64;
@@ -233,6 +259,11 @@ int main(int argc, char** argv) {
   const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<long long>(lifetime_s * 1000));
   while (!g_stop && std::chrono::steady_clock::now() < until && (can_link || modbus_robot->running())) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    try {
+      apply_camera_faults(*camera);
+    } catch (const std::exception& e) {
+      std::cerr << "handeye-sim: camera: " << e.what() << std::endl;
+    }
   }
   if (frames) {
     const auto st = frames->stats();

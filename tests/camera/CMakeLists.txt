@@ -5,6 +5,12 @@ handeye_add_test(camera_tests
   LIBS handeye::camera
   LABELS unit)
 
+# The camera watch (state, reopening with backoff) on a scripted camera.
+handeye_add_test(camera_watch_tests
+  SOURCES watched_camera_test.cpp
+  LIBS handeye::camera
+  LABELS unit)
+
 handeye_add_test(camera_gige_integration_tests
   SOURCES gige_integration_test.cpp
   LIBS handeye::camera handeye_sim_camera handeye::vision

@@ -22,6 +22,7 @@
 #include <thread>
 
 #include "handeye/camera/camera.hpp"
+#include "handeye/camera/watched_camera.hpp"
 #include "handeye/sim/gige_camera.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/vision/detection.hpp"
@@ -356,4 +357,98 @@ TEST(GigELoopback, SecondSimulatedCameraOnTheSameAddressIsRefused) {
     msg = e.what();
   }
   EXPECT_NE(msg.find("another simulated camera serves 127.0.0.1"), std::string::npos) << msg;
+}
+
+// Issue 12, class 6 over the real protocol: the simulated camera restarts (it then knows no
+// controller), and goes off the network for a while (a freeze) before it comes back. The bare
+// driver tells a lost control channel from a stall (CameraLostError); the watched camera shows each
+// state with its reason, reopens the camera with backoff and serves bit-exact frames again.
+TEST(GigELoopback, ACameraThatRestartsOrGoesOfflineIsReopenedAndServesAgain) {
+  const LoopbackLock lock;
+  ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
+  const auto s = scene(12);
+  const auto rendered = hs::render_mask(s, hs::look_at_mask(s.mask, 0.45, 15.0, 20.0, 3.0));
+  hs::SimGigECamera server(s.width_px, s.height_px, "HANDEYE-WATCH");
+  server.set_frame(rendered.image);
+  const auto opener = [] {
+    auto c = hc::open_gige_camera("127.0.0.1");
+    c->set_trigger(hc::TriggerMode::kSoftware);
+    return c;
+  };
+  hc::CameraWatchOptions o;
+  o.check_period = milliseconds(300);
+  o.reopen_backoff_initial = milliseconds(200);
+  o.reopen_backoff_max = milliseconds(800);
+  hc::WatchedCamera cam("gige:127.0.0.1", opener, opener(), o);
+  const auto grab_ok = [&] {
+    try {
+      return cam.grab(hc::system_now_ns(), milliseconds(2000)).pixels == rendered.image.pixels;
+    } catch (const hc::CameraError&) {
+      return false;
+    }
+  };
+  const auto state_becomes = [&](hc::CameraState want, std::chrono::seconds bound) {
+    const auto end = std::chrono::steady_clock::now() + bound;
+    while (std::chrono::steady_clock::now() < end && cam.health().state != want) std::this_thread::sleep_for(milliseconds(20));
+    return cam.health().state == want;
+  };
+  ASSERT_TRUE(grab_ok());
+
+  // A restart: the control channel is lost (Aravis's heartbeat, or the check's read of CCP), the
+  // camera is reopened without a grab asking for it.
+  server.restart();
+  ASSERT_TRUE([&] {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < end && cam.health().reopens < 1) std::this_thread::sleep_for(milliseconds(20));
+    return cam.health().reopens >= 1;
+  }()) << "state " << hc::to_string(cam.health().state) << ": " << cam.health().reason;
+  EXPECT_EQ(cam.health().state, hc::CameraState::kOk) << cam.health().reason;
+  EXPECT_TRUE(grab_ok()) << "no frame after the reopen";
+
+  // Off the network: grabs fail with the camera named, the state says why; back: reopened.
+  server.go_offline();
+  std::string error;
+  try {
+    (void)cam.grab(hc::system_now_ns(), milliseconds(1000));
+  } catch (const hc::CameraError& e) {
+    error = e.what();
+  }
+  EXPECT_NE(error.find("gige:127.0.0.1"), std::string::npos) << error;
+  ASSERT_TRUE(state_becomes(hc::CameraState::kLost, std::chrono::seconds(30))) << hc::to_string(cam.health().state);
+  const std::string reason = cam.health().reason;
+  EXPECT_NE(reason.find("gige:127.0.0.1"), std::string::npos) << reason;
+  std::printf("off the network: %s\n", reason.c_str());
+  server.come_back();
+  ASSERT_TRUE([&] {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < end && cam.health().reopens < 2) std::this_thread::sleep_for(milliseconds(20));
+    return cam.health().reopens >= 2;
+  }()) << "state " << hc::to_string(cam.health().state) << ": " << cam.health().reason;
+  EXPECT_TRUE(grab_ok()) << "no frame after the camera came back";
+  EXPECT_GE(cam.health().failed_grabs, 1u);
+}
+
+// The bare driver: after a restart its check says the control channel is lost.
+TEST(GigELoopback, TheDriverTellsARestartedCameraByItsControlChannel) {
+  const LoopbackLock lock;
+  ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
+  hs::SimGigECamera server(64, 64, "HANDEYE-CCP");
+  auto cam = hc::open_gige_camera("127.0.0.1");
+  EXPECT_NO_THROW(cam->check());
+  server.restart();
+  std::string lost;
+  try {
+    cam->check();
+  } catch (const hc::CameraLostError& e) {
+    lost = e.what();
+  }
+  EXPECT_NE(lost.find("gige:127.0.0.1: control channel lost"), std::string::npos) << lost;
+  server.go_offline();
+  std::string silent;
+  try {
+    cam->check();
+  } catch (const hc::CameraError& e) {
+    silent = e.what();
+  }
+  EXPECT_NE(silent.find("gige:127.0.0.1"), std::string::npos) << silent;
 }

@@ -396,3 +396,53 @@ TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
   std::printf("motion safety: %d of 10 runs moved, %d aborted, %d refused for too few views inside the limits\n", runs_with_moves,
               aborted_runs, refused_runs);
 }
+
+// Issue 12, class 6: a camera that dies during a calibration (every grab fails from some view on)
+// stops the run after procedure.max_frameless_views views in a row (3 by default), naming the camera
+// and the last reason; the next view is not commanded, and the robot ends at rest at the start pose.
+// It used to move the robot through every planned view (29 in the reported cell) before failing.
+TEST(Procedure, ACameraThatGivesNoFrameStopsTheRunAfterABoundedNumberOfViews) {
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  auto s = settings_for(rig.cell, true);
+  s.plan.views = 12;
+  // Alive for the start view and views 1 and 2 (two frames each: the first is discarded).
+  class DyingCamera final : public camera::Camera {
+   public:
+    DyingCamera(RenderedCamera& inner, int frames) : inner_(inner), left_(frames) {}
+    std::string device() const override { return "dying-render"; }
+    vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds timeout) override {
+      ++grabs;
+      if (left_-- <= 0) throw camera::CameraError("dying-render: no frame exposed after the requested time within 3000 ms");
+      return inner_.grab(not_before_ns, timeout);
+    }
+    int grabs = 0;
+
+   private:
+    RenderedCamera& inner_;
+    int left_;
+  } camera(*rig.camera, 6);
+  std::vector<procedure::Progress> events;
+  procedure::CalibrationProcedure proc(*rig.robot, camera, procedure::vision_detector(s.camera), s,
+                                       [&](const procedure::Progress& p) { events.push_back(p); });
+  std::atomic<bool> abort{false};
+  const procedure::Outcome out = proc.run(abort);
+  ASSERT_FALSE(out.ok);
+  EXPECT_NE(out.error.find("camera dying-render: no frame in 3 views in a row (views 3, 4, 5)"), std::string::npos) << out.error;
+  EXPECT_NE(out.error.find("no frame exposed after the requested time"), std::string::npos) << out.error;
+  int planned = 0;
+  for (const auto& e : events) planned = std::max(planned, e.views_planned);
+  ASSERT_GE(planned, 10);
+  // Views 2-5 were commanded (view 1 is the start pose), then the return; nothing for views 6-12.
+  std::vector<core::Pose> moves;
+  for (const auto& c : rig.sim->commands()) {
+    if (c.kind == sim::CommandRecord::Kind::kMove) moves.push_back(c.base_T_flange);
+  }
+  EXPECT_EQ(moves.size(), 5u) << "moves after the camera died: the run did not stop at the bound";
+  ASSERT_FALSE(moves.empty());
+  EXPECT_LT(core::translation_error_m(moves.back(), rig.cell.start_flange()), 1e-6) << "the last move is not the return";
+  for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  EXPECT_FALSE(rig.sim->moving());
+  EXPECT_LE(camera.grabs, 6 + 3 * s.grab_attempts);
+  expect_commands_within_limits(rig, s);
+}

@@ -181,6 +181,26 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
     return false;
   };
+  // Views in a row without a frame: at max_frameless_views the run stops, naming the camera.
+  std::vector<int> frameless;
+  auto count_frame = [&](bool grabbed, int k, const std::string& reason) {
+    if (grabbed) {
+      frameless.clear();
+      return;
+    }
+    frameless.push_back(k + 1);
+    if (static_cast<int>(frameless.size()) < std::max(1, s_.max_frameless_views)) return;
+    std::string views;
+    for (const int v : frameless) views += (views.empty() ? "" : ", ") + std::to_string(v);
+    const camera::CameraHealth h = camera_.health();
+    std::string msg = "camera " + camera_.device() + ": no frame in " + std::to_string(frameless.size()) +
+                      " views in a row (views " + views + "); last: " + reason;
+    if (h.state != camera::CameraState::kOk) {
+      msg += "; the camera is " + std::string(camera::to_string(h.state));
+      if (!h.reason.empty() && reason.find(h.reason) == std::string::npos) msg += ": " + h.reason;
+    }
+    throw Aborted{msg};
+  };
   auto detect = [&](const vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
     const Stopwatch sw(out.timing.detect_s);
     try {
@@ -191,9 +211,12 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
   };
   // Grabs and detects at the current pose, grab_attempts times; nullopt with reason when it fails.
-  auto grab_and_detect = [&](vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
+  // k: the planned view, counted among the views without a frame (-1: the start view, not counted).
+  auto grab_and_detect = [&](vision::Image& image, std::string& reason, int k) -> std::optional<std::vector<core::PointObservation>> {
     for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
-      if (!grab_frame(image, reason)) return std::nullopt;
+      const bool grabbed = grab_frame(image, reason);
+      if (k >= 0) count_frame(grabbed, k, reason);
+      if (!grabbed) return std::nullopt;
       auto pts = detect(image, reason);
       if (pts) return pts;
     }
@@ -211,7 +234,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     // The start view: the mask must be seen whole before anything moves.
     vision::Image first;
     std::string reason;
-    const auto first_pts = grab_and_detect(first, reason);
+    const auto first_pts = grab_and_detect(first, reason, -1);
     if (!first_pts) throw Aborted{"mask not found at the start pose: " + reason};
     core::View v0{start, *first_pts};
     const auto single = core::single_view_pose(v0, geometry(s_.mask), s_.camera, reason);
@@ -304,6 +327,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       const robot::FlangeSample still = wait_still();
       vision::Image image;
       const bool grabbed = grab_frame(image, reason);
+      count_frame(grabbed, k, reason);  // a dead camera stops the run before the next move
       if (k + 1 < planned) moving = start_move(checked_target(k + 1));
       std::optional<std::vector<core::PointObservation>> pts;
       if (grabbed) pts = detect(image, reason);
@@ -322,7 +346,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       move_to(checked_target(k));
       const robot::FlangeSample still = wait_still();
       vision::Image image;
-      const auto pts = grab_and_detect(image, reason);
+      const auto pts = grab_and_detect(image, reason, k);
       if (!pts) {
         progress({"skipped", k + 1, planned, static_cast<int>(problem.views.size()), reason, std::nullopt, {}, {}});
         spdlog::warn("view {} of {} skipped: {}", k + 1, planned, reason);

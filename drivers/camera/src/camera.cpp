@@ -12,6 +12,16 @@ std::int64_t system_now_ns() {
       .count();
 }
 
+std::string_view to_string(CameraState state) {
+  switch (state) {
+    case CameraState::kOk: return "ok";
+    case CameraState::kStalled: return "stalled";
+    case CameraState::kLost: return "lost";
+    case CameraState::kReopening: return "reopening";
+  }
+  return "unknown";
+}
+
 void Camera::set_exposure_us(double) {
   throw CameraError(device() + ": exposure control not supported");
 }

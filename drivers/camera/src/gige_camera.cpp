@@ -4,6 +4,7 @@
 #include <arpa/inet.h>
 #include <arv.h>
 
+#include <atomic>
 #include <cstring>
 #include <map>
 #include <string>
@@ -14,6 +15,12 @@
 namespace handeye::camera {
 
 namespace {
+
+/// GigE Vision bootstrap register CCP (control channel privilege) and its access bits: a client
+/// that holds control reads one of them set; after the camera restarted (or dropped it when its
+/// heartbeat timed out) it reads 0.
+constexpr guint64 kControlChannelPrivilege = 0x0a00;
+constexpr guint32 kPrivilegeExclusiveOrControl = 0x3;
 
 const char* status_name(ArvBufferStatus status) {
   switch (status) {
@@ -29,7 +36,7 @@ const char* status_name(ArvBufferStatus status) {
 }
 
 /// Takes a GError and throws a CameraError naming the device and the action.
-void check(GError* error, const std::string& device, const char* what) {
+void throw_if_error(GError* error, const std::string& device, const char* what) {
   if (error == nullptr) return;
   std::string message = device + ": " + what + ": " + error->message;
   g_error_free(error);
@@ -61,10 +68,10 @@ class GigECamera final : public Camera {
     }
     if (error != nullptr) g_clear_error(&error);
     const ArvPixelFormat format = arv_camera_get_pixel_format(camera_, &error);
-    check(error, device(), "reading PixelFormat");
+    throw_if_error(error, device(), "reading PixelFormat");
     if (format != ARV_PIXEL_FORMAT_MONO_8) {
       arv_camera_set_pixel_format(camera_, ARV_PIXEL_FORMAT_MONO_8, &error);
-      check(error, device(), "setting PixelFormat to Mono8 (the only format supported here)");
+      throw_if_error(error, device(), "setting PixelFormat to Mono8 (the only format supported here)");
     }
     has_exposure_ = arv_camera_is_exposure_time_available(camera_, &error) != 0;
     if (error != nullptr) g_clear_error(&error);
@@ -72,11 +79,34 @@ class GigECamera final : public Camera {
     if (error != nullptr) g_clear_error(&error);
     has_trigger_ = arv_camera_is_software_trigger_supported(camera_, &error) != 0;
     if (error != nullptr) g_clear_error(&error);
+    // Aravis's heartbeat thread tells when the camera no longer knows us as its controller.
+    control_lost_handler_ = g_signal_connect(arv_camera_get_device(camera_), "control-lost",
+                                             G_CALLBACK(&GigECamera::on_control_lost), &control_lost_);
   }
 
   ~GigECamera() override {
     stop();
-    if (camera_ != nullptr) g_object_unref(camera_);
+    if (camera_ != nullptr) {
+      if (control_lost_handler_ != 0) g_signal_handler_disconnect(arv_camera_get_device(camera_), control_lost_handler_);
+      g_object_unref(camera_);
+    }
+  }
+
+  void check() override {
+    if (control_lost_.load()) throw CameraLostError(device() + ": " + kControlLost);
+    ArvDevice* dev = arv_camera_get_device(camera_);
+    if (ARV_IS_GV_DEVICE(dev) && arv_gv_device_is_controller(ARV_GV_DEVICE(dev)) == 0) {
+      throw CameraLostError(device() + ": " + kControlLost);
+    }
+    GError* error = nullptr;
+    guint32 privilege = 0;
+    arv_device_read_register(dev, kControlChannelPrivilege, &privilege, &error);
+    if (error != nullptr) {
+      std::string message = device() + ": no answer on the control channel (reading CCP): " + error->message;
+      g_error_free(error);
+      throw CameraError(message);
+    }
+    if ((privilege & kPrivilegeExclusiveOrControl) == 0) throw CameraLostError(device() + ": " + kControlLost);
   }
 
   [[nodiscard]] std::string device() const override { return "gige:" + address_; }
@@ -89,7 +119,7 @@ class GigECamera final : public Camera {
     if (!has_exposure_) Camera::set_exposure_us(exposure_us);
     GError* error = nullptr;
     arv_camera_set_exposure_time(camera_, exposure_us, &error);
-    check(error, device(), "setting ExposureTime");
+    throw_if_error(error, device(), "setting ExposureTime");
     exposure_us_ = exposure_us;
   }
 
@@ -97,7 +127,7 @@ class GigECamera final : public Camera {
     if (!has_gain_) Camera::set_gain_db(gain_db);
     GError* error = nullptr;
     arv_camera_set_gain(camera_, gain_db, &error);
-    check(error, device(), "setting Gain");
+    throw_if_error(error, device(), "setting Gain");
   }
 
   void set_trigger(TriggerMode mode) override {
@@ -107,10 +137,10 @@ class GigECamera final : public Camera {
     GError* error = nullptr;
     if (mode == TriggerMode::kSoftware) {
       arv_camera_set_trigger(camera_, "Software", &error);
-      check(error, device(), "setting TriggerSource to Software");
+      throw_if_error(error, device(), "setting TriggerSource to Software");
     } else {
       arv_camera_clear_triggers(camera_, &error);
-      check(error, device(), "clearing the triggers");
+      throw_if_error(error, device(), "clearing the triggers");
     }
     trigger_ = mode;
     // Triggered, an armed stream carries nothing until asked, so it is armed now: the first grab
@@ -119,6 +149,7 @@ class GigECamera final : public Camera {
   }
 
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds timeout) override {
+    if (control_lost_.load()) throw CameraLostError(device() + ": " + kControlLost);
     if (stream_ == nullptr) start();
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     // Incomplete frames (lost packets: the buffer's status says which kind) are never handed
@@ -140,7 +171,7 @@ class GigECamera final : public Camera {
       if (trigger_ == TriggerMode::kSoftware) {
         GError* error = nullptr;
         arv_camera_software_trigger(camera_, &error);
-        check(error, device(), "sending TriggerSoftware");
+        throw_if_error(error, device(), "sending TriggerSoftware");
       }
       ArvBuffer* buffer =
           arv_stream_timeout_pop_buffer(stream_, static_cast<guint64>(left.count()));
@@ -173,6 +204,12 @@ class GigECamera final : public Camera {
   }
 
  private:
+  static constexpr const char* kControlLost =
+      "control channel lost (the camera restarted, or dropped this client after its heartbeat timeout)";
+
+  // Aravis's "control-lost" signal, from its heartbeat thread.
+  static void on_control_lost(ArvDevice* /*device*/, gpointer flag) { static_cast<std::atomic<bool>*>(flag)->store(true); }
+
   vision::Image to_image(ArvBuffer* buffer) const {
     const int width = arv_buffer_get_image_width(buffer);
     const int height = arv_buffer_get_image_height(buffer);
@@ -204,16 +241,16 @@ class GigECamera final : public Camera {
     }
     stream_ = arv_camera_create_stream(camera_, nullptr, nullptr, &error);
     if (stream_ == nullptr) {
-      check(error, device(), "creating the stream");
+      throw_if_error(error, device(), "creating the stream");
       throw CameraError(device() + ": creating the stream failed");
     }
     const guint payload = arv_camera_get_payload(camera_, &error);
-    check(error, device(), "reading PayloadSize");
+    throw_if_error(error, device(), "reading PayloadSize");
     for (int i = 0; i < options_.buffer_count; ++i) {
       arv_stream_push_buffer(stream_, arv_buffer_new(payload, nullptr));
     }
     arv_camera_start_acquisition(camera_, &error);
-    check(error, device(), "starting the acquisition");
+    throw_if_error(error, device(), "starting the acquisition");
   }
 
   void stop() noexcept {
@@ -235,6 +272,8 @@ class GigECamera final : public Camera {
   double exposure_us_ = 0.0;
   std::uint64_t incomplete_ = 0;
   TriggerMode trigger_ = TriggerMode::kFreeRun;
+  std::atomic<bool> control_lost_{false};
+  gulong control_lost_handler_ = 0;
 };
 
 }  // namespace

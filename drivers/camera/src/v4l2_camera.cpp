@@ -63,6 +63,17 @@ class V4l2Camera final : public Camera {
 
   [[nodiscard]] std::string device() const override { return "v4l2:" + path_; }
 
+  // An unplugged device answers every ioctl with ENODEV: it must be opened again.
+  void check() override {
+    v4l2_capability cap{};
+    if (xioctl(fd_, VIDIOC_QUERYCAP, &cap) < 0) {
+      const int e = errno;
+      const std::string what = device() + ": VIDIOC_QUERYCAP: " + std::strerror(e);
+      if (e == ENODEV || e == EIO || e == EBADF) throw CameraLostError(what + " (unplugged?)");
+      throw CameraError(what);
+    }
+  }
+
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds timeout) override {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (true) {

@@ -27,9 +27,11 @@ constexpr guint32 kMaxModelledExposureUs = 1'000'000;
 
 struct SimGigECamera::Impl {
   std::string address;
+  std::string serial;
   int lock_fd = -1;
   int width = 0;
   int height = 0;
+  mutable std::mutex gv_mutex;  ///< the fake camera's lifetime (go_offline, come_back)
   ArvGvFakeCamera* gv = nullptr;
   std::mutex mutex;
   vision::Image frame;
@@ -84,6 +86,36 @@ struct SimGigECamera::Impl {
     self->served.fetch_add(1);
     std::this_thread::sleep_until(exposed_until);
   }
+
+  // Starts a fake camera on the address (gv_mutex held): a fresh device, no controller.
+  void start_fake() {
+    gv = arv_gv_fake_camera_new(address.c_str(), serial.c_str());
+    if (gv == nullptr || arv_gv_fake_camera_is_running(gv) == 0) {
+      if (gv != nullptr) g_object_unref(gv);
+      gv = nullptr;
+      throw std::runtime_error("sim camera " + address + ": the fake GigE Vision camera did not " +
+                               "start (is another one serving " + address + "?)");
+    }
+    ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(gv);
+    arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_WIDTH, static_cast<guint32>(width));
+    arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_HEIGHT, static_cast<guint32>(height));
+    arv_fake_camera_set_fill_pattern(fake, &Impl::fill, this);
+    // In trigger mode the fake camera looks for a trigger at this rate (default 25 Hz: up to 40 ms
+    // from a software trigger to the exposure; a real camera starts within microseconds). Its
+    // thread polls its sockets until the next look, which costs CPU: at 1 kHz it took 60 % of a
+    // core; 200 Hz (at most 5 ms) costs a few percent.
+    arv_fake_camera_set_trigger_frequency(fake, 200.0);
+    g_object_set(G_OBJECT(gv), "gvsp-lost-ratio", packet_loss.load(), nullptr);
+  }
+
+  // Stops it (gv_mutex held): its sockets close, its threads end.
+  void stop_fake() {
+    if (gv == nullptr) return;
+    ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(gv);
+    if (fake != nullptr) arv_fake_camera_set_fill_pattern(fake, nullptr, nullptr);
+    g_object_unref(gv);
+    gv = nullptr;
+  }
 };
 
 SimGigECamera::SimGigECamera(int width_px, int height_px, const std::string& serial,
@@ -100,6 +132,7 @@ SimGigECamera::SimGigECamera(int width_px, int height_px, const std::string& ser
                                 " characters");
   }
   impl_->address = address;
+  impl_->serial = serial;
   impl_->width = width_px;
   impl_->height = height_px;
   impl_->frame = vision::make_mono_image(width_px, height_px);
@@ -113,33 +146,41 @@ SimGigECamera::SimGigECamera(int width_px, int height_px, const std::string& ser
     throw std::runtime_error("sim camera " + address + ": another simulated camera serves " +
                              address + " (lock " + lock.string() + " is held)");
   }
-  impl_->gv = arv_gv_fake_camera_new(address.c_str(), serial.c_str());
-  if (impl_->gv == nullptr || arv_gv_fake_camera_is_running(impl_->gv) == 0) {
-    if (impl_->gv != nullptr) g_object_unref(impl_->gv);
+  try {
+    std::lock_guard<std::mutex> guard(impl_->gv_mutex);
+    impl_->start_fake();
+  } catch (...) {
     ::close(impl_->lock_fd);
-    throw std::runtime_error("sim camera " + address + ": the fake GigE Vision camera did not " +
-                             "start (is another one serving " + address + "?)");
+    throw;
   }
-  ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(impl_->gv);
-  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_WIDTH,
-                                 static_cast<guint32>(width_px));
-  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_HEIGHT,
-                                 static_cast<guint32>(height_px));
-  arv_fake_camera_set_fill_pattern(fake, &Impl::fill, impl_.get());
-  // In trigger mode the fake camera looks for a trigger at this rate (default 25 Hz: up to 40 ms
-  // from a software trigger to the exposure; a real camera starts within microseconds). Its
-  // thread polls its sockets until the next look, which costs CPU: at 1 kHz it took 60 % of a
-  // core; 200 Hz (at most 5 ms) costs a few percent.
-  arv_fake_camera_set_trigger_frequency(fake, 200.0);
 }
 
 SimGigECamera::~SimGigECamera() {
-  if (impl_ && impl_->gv != nullptr) {
-    ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(impl_->gv);
-    if (fake != nullptr) arv_fake_camera_set_fill_pattern(fake, nullptr, nullptr);
-    g_object_unref(impl_->gv);  // stops the camera's threads
+  if (impl_) {
+    std::lock_guard<std::mutex> lock(impl_->gv_mutex);
+    impl_->stop_fake();  // stops the camera's threads
   }
   if (impl_ && impl_->lock_fd >= 0) ::close(impl_->lock_fd);  // releases the flock
+}
+
+void SimGigECamera::go_offline() {
+  std::lock_guard<std::mutex> lock(impl_->gv_mutex);
+  impl_->stop_fake();
+}
+
+void SimGigECamera::come_back() {
+  std::lock_guard<std::mutex> lock(impl_->gv_mutex);
+  if (impl_->gv == nullptr) impl_->start_fake();
+}
+
+void SimGigECamera::restart() {
+  go_offline();
+  come_back();
+}
+
+bool SimGigECamera::online() const {
+  std::lock_guard<std::mutex> lock(impl_->gv_mutex);
+  return impl_->gv != nullptr;
 }
 
 void SimGigECamera::set_frame(const vision::Image& frame) {
@@ -165,14 +206,17 @@ void SimGigECamera::set_packet_loss(double ratio) {
                                 " must be in [0, 1]");
   }
   // Read by the fake camera's thread per packet (a plain double on its side).
-  g_object_set(G_OBJECT(impl_->gv), "gvsp-lost-ratio", ratio, nullptr);
+  std::lock_guard<std::mutex> lock(impl_->gv_mutex);
   impl_->packet_loss = ratio;
+  if (impl_->gv != nullptr) g_object_set(G_OBJECT(impl_->gv), "gvsp-lost-ratio", ratio, nullptr);
 }
 
 double SimGigECamera::packet_loss() const { return impl_->packet_loss.load(); }
 
 std::uint32_t SimGigECamera::stream_packet_size() const {
   guint32 value = 0;
+  std::lock_guard<std::mutex> lock(impl_->gv_mutex);
+  if (impl_->gv == nullptr) return 0;
   arv_fake_camera_read_register(arv_gv_fake_camera_get_fake_camera(impl_->gv), kStreamChannel0PacketSize, &value);
   return value & 0xffffu;
 }

@@ -7,7 +7,8 @@
 // camera::Camera and a detector function. Every pose it commands was planned and checked by
 // core::plan_views against the limits and the predicted mask visibility; the robot driver checks
 // its own workspace box again before anything is sent. An abort, a link fault or an emergency stop
-// ends the run with no further motion commanded but a stop.
+// ends the run with no further motion commanded but a stop; so does a camera that gives no frame
+// in max_frameless_views views in a row (the next view is not commanded).
 #pragma once
 
 #include <atomic>
@@ -47,6 +48,10 @@ struct ProcedureSettings {
   double still_deg = 0.01;
   std::chrono::milliseconds grab_timeout{3000};
   int grab_attempts = 2;                ///< per view, before the view is skipped
+  /// Views in a row that give no frame (every grab attempt failed) before the calibration stops
+  /// with the camera's name and the last reason, instead of moving the robot through every view
+  /// with a dead camera. A view whose frame came but whose detection failed does not count.
+  int max_frameless_views = 3;
   /// Discard the first frame after the pose settles: cameras that time-stamp on receipt (the GigE
   /// driver estimates the exposure start from it) may hand over a frame exposed during the move.
   bool discard_first_frame = true;

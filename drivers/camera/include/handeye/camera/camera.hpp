@@ -4,7 +4,7 @@
 // camera through Aravis opened by its address (open_gige_camera; never by network discovery), and
 // a V4L2 device with memory-mapped streaming (open_v4l2_camera). Errors are CameraError; the
 // message always starts with the device ("files:DIR", "gige:ADDRESS", "v4l2:PATH") and says what
-// failed.
+// failed. watched_camera.hpp watches any of them (state, reason, reopening with backoff).
 #pragma once
 
 #include <chrono>
@@ -14,6 +14,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "handeye/vision/image.hpp"
@@ -23,6 +24,29 @@ namespace handeye::camera {
 class CameraError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
+};
+
+/// The camera is gone for this connection and must be opened again: its control channel is lost
+/// (the camera restarted, or dropped us after its heartbeat timeout). Waiting will not bring it back.
+class CameraLostError : public CameraError {
+ public:
+  using CameraError::CameraError;
+};
+
+/// How a camera stands, as handeyed's status reports it (see WatchedCamera).
+enum class CameraState {
+  kOk,         ///< frames arrive; the last grab or check succeeded
+  kStalled,    ///< the last grab or check failed; the camera is still open and tried again
+  kLost,       ///< closed after repeated failures or a lost control channel; it is reopened with backoff
+  kReopening,  ///< being opened again right now
+};
+std::string_view to_string(CameraState state);
+
+struct CameraHealth {
+  CameraState state = CameraState::kOk;
+  std::string reason;              ///< the last failure; empty while kOk
+  std::uint64_t reopens = 0;       ///< times the camera was opened again successfully
+  std::uint64_t failed_grabs = 0;  ///< grabs that failed since start
 };
 
 enum class TriggerMode { kFreeRun, kSoftware };
@@ -59,6 +83,14 @@ class Camera {
   /// Frames that arrived incomplete (lost packets) and were discarded by grab, since the camera
   /// was opened. 0 for cameras that cannot lose part of a frame.
   [[nodiscard]] virtual std::uint64_t incomplete_frames() const { return 0; }
+
+  /// Checks, without taking a frame, that the camera still answers (GigE: the control channel is
+  /// held and answers a register read, bounded by Aravis's GVCP timeout and retries). Throws
+  /// CameraLostError when the camera must be opened again, CameraError for any other failure.
+  /// Cameras with nothing to check (files) do nothing.
+  virtual void check() {}
+  /// How the camera stands. A camera that nothing watches reports kOk; WatchedCamera tracks it.
+  [[nodiscard]] virtual CameraHealth health() const { return {}; }
 };
 
 // ---- files -------------------------------------------------------------------------------------

@@ -45,6 +45,17 @@ class SimGigECamera {
   /// The GVSP packet size the client set up (bytes, headers included; 0 before a client streams).
   [[nodiscard]] std::uint32_t stream_packet_size() const;
 
+  /// The camera goes off the network, as one that freezes or loses power: it answers no control
+  /// packet and sends no frame until come_back(). Idempotent.
+  void go_offline();
+  /// Back on the network as after a power cycle: it knows no controller (a client that held it
+  /// must take control again) and streams nothing until a client starts it. Idempotent. Throws
+  /// std::runtime_error if the fake camera cannot start again.
+  void come_back();
+  /// go_offline() then come_back(): the camera restarts.
+  void restart();
+  [[nodiscard]] bool online() const;
+
   [[nodiscard]] const std::string& address() const;
   [[nodiscard]] int width_px() const;
   [[nodiscard]] int height_px() const;
