@@ -15,6 +15,7 @@
 #include <system_error>
 
 #include "handeye/camera/camera.hpp"
+#include "handeye/camera/watched_camera.hpp"
 #include "handeye/can/can_bus.hpp"
 #include "handeye/can/can_robot.hpp"
 #include "handeye/modbus/modbus_robot.hpp"
@@ -83,17 +84,29 @@ std::unique_ptr<handeye::robot::Robot> make_can_robot(const handeye::service::Co
   return std::make_unique<can::CanRobot>(rc, std::move(bus));
 }
 
+std::filesystem::path map_file(const handeye::service::Config& c) {
+  return c.robot.map_file.empty() ? presets_dir(c) / (c.robot.preset + ".toml") : c.robot.map_file;
+}
+
+handeye::modbus::RegisterMap load_map(const handeye::service::Config& c) {
+  try {
+    return handeye::modbus::load_register_map(map_file(c).string());
+  } catch (const std::exception& e) {
+    throw handeye::service::ConfigError(c.file.string() + ": robot.preset / robot.map: " + e.what());
+  }
+}
+
+/// The robot link's speed step, from the configuration alone (the Modbus map is loaded).
+handeye::robot::SpeedResolution link_speed_resolution(const handeye::service::Config& c) {
+  if (c.robot.link == "can") return handeye::can::speed_resolution(handeye::can::PiperPreset{});
+  return handeye::modbus::speed_resolution(load_map(c));
+}
+
 std::unique_ptr<handeye::robot::Robot> make_robot(const handeye::service::Config& c) {
   using namespace handeye;
   if (c.robot.link == "can") return make_can_robot(c);
-  const std::filesystem::path map_file =
-      c.robot.map_file.empty() ? presets_dir(c) / (c.robot.preset + ".toml") : c.robot.map_file;
   modbus::ModbusRobotConfig rc;
-  try {
-    rc.map = modbus::load_register_map(map_file.string());
-  } catch (const std::exception& e) {
-    throw service::ConfigError(c.file.string() + ": robot.preset / robot.map: " + e.what());
-  }
+  rc.map = load_map(c);
   rc.host = c.robot.host;
   rc.port = c.robot.port;
   rc.unit_id = c.robot.unit_id;
@@ -108,13 +121,14 @@ std::unique_ptr<handeye::robot::Robot> make_robot(const handeye::service::Config
   } catch (const std::invalid_argument& e) {
     throw service::ConfigError(c.file.string() + ": robot: " + e.what());
   }
-  spdlog::info("robot: Modbus/TCP {}:{} unit {}, register map {}", rc.host, rc.port, rc.unit_id, map_file.string());
+  spdlog::info("robot: Modbus/TCP {}:{} unit {}, register map {}", rc.host, rc.port, rc.unit_id, map_file(c).string());
   return std::make_unique<modbus::ModbusRobot>(rc);
 }
 
 /// Opens the camera and applies camera.exposure_us, gain_db and trigger. A setting the camera
-/// does not have is a configuration error (78: restarting would not help).
-std::unique_ptr<handeye::camera::Camera> make_camera(const handeye::service::Config& c) {
+/// does not have is a configuration error (78: restarting would not help). Also the camera
+/// watch's opener: a camera reopened after a loss is set up and proven the same way.
+std::unique_ptr<handeye::camera::Camera> open_camera(const handeye::service::Config& c) {
   using namespace handeye;
   std::unique_ptr<camera::Camera> cam;
   if (c.camera.kind == "gige") {
@@ -155,6 +169,15 @@ std::unique_ptr<handeye::camera::Camera> make_camera(const handeye::service::Con
   return cam;
 }
 
+/// The configured camera, watched: its state in status, reopened with backoff when it is lost.
+std::unique_ptr<handeye::camera::Camera> make_camera(const handeye::service::Config& c) {
+  using namespace handeye;
+  auto first = open_camera(c);
+  const std::string name = first->device();
+  const camera::CameraWatchOptions watch{c.camera.watch_period, c.camera.reopen_backoff, c.camera.reopen_backoff_max, 2};
+  return std::make_unique<camera::WatchedCamera>(name, [c] { return open_camera(c); }, std::move(first), watch);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -177,6 +200,12 @@ int main(int argc, char** argv) {
     return kExitConfig;
   }
   spdlog::set_level(spdlog::level::from_str(config.log_level));
+  try {
+    handeye::service::check_speed_resolution(config, link_speed_resolution(config));
+  } catch (const handeye::service::ConfigError& e) {
+    std::cerr << "handeyed: invalid configuration: " << e.what() << "\n";
+    return kExitConfig;
+  }
   if (check_only) {
     std::cout << "handeyed: " << config_file << ": valid\n";
     return 0;

@@ -22,6 +22,15 @@ class Robot final : public robot::Robot {
   void start() override {}
   void shutdown() override {}
   [[nodiscard]] robot::LinkStatus status() const override { return {robot::LinkState::kReady, "", 0, 0}; }
+  [[nodiscard]] robot::SpeedResolution speed_resolution() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return resolution_;
+  }
+  /// The speed step the fake link states (default: continuous).
+  void set_speed_resolution(robot::SpeedResolution r) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    resolution_ = std::move(r);
+  }
   void async_read_pose(robot::PoseCallback done) override {
     robot::FlangeSample s;
     {
@@ -59,13 +68,22 @@ class Robot final : public robot::Robot {
   std::uint64_t sequence_ = 0;
   std::vector<core::Pose> moves_;
   int stops_ = 0;
+  robot::SpeedResolution resolution_;
 };
 
-/// Hands over a grey frame at once (no mask in it).
+/// Hands over a grey frame at once (no mask in it); reports the health it is given.
 class Camera final : public camera::Camera {
  public:
   Camera(int width, int height) : width_(width), height_(height) {}
   [[nodiscard]] std::string device() const override { return "fake"; }
+  [[nodiscard]] camera::CameraHealth health() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return health_;
+  }
+  void set_health(camera::CameraHealth h) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    health_ = std::move(h);
+  }
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds) override {
     vision::Image img;
     img.width = width_;
@@ -77,6 +95,8 @@ class Camera final : public camera::Camera {
 
  private:
   int width_, height_;
+  mutable std::mutex mutex_;
+  camera::CameraHealth health_;
 };
 
 /// A detector that never finds the mask.

@@ -54,13 +54,15 @@ class Replies {
   int finals_ = 0;
 };
 
-// A service on the fake robot and camera; the test keeps a pointer to the robot.
+// A service on the fake robot and camera; the test keeps pointers to both.
 struct Cell {
   explicit Cell(const std::string& name) : dir(fresh_dir(name)) {
     auto r = std::make_unique<fake::Robot>();
     robot = r.get();
-    service = std::make_unique<service::Service>(fake::config(dir / "state", kToken), std::move(r),
-                                                 std::make_unique<fake::Camera>(64, 48), fake::no_mask_detector());
+    auto c = std::make_unique<fake::Camera>(64, 48);
+    camera = c.get();
+    service = std::make_unique<service::Service>(fake::config(dir / "state", kToken), std::move(r), std::move(c),
+                                                 fake::no_mask_detector());
   }
   ~Cell() {
     service.reset();
@@ -68,6 +70,7 @@ struct Cell {
   }
   fs::path dir;
   fake::Robot* robot = nullptr;
+  fake::Camera* camera = nullptr;
   std::unique_ptr<service::Service> service;
 };
 
@@ -285,4 +288,89 @@ TEST(ControlConfig, TokenFileMustBePrivateAndLongEnough) {
     EXPECT_NE(std::string(e.what()).find((dir / "token").string() + "\": cannot read it"), std::string::npos) << e.what();
   }
   fs::remove_all(dir);
+}
+
+// Issue 12, class 6: the camera's state and reason are in status and in systemd's STATUS line.
+TEST(ServiceStatus, TheCameraStateAndReasonAreReported) {
+  Replies replies;
+  Cell cell("camera_state");
+  service::Peer peer = unix_peer(0, true);
+  cell.service->handle(R"({"cmd": "status"})", peer, replies.responder());
+  json st = replies.final_line(1);
+  EXPECT_EQ(st["camera"]["device"], "fake") << st.dump();
+  EXPECT_EQ(st["camera"]["state"], "ok") << st.dump();
+  EXPECT_EQ(cell.service->status_line().find("camera"), std::string::npos) << cell.service->status_line();
+  cell.camera->set_health({camera::CameraState::kLost, "fake: control channel lost", 2, 5});
+  cell.service->handle(R"({"cmd": "status"})", peer, replies.responder());
+  st = replies.final_line(2);
+  EXPECT_EQ(st["camera"]["state"], "lost") << st.dump();
+  EXPECT_EQ(st["camera"]["reason"], "fake: control channel lost") << st.dump();
+  EXPECT_EQ(st["camera"]["reopens"], 2) << st.dump();
+  EXPECT_EQ(st["camera"]["failed_grabs"], 5) << st.dump();
+  EXPECT_NE(cell.service->status_line().find("; camera lost (fake: control channel lost)"), std::string::npos)
+      << cell.service->status_line();
+}
+
+// Issue 12, class 9: a jog slower than the link's speed step is refused at the request, with the
+// step in the message, and nothing moves (it reached the controller as 0).
+TEST(ServiceJog, ASpeedBelowTheLinksResolutionIsRefusedAtTheRequest) {
+  Replies replies;
+  Cell cell("jog_resolution");
+  cell.robot->set_speed_resolution({0.001, "target.speed (holding register 136, uint16 ABCD, 1 mm/s)"});
+  service::Peer peer = unix_peer(0, true);
+  cell.service->handle(R"({"cmd": "jog", "translation_m": [0.01, 0, 0], "speed_m_s": 0.0005})", peer, replies.responder());
+  const json r = replies.final_line(1);
+  const std::string e = r.value("error", std::string());
+  EXPECT_EQ(r.value("ok", true), false) << r.dump();
+  EXPECT_NE(e.find("jog: speed_m_s: speed 0.0005 m/s is below the speed resolution of the robot link, 0.001 m/s"), std::string::npos) << e;
+  EXPECT_NE(e.find("holding register 136"), std::string::npos) << e;
+  cell.service->handle(R"({"cmd": "jog", "translation_m": [0.01, 0, 0], "speed_m_s": 0.002})", peer, replies.responder());
+  EXPECT_EQ(replies.final_line(2).value("ok", false), true);
+  cell.service->shutdown();
+  EXPECT_EQ(cell.robot->moves(), 1u);
+}
+
+// Issue 12, classes 6 and 9: the new configuration keys and the speed check against the link.
+TEST(CameraAndSpeedConfig, KeysAreValidatedAndSpeedsBelowTheLinksStepRefused) {
+  const std::string base = "[camera]\nwidth_px = 64\nheight_px = 48\nfocal_length_px = 50\n"
+                           "[mask]\nrows = 3\ncols = 3\npitch_m = 0.02\n";
+  const service::Config d = service::parse_config(base, "h.toml");
+  EXPECT_EQ(d.camera.watch_period.count(), 1000);
+  EXPECT_EQ(d.camera.reopen_backoff.count(), 500);
+  EXPECT_EQ(d.camera.reopen_backoff_max.count(), 8000);
+  EXPECT_EQ(d.procedure.max_frameless_views, 3);
+  const auto error_of = [](const std::string& text) {
+    try {
+      (void)service::parse_config(text, "h.toml");
+    } catch (const service::ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(error_of(base + "[procedure]\nmax_frameless_views = 0\n").find("procedure.max_frameless_views = 0: must be in [1, 200]"),
+            std::string::npos);
+  EXPECT_NE(error_of("[camera]\nwatch_period_ms = 5\n").find("camera.watch_period_ms = 5: must be in [100, 60000]"), std::string::npos);
+  EXPECT_NE(error_of(base.substr(0, base.find("[mask]")) + "reopen_backoff_ms = 2000\nreopen_backoff_max_ms = 1000\n" +
+                     base.substr(base.find("[mask]")))
+                .find("camera.reopen_backoff_max_ms = 1000: must not be below camera.reopen_backoff_ms (2000)"),
+            std::string::npos);
+
+  const robot::SpeedResolution mm_s{0.001, "target.speed (holding register 136, uint16 ABCD, 1 mm/s)"};
+  const auto speed_error = [&](const std::string& text) {
+    try {
+      service::check_speed_resolution(service::parse_config(text, "h.toml"), mm_s);
+    } catch (const service::ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_EQ(speed_error(base), "");
+  EXPECT_NE(speed_error(base + "[procedure]\nspeed_m_s = 0.0001\n")
+                .find("h.toml: procedure.speed_m_s = 0.0001: below the speed resolution of the robot link, 0.001 m/s (target.speed"),
+            std::string::npos)
+      << speed_error(base + "[procedure]\nspeed_m_s = 0.0001\n");
+  EXPECT_NE(speed_error(base + "[procedure]\nspeed_m_s = 0.0001\n[limits]\nmax_speed_m_s = 0.0005\n").find("below the speed resolution"),
+            std::string::npos);
+  EXPECT_EQ(speed_error(base + "[procedure]\nspeed_m_s = 0.001\n"), "");
+  EXPECT_EQ(speed_error(base + "[procedure]\nspeed_m_s = 0.0001\n").find("limits"), std::string::npos);
 }

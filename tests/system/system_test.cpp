@@ -1211,3 +1211,267 @@ TEST(System, ACameraWhoseFramesNeverArriveStopsTheDaemonAtStart) {
   EXPECT_EQ(sim.stop(), 0);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
+
+// ---- issue 12: the camera watch (class 6) and speed resolution (class 9) ----
+namespace {
+
+// Starts handeye-sim and waits (bounded) for the configuration it writes once its robot and camera
+// serve. One simulated camera can serve 127.0.0.1 at a time: while another simulator holds it (a
+// test run of another checkout on this machine), it exits 69 naming the lock, and is started again.
+std::unique_ptr<Process> start_sim(const std::vector<std::string>& args, const fs::path& dir) {
+  for (int attempt = 0; attempt < 60; ++attempt) {
+    auto sim = std::make_unique<Process>(args, dir / "sim.log");
+    for (int i = 0; i < 400; ++i) {  // 20 s
+      std::error_code ec;
+      if (fs::exists(dir / "handeyed.toml", ec) && fs::file_size(dir / "handeyed.toml", ec) > 0) return sim;
+      if (sim->wait_exit(std::chrono::milliseconds(50))) break;
+    }
+    if (io::read_file(dir / "sim.log").find("another simulated camera serves") == std::string::npos) return sim;
+    std::this_thread::sleep_for(std::chrono::seconds(2));
+  }
+  return nullptr;
+}
+
+// handeyectl --json status, parsed (an empty object when it failed).
+json status_of(const fs::path& dir) {
+  const CmdRun r = run(ctl(dir) + " --json status");
+  const auto lines = json_lines(r.out);
+  return lines.empty() ? json::object() : lines.back();
+}
+
+// A datagram socket of the test's own for the notify protocol; what it received, drained.
+class NotifySocket {
+ public:
+  explicit NotifySocket(const fs::path& path) : path_(path) {
+    fd_ = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::strncpy(addr.sun_path, path.c_str(), sizeof addr.sun_path - 1);
+    bound_ = fd_ >= 0 && ::bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0;
+  }
+  ~NotifySocket() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  NotifySocket(const NotifySocket&) = delete;
+  NotifySocket& operator=(const NotifySocket&) = delete;
+  [[nodiscard]] bool bound() const { return bound_; }
+  const std::string& drain() {
+    char buf[2048];
+    for (int i = 0; i < 10000; ++i) {  // bounded
+      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
+      if (n <= 0) break;
+      seen_ += std::string(buf, static_cast<std::size_t>(n)) + "\n";
+    }
+    return seen_;
+  }
+
+ private:
+  fs::path path_;
+  int fd_ = -1;
+  bool bound_ = false;
+  std::string seen_;
+};
+
+// Polls status (bounded) until pred holds; every camera state seen goes into `states`.
+bool camera_status_until(const fs::path& dir, const std::function<bool(const json&)>& pred, std::chrono::seconds bound,
+                         std::set<std::string>* states = nullptr, json* last = nullptr) {
+  const auto until = std::chrono::steady_clock::now() + bound;
+  while (std::chrono::steady_clock::now() < until) {
+    const json st = status_of(dir);
+    if (st.contains("camera") && st["camera"].is_object()) {
+      if (states) states->insert(st["camera"].value("state", std::string()));
+      if (last) *last = st;
+      if (pred(st["camera"])) return true;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  return false;
+}
+
+bool log_has(const fs::path& log, const std::string& text, std::chrono::seconds bound) {
+  const auto until = std::chrono::steady_clock::now() + bound;
+  while (std::chrono::steady_clock::now() < until) {
+    std::error_code ec;
+    if (fs::exists(log, ec) && io::read_file(log).find(text) != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+}  // namespace
+
+// Issue 12, class 6: the camera stalls (it goes off the network for 3 s, as a camera that freezes,
+// and comes back as after a power cycle), then restarts. status and systemd's STATUS line show the
+// camera's state and reason while it is gone; the daemon reopens it by itself, with no grab and no
+// restart, and grabs work again. Before, status showed the camera fine and every later grab failed.
+TEST(System, ACameraThatStallsOrRestartsShowsInStatusAndRecovers) {
+  const fs::path dir = fresh_dir("camera_watch");
+  const auto sim_process = start_sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+               "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "240"},
+                                     dir);
+  ASSERT_TRUE(sim_process && fs::exists(dir / "handeyed.toml")) << io::read_file(dir / "sim.log");
+  Process& sim = *sim_process;
+  NotifySocket notify(dir / "notify.sock");
+  ASSERT_TRUE(notify.bound());
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log",
+                 {"NOTIFY_SOCKET=" + (dir / "notify.sock").string()});
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  json st = status_of(dir);
+  ASSERT_EQ(st["camera"].value("state", std::string()), "ok") << st;
+  EXPECT_EQ(st["camera"].value("device", std::string()), std::string("gige:127.0.0.1")) << st;
+
+  // The stall: 3 s off the network.
+  const auto off = std::chrono::steady_clock::now();
+  ASSERT_EQ(::kill(sim.pid(), SIGUSR1), 0);
+  ASSERT_TRUE(log_has(dir / "sim.log", "off the network", std::chrono::seconds(5))) << io::read_file(dir / "sim.log");
+  std::set<std::string> states;
+  json last;
+  ASSERT_TRUE(camera_status_until(dir, [](const json& c) { return c.value("state", std::string()) != "ok"; }, std::chrono::seconds(20),
+                                  &states, &last))
+      << "status never showed the camera gone: " << last;
+  EXPECT_NE(last["camera"].value("reason", std::string()).find(std::string("gige:127.0.0.1")), std::string::npos) << last;
+  std::this_thread::sleep_until(off + std::chrono::seconds(3));
+  ASSERT_EQ(::kill(sim.pid(), SIGUSR1), 0);
+  ASSERT_TRUE(log_has(dir / "sim.log", "back, as after a power cycle", std::chrono::seconds(5)));
+  ASSERT_TRUE(camera_status_until(
+      dir, [](const json& c) { return c.value("state", std::string()) == "ok" && c.value("reopens", 0) >= 1; }, std::chrono::seconds(60),
+      &states, &last))
+      << "the camera was not reopened: " << last << io::read_file(dir / "handeyed.log");
+  const std::string status_lines = notify.drain();
+  EXPECT_TRUE(status_lines.find("; camera stalled (gige:127.0.0.1") != std::string::npos ||
+              status_lines.find("; camera lost (gige:127.0.0.1") != std::string::npos)
+      << status_lines;
+  std::string seen;
+  for (const auto& s : states) seen += s + " ";
+  std::printf("camera states seen in status during the stall: %s\n", seen.c_str());
+  CmdRun grab = run(ctl(dir) + " --json grab");
+  EXPECT_EQ(grab.status, 0) << grab.out;
+  EXPECT_NE(grab.out.find("\"detected\":true"), std::string::npos) << grab.out;
+
+  // A restart: reopened again.
+  ASSERT_EQ(::kill(sim.pid(), SIGUSR2), 0);
+  ASSERT_TRUE(log_has(dir / "sim.log", "restarted (SIGUSR2)", std::chrono::seconds(5)));
+  ASSERT_TRUE(camera_status_until(
+      dir, [](const json& c) { return c.value("state", std::string()) == "ok" && c.value("reopens", 0) >= 2; }, std::chrono::seconds(60),
+      nullptr, &last))
+      << "the restarted camera was not reopened: " << last << io::read_file(dir / "handeyed.log");
+  grab = run(ctl(dir) + " --json grab");
+  EXPECT_EQ(grab.status, 0) << grab.out;
+  EXPECT_NE(grab.out.find("\"detected\":true"), std::string::npos) << grab.out;
+  const std::string log = io::read_file(dir / "handeyed.log");
+  EXPECT_NE(log.find("camera gige:127.0.0.1: reopened"), std::string::npos) << log;
+  EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// Issue 12, class 6: the camera dies in the middle of a calibration. The calibration stops after
+// procedure.max_frameless_views (3) views without a frame, naming the camera and the reason; the
+// robot is not sent to the remaining views and ends at rest. Before, the robot was moved through
+// every planned view (29 views, 165 s in the reported cell) before the run failed.
+TEST(System, ACameraThatDiesDuringACalibrationStopsItWithinABoundedNumberOfViews) {
+  const fs::path dir = fresh_dir("camera_dies");
+  const auto sim_process = start_sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
+               "--daemon-config", (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
+               "--lifetime", "240"},
+                                     dir);
+  ASSERT_TRUE(sim_process && fs::exists(dir / "handeyed.toml")) << io::read_file(dir / "sim.log");
+  Process& sim = *sim_process;
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  Process client({HANDEYECTL_PATH, "--socket", (dir / "control.sock").string(), "--json", "calibrate"}, dir / "client.log");
+  ASSERT_TRUE(log_has(dir / "client.log", "\"view\":3,", std::chrono::seconds(60))) << io::read_file(dir / "client.log");
+  const auto died = std::chrono::steady_clock::now();
+  ASSERT_EQ(::kill(sim.pid(), SIGUSR1), 0);  // off the network for good
+  // Bounded wait only; the figure is printed, not asserted.
+  const auto client_status = client.wait_exit(std::chrono::seconds(150));
+  ASSERT_TRUE(client_status.has_value()) << "the calibration went on without a camera: " << io::read_file(dir / "client.log");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - died).count();
+  EXPECT_EQ(*client_status, 1);
+  const auto lines = json_lines(io::read_file(dir / "client.log"));
+  ASSERT_FALSE(lines.empty());
+  const json& done = lines.back();
+  EXPECT_EQ(done.value("event", std::string()), "done") << done;
+  EXPECT_FALSE(done.value("ok", true)) << done;
+  const std::string error = done.value("error", std::string());
+  EXPECT_NE(error.find("camera gige:127.0.0.1: no frame in 3 views in a row"), std::string::npos) << error;
+  int planned = 0;
+  for (const auto& l : lines) planned = std::max(planned, l.value("views_planned", 0));
+  // The views without a frame, as the error names them: "(views 4, 5, 6)".
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(error, m, std::regex(R"(\(views ([0-9]+), ([0-9]+), ([0-9]+)\))"))) << error;
+  const int last_view = std::stoi(m[3].str());
+  std::printf("camera died at view 3 of %d: the calibration stopped at view %d, %.1f s later (%s)\n", planned, last_view, seconds,
+              error.c_str());
+  ASSERT_GT(planned, 10);
+  EXPECT_LE(last_view, 3 + 1 + 3) << "views visited after the camera died (it died during view 3 or the move to view 4)";
+  // The robot ends at rest: the link is ready, not moving.
+  const json st = status_of(dir);
+  EXPECT_EQ(st["robot"].value("link", std::string()), "ready") << st;
+  EXPECT_NE(st["camera"].value("state", std::string()), "ok") << st;
+  EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+  // The robot was not sent to the views after the bound (view 1 is the start pose: no move).
+  const json cmds = json::parse(io::read_file(dir / "commands.json"));
+  int moves = 0;
+  for (const auto& c : cmds["commands"]) moves += c["kind"] == "move";
+  EXPECT_LE(moves, (last_view - 1) + 1) << "moves: views 2 to the last frameless one, and the return; none after the bound";
+  EXPECT_LT(moves, planned - 1);
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// Issue 12, class 9: speeds below the link's resolution (jog 0.0005 m/s on UR's mm/s register,
+// procedure.speed_m_s = 0.0001) were accepted and written as 0 (or rounded up). The configuration is
+// refused with status 78, a jog at the request; the controller is sent nothing.
+TEST(System, SpeedsBelowTheLinksResolutionAreRefusedInTheConfigurationAndAtTheJog) {
+  const fs::path dir = fresh_dir("speed_step");
+  const auto sim_process = start_sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/ur.toml",
+               "--daemon-config", (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
+               "--lifetime", "120"},
+                                     dir);
+  ASSERT_TRUE(sim_process && fs::exists(dir / "handeyed.toml")) << io::read_file(dir / "sim.log");
+  Process& sim = *sim_process;
+  const std::string cell = io::read_file(dir / "handeyed.toml");
+  // The configuration: the UR map's speed register is uint16 mm/s; PiPER's step is 1 % of 0.2 m/s.
+  struct Case {
+    std::string text;
+    std::string expected;
+  };
+  const std::string slow = std::regex_replace(cell, std::regex("\nspeed_m_s = 0.2\n"), "\nspeed_m_s = 0.0001\n");
+  const std::string can = std::regex_replace(std::regex_replace(cell, std::regex("link = \"modbus\""), "link = \"can\""),
+                                             std::regex("\nspeed_m_s = 0.2\n"), "\nspeed_m_s = 0.0015\n");
+  for (const Case& c : {Case{slow, "procedure.speed_m_s = 0.0001: below the speed resolution of the robot link, 0.001 m/s (target.speed"},
+                        Case{can, "procedure.speed_m_s = 0.0015: below the speed resolution of the robot link, 0.002 m/s (PiPER speed percent"}}) {
+    ASSERT_NE(c.text, cell);
+    io::write_file_atomic(dir / "bad.toml", c.text);
+    const CmdRun r = run(std::string(HANDEYED_PATH) + " --check-config --config " + (dir / "bad.toml").string());
+    EXPECT_EQ(r.status, 78) << r.out;
+    EXPECT_NE(r.out.find(c.expected), std::string::npos) << r.out;
+  }
+  EXPECT_EQ(run(std::string(HANDEYED_PATH) + " --check-config --config " + (dir / "handeyed.toml").string()).status, 0);
+  // A started daemon refuses it too, before touching the robot.
+  io::write_file_atomic(dir / "bad.toml", slow);
+  Process refused({HANDEYED_PATH, "--config", (dir / "bad.toml").string()}, dir / "refused.log");
+  const auto refused_status = refused.wait_exit(std::chrono::seconds(20));
+  ASSERT_TRUE(refused_status.has_value());
+  EXPECT_EQ(*refused_status, 78) << io::read_file(dir / "refused.log");
+
+  // The jog: refused at the request with the step in the message; a jog at the step is carried out.
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  CmdRun jog = run(ctl(dir) + " jog --translation 0.0002 0 0 --speed 0.0005");
+  EXPECT_EQ(jog.status, 1) << jog.out;
+  EXPECT_NE(jog.out.find("speed 0.0005 m/s is below the speed resolution of the robot link, 0.001 m/s"), std::string::npos) << jog.out;
+  jog = run(ctl(dir) + " jog --translation 0.0002 0 0 --speed 0.001");
+  EXPECT_EQ(jog.status, 0) << jog.out;
+  EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+  const json cmds = json::parse(io::read_file(dir / "commands.json"));
+  std::vector<json> moves;
+  for (const auto& c : cmds["commands"]) {
+    if (c["kind"] == "move") moves.push_back(c);
+  }
+  ASSERT_EQ(moves.size(), 1u) << cmds.dump();  // the jog at the step; the daemon's stop at exit aside
+  EXPECT_NEAR(moves[0]["speed_m_s"].get<double>(), 0.001, 1e-9);
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}

@@ -213,6 +213,13 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   cam.string("trigger", c.camera.trigger, {"free_run", "software"});
   c.camera.exposure_us = cam.number("exposure_us", 1.0, 1e7);
   c.camera.gain_db = cam.number("gain_db", -50, 100);
+  cam.millis("watch_period_ms", c.camera.watch_period, 100, 60000);
+  cam.millis("reopen_backoff_ms", c.camera.reopen_backoff, 50, 60000);
+  cam.millis("reopen_backoff_max_ms", c.camera.reopen_backoff_max, 50, 600000);
+  if (c.camera.reopen_backoff_max < c.camera.reopen_backoff) {
+    cam.fail("reopen_backoff_max_ms", std::to_string(c.camera.reopen_backoff_max.count()),
+             "must not be below camera.reopen_backoff_ms (" + std::to_string(c.camera.reopen_backoff.count()) + ")");
+  }
   cam.finish();
   if (c.camera.width_px == 0 || c.camera.height_px == 0) throw ConfigError(fname + ": camera.width_px, camera.height_px: required");
   if (c.camera.focal_length_px == 0) throw ConfigError(fname + ": camera.focal_length_px: required (the initial guess, px)");
@@ -267,6 +274,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   proc.millis("settle_ms", c.procedure.settle, 0, 10000);
   proc.millis("move_timeout_ms", c.procedure.move_timeout, 100, 600000);
   proc.integer("min_views", c.procedure.min_views, 3, 200);
+  proc.integer("max_frameless_views", c.procedure.max_frameless_views, 1, 200);
   proc.number("target_rotation_deg", c.procedure.target_rotation_deg, 0.0, 10.0);
   proc.number("target_translation_m", c.procedure.target_translation_m, 0.0, 0.1);
   proc.number("max_reprojection_rms_px", c.procedure.max_reprojection_rms_px, 0.01, 100.0);
@@ -343,6 +351,18 @@ Config load_config(const std::filesystem::path& file) {
   Config c = parse_config(text, file);
   load_token(c);
   return c;
+}
+
+void check_speed_resolution(const Config& c, const robot::SpeedResolution& r) {
+  const auto check = [&](const char* key, double v, const char* consequence) {
+    if (robot::check_speed_resolution(v, r).ok()) return;
+    std::ostringstream s;
+    s << c.file.string() << ": " << key << " = " << v << ": below the speed resolution of the robot link, " << r.step_m_s
+      << " m/s (" << r.source << "): " << consequence;
+    throw ConfigError(s.str());
+  };
+  check("procedure.speed_m_s", c.procedure.speed_m_s, "every move would be commanded as 0");
+  check("limits.max_speed_m_s", c.limits.max_speed_m_s, "no move could be commanded");
 }
 
 bool is_loopback_address(const std::string& address) {

@@ -147,6 +147,11 @@ std::string Service::status_line() const {
   std::string s = calibrating_ ? "calibrating" : "idle";
   s += "; robot " + std::string(robot::to_string(st.state));
   if (!st.reason.empty()) s += " (" + st.reason + ")";
+  // The camera, when it is not well (issue 12: a lost camera stayed lost, silently).
+  const camera::CameraHealth cam = camera_->health();
+  if (cam.state != camera::CameraState::kOk) {
+    s += "; camera " + std::string(camera::to_string(cam.state)) + (cam.reason.empty() ? "" : " (" + cam.reason + ")");
+  }
   std::lock_guard<std::mutex> lock(mutex_);
   if (!last_event_.empty()) s += "; " + last_event_;
   return s;
@@ -156,8 +161,10 @@ std::string Service::status_json() const {
   const auto st = robot_->status();
   json j{{"ok", true},
          {"state", calibrating_ ? "calibrating" : "idle"},
-         {"robot", {{"link", std::string(robot::to_string(st.state))}, {"reason", st.reason}, {"reconnects", st.reconnects}}},
-         {"camera", camera_->device()}};
+         {"robot", {{"link", std::string(robot::to_string(st.state))}, {"reason", st.reason}, {"reconnects", st.reconnects}}}};
+  const camera::CameraHealth cam = camera_->health();
+  j["camera"] = {{"device", camera_->device()}, {"state", std::string(camera::to_string(cam.state))}, {"reason", cam.reason},
+                 {"reopens", cam.reopens}, {"failed_grabs", cam.failed_grabs}};
   std::error_code ec;
   j["result_available"] = std::filesystem::exists(result_path(config_), ec);
   std::lock_guard<std::mutex> lock(mutex_);
@@ -357,6 +364,9 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     if (!(speed > 0) || speed > config_.limits.max_speed_m_s) {
       return respond(error_line("jog: speed_m_s must be in (0, " + std::to_string(config_.limits.max_speed_m_s) + "]"), true);
     }
+    if (const robot::Error e = robot::check_speed_resolution(speed, robot_->speed_resolution()); !e.ok()) {
+      return respond(error_line("jog: speed_m_s: " + e.message), true);  // it would reach the controller as 0
+    }
     enqueue([this, respond, frame, dt, dr, speed] {
       auto pr = std::make_shared<std::promise<robot::PoseResult>>();  // outlives a timed-out wait
       auto f = pr->get_future();
@@ -458,6 +468,7 @@ void Service::run_calibration(const Responder& respond) {
   // A software-triggered frame is exposed after its trigger: no frame from the move can slip in.
   s.discard_first_frame = config_.camera.trigger != "software";
   s.min_views = config_.procedure.min_views;
+  s.max_frameless_views = config_.procedure.max_frameless_views;
   s.target_rotation_deg = config_.procedure.target_rotation_deg;
   s.target_translation_m = config_.procedure.target_translation_m;
   s.max_reprojection_rms_px = config_.procedure.max_reprojection_rms_px;

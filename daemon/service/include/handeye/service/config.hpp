@@ -14,6 +14,7 @@
 #include "handeye/core/camera.hpp"
 #include "handeye/core/plan.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/robot/robot.hpp"
 #include "handeye/vision/mask.hpp"
 
 namespace handeye::service {
@@ -54,6 +55,10 @@ struct CameraConfig {
   std::string trigger = "free_run";  ///< "free_run" or "software" (one frame per grab)
   std::optional<double> exposure_us;
   std::optional<double> gain_db;
+  /// The camera watch (camera/watched_camera.hpp): idle check interval, reopen backoff.
+  std::chrono::milliseconds watch_period{1000};
+  std::chrono::milliseconds reopen_backoff{500};
+  std::chrono::milliseconds reopen_backoff_max{8000};
 };
 
 struct ProcedureConfig {
@@ -63,6 +68,7 @@ struct ProcedureConfig {
   std::chrono::milliseconds settle{150};
   std::chrono::milliseconds move_timeout{20000};
   int min_views = 6;
+  int max_frameless_views = 3;  ///< views in a row without a frame before the calibration stops
   double target_rotation_deg = 0.0;
   double target_translation_m = 0.0;
   double max_reprojection_rms_px = 3.0;
@@ -110,6 +116,12 @@ Config parse_config(const std::string& toml_text, const std::filesystem::path& f
 /// Reads and parses a file, then reads control.token_file (load_token); throws ConfigError (also
 /// when a file cannot be read).
 Config load_config(const std::filesystem::path& file);
+
+/// Checks the speeds of the configuration against the robot link's speed step (the register map's
+/// speed register, PiPER's 1 %): procedure.speed_m_s (the calibration's and the jog's default) and
+/// limits.max_speed_m_s must not be below it, or the controller would be sent 0. Throws ConfigError
+/// naming the key, the value, the step and what sets it.
+void check_speed_resolution(const Config& config, const robot::SpeedResolution& resolution);
 
 /// Reads the TCP token into config.control.token when control.tcp_port is set. The file must be a
 /// regular file with no permission for group or others, holding one line of 16 to 100 printable
