@@ -200,14 +200,23 @@ int main(int argc, char** argv) {
     return kExitConfig;
   }
   spdlog::set_level(spdlog::level::from_str(config.log_level));
+  // The speeds against the link's step. --check-config on a machine without the register map (the
+  // installed presets checked from a build tree) says it could not check them; a map that exists but
+  // is broken is an error wherever it is checked, and at start a missing map is one too.
+  std::string not_checked;
   try {
-    handeye::service::check_speed_resolution(config, link_speed_resolution(config));
+    std::error_code ec;
+    if (check_only && config.robot.link != "can" && !std::filesystem::exists(map_file(config), ec)) {
+      not_checked = " (register map " + map_file(config).string() + " not found here: the speeds were not checked against it)";
+    } else {
+      handeye::service::check_speed_resolution(config, link_speed_resolution(config));
+    }
   } catch (const handeye::service::ConfigError& e) {
     std::cerr << "handeyed: invalid configuration: " << e.what() << "\n";
     return kExitConfig;
   }
   if (check_only) {
-    std::cout << "handeyed: " << config_file << ": valid\n";
+    std::cout << "handeyed: " << config_file << ": valid" << not_checked << "\n";
     return 0;
   }
   std::unique_ptr<handeye::robot::Robot> robot;

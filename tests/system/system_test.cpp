@@ -1317,6 +1317,7 @@ TEST(System, ACameraThatStallsOrRestartsShowsInStatusAndRecovers) {
                  {"NOTIFY_SOCKET=" + (dir / "notify.sock").string()});
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   json st = status_of(dir);
+  ASSERT_TRUE(st.contains("camera") && st["camera"].is_object()) << "status tells nothing of the camera's state: " << st;
   ASSERT_EQ(st["camera"].value("state", std::string()), "ok") << st;
   EXPECT_EQ(st["camera"].value("device", std::string()), std::string("gige:127.0.0.1")) << st;
 

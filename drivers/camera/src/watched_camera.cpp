@@ -160,15 +160,20 @@ struct WatchedCamera::Impl {
   // ---- the watch thread ----
   void watch() {
     std::unique_lock sl(st_mu);
+    // The next idle check: a check period after the last grab or check, and after the last time the
+    // thread came to check (a grab in progress makes it skip, not spin).
+    Clock::time_point next_check = Clock::now() + opt.check_period;
     while (!stopping) {
-      const bool is_lost = health.state == CameraState::kLost;
-      const Clock::time_point wake = is_lost ? next_attempt : last_activity + opt.check_period;
+      const auto due_check = [&] { return std::max(next_check, last_activity + opt.check_period); };
+      const Clock::time_point wake = health.state == CameraState::kLost ? next_attempt : due_check();
       cv.wait_until(sl, wake, [&] { return stopping || !closing.empty(); });
       if (stopping) break;
       std::vector<std::unique_ptr<Camera>> old;
       old.swap(closing);
-      const bool attempt = health.state == CameraState::kLost && Clock::now() >= next_attempt;
-      const bool idle = health.state != CameraState::kLost && Clock::now() >= last_activity + opt.check_period;
+      const auto now = Clock::now();
+      const bool attempt = health.state == CameraState::kLost && now >= next_attempt;
+      const bool idle = health.state != CameraState::kLost && now >= due_check();
+      if (idle) next_check = now + opt.check_period;
       sl.unlock();
       old.clear();  // closed here, not on the grab that found it gone (closing a dead camera takes time)
       if (attempt) reopen();
