@@ -182,3 +182,16 @@ TEST(RegisterMap, MissingFileIsNamed) {
     EXPECT_NE(std::string(e.what()).find("/nonexistent/handeye/map.toml"), std::string::npos);
   }
 }
+
+// Issue 12, class 9: the angular speed written with every move must not be below its register's
+// resolution (it would go out as 0).
+TEST(RegisterMap, AnAngularSpeedBelowItsRegistersResolutionIsRefused) {
+  const std::string base = kMinimal;
+  const std::string coarse = replace(base, "r3 = { address = 10 }\n[command]",
+                                     "r3 = { address = 10 }\nangular_speed = { address = 12, type = \"uint16\", unit = \"rad/s\" }\n"
+                                     "angular_speed_rad_s = 0.5\n[command]");
+  expect_error(coarse, {"'target.angular_speed_rad_s'", "0.500000 rad/s", "below the resolution", "written as 0"});
+  // At a finer scale the same value is fine.
+  const std::string fine = replace(coarse, "unit = \"rad/s\" }", "scale = 0.001, unit = \"rad/s\" }");
+  EXPECT_NO_THROW(parse_register_map(fine, "fine.toml"));
+}

@@ -311,6 +311,15 @@ RegisterMap parse_register_map(std::string_view toml_text, const std::string& or
   m.angular_speed = parse_optional_register(c, *tt, "target", "angular_speed", d);
   m.angular_speed_rad_s =
       get_number(c, *tt, "target", "angular_speed_rad_s", false).value_or(m.angular_speed_rad_s);
+  // The angular speed written with every move must survive the register's resolution (a value
+  // below one count would go out as 0, or rounded up: issue 12's speed-resolution class).
+  if (m.angular_speed && m.angular_speed->quantum_si() > 0 &&
+      m.angular_speed_rad_s < m.angular_speed->quantum_si() * (1.0 - 1e-9)) {
+    c.fail("target.angular_speed_rad_s", tt->get("angular_speed_rad_s"),
+           "the angular speed written with every move, " + std::to_string(m.angular_speed_rad_s) +
+               " rad/s, is below the resolution of " + m.angular_speed->describe() + " (" +
+               std::to_string(m.angular_speed->quantum_si()) + " rad/s): it would be written as 0");
+  }
   if (const toml::node* kn = tt->get("constants")) {
     const auto* arr = kn->as_array();
     if (arr == nullptr) c.fail("target.constants", kn, "must be an array of tables");
