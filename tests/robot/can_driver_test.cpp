@@ -47,6 +47,7 @@ std::unique_ptr<CanCell> make_can_cell(const std::function<void(sim::SimCanConfi
   cfg.limits.workspace_max_m = {0.8, 0.5, 0.8};
   cfg.limits.max_speed_m_s = 0.2;
   cfg.stale_after = 250ms;  // 25 feedback cycles: robust to a loaded 2-core test machine
+  cfg.lost_after = 1000ms;  // a move fails for silence only after this: the same
   CanCell* raw = c.get();
   cfg.recorder = [raw](const can::CandumpRecord& r) {
     std::lock_guard lk(raw->log_mu);
@@ -288,7 +289,7 @@ TEST(CanDriver, AfterTheLinkIsLostDuringAMoveTheFirstCommandTheArmGetsIsAStop) {
   auto h = start_move(*c->robot, req(target, 0.05, 20000ms));  // 6 s of travel
   ASSERT_TRUE(eventually([&] { return c->sim->moving(); }, 1000ms));
   std::this_thread::sleep_for(200ms);
-  c->sim->cut_link(600ms);
+  c->sim->cut_link(1500ms);  // longer than lost_after
   auto failed = wait_for(h.future, 2000ms);
   ASSERT_TRUE(failed.has_value()) << "the move did not fail when the link was lost";
   EXPECT_EQ(failed->error.code, ErrorCode::kNotConnected) << failed->error.message;

@@ -33,6 +33,9 @@ robot::SpeedResolution speed_resolution(const PiperPreset& p) {
 }
 
 struct CanRobot::Impl {
+  /// How late a watchdog tick may be and still be taken as "this process was running".
+  static constexpr milliseconds kLateTick{50};
+
   struct ActiveMove {
     robot::MoveRequest request;
     robot::MoveCallback cb;
@@ -254,10 +257,15 @@ struct CanRobot::Impl {
   // ---- watchdog thread: move deadlines, feedback loss ----
   void watch() {
     std::unique_lock lk(mu);
+    Clock::time_point previous_tick = Clock::now();
     while (running) {
       cv.wait_for(lk, cfg.watchdog_period, [&] { return !running; });
       if (!running) break;
       const auto now = Clock::now();
+      // A tick that comes late means this process was not running: the arm's frames may be waiting
+      // in the socket, unread. Silence is judged only on a tick that came on time.
+      const bool on_time = now - previous_tick <= cfg.watchdog_period + kLateTick;
+      previous_tick = now;
       const auto last = std::max(latest_at.value_or(started_at), last_status_at.value_or(started_at));
       if (!bus_off && ms_between(last, now) > static_cast<double>(cfg.stale_after.count()) &&
           link.state != LinkState::kDisconnected) {
@@ -266,7 +274,7 @@ struct CanRobot::Impl {
                       std::to_string(cfg.stale_after.count()) + " ms";
       }
       const auto lost_after = std::max(cfg.lost_after, cfg.stale_after);
-      if (move && (bus_off || ms_between(last, now) > static_cast<double>(lost_after.count()))) {
+      if (move && (bus_off || (on_time && ms_between(last, now) > static_cast<double>(lost_after.count())))) {
         // The link is lost during the move: it fails now, and the arm is told to stop now (it may
         // not hear it) and again, before anything else, once it is heard from.
         ActiveMove m = std::move(*move);

@@ -25,7 +25,9 @@ struct CanRobotConfig {
   std::chrono::milliseconds stale_after{100};  ///< no complete feedback cycle for this long: stale
   /// No feedback for this long during a move: the link is lost, the move fails and the arm is told
   /// to stop (and again once it is heard from). At least stale_after (the larger of the two counts).
-  std::chrono::milliseconds lost_after{300};
+  /// Judged only on a watchdog tick that came on time (a process that was not running cannot tell
+  /// the arm's silence from its own frames waiting unread).
+  std::chrono::milliseconds lost_after{500};
   std::chrono::milliseconds start_grace{300};  ///< trust "target reached" without having seen "moving"
   std::chrono::milliseconds watchdog_period{10};
   robot::Dispatcher dispatcher;
