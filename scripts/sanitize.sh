@@ -2,8 +2,8 @@
 # The tests under the sanitizers, each in its own build folder:
 #
 #   scripts/sanitize.sh address   AddressSanitizer + UndefinedBehaviorSanitizer, the whole suite (build-asan)
-#   scripts/sanitize.sh thread    ThreadSanitizer, the threaded parts: robot links, procedure, daemon
-#                                 processes (build-tsan)
+#   scripts/sanitize.sh thread    ThreadSanitizer, the threaded parts: robot links, the camera watch,
+#                                 procedure, daemon processes (build-tsan)
 #
 # Any report fails the run: UBSan halts on its first finding, ASan and TSan make the process fail
 # (a daemon under test that exits non-zero fails its system test). Leak detection is off: OpenCV,
@@ -31,10 +31,10 @@ case "$kind" in
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
-    cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests sim_tests daemon_tests system_tests handeyed handeyectl handeye-sim
+    cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests sim_tests daemon_tests system_tests camera_watch_tests handeyed handeyectl handeye-sim
     TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
       ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 \
-      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|System|Soak|StillSceneFrames)\.'
+      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|ServiceStatus|ServiceJog|System|Soak|StillSceneFrames|WatchedCamera)\.'
     ;;
   *) echo "sanitize.sh: $kind: must be address or thread" >&2; exit 64 ;;
 esac
