@@ -1,13 +1,47 @@
 # The service (handeyed) and its command-line client (handeyectl).
 
+# The calibration report: a self-contained HTML page (daemon/report/report.hpp) with uPlot
+# (third_party/uplot) and the page's own script and styles embedded at build time.
+if(TARGET handeye_vision)
+  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+  file(STRINGS "${PROJECT_SOURCE_DIR}/third_party/uplot/VERSION" HANDEYE_UPLOT_VERSION LIMIT_COUNT 1)
+  set(report_assets "${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp")
+  set(report_asset_files
+      "${PROJECT_SOURCE_DIR}/third_party/uplot/uPlot.iife.min.js" "${PROJECT_SOURCE_DIR}/third_party/uplot/uPlot.min.css"
+      "${CMAKE_CURRENT_SOURCE_DIR}/report/assets/report.js" "${CMAKE_CURRENT_SOURCE_DIR}/report/assets/report.css")
+  list(GET report_asset_files 0 a0)
+  list(GET report_asset_files 1 a1)
+  list(GET report_asset_files 2 a2)
+  list(GET report_asset_files 3 a3)
+  add_custom_command(
+    OUTPUT "${report_assets}"
+    COMMAND "${CMAKE_COMMAND}" "-DOUTPUT=${report_assets}" -DNAMESPACE=handeye::report::assets
+            "-DFILES=uplot_js=${a0}|uplot_css=${a1}|report_js=${a2}|report_css=${a3}"
+            -P "${PROJECT_SOURCE_DIR}/cmake/embed.cmake"
+    DEPENDS ${report_asset_files} "${PROJECT_SOURCE_DIR}/cmake/embed.cmake"
+    COMMENT "Embedding uPlot ${HANDEYE_UPLOT_VERSION} and the report's script and styles"
+    VERBATIM)
+  add_library(handeye_report report/src/report.cpp report/src/page.cpp report/src/sections_result.cpp
+                             report/src/sections_views.cpp report/src/page_parts.cpp report/src/report_data.cpp
+                             "${report_assets}")
+  add_library(handeye::report ALIAS handeye_report)
+  target_include_directories(handeye_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/report/include)
+  target_include_directories(handeye_report SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_link_libraries(handeye_report PUBLIC handeye::core handeye::io handeye_vision
+                                       PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
+  target_compile_definitions(handeye_report PRIVATE HANDEYE_VERSION="${PROJECT_VERSION}"
+                                                    HANDEYE_UPLOT_VERSION="${HANDEYE_UPLOT_VERSION}")
+  handeye_set_warnings(handeye_report)
+endif()
+
 # handeyectl's commands as a library, so tests run them in-process.
-add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/image_detector.cpp)
+add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/image_detector.cpp cli/src/report_command.cpp)
 add_library(handeye::cli ALIAS handeye_cli)
 target_include_directories(handeye_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cli/include)
 target_link_libraries(handeye_cli PUBLIC handeye::core handeye::io PRIVATE nlohmann_json::nlohmann_json)
 handeye_set_warnings(handeye_cli)
 if(TARGET handeye_vision)
-  target_link_libraries(handeye_cli PRIVATE handeye_vision)
+  target_link_libraries(handeye_cli PRIVATE handeye_vision handeye::report)
   target_compile_definitions(handeye_cli PRIVATE HANDEYE_HAVE_VISION=1)
 endif()
 
@@ -31,11 +65,11 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
   find_package(tomlplusplus 3 REQUIRED)
   find_package(Boost 1.74 REQUIRED)
   pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
-  add_library(handeye_service service/src/config.cpp service/src/service.cpp service/src/server.cpp)
+  add_library(handeye_service service/src/config.cpp service/src/service.cpp service/src/server.cpp service/src/report_hook.cpp)
   add_library(handeye::service ALIAS handeye_service)
   target_include_directories(handeye_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service/include)
   target_link_libraries(handeye_service PUBLIC handeye::procedure
-                        PRIVATE tomlplusplus::tomlplusplus Boost::boost PkgConfig::LIBSYSTEMD
+                        PRIVATE handeye::report tomlplusplus::tomlplusplus Boost::boost PkgConfig::LIBSYSTEMD
                                 nlohmann_json::nlohmann_json spdlog::spdlog)
   handeye_set_warnings(handeye_service)
 

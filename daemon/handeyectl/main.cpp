@@ -87,6 +87,18 @@ int main(int argc, char** argv) {
   teach->add_option("XPOINT", px, "x,y,z (m) of a point along +x (increasing col)")->required();
   teach->add_option("XYPOINT", pxy, "x,y,z (m) of a point in the x-y plane on the +y side")->required();
 
+  handeye::cli::ReportArgs rep;
+  std::string rep_input, rep_output, rep_session;
+  auto* report = app.add_subcommand("report", "Write the calibration report: one self-contained HTML page with plots");
+  report->add_option("RESULT_OR_SESSION", rep_input, "A result file (handeye-result/1), or a session directory (solved first)")
+      ->required();
+  report->add_option("-o,--output", rep_output, "The HTML file to write")->required();
+  report->add_option("--session", rep_session, "The result's session (directory or session.json), when not found beside it");
+  report->add_option("--base-frame", rep.frames.base, "Frame names in the exports shown (as export.*_frame)");
+  report->add_option("--flange-frame", rep.frames.flange);
+  report->add_option("--camera-frame", rep.frames.camera);
+  report->add_option("--mask-frame", rep.frames.mask);
+
   // ---- daemon requests ---------------------------------------------------------------------
   app.add_subcommand("status", "Daemon, robot link and camera state");
   app.add_subcommand("pose", "The flange pose in the base frame");
@@ -137,6 +149,13 @@ int main(int argc, char** argv) {
       return handeye::cli::run_simulate(sim, std::cout, std::cerr);
     }
     if (*cmp) return handeye::cli::run_compare(cmp_result, cmp_truth, std::cout, std::cerr);
+    if (*report) {
+      rep.input = rep_input;
+      rep.output = rep_output;
+      if (!rep_session.empty()) rep.session = rep_session;
+      rep.detector = handeye::cli::default_image_detector();
+      return handeye::cli::run_report(rep, std::cout, std::cerr);
+    }
     if (*dt) {
       det.image = det_image;
       if (!det_overlay.empty()) det.overlay = det_overlay;

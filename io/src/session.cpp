@@ -5,7 +5,9 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <algorithm>
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 
@@ -78,6 +80,12 @@ class Node {
     if (v < min_value || v > 1000000) fail("must be an integer >= " + std::to_string(min_value) + ", got " + std::to_string(v));
     return static_cast<int>(v);
   }
+  bool is_null() const { return j_.is_null(); }
+  bool is_array() const { return j_.is_array(); }
+  bool boolean() const {
+    if (!j_.is_boolean()) fail("expected true or false, got " + describe());
+    return j_.get<bool>();
+  }
   std::string string() const {
     if (!j_.is_string()) fail("expected a string, got " + describe());
     return j_.get<std::string>();
@@ -145,6 +153,25 @@ json vec_json(const Eigen::VectorXd& v) {
   return a;
 }
 
+// The 6 x 6 covariance of flange_T_camera (translation x y z in m, then rotation about the flange
+// x y z axes in rad, the left perturbation of the stddevs), row-major; nullopt when the refinement
+// did not name those parameters (linear only).
+std::optional<Eigen::VectorXd> flange_T_camera_covariance(const core::RefineResult& r) {
+  static const char* kNames[6] = {"flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz",
+                                  "flange_T_camera.rx", "flange_T_camera.ry", "flange_T_camera.rz"};
+  int index[6];
+  for (int a = 0; a < 6; ++a) {
+    const auto it = std::find(r.names.begin(), r.names.end(), kNames[a]);
+    if (it == r.names.end() || static_cast<int>(r.names.size()) != r.covariance.rows()) return std::nullopt;
+    index[a] = static_cast<int>(it - r.names.begin());
+  }
+  Eigen::VectorXd c(36);
+  for (int a = 0; a < 6; ++a)
+    for (int b = 0; b < 6; ++b) c[6 * a + b] = r.covariance(index[a], index[b]);
+  if (!c.allFinite()) return std::nullopt;
+  return c;
+}
+
 }  // namespace
 
 Session parse_session(const std::string& text, const std::filesystem::path& file) {
@@ -156,7 +183,7 @@ Session parse_session(const std::string& text, const std::filesystem::path& file
     throw InputError(file_name, "", std::string("not valid JSON: ") + e.what());
   }
   Node root(doc, "", file_name);
-  root.only_keys({"format", "camera", "mask", "views", "flange_pose_sigma", "comment"});
+  root.only_keys({"format", "camera", "mask", "views", "flange_pose_sigma", "plan", "comment"});
   const std::string format = root["format"].string();
   if (format != kSessionFormat) {
     root["format"].fail("unsupported format \"" + format + "\" (this version reads \"" + kSessionFormat + "\")");
@@ -240,6 +267,15 @@ Session parse_session(const std::string& text, const std::filesystem::path& file
     if (!sv.points && !sv.image) v.fail("a view needs \"points\" or \"image\"");
     s.views.push_back(std::move(sv));
   }
+  if (root.has("plan")) {  // the poses planned (optional record)
+    const Node plan = root["plan"];
+    plan.only_keys({"kind", "base_T_flange"});
+    SessionPlan sp;
+    if (plan.has("kind")) sp.kind = plan["kind"].string();
+    const Node poses = plan["base_T_flange"].array();
+    for (std::size_t k = 0; k < poses.size(); ++k) sp.base_T_flange.push_back(poses.at(k).pose());
+    s.plan = std::move(sp);
+  }
   return s;
 }
 
@@ -282,6 +318,11 @@ std::string session_to_json(const Session& s) {
     if (v.image) jv["image"] = std::filesystem::relative(*v.image, dir).generic_string();
     j["views"].push_back(jv);
   }
+  if (s.plan) {
+    j["plan"]["kind"] = s.plan->kind;
+    j["plan"]["base_T_flange"] = json::array();
+    for (const auto& p : s.plan->base_T_flange) j["plan"]["base_T_flange"].push_back(pose_json(p, false));
+  }
   return j.dump(1) + "\n";
 }
 
@@ -298,6 +339,8 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   j["camera"]["principal_point_px"] = vec_json(r.camera.principal_point_px);
   j["camera"]["radial_distortion_k1_k2"] = {r.camera.k1, r.camera.k2};
   j["camera"]["scale_factor_x"] = r.camera.scale_factor_x;
+  if (r.camera.pixel_size_m) j["camera"]["pixel_size_m"] = vec_json(*r.camera.pixel_size_m);
+  if (ctx.image_width_px > 0 && ctx.image_height_px > 0) j["camera"]["image_size_px"] = {ctx.image_width_px, ctx.image_height_px};
   json sd;
   sd["rotation_deg"] = vec_json(r.stddev.rotation_deg);
   sd["translation_m"] = vec_json(r.stddev.translation_m);
@@ -308,6 +351,7 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   if (r.stddev.distortion) sd["radial_distortion_k1_k2"] = vec_json(*r.stddev.distortion);
   if (r.stddev.scale_factor_x) sd["scale_factor_x"] = *r.stddev.scale_factor_x;
   j["stddev"] = sd;
+  if (auto cov = flange_T_camera_covariance(r.refinement)) j["covariance"]["flange_T_camera"] = vec_json(*cov);
   j["reprojection_rms_px"] = r.reprojection_rms_px;
   j["views_used"] = r.views_used;
   j["points_used"] = r.points_used;
@@ -351,7 +395,195 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   return j.dump(2) + "\n";
 }
 
-core::Pose result_flange_T_camera(const std::string& text, const std::string& file) {
+SessionProblem session_problem(const Session& session, const ViewDetector& detector) {
+  SessionProblem sp;
+  sp.problem.camera = session.camera;
+  sp.problem.mask = session.mask;
+  sp.problem.base_T_mask = session.base_T_mask;
+  sp.context.image_width_px = session.image_width_px;
+  sp.context.image_height_px = session.image_height_px;
+  for (std::size_t k = 0; k < session.views.size(); ++k) {
+    const SessionView& v = session.views[k];
+    core::View view;
+    view.base_T_flange = v.base_T_flange;
+    if (v.points) {
+      view.points = *v.points;
+    } else {
+      std::string reason;
+      std::optional<std::vector<core::PointObservation>> pts;
+      if (!detector) {
+        reason = "view has no \"points\" and this build cannot detect the mask in " + v.image->string();
+      } else {
+        pts = detector(v, session, reason);
+      }
+      if (!pts) {
+        sp.context.views_rejected_before_solve.push_back({static_cast<int>(k), reason});
+        continue;
+      }
+      view.points = std::move(*pts);
+    }
+    sp.problem.views.push_back(std::move(view));
+    sp.context.session_index.push_back(static_cast<int>(k));
+  }
+  return sp;
+}
+
+namespace {
+
+// A leaf value as text: strings unquoted, everything else as JSON writes it.
+std::string leaf_text(const json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
+
+void flatten(const json& j, const std::string& prefix, std::vector<std::pair<std::string, std::string>>& rows) {
+  if (j.is_object() && !j.empty()) {
+    for (const auto& [k, v] : j.items()) flatten(v, prefix.empty() ? k : prefix + "." + k, rows);
+  } else if (j.is_array() && !j.empty() && !std::all_of(j.begin(), j.end(), [](const json& e) { return e.is_primitive(); })) {
+    for (std::size_t i = 0; i < j.size(); ++i) flatten(j[i], prefix + "[" + std::to_string(i) + "]", rows);
+  } else {
+    rows.emplace_back(prefix, leaf_text(j));
+  }
+}
+
+ResultSection section(const json& j, const std::string& key) {
+  ResultSection s;
+  s.key = key;
+  flatten(j, "", s.rows);
+  return s;
+}
+
+// A pose that may carry keys besides translation_m, quaternion_xyzw and matrix (base_T_mask's
+// "estimated").
+core::Pose pose_with_extras(const json& j, const std::string& path, const std::string& file,
+                            std::initializer_list<const char*> extras) {
+  json copy = j;
+  if (copy.is_object()) {
+    for (const char* k : extras) copy.erase(k);
+  }
+  return Node(copy, path, file).pose();
+}
+
+void read_stddev(const Node& sd, core::StandardDeviations& s) {
+  s.rotation_deg = sd["rotation_deg"].vec<3>();
+  s.translation_m = sd["translation_m"].vec<3>();
+  if (sd.has("focal_length_px")) s.focal_length_px = sd["focal_length_px"].number();
+  if (sd.has("base_T_mask")) {
+    const Node m = sd["base_T_mask"];
+    if (m.has("rotation_deg")) s.mask_rotation_deg = m["rotation_deg"].vec<3>();
+    if (m.has("translation_m")) s.mask_translation_m = m["translation_m"].vec<3>();
+  }
+  if (sd.has("principal_point_px")) s.principal_point_px = sd["principal_point_px"].vec<2>();
+  if (sd.has("radial_distortion_k1_k2")) s.distortion = sd["radial_distortion_k1_k2"].vec<2>();
+  if (sd.has("scale_factor_x")) s.scale_factor_x = sd["scale_factor_x"].number();
+}
+
+void read_camera(const Node& cam, StoredResult& r) {
+  r.camera.focal_length_px = cam["focal_length_px"].positive();
+  r.camera.principal_point_px = cam["principal_point_px"].vec<2>();
+  if (cam.has("radial_distortion_k1_k2")) {
+    const Eigen::Vector2d k = cam["radial_distortion_k1_k2"].vec<2>();
+    r.camera.k1 = k.x();
+    r.camera.k2 = k.y();
+  }
+  if (cam.has("scale_factor_x")) r.camera.scale_factor_x = cam["scale_factor_x"].positive();
+  if (cam.has("pixel_size_m")) {
+    const Node ps = cam["pixel_size_m"];
+    const Eigen::Vector2d v = ps.vec<2>();
+    if (!(v.x() > 0 && v.y() > 0)) ps.fail("pixel sizes must be positive");
+    r.camera.pixel_size_m = v;
+  }
+  if (cam.has("image_size_px")) {
+    r.image_width_px = cam["image_size_px"].at(0).integer(1);
+    r.image_height_px = cam["image_size_px"].at(1).integer(1);
+  }
+}
+
+void read_views(const Node& root, StoredResult& r) {
+  if (root.has("views")) {
+    const Node views = root["views"].array();
+    for (std::size_t i = 0; i < views.size(); ++i) {
+      r.views.push_back({views.at(i)["view"].integer(0), views.at(i)["rms_px"].number()});
+    }
+  }
+  if (root.has("views_rejected")) {
+    const Node rej = root["views_rejected"].array();
+    for (std::size_t i = 0; i < rej.size(); ++i) {
+      r.views_rejected.push_back({rej.at(i)["view"].integer(0), rej.at(i)["reason"].string()});
+    }
+  }
+}
+
+void read_leave_one_out(const Node& l, StoredResult& r) {
+  core::LeaveOneOut loo;
+  auto normalised = [](const Node& n) {
+    return n.is_null() ? std::numeric_limits<double>::infinity() : n.number();
+  };
+  loo.max_rotation_deg = l["max_rotation_deg"].number();
+  loo.max_translation_m = l["max_translation_m"].number();
+  loo.max_normalised = normalised(l["max_normalised"]);
+  loo.worst_view = l["worst_view"].integer(-1);
+  const Node views = l["views"].array();
+  for (std::size_t i = 0; i < views.size(); ++i) {
+    const Node v = views.at(i);
+    core::LeaveOneOutView e;
+    e.view = v["view"].integer(0);
+    e.rotation_deg = v["rotation_deg"].number();
+    e.translation_m = v["translation_m"].number();
+    e.normalised = normalised(v["normalised"]);
+    if (v.has("refused")) e.refused = v["refused"].string();
+    loo.views.push_back(e);
+  }
+  r.leave_one_out = std::move(loo);
+}
+
+void read_stages(const json& doc, const Node& root, StoredResult& r) {
+  if (root.has("stages")) {
+    const Node st = root["stages"];
+    if (st.has("linear")) {
+      const Node lin = st["linear"];
+      core::LinearEstimate e;
+      e.flange_T_camera = lin["flange_T_camera"].pose();
+      if (lin.has("base_T_mask")) e.base_T_mask = lin["base_T_mask"].pose();
+      if (lin.has("focal_length_px")) e.focal_length_px = lin["focal_length_px"].number();
+      if (lin.has("method")) e.method = lin["method"].string();
+      r.linear = e;
+    }
+    if (st.has("refined")) r.refined = st["refined"].boolean();
+  }
+  if (root.has("solver")) {
+    const Node s = root["solver"];
+    core::RefineResult rr;
+    if (s.has("iterations")) rr.iterations = s["iterations"].integer(0);
+    if (s.has("converged")) rr.converged = s["converged"].boolean();
+    if (s.has("huber_threshold_px")) rr.huber_threshold_px = s["huber_threshold_px"].number();
+    if (s.has("residual_sigma_px")) rr.sigma_px = s["residual_sigma_px"].number();
+    r.solver = rr;
+  }
+  if (doc.contains("validation") && doc["validation"].is_object() && doc["validation"].contains("leave_one_out")) {
+    read_leave_one_out(root["validation"]["leave_one_out"], r);
+  }
+}
+
+// The sections a newer solver adds, kept as rows; and every top-level key this reader does not
+// know.
+void read_sections(const json& doc, StoredResult& r) {
+  auto take = [&](const char* key, std::optional<ResultSection>& out) {
+    if (doc.contains(key)) out = section(doc[key], key);
+  };
+  take("error_budget", r.error_budget);
+  take("verdict", r.verdict);
+  take("noise", r.noise);
+  take("jackknife", r.jackknife);
+  if (doc["camera"].is_object() && doc["camera"].contains("model")) r.camera_model = section(doc["camera"]["model"], "camera.model");
+  static const std::set<std::string> known{"format", "flange_T_camera", "base_T_mask", "camera", "stddev", "covariance",
+                                           "reprojection_rms_px", "views_used", "points_used", "views", "views_rejected",
+                                           "stages", "solver", "validation", "error_budget", "verdict", "noise", "jackknife"};
+  for (const auto& [k, v] : doc.items()) {
+    if (!known.count(k)) r.other_sections.push_back(section(v, k));
+  }
+}
+
+}  // namespace
+
+StoredResult parse_result(const std::string& text, const std::string& file) {
   json doc;
   try {
     doc = json::parse(text);
@@ -359,8 +591,33 @@ core::Pose result_flange_T_camera(const std::string& text, const std::string& fi
     throw InputError(file, "", std::string("not valid JSON: ") + e.what());
   }
   Node root(doc, "", file);
-  if (root["format"].string() != kResultFormat) root["format"].fail(std::string("expected \"") + kResultFormat + "\"");
-  return root["flange_T_camera"].pose();
+  if (!doc.is_object()) root.fail("expected an object");
+  const std::string format = root["format"].string();
+  if (format != kResultFormat) {
+    root["format"].fail("unsupported format \"" + format + "\" (this version reads \"" + kResultFormat + "\")");
+  }
+  StoredResult r;
+  r.file = file;
+  r.flange_T_camera = root["flange_T_camera"].pose();
+  const Node mask = root["base_T_mask"];
+  r.base_T_mask = pose_with_extras(doc["base_T_mask"], "base_T_mask", file, {"estimated"});
+  if (mask.has("estimated")) r.mask_pose_estimated = mask["estimated"].boolean();
+  read_camera(root["camera"], r);
+  read_stddev(root["stddev"], r.stddev);
+  if (doc.contains("covariance") && doc["covariance"].is_object() && doc["covariance"].contains("flange_T_camera")) {
+    const Node c = root["covariance"]["flange_T_camera"];
+    if (!c.is_array() || c.size() != 36) c.fail("expected an array of 36 numbers (6 x 6, row-major)");
+    Eigen::Matrix<double, 6, 6> m;
+    for (int i = 0; i < 36; ++i) m(i / 6, i % 6) = c.at(static_cast<std::size_t>(i)).number();
+    r.flange_T_camera_covariance = m;
+  }
+  if (root.has("reprojection_rms_px")) r.reprojection_rms_px = root["reprojection_rms_px"].number();
+  if (root.has("views_used")) r.views_used = root["views_used"].integer(0);
+  if (root.has("points_used")) r.points_used = root["points_used"].integer(0);
+  read_views(root, r);
+  read_stages(doc, root, r);
+  read_sections(doc, r);
+  return r;
 }
 
 }  // namespace handeye::io

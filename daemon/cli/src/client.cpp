@@ -221,24 +221,19 @@ std::string describe_line(const std::string& line) {
 
 int run_compare(const std::filesystem::path& result, const std::filesystem::path& truth_file, std::ostream& out,
                 std::ostream& err) {
-  json r;
+  io::StoredResult r;
   io::Truth t;
   try {
-    r = json::parse(io::read_file(result));
+    r = io::parse_result(io::read_file(result), result.string());
     t = io::parse_truth(io::read_file(truth_file), truth_file);
   } catch (const std::exception& e) {
     err << "handeyectl compare: " << e.what() << "\n";
     return 65;
   }
   try {
-    auto pose = [](const json& p) {
-      const auto tr = p.at("translation_m").get<std::vector<double>>();
-      const auto q = p.at("quaternion_xyzw").get<std::vector<double>>();
-      return core::pose_from_translation_quaternion({tr.at(0), tr.at(1), tr.at(2)}, {q.at(0), q.at(1), q.at(2), q.at(3)});
-    };
-    const core::Pose X = pose(r.at("flange_T_camera"));
-    const auto sdt = r.at("stddev").at("translation_m").get<std::vector<double>>();
-    const auto sdr = r.at("stddev").at("rotation_deg").get<std::vector<double>>();
+    const core::Pose& X = r.flange_T_camera;
+    const Eigen::Vector3d sdt = r.stddev.translation_m;
+    const Eigen::Vector3d sdr = r.stddev.rotation_deg;
     const Eigen::Vector3d dt = X.translation() - t.flange_T_camera.translation();
     const Eigen::Vector3d w =
         core::matrix_to_rotation_vector(X.linear() * t.flange_T_camera.linear().transpose()) * 180.0 / M_PI;
@@ -247,17 +242,17 @@ int run_compare(const std::filesystem::path& result, const std::filesystem::path
     const char* axis = "xyz";
     bool inside = true;
     for (int i = 0; i < 3; ++i) {
-      const bool ok = std::abs(dt[i]) <= 3 * sdt.at(static_cast<std::size_t>(i));
+      const bool ok = std::abs(dt[i]) <= 3 * sdt[i];
       inside &= ok;
       s << "  t" << axis[i] << " (mm)       " << std::setprecision(3) << std::setw(12) << X.translation()[i] * 1e3
         << std::setw(13) << t.flange_T_camera.translation()[i] * 1e3 << std::setw(13) << dt[i] * 1e3 << std::setw(13)
-        << 3e3 * sdt.at(static_cast<std::size_t>(i)) << (ok ? "  ok" : "  OUTSIDE") << "\n";
+        << 3e3 * sdt[i] << (ok ? "  ok" : "  OUTSIDE") << "\n";
     }
     for (int i = 0; i < 3; ++i) {
-      const bool ok = std::abs(w[i]) <= 3 * sdr.at(static_cast<std::size_t>(i));
+      const bool ok = std::abs(w[i]) <= 3 * sdr[i];
       inside &= ok;
       s << "  r" << axis[i] << " (deg)      " << std::setw(25) << " " << std::setprecision(4) << std::setw(13) << w[i]
-        << std::setw(13) << 3 * sdr.at(static_cast<std::size_t>(i)) << (ok ? "  ok" : "  OUTSIDE") << "\n";
+        << std::setw(13) << 3 * sdr[i] << (ok ? "  ok" : "  OUTSIDE") << "\n";
     }
     s << "  rotation error " << std::setprecision(4) << core::rotation_error_deg(X, t.flange_T_camera)
       << " deg, translation error " << std::setprecision(3) << dt.norm() * 1e3 << " mm; truth "

@@ -59,35 +59,17 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
     return e.json_path().empty() && std::string(e.what()).find("cannot be opened") != std::string::npos ? kExitNoInput
                                                                                                          : kExitDataError;
   }
-  core::CalibrationProblem problem;
-  problem.camera = session.camera;
-  problem.mask = session.mask;
-  problem.base_T_mask = session.base_T_mask;
-  io::ResultContext ctx;
-  for (std::size_t k = 0; k < session.views.size(); ++k) {
-    const io::SessionView& v = session.views[k];
-    core::View view;
-    view.base_T_flange = v.base_T_flange;
-    if (v.points) {
-      view.points = *v.points;
-    } else {
-      std::string reason;
-      std::optional<std::vector<core::PointObservation>> pts;
-      if (!args.detector) {
-        reason = "view has no \"points\" and this build cannot detect the mask in " + v.image->string();
-      } else {
-        pts = args.detector(*v.image, session, reason);
-      }
-      if (!pts) {
-        ctx.views_rejected_before_solve.push_back({static_cast<int>(k), reason});
-        err << "handeyectl solve: " << session.file.string() << ": views[" << k << "]: skipped: " << reason << "\n";
-        continue;
-      }
-      view.points = std::move(*pts);
-    }
-    problem.views.push_back(std::move(view));
-    ctx.session_index.push_back(static_cast<int>(k));
+  const io::ViewDetector detector =
+      args.detector ? io::ViewDetector([&](const io::SessionView& v, const io::Session& s, std::string& reason) {
+        return args.detector(*v.image, s, reason);
+      })
+                    : io::ViewDetector();
+  io::SessionProblem sp = io::session_problem(session, detector);
+  for (const auto& rej : sp.context.views_rejected_before_solve) {
+    err << "handeyectl solve: " << session.file.string() << ": views[" << rej.view << "]: skipped: " << rej.reason << "\n";
   }
+  const core::CalibrationProblem& problem = sp.problem;
+  const io::ResultContext& ctx = sp.context;
   if (problem.views.empty()) {
     err << "handeyectl solve: " << session.file.string() << ": views: no view has usable points\n";
     return kExitDataError;

@@ -236,6 +236,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       if (!s_.force_plan_kind) plan_options.kind = core::PlanOptions::Kind::kTilted;
     }
     const core::Plan plan = core::plan_views(scene, s_.limits, plan_options);
+    out.session.plan = io::SessionPlan{plan_options.kind == core::PlanOptions::Kind::kTilted ? "tilted" : "translations", plan.base_T_flange};
     const int planned = static_cast<int>(plan.base_T_flange.size());
     progress({"planned", 0, planned, 0,
               std::to_string(planned) + " views planned, " + std::to_string(plan.rejected.size()) + " candidates refused" +
@@ -352,6 +353,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
     // The result's view indices are the session's already.
     out.context.session_index.clear();
+    out.context.image_width_px = s_.image_width_px;
+    out.context.image_height_px = s_.image_height_px;
     if (s_.max_leave_one_out_sigma > 0) {
       const core::LeaveOneOut loo = core::leave_one_out(problem, result, copt);
       out.context.leave_one_out = loo;

@@ -326,6 +326,17 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   }
   control.finish();
 
+  Table exports = top.table("export");  // frame names of the exported files
+  for (auto [key, name] : {std::pair{"base_frame", &c.export_frames.base}, std::pair{"flange_frame", &c.export_frames.flange},
+                           std::pair{"camera_frame", &c.export_frames.camera}, std::pair{"mask_frame", &c.export_frames.mask}}) {
+    exports.string(key, *name);
+    if (const std::string problem = io::frame_name_problem(*name); !problem.empty()) exports.fail(key, "\"" + *name + "\"", problem);
+  }
+  if (c.export_frames.flange == c.export_frames.camera) {
+    exports.fail("camera_frame", "\"" + c.export_frames.camera + "\"", "must differ from export.flange_frame (the joint connects two links)");
+  }
+  exports.finish();
+
   Table log = top.table("log");
   log.string("level", c.log_level, {"trace", "debug", "info", "warn", "error", "critical", "off"});
   log.finish();

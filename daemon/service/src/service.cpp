@@ -12,6 +12,7 @@
 #include "handeye/io/session.hpp"
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/overlay.hpp"
+#include "report_hook.hpp"
 
 namespace handeye::service {
 
@@ -283,14 +284,16 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
       respond(error_line(e.what()), true);
       return;
     }
-    std::string out = text;
-    if (f != io::ExportFormat::kJson) {
-      const core::Pose X = io::result_flange_T_camera(text, result_path(config_).string());
-      out = f == io::ExportFormat::kRos ? io::to_ros_yaml(X) : f == io::ExportFormat::kUrdf ? io::to_urdf_joint(X) : io::to_opencv_yaml(X);
+    std::string out;
+    try {
+      out = io::export_result(text, result_path(config_).string(), f, config_.export_frames);
+    } catch (const std::exception& e) {
+      respond(error_line(e.what()), true);
+      return;
     }
     json j{{"ok", true}, {"format", format}, {"text", out}};
     if (cmd == "export") {
-      const std::string name = req.value("name", std::string("flange_T_camera.") + (format == "urdf" ? "urdf" : format == "json" ? "json" : "yaml"));
+      const std::string name = req.value("name", io::default_export_name(f));
       if (!safe_name(name)) {
         respond(error_line("export: name \"" + name + "\" must be a plain file name (it is written under the state directory's exports/)"), true);
         return;
@@ -554,6 +557,12 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     last_error_.clear();
   }
   spdlog::info("calibration stored: rms {:.3f} px, {} views", out.result->reprojection_rms_px, out.result->views_used);
+  // The calibration report beside the result (report_hook.hpp); its failure is reported, not fatal.
+  if (const ReportWritten rep = write_calibration_report(config_, stamp, out, text); rep.error.empty()) {
+    done["report"] = rep.path.string();
+  } else {
+    done["report_error"] = rep.error;
+  }
   done["result"] = json::parse(text);
   broadcast(respond, done.dump(), true);
 }

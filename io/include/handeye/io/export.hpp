@@ -1,9 +1,12 @@
-// flange_T_camera in the formats other software reads.
+// A stored result in the formats other software reads: ROS (easy_handeye's YAML), URDF, OpenCV
+// FileStorage YAML. Each file carries flange_T_camera, its uncertainty (a covariance block where
+// the format has one, a comment where it has not) and the frame names of the cell's
+// configuration. YAML is written with yaml-cpp, XML with tinyxml2; neither type is exposed here.
 #pragma once
 
 #include <string>
 
-#include "handeye/core/pose.hpp"
+#include "handeye/io/session.hpp"
 
 namespace handeye::io {
 
@@ -11,15 +14,38 @@ enum class ExportFormat { kJson, kRos, kUrdf, kOpenCv };
 
 /// Parses "json", "ros", "urdf", "opencv"; throws std::invalid_argument naming the text.
 ExportFormat parse_export_format(const std::string& name);
+/// The usual file name of an export: flange_T_camera.json / .yaml / .urdf / _opencv.yaml.
+std::string default_export_name(ExportFormat format);
 
-/// ROS: translation plus quaternion YAML, as hand-eye tools there write it
-/// (transformation: {x, y, z, qx, qy, qz, qw}), with the frame names.
-std::string to_ros_yaml(const core::Pose& flange_T_camera, const std::string& parent = "flange",
-                        const std::string& child = "camera");
-/// URDF: a fixed joint whose origin is xyz / rpy (roll-pitch-yaw about fixed X, Y, Z).
-std::string to_urdf_joint(const core::Pose& flange_T_camera, const std::string& parent = "flange",
-                          const std::string& child = "camera");
-/// OpenCV FileStorage YAML with the 4 x 4 matrix (rows 4, cols 4, dt d).
-std::string to_opencv_yaml(const core::Pose& flange_T_camera);
+/// Frame names the exports use (configuration `export.*_frame`).
+struct ExportFrames {
+  std::string base = "base";      ///< the robot's base frame
+  std::string flange = "flange";  ///< the flange (end effector) frame: the parent
+  std::string camera = "camera";  ///< the camera's optical frame: the child
+  std::string mask = "mask";      ///< the calibration mask
+};
+
+/// Empty when `name` can name a frame in ROS, URDF and OpenCV files alike (1 to 100 of letters,
+/// digits, '_', '-', '.', '/', not starting with '/'); otherwise what is wrong with it.
+std::string frame_name_problem(const std::string& name);
+
+/// ROS: easy_handeye's calibration YAML (parameters with the frame names, transformation x y z
+/// qx qy qz qw), plus `covariance`: 36 numbers, row-major 6 x 6 over (x, y, z, rotation about
+/// x, y, z of the flange frame), m^2 and rad^2, as geometry_msgs/PoseWithCovariance orders it.
+std::string to_ros_yaml(const StoredResult& result, const ExportFrames& frames = {});
+/// URDF: a complete <robot> with the flange and camera links and the fixed joint between them
+/// (origin xyz, rpy = roll-pitch-yaw about fixed X, Y, Z); the standard deviations in a comment
+/// (URDF has no place for them).
+std::string to_urdf(const StoredResult& result, const ExportFrames& frames = {});
+/// OpenCV FileStorage YAML: flange_T_camera (4 x 4), the intrinsics the result used under the
+/// names OpenCV's calibration writes (camera_matrix, dist_coeffs as k1 k2 p1 p2 k3, image_width,
+/// image_height when the result records the size), flange_T_camera_covariance (6 x 6, as the ROS
+/// file) and the standard deviations; cv::FileStorage reads it.
+std::string to_opencv_yaml(const StoredResult& result, const ExportFrames& frames = {});
+
+/// The stored result text in `format`: kJson returns it unchanged, the others parse it first
+/// (throws InputError naming `file` when it is malformed).
+std::string export_result(const std::string& result_json, const std::string& file, ExportFormat format,
+                          const ExportFrames& frames = {});
 
 }  // namespace handeye::io

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -37,6 +38,13 @@ struct SessionView {
   std::optional<std::filesystem::path> image;                 ///< resolved against the session dir
 };
 
+/// The poses a procedure planned (optional key `plan`): what it meant to visit, beside the views it
+/// did visit.
+struct SessionPlan {
+  std::string kind;                         ///< the planner: "translations", "tilted", ...
+  std::vector<core::Pose> base_T_flange;    ///< in the order planned
+};
+
 struct Session {
   std::filesystem::path file;            ///< the session.json read
   int image_width_px = 0;
@@ -49,6 +57,7 @@ struct Session {
   double flange_translation_sigma_m = 0.0;
   double flange_rotation_sigma_deg = 0.0;
   std::vector<SessionView> views;
+  std::optional<SessionPlan> plan;       ///< absent: not recorded
 };
 
 /// Reads DIR/session.json (or the file itself when given a file). Throws InputError naming the
@@ -68,12 +77,76 @@ struct ResultContext {
   std::vector<int> session_index;
   /// Leave-one-out stability, when it was checked (written as validation.leave_one_out).
   std::optional<core::LeaveOneOut> leave_one_out;
+  /// Image size the intrinsics refer to (written as camera.image_size_px when both are > 0).
+  int image_width_px = 0;
+  int image_height_px = 0;
 };
+
+/// Finds the mask in a view that carries an image but no points: the labelled points, or nullopt
+/// with `reason` set. An empty function refuses such views.
+using ViewDetector = std::function<std::optional<std::vector<core::PointObservation>>(
+    const SessionView& view, const Session& session, std::string& reason)>;
+
+/// A session as the solver's problem: every view with points (detected where it has only an
+/// image), and the context that maps the solver's views back to the session's.
+struct SessionProblem {
+  core::CalibrationProblem problem;
+  ResultContext context;  ///< session_index, views_rejected_before_solve, image size
+};
+/// Converts a session; views that cannot be detected are listed in
+/// context.views_rejected_before_solve with their reasons (the problem may end up with no view).
+SessionProblem session_problem(const Session& session, const ViewDetector& detector);
 
 /// The result as handeye-result/1 JSON text (pretty-printed).
 std::string result_to_json(const core::CalibrationResult& result, const ResultContext& context);
 
-/// flange_T_camera of a handeye-result/1 text (for exports); throws InputError.
-core::Pose result_flange_T_camera(const std::string& result_json, const std::string& file);
+/// A section of a result that this reader does not model field by field (one a newer solver
+/// writes, such as an error budget or a verdict): its leaves in file order, each as a dotted path
+/// below the section and the value as text (strings unquoted, numbers as written).
+struct ResultSection {
+  std::string key;  ///< the section's key in the file, e.g. "error_budget" or "camera.model"
+  std::vector<std::pair<std::string, std::string>> rows;
+};
+
+/// Per used view: the solver's reprojection RMS.
+struct ResultViewRms {
+  int view = 0;  ///< session index
+  double rms_px = 0.0;
+};
+
+/// A stored result (handeye-result/1) read back: what exports and the report show. Every consumer
+/// of a result file reads it through parse_result.
+struct StoredResult {
+  std::string file;                        ///< the file read (for messages)
+  core::Pose flange_T_camera = core::Pose::Identity();
+  core::Pose base_T_mask = core::Pose::Identity();
+  bool mask_pose_estimated = false;
+  core::CameraModel camera;                ///< after the solve (pixel_size_m when recorded)
+  int image_width_px = 0;                  ///< camera.image_size_px; 0 when not recorded
+  int image_height_px = 0;
+  core::StandardDeviations stddev;
+  /// covariance.flange_T_camera: translation x y z (m) then rotation about the flange x y z axes
+  /// (rad); absent in results of a linear-only solve and in older files.
+  std::optional<Eigen::Matrix<double, 6, 6>> flange_T_camera_covariance;
+  double reprojection_rms_px = 0.0;
+  int views_used = 0;
+  int points_used = 0;
+  std::vector<ResultViewRms> views;
+  std::vector<core::ViewRejection> views_rejected;  ///< session indices
+  std::optional<core::LinearEstimate> linear;       ///< stages.linear
+  bool refined = false;
+  std::optional<core::RefineResult> solver;         ///< iterations, converged, huber, sigma
+  /// validation.leave_one_out (view indices are the session's; a null `normalised` is +infinity).
+  std::optional<core::LeaveOneOut> leave_one_out;
+  /// Sections written by newer solvers, when present: the error budget, the verdict, the camera
+  /// model chosen (`camera.model`), the estimated noise components, the jackknife figures.
+  std::optional<ResultSection> error_budget, verdict, camera_model, noise, jackknife;
+  /// Any other top-level key this reader does not know, in file order.
+  std::vector<ResultSection> other_sections;
+};
+
+/// Reads a handeye-result/1 text; throws InputError naming the file, the JSON path and the rule.
+/// Keys it does not know are kept (other_sections), not refused: results from newer solvers read.
+StoredResult parse_result(const std::string& result_json, const std::string& file);
 
 }  // namespace handeye::io

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "handeye/core/problem.hpp"
+#include "handeye/io/export.hpp"
 #include "handeye/io/session.hpp"
 
 namespace handeye::cli {
@@ -63,6 +64,22 @@ int run_detect(const DetectArgs& args, std::ostream& out, std::ostream& err);
 
 /// `handeyectl solve DIR`: result JSON on `out`, messages on `err`; returns an ExitStatus.
 int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err);
+
+struct ReportArgs {
+  /// A result file (handeye-result/1), or a session: its directory or its session.json.
+  std::filesystem::path input;
+  std::filesystem::path output;                  ///< the HTML page, written atomically
+  /// The result's session when it is not found beside the result (see docs/formats.md).
+  std::optional<std::filesystem::path> session;
+  io::ExportFrames frames;                       ///< frame names of the exports shown
+  ImageDetector detector;                        ///< for session views with an image only
+};
+
+/// `handeyectl report RESULT_OR_SESSION --output FILE.html`: the calibration report. A session
+/// without a result.json beside it is solved first, as `solve` does with its defaults. Messages on
+/// `err`, the path written on `out`; returns an ExitStatus (73 when the page cannot be written,
+/// the previous file intact).
+int run_report(const ReportArgs& args, std::ostream& out, std::ostream& err);
 
 struct SimulateArgs {
   std::filesystem::path directory;      ///< written: session.json and truth.json

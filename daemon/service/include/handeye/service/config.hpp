@@ -14,6 +14,7 @@
 #include "handeye/core/camera.hpp"
 #include "handeye/core/plan.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/io/export.hpp"
 #include "handeye/vision/mask.hpp"
 
 namespace handeye::service {
@@ -101,6 +102,7 @@ struct Config {
   std::filesystem::path state_dir = "/var/lib/handeye";
   std::filesystem::path presets_dir;  ///< where preset NAME.toml files live
   ControlConfig control;
+  io::ExportFrames export_frames;  ///< [export] *_frame: frame names in the ROS, URDF and OpenCV files
   std::string log_level = "info";
   std::filesystem::path file;  ///< the file read
 };
