@@ -65,16 +65,19 @@
     var facets = [{ scale: "x", auto: true }, { scale: "y", auto: true }];
     var series = [{}];
     var frames = [null];
-    function add(label, set, colour, size, fill, line) {
+    // Markers: uPlot's points path filled with `fill` and outlined `width` px; a line: the visiting order.
+    function add(label, set, colour, size, fill, width, line) {
       if (!set || set.x.length === 0) return;
-      series.push({ label: label, stroke: colour, width: line ? 1 : 0,
-        paths: line ? uPlot.paths.linear() : uPlot.paths.points(),
-        points: { show: true, size: size, width: 2, stroke: colour, fill: fill }, facets: facets });
+      series.push(line
+        ? { label: label, stroke: colour, width: 1, paths: uPlot.paths.linear(), points: { show: false }, facets: facets }
+        : { label: label, stroke: colour, fill: fill, width: width, paths: uPlot.paths.points(),
+            points: { show: false, size: size, width: width }, facets: facets });
       frames.push([set[names[i]], set[names[j]]]);
     }
-    add("planned", poses.planned, "#ff7f0e", 13, "rgba(255,255,255,0)", false);
-    add("visited (in order)", poses.visited, "#1f77b4", 8, "#1f77b4", true);
-    add("mask origin", poses.mask, "#2ca02c", 10, "#2ca02c", false);
+    add("planned", poses.planned, "#ff7f0e", 14, "rgba(255,255,255,0)", 2, false);
+    add("visiting order", poses.visited, "#9ab", 0, null, 1, true);
+    add("visited", poses.visited, "#1f77b4", 8, "#1f77b4", 0, false);
+    add("mask origin", poses.mask, "#2ca02c", 11, "#2ca02c", 0, false);
     var opts = {
       mode: 2, width: WIDTH, height: HEIGHT + 60, title: title,
       scales: { x: { time: false }, y: {} },
