@@ -7,14 +7,17 @@
   var AXIS_NAMES = ["x", "y", "z"];
   var WIDTH = 560;
   var HEIGHT = 260;
+  var drawn = [];  // plot containers, in the order drawn
 
   function container(id) {
     return document.getElementById(id);
   }
 
-  // Where each plot ended up on the page (CSS pixels, page coordinates), for a screenshot's reader.
+  // Where each plot's drawing (its canvas) ended up on the page, in CSS pixels from the page's
+  // top left: for a reader of a screenshot (the browser test).
   function recordPlacement(el) {
-    var r = el.getBoundingClientRect();
+    var canvas = el.querySelector("canvas");
+    var r = (canvas || el).getBoundingClientRect();
     el.setAttribute("data-rect", [r.left + window.scrollX, r.top + window.scrollY, r.width, r.height]
       .map(Math.round).join(","));
   }
@@ -35,7 +38,7 @@
       series: series, legend: { live: false },
     };
     new uPlot(opts, [xs].concat(perAxis), el);
-    recordPlacement(el);
+    drawn.push(el);
   }
 
   function rmsBars(id, views, rms) {
@@ -54,7 +57,7 @@
       }],
     };
     new uPlot(opts, [views, rms], el);
-    recordPlacement(el);
+    drawn.push(el);
   }
 
   // Flange positions seen from above (x-y) or from the side (x-z), base frame, mm.
@@ -78,14 +81,19 @@
     add("visiting order", poses.visited, "#9ab", 0, null, 1, true);
     add("visited", poses.visited, "#1f77b4", 8, "#1f77b4", 0, false);
     add("mask origin", poses.mask, "#2ca02c", 11, "#2ca02c", 0, false);
+    // A margin around the extremes, so that no marker is cut by the frame.
+    function padded(u, min, max) {
+      var d = max - min || Math.abs(max) || 1;
+      return [min - 0.08 * d, max + 0.08 * d];
+    }
     var opts = {
       mode: 2, width: WIDTH, height: HEIGHT + 60, title: title,
-      scales: { x: { time: false }, y: {} },
+      scales: { x: { time: false, range: padded }, y: { range: padded } },
       axes: [{ label: names[i] + " (mm)" }, { label: names[j] + " (mm)", size: 70 }],
       series: series, legend: { live: false },
     };
     new uPlot(opts, frames, el);
-    recordPlacement(el);
+    drawn.push(el);
   }
 
   var c = data.convergence;
@@ -100,5 +108,9 @@
     poseScatter("pose-xy", "flange positions from above (base x-y)", data.poses, 0, 1);
     poseScatter("pose-xz", "flange positions from the side (base x-z)", data.poses, 0, 2);
   }
-  document.body.setAttribute("data-page-height", String(document.documentElement.scrollHeight));
+  // uPlot sizes its canvases when it commits (after this script): measure in the next task.
+  setTimeout(function () {
+    drawn.forEach(recordPlacement);
+    document.body.setAttribute("data-page-height", String(document.documentElement.scrollHeight));
+  }, 0);
 })();
