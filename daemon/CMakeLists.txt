@@ -6,17 +6,14 @@ if(TARGET handeye_vision)
   find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
   file(STRINGS "${PROJECT_SOURCE_DIR}/third_party/uplot/VERSION" HANDEYE_UPLOT_VERSION LIMIT_COUNT 1)
   set(report_assets "${CMAKE_CURRENT_BINARY_DIR}/report_assets.cpp")
-  set(report_asset_files
-      "${PROJECT_SOURCE_DIR}/third_party/uplot/uPlot.iife.min.js" "${PROJECT_SOURCE_DIR}/third_party/uplot/uPlot.min.css"
-      "${CMAKE_CURRENT_SOURCE_DIR}/report/assets/report.js" "${CMAKE_CURRENT_SOURCE_DIR}/report/assets/report.css")
-  list(GET report_asset_files 0 a0)
-  list(GET report_asset_files 1 a1)
-  list(GET report_asset_files 2 a2)
-  list(GET report_asset_files 3 a3)
+  set(uplot_dir "${PROJECT_SOURCE_DIR}/third_party/uplot")
+  set(report_assets_dir "${CMAKE_CURRENT_SOURCE_DIR}/report/assets")
+  set(report_asset_files "${uplot_dir}/uPlot.iife.min.js" "${uplot_dir}/uPlot.min.css" "${report_assets_dir}/report.js"
+                         "${report_assets_dir}/report.css")
   add_custom_command(
     OUTPUT "${report_assets}"
     COMMAND "${CMAKE_COMMAND}" "-DOUTPUT=${report_assets}" -DNAMESPACE=handeye::report::assets
-            "-DFILES=uplot_js=${a0}|uplot_css=${a1}|report_js=${a2}|report_css=${a3}"
+            "-DFILES=uplot_js=${uplot_dir}/uPlot.iife.min.js|uplot_css=${uplot_dir}/uPlot.min.css|report_js=${report_assets_dir}/report.js|report_css=${report_assets_dir}/report.css"
             -P "${PROJECT_SOURCE_DIR}/cmake/embed.cmake"
     DEPENDS ${report_asset_files} "${PROJECT_SOURCE_DIR}/cmake/embed.cmake"
     COMMENT "Embedding uPlot ${HANDEYE_UPLOT_VERSION} and the report's script and styles"

@@ -8,6 +8,7 @@ function(handeye_fuzzer name source)
   target_link_options(${name} PRIVATE ${fuzz_flags})
 endfunction()
 handeye_fuzzer(fuzz_session fuzz_session.cpp handeye::io)
+handeye_fuzzer(fuzz_result fuzz_result.cpp handeye::io)
 if(TARGET handeye_service)
   handeye_fuzzer(fuzz_config fuzz_config.cpp handeye::service)
   # Control requests through Service::handle, on the fake robot and camera of the unit tests.

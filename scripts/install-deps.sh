@@ -6,12 +6,14 @@ set -euo pipefail
 packages=(
   build-essential cmake pkg-config git
   libeigen3-dev nlohmann-json3-dev libcli11-dev libtomlplusplus-dev libspdlog-dev libfmt-dev
+  libyaml-cpp-dev libtinyxml2-dev
   libboost-dev libboost-system-dev
   libmodbus-dev
   libopencv-dev
   libaravis-dev libusb-1.0-0-dev aravis-tools
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   mbpoll can-utils iproute2
+  chromium
   systemd libsystemd-dev
   python3
 )
