@@ -471,7 +471,13 @@ void read_stddev(const Node& sd, core::StandardDeviations& s) {
     if (m.has("translation_m")) s.mask_translation_m = m["translation_m"].vec<3>();
   }
   if (sd.has("principal_point_px")) s.principal_point_px = sd["principal_point_px"].vec<2>();
-  if (sd.has("radial_distortion_k1_k2")) s.distortion = sd["radial_distortion_k1_k2"].vec<2>();
+  if (sd.has("radial_distortion_k1_k2")) {  // an entry may be null: that coefficient was held (read as 0)
+    const Node k = sd["radial_distortion_k1_k2"];
+    if (!k.is_array() || k.size() != 2) k.fail("expected an array of 2 numbers or nulls");
+    Eigen::Vector2d v = Eigen::Vector2d::Zero();
+    for (std::size_t i = 0; i < 2; ++i) v[static_cast<int>(i)] = k.at(i).is_null() ? 0.0 : k.at(i).number();
+    s.distortion = v;
+  }
   if (sd.has("scale_factor_x")) s.scale_factor_x = sd["scale_factor_x"].number();
 }
 
@@ -570,12 +576,21 @@ void read_sections(const json& doc, StoredResult& r) {
   };
   take("error_budget", r.error_budget);
   take("verdict", r.verdict);
+  take("weakest_direction", r.weakest_direction);
+  take("notes", r.notes);
   take("noise", r.noise);
   take("jackknife", r.jackknife);
   if (doc["camera"].is_object() && doc["camera"].contains("model")) r.camera_model = section(doc["camera"]["model"], "camera.model");
+  const json* loo = doc.contains("validation") && doc["validation"].is_object() && doc["validation"].contains("leave_one_out")
+                        ? &doc["validation"]["leave_one_out"]
+                        : nullptr;
+  if (!r.jackknife && loo && loo->is_object() && loo->contains("jackknife")) {
+    r.jackknife = section((*loo)["jackknife"], "validation.leave_one_out.jackknife");
+  }
   static const std::set<std::string> known{"format", "flange_T_camera", "base_T_mask", "camera", "stddev", "covariance",
                                            "reprojection_rms_px", "views_used", "points_used", "views", "views_rejected",
-                                           "stages", "solver", "validation", "error_budget", "verdict", "noise", "jackknife"};
+                                           "stages", "solver", "validation", "error_budget", "verdict", "weakest_direction",
+                                           "notes", "noise", "jackknife"};
   for (const auto& [k, v] : doc.items()) {
     if (!known.count(k)) r.other_sections.push_back(section(v, k));
   }

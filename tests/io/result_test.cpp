@@ -94,6 +94,10 @@ TEST(ResultReader, SectionsOfNewerSolversAreKeptAsRowsInFileOrder) {
   j["error_budget"] = {{"detection_px", 0.12}, {"robot_pose", {{"translation_mm", 0.4}, {"rotation_deg", 0.01}}}};
   j["camera"]["model"] = {{"principal_point", {{"estimated", true}, {"why", "26 px from the nominal"}}}};
   j["convergence_hint"] = json::array({1, 2, 3});
+  j["weakest_direction"] = {{"kind", "rotation"}, {"nearest_camera_axis", "x"}};
+  j["notes"] = json::array({"principal point estimated: 26 px from the nominal"});
+  j["validation"]["leave_one_out"]["jackknife"] = {{"folds", 9}, {"translation_m", {0.001, 0.002, 0.003}}};
+  j["stddev"]["radial_distortion_k1_k2"] = {nullptr, 0.004};  // k1 held, k2 estimated
   const io::StoredResult r = io::parse_result(j.dump(), "r.json");
   ASSERT_TRUE(r.verdict.has_value());
   EXPECT_EQ(r.verdict->key, "verdict");
@@ -105,6 +109,15 @@ TEST(ResultReader, SectionsOfNewerSolversAreKeptAsRowsInFileOrder) {
   ASSERT_TRUE(r.camera_model.has_value());
   EXPECT_EQ(r.camera_model->key, "camera.model");
   EXPECT_EQ(r.camera_model->rows[1].second, "26 px from the nominal");
+  ASSERT_TRUE(r.weakest_direction.has_value());
+  EXPECT_EQ(r.weakest_direction->rows[1].second, "x");
+  ASSERT_TRUE(r.notes.has_value());
+  EXPECT_EQ(r.notes->rows[0].second, "[\"principal point estimated: 26 px from the nominal\"]");
+  ASSERT_TRUE(r.jackknife.has_value());
+  EXPECT_EQ(r.jackknife->key, "validation.leave_one_out.jackknife");
+  EXPECT_EQ(r.jackknife->rows[1], (std::pair<std::string, std::string>{"translation_m", "[0.001,0.002,0.003]"}));
+  ASSERT_TRUE(r.stddev.distortion.has_value());
+  EXPECT_EQ(*r.stddev.distortion, Eigen::Vector2d(0.0, 0.004));
   ASSERT_EQ(r.other_sections.size(), 1u);
   EXPECT_EQ(r.other_sections[0].key, "convergence_hint");
   EXPECT_EQ(r.other_sections[0].rows[0].second, "[1,2,3]");

@@ -12,9 +12,10 @@
 
 namespace handeye::cli {
 
-namespace {
-
 namespace fs = std::filesystem;
+
+#ifdef HANDEYE_HAVE_VISION
+namespace {
 
 bool same_bytes(const fs::path& a, const std::string& text) {
   std::error_code ec;
@@ -49,28 +50,17 @@ int input_error_status(const io::InputError& e) {
   return e.json_path().empty() && std::string(e.what()).find("cannot be opened") != std::string::npos ? kExitNoInput : kExitDataError;
 }
 
-}  // namespace
-
-int run_report(const ReportArgs& args, std::ostream& out, std::ostream& err) {
-#ifdef HANDEYE_HAVE_VISION
+// The result to report and where its session is: a session (solved first unless a result.json
+// lies beside it), or a result file whose session is given or looked for. kExitOk or the status.
+int read_input(const ReportArgs& args, report::ReportInput& in, std::optional<fs::path>& session_path, std::ostream& err) {
   std::error_code ec;
-  const bool is_session = fs::is_directory(args.input, ec) || args.input.filename() == "session.json";
-  report::ReportInput in;
-  in.frames = args.frames;
-  in.generator = "handeyectl report";
-  std::optional<fs::path> session_path = args.session;
-  if (is_session) {
-    const fs::path dir = fs::is_directory(args.input, ec) ? args.input : args.input.parent_path();
+  const bool is_dir = fs::is_directory(args.input, ec);
+  fs::path result_file = args.input;
+  if (is_dir || args.input.filename() == "session.json") {
+    const fs::path dir = is_dir ? args.input : args.input.parent_path();
     session_path = dir / "session.json";
-    if (fs::is_regular_file(dir / "result.json", ec)) {
-      in.result_name = (dir / "result.json").string();
-      try {
-        in.result_json = io::read_file(dir / "result.json");
-      } catch (const std::exception& e) {
-        err << "handeyectl report: " << e.what() << "\n";
-        return kExitNoInput;
-      }
-    } else {  // solved first, as `handeyectl solve DIR` does
+    result_file = dir / "result.json";
+    if (!fs::is_regular_file(result_file, ec)) {  // solved first, as `handeyectl solve DIR` does
       SolveArgs solve;
       solve.session = dir;
       solve.detector = args.detector;
@@ -78,21 +68,34 @@ int run_report(const ReportArgs& args, std::ostream& out, std::ostream& err) {
       if (const int rc = run_solve(solve, text, err); rc != kExitOk) return rc;
       in.result_name = "solved from " + session_path->string();
       in.result_json = text.str();
-    }
-  } else {
-    try {
-      in.result_json = io::read_file(args.input);
-    } catch (const std::exception& e) {
-      err << "handeyectl report: " << e.what() << "\n";
-      return kExitNoInput;
-    }
-    in.result_name = args.input.string();
-    if (!session_path) session_path = find_session(args.input, in.result_json);
-    if (!session_path) {
-      err << "handeyectl report: no session found for " << args.input.string()
-          << ": the convergence and the per-point residuals are left out (--session DIR gives it)\n";
+      return kExitOk;
     }
   }
+  try {
+    in.result_json = io::read_file(result_file);
+  } catch (const std::exception& e) {
+    err << "handeyectl report: " << e.what() << "\n";
+    return kExitNoInput;
+  }
+  in.result_name = result_file.string();
+  if (!session_path) session_path = find_session(result_file, in.result_json);
+  if (!session_path) {
+    err << "handeyectl report: no session found for " << result_file.string()
+        << ": the convergence and the per-point residuals are left out (--session DIR gives it)\n";
+  }
+  return kExitOk;
+}
+
+}  // namespace
+#endif
+
+int run_report(const ReportArgs& args, std::ostream& out, std::ostream& err) {
+#ifdef HANDEYE_HAVE_VISION
+  report::ReportInput in;
+  in.frames = args.frames;
+  in.generator = "handeyectl report";
+  std::optional<fs::path> session_path = args.session;
+  if (const int rc = read_input(args, in, session_path, err); rc != kExitOk) return rc;
   try {
     if (session_path) in.session = io::load_session(*session_path);
   } catch (const io::InputError& e) {

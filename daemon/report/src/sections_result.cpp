@@ -164,6 +164,8 @@ std::string budget_section(const Page& p) {
   std::string s = "<section id=\"budget\"><h2>Error budget and verdict</h2>";
   s += rows_table(p.r.verdict, "Verdict");
   s += rows_table(p.r.error_budget, "Error budget");
+  if (p.r.weakest_direction) s += rows_table(p.r.weakest_direction, "Weakest direction");
+  if (p.r.notes) s += rows_table(p.r.notes, "Notes");
   return s + "</section>";
 }
 

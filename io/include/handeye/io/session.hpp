@@ -138,9 +138,11 @@ struct StoredResult {
   std::optional<core::RefineResult> solver;         ///< iterations, converged, huber, sigma
   /// validation.leave_one_out (view indices are the session's; a null `normalised` is +infinity).
   std::optional<core::LeaveOneOut> leave_one_out;
-  /// Sections written by newer solvers, when present: the error budget, the verdict, the camera
-  /// model chosen (`camera.model`), the estimated noise components, the jackknife figures.
-  std::optional<ResultSection> error_budget, verdict, camera_model, noise, jackknife;
+  /// Sections written by newer solvers, when present: the error budget, the verdict, the weakest
+  /// direction and notes for the operator, the camera model chosen (`camera.model`), the
+  /// estimated noise components, the jackknife figures (`jackknife`, or
+  /// `validation.leave_one_out.jackknife`).
+  std::optional<ResultSection> error_budget, verdict, weakest_direction, notes, camera_model, noise, jackknife;
   /// Any other top-level key this reader does not know, in file order.
   std::vector<ResultSection> other_sections;
 };
