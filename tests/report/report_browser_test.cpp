@@ -288,6 +288,11 @@ TEST_F(ReportInBrowser, TheDaemonWritesAReportBesideEveryStoredResult) {
   std::size_t history_pages = 0;
   for (const auto& e : fs::directory_iterator(dir / "state" / "history", ec)) history_pages += e.path().extension() == ".html";
   EXPECT_EQ(history_pages, 1u);
+  // The history lists the stored result, not its report.
+  const json history = json::parse(run(ctl + " --json history").out, nullptr, false);
+  ASSERT_TRUE(history.is_object() && history.contains("history")) << history;
+  ASSERT_EQ(history["history"].size(), 1u) << history;
+  EXPECT_EQ(fs::path(history["history"][0].get<std::string>()).extension(), ".json") << history;
   EXPECT_EQ(daemon.stop(), 0);
   EXPECT_EQ(sim.stop(), 0);
 

@@ -313,7 +313,8 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     std::vector<std::string> names;
     for (const auto& e : std::filesystem::directory_iterator(history_dir(config_), ec)) {
       const std::string n = e.path().filename().string();
-      if (!n.empty() && n[0] != '.') names.push_back(n);  // not a write in progress (.NAME.tmp.XXXXXX)
+      // Results only: not a write in progress (.NAME.tmp.XXXXXX), not a result's report (STAMP.html).
+      if (!n.empty() && n[0] != '.' && e.path().extension() == ".json") names.push_back(n);
     }
     std::sort(names.begin(), names.end());
     for (const auto& n : names) list.push_back(n);
