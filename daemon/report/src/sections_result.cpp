@@ -92,8 +92,8 @@ std::string quality_table(const Page& p) {
   const io::StoredResult& r = p.r;
   auto text_row = [](const std::string& head, const std::string& text) { return "<tr><th>" + head + "</th><td class=\"text\">" + text + "</td></tr>"; };
   std::string s = "<h3>Fit</h3><table>";
-  s += row({"reprojection RMS (px)", fixed(r.reprojection_rms_px, 3)});
-  s += row({"views used, points used", std::to_string(r.views_used) + ", " + std::to_string(r.points_used)});
+  s += text_row("reprojection RMS", fixed(r.reprojection_rms_px, 3) + " px");
+  s += text_row("views used, points used", std::to_string(r.views_used) + ", " + std::to_string(r.points_used));
   if (r.solver) {
     s += text_row("refinement", std::string(r.solver->converged ? "converged" : "NOT converged") + " in " +
                                 std::to_string(r.solver->iterations) + " iterations; Huber threshold " +
