@@ -1,8 +1,11 @@
 // Durability of io::write_file_atomic: a writer killed with SIGKILL at random moments, and a disk
 // that fills up during a write (a tmpfs of a few hundred kilobytes in a private mount namespace).
 // After every fault the target holds exactly one complete version, and what the fault left behind
-// is recognisably a temporary file, never a result.
+// is recognisably a temporary file, never a result. And confinement (io::ConfinedDir, the one path
+// every file the daemon writes takes): links planted anywhere below the directory, by a member of
+// the service's group say, are never followed, and nothing outside is read, written or removed.
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <signal.h>
 #include <sys/mman.h>
 #include <sys/wait.h>
@@ -16,6 +19,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <random>
+#include <map>
 #include <set>
 #include <thread>
 
@@ -235,4 +239,150 @@ TEST(Files, AtomicWriteOnAFullDiskKeepsThePreviousVersionAndNamesTheFile) {
   EXPECT_EQ(entries(disk.path()), std::set<std::string>{"result.json"});
   disk.stop();
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// ---- Confinement ---------------------------------------------------------------------------------
+
+namespace {
+
+// A state directory and, beside it, files and a folder that must never change: whatever links are
+// planted inside the state directory point there.
+struct Planted {
+  explicit Planted(const std::string& name) : root(fresh_dir(name)), state(root / "state"), outside(root / "outside") {
+    fs::create_directories(state / "exports");
+    fs::create_directories(outside);
+    io::write_file_atomic(outside / "secret", "outside, never to be read or written\n");
+    io::write_file_atomic(state / "result.json", "{\"the\": \"result\"}\n");
+  }
+  ~Planted() { fs::remove_all(root); }
+  // Everything outside the state directory, with contents, and the result: compared before and after.
+  [[nodiscard]] std::map<std::string, std::string> snapshot() const {
+    std::map<std::string, std::string> m;
+    for (const auto& e : fs::recursive_directory_iterator(outside)) {
+      m[e.path().string()] = e.is_regular_file() ? io::read_file(e.path()) : std::string("<dir>");
+    }
+    m["result.json"] = io::read_file(state / "result.json");
+    return m;
+  }
+  fs::path root, state, outside;
+};
+
+template <typename F>
+std::string error_of(F&& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST(Confinement, PlainNamesOnly) {
+  for (const std::string& bad : std::vector<std::string>{"", ".", "..", "a/b", "/etc/passwd", "../result.json", std::string("a\0b", 3), std::string(256, 'x')}) {
+    EXPECT_THROW(io::check_plain_name(bad), io::ConfinedPathError) << bad;
+  }
+  for (const std::string& good : std::vector<std::string>{"a", "result.json", ".hidden", "..x", std::string(255, 'x')}) EXPECT_NO_THROW(io::check_plain_name(good)) << good;
+  Planted p("plain");
+  const auto before = p.snapshot();
+  const io::ConfinedDir state = io::ConfinedDir::open(p.state);
+  EXPECT_THROW(state.write_file("../outside/secret", "x"), io::ConfinedPathError);
+  EXPECT_THROW(state.write_file("exports/../../outside/secret", "x"), io::ConfinedPathError);
+  EXPECT_THROW((void)state.subdir(".."), io::ConfinedPathError);
+  EXPECT_THROW((void)state.read_file("../outside/secret", 1000), io::ConfinedPathError);
+  EXPECT_EQ(p.snapshot(), before);
+}
+
+// A file name in exports/ planted as a link to the result and to a file outside: writing under
+// that name is refused, the link is left, and neither target changes (a grab overlay once wrote
+// through such a link). Reading through a link is refused too.
+TEST(Confinement, AFileLinkIsNeverWrittenThroughNorRead) {
+  Planted p("filelink");
+  fs::create_symlink("../result.json", p.state / "exports" / "overlay.png");
+  fs::create_symlink(p.outside / "secret", p.state / "exports" / "flange_T_camera.json");
+  fs::create_symlink(p.outside / "secret", p.state / "history.json");
+  const auto before = p.snapshot();
+  const io::ConfinedDir state = io::ConfinedDir::open(p.state);
+  const io::ConfinedDir exports = state.subdir("exports");
+  for (const char* name : {"overlay.png", "flange_T_camera.json"}) {
+    const std::string e = error_of([&] { exports.write_file(name, "written through the link"); });
+    EXPECT_NE(e.find("it is a symbolic link, not a regular file (left as it is)"), std::string::npos) << e;
+    EXPECT_NE(e.find((p.state / "exports" / name).string()), std::string::npos) << e;
+    EXPECT_TRUE(fs::is_symlink(p.state / "exports" / name));
+  }
+  const std::string r = error_of([&] { (void)state.read_file("history.json", 1 << 20); });
+  EXPECT_NE(r.find("is a symbolic link: it is not followed"), std::string::npos) << r;
+  EXPECT_EQ(p.snapshot(), before);
+  // Every temporary was removed: only the links are there.
+  EXPECT_EQ(entries(p.state / "exports"), (std::set<std::string>{"flange_T_camera.json", "overlay.png"}));
+}
+
+// A directory link: exports/ itself, and a session folder, planted as links to a folder outside.
+// Opening them is refused; a handle opened before the swap keeps writing into the directory it
+// opened, never through the link put in its place.
+TEST(Confinement, ADirectoryLinkIsNeverEntered) {
+  Planted p("dirlink");
+  const io::ConfinedDir state = io::ConfinedDir::open(p.state);
+  const io::ConfinedDir exports = state.subdir("exports");
+  fs::rename(p.state / "exports", p.state / "exports.moved");
+  fs::create_symlink(p.outside, p.state / "exports");
+  fs::create_directories(p.state / "sessions");
+  fs::create_symlink(p.outside, p.state / "sessions" / "20240101T000000Z");
+  const auto before = p.snapshot();
+  std::string e = error_of([&] { (void)state.subdir("exports", true); });
+  EXPECT_NE(e.find((p.state / "exports").string() + " is a symbolic link, not a directory: it is not followed"), std::string::npos) << e;
+  e = error_of([&] { (void)state.subdir("sessions").subdir("20240101T000000Z", true).write_file("session.json", "x"); });
+  EXPECT_NE(e.find("is a symbolic link, not a directory"), std::string::npos) << e;
+  exports.write_file("a.json", "into the directory opened");
+  EXPECT_EQ(io::read_file(p.state / "exports.moved" / "a.json"), "into the directory opened");
+  EXPECT_EQ(p.snapshot(), before);
+}
+
+// remove_tree (a session that could not be recorded) removes a planted link, never what it points to.
+TEST(Confinement, RemovingATreeRemovesLinksNotTheirTargets) {
+  Planted p("removetree");
+  fs::create_directories(p.state / "sessions" / "S" / "images");
+  io::write_file_atomic(p.state / "sessions" / "S" / "images" / "000.png", "png");
+  fs::create_symlink(p.outside, p.state / "sessions" / "S" / "images" / "dir-link");
+  fs::create_symlink(p.outside / "secret", p.state / "sessions" / "S" / "file-link");
+  const auto before = p.snapshot();
+  io::ConfinedDir::open(p.state).subdir("sessions").remove_tree("S");
+  EXPECT_FALSE(fs::exists(p.state / "sessions" / "S"));
+  EXPECT_EQ(p.snapshot(), before);
+}
+
+// Special files: a FIFO named like the result is refused at once (a reader never hangs on it), and
+// a file larger than the caller's bound is refused, not read into memory.
+TEST(Confinement, SpecialAndOversizedFilesAreRefused) {
+  Planted p("special");
+  ASSERT_EQ(::mkfifo((p.state / "fifo.json").c_str(), 0600), 0);
+  const io::ConfinedDir state = io::ConfinedDir::open(p.state);
+  std::string e = error_of([&] { (void)state.read_file("fifo.json", 1000); });
+  EXPECT_NE(e.find("fifo.json is a special file, not a regular file"), std::string::npos) << e;
+  e = error_of([&] { state.write_file("fifo.json", "x"); });
+  EXPECT_NE(e.find("it is a special file, not a regular file (left as it is)"), std::string::npos) << e;
+  e = error_of([&] { (void)state.read_file("result.json", 4); });
+  EXPECT_NE(e.find("result.json is too large (18 bytes; at most 4)"), std::string::npos) << e;
+  EXPECT_FALSE(state.read_file("missing.json", 10).has_value());
+  EXPECT_EQ(state.read_file("result.json", 100).value_or(""), "{\"the\": \"result\"}\n");
+}
+
+// Modes: files get exactly the mode asked for (the process umask aside), directories made with
+// their mode, and set_mode tightens an existing one.
+TEST(Confinement, ModesAreTheOnesAskedFor) {
+  Planted p("modes");
+  const mode_t old = ::umask(0);
+  const io::ConfinedDir state = io::ConfinedDir::open(p.state);
+  state.write_file("a.json", "a", 0640);
+  const io::ConfinedDir sub = state.subdir("history", true, 0750);
+  ::umask(old);
+  struct stat st {};
+  ASSERT_EQ(::stat((p.state / "a.json").c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 07777, 0640u);
+  EXPECT_EQ(sub.mode(), 0750u);
+  ASSERT_EQ(::chmod((p.state / "exports").c_str(), 0777), 0);
+  const io::ConfinedDir exports = state.subdir("exports");
+  exports.set_mode(0750);
+  EXPECT_EQ(exports.mode(), 0750u);
 }

@@ -1,5 +1,6 @@
 // A fault injector for the system tests, preloaded into handeyed (LD_PRELOAD): the process kills
-// itself with SIGKILL at one point of replacing one file with io::write_file_atomic.
+// itself with SIGKILL at one point of replacing one file (io::ConfinedDir::write_file, which
+// io::write_file_atomic uses too).
 //
 //   HANDEYE_KILL_FILE  the file (e.g. STATE/result.json)
 //   HANDEYE_KILL_AT    write:   half-way through the first write to its temporary file
@@ -91,6 +92,13 @@ int rename(const char* from, const char* to) noexcept {
   static const auto next = next_function<int (*)(const char*, const char*)>("rename");
   if (to != nullptr && armed("rename") && canonical(to) == target()) die();
   return next(from, to);
+}
+
+// ConfinedDir::write_file renames relative to its directory's descriptor.
+int renameat(int from_dir, const char* from, int to_dir, const char* to) noexcept {
+  static const auto next = next_function<int (*)(int, const char*, int, const char*)>("renameat");
+  if (to != nullptr && armed("rename") && to_dir >= 0 && canonical(fd_path(to_dir) + "/" + to) == target()) die();
+  return next(from_dir, from, to_dir, to);
 }
 
 int fsync(int fd) {
