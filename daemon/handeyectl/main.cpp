@@ -101,8 +101,11 @@ int main(int argc, char** argv) {
   std::string overlay;
   auto* grab = app.add_subcommand("grab", "Grab a frame and detect the mask");
   grab->add_option("--overlay", overlay, "Write the frame with the detection drawn (a file name under the state directory's exports/)");
-  app.add_subcommand("calibrate", "Run the calibration procedure, showing progress");
-  app.add_subcommand("abort", "Abort a calibration in progress (the robot stops)");
+  bool detach = false;
+  auto* cal = app.add_subcommand("calibrate", "Run the calibration procedure, showing progress (Ctrl-C aborts it)");
+  cal->add_flag("--detach", detach, "Start it and return: it keeps running when this client goes (follow it with watch)");
+  app.add_subcommand("abort", "Stop the robot now: abort a calibration, stop a jog, drop queued jogs");
+  app.add_subcommand("stop", "The same as abort");
   app.add_subcommand("watch", "Follow every calibration's progress, whoever started it (Ctrl-C ends)");
   std::string result_format = "json";
   auto* result = app.add_subcommand("result", "The stored result");
@@ -167,6 +170,10 @@ int main(int argc, char** argv) {
       req["format"] = export_format;
       if (!export_name.empty()) req["name"] = export_name;
     }
+    if (name == "calibrate" && detach) req["detach"] = true;
+    // What moves the robot is aborted on Ctrl-C; closing the connection would stop it too.
+    client.abort_on_interrupt = (name == "calibrate" && !detach) || name == "jog";
+    client.until_accepted = name == "calibrate" && detach;
     if (name == "calibrate") client.timeout = std::chrono::milliseconds(120000);
     if (name == "watch") client.timeout = std::chrono::milliseconds(24L * 3600 * 1000);
     return handeye::cli::request(client, req.dump(), [&](const std::string& line) {

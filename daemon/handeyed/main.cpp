@@ -29,6 +29,8 @@ constexpr int kExitConfig = 78;
 
 constexpr int kExitUnavailable = 69;  // EX_UNAVAILABLE: systemd restarts us
 
+constexpr int kExitCantCreate = 73;  // EX_CANTCREAT: the state directory cannot be used; the unit does not restart
+
 std::filesystem::path presets_dir(const handeye::service::Config& c) {
   if (!c.presets_dir.empty()) return c.presets_dir;
   std::error_code ec;
@@ -205,6 +207,9 @@ int main(int argc, char** argv) {
   try {
     handeye::service::Service service(config, std::move(robot), std::move(camera), handeye::procedure::vision_detector(handeye::core::CameraModel{config.camera.focal_length_px, config.camera.principal_point_px, std::nullopt, 1.0, 0.0, 0.0}));
     return handeye::service::run_daemon(service);
+  } catch (const handeye::service::StateDirError& e) {
+    spdlog::critical("{}", e.what());
+    return kExitCantCreate;
   } catch (const std::exception& e) {
     spdlog::critical("{}", e.what());
     return 70;

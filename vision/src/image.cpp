@@ -120,23 +120,32 @@ Image load_image(const std::filesystem::path& path) {
   return detail::from_mat(mat);
 }
 
-void save_png(const Image& image, const std::filesystem::path& path) {
+std::string encode_png(const Image& image) {
   image.check();
   cv::Mat mat = image.format == PixelFormat::kMono8
                     ? cv::Mat(image.height, image.width, CV_8UC1,
                               const_cast<std::uint8_t*>(image.pixels.data()))
                     : detail::to_bgr_mat(image);
-  // Encoded in memory (the format the extension names, as cv::imwrite would choose it), then
-  // written here, so that a failed write (a full disk) reports the system's reason and leaves no
-  // truncated file.
   std::vector<uchar> encoded;
   bool ok = false;
   try {
-    ok = cv::imencode(path.extension().string(), mat, encoded);
+    ok = cv::imencode(".png", mat, encoded);
   } catch (const cv::Exception& e) {
+    throw std::runtime_error(std::string("cannot encode a PNG: ") + e.what());
+  }
+  if (!ok) throw std::runtime_error("cannot encode a PNG");
+  return std::string(encoded.begin(), encoded.end());
+}
+
+void save_png(const Image& image, const std::filesystem::path& path) {
+  // Encoded in memory, then written here, so that a failed write (a full disk) reports the
+  // system's reason and leaves no truncated file.
+  std::string encoded;
+  try {
+    encoded = encode_png(image);
+  } catch (const std::runtime_error& e) {
     throw std::runtime_error("cannot write PNG '" + path.string() + "': " + e.what());
   }
-  if (!ok) throw std::runtime_error("cannot write PNG '" + path.string() + "': cannot encode it");
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) throw std::runtime_error("cannot write PNG '" + path.string() + "': " + std::strerror(errno));
   std::size_t done = 0;

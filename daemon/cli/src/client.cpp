@@ -2,6 +2,8 @@
 
 #include <netdb.h>
 #include <poll.h>
+#include <signal.h>
+#include <fcntl.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <unistd.h>
@@ -103,9 +105,53 @@ bool send_line(int fd, const std::string& json_line) {
   return ::send(fd, line.data(), line.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(line.size());
 }
 
-// Reads the lines of one request until its final line; returns 0 / 1 by its "ok", or 69.
+// While it lives, SIGINT and SIGTERM become a byte on a pipe that read_answer polls, instead of
+// ending the process: the request they interrupt is aborted first.
+int g_interrupt_pipe[2] = {-1, -1};
+volatile sig_atomic_t g_signal = 0;
+extern "C" void on_interrupt(int sig) {
+  g_signal = sig;
+  const char c = 1;
+  (void)!::write(g_interrupt_pipe[1], &c, 1);
+}
+class InterruptPipe {
+ public:
+  explicit InterruptPipe(bool wanted) {
+    if (!wanted || ::pipe2(g_interrupt_pipe, O_CLOEXEC | O_NONBLOCK) != 0) return;
+    struct sigaction sa {};
+    sa.sa_handler = on_interrupt;
+    sigemptyset(&sa.sa_mask);
+    ::sigaction(SIGINT, &sa, &old_int_);
+    ::sigaction(SIGTERM, &sa, &old_term_);
+    active_ = true;
+  }
+  ~InterruptPipe() {
+    if (!active_) return;
+    ::sigaction(SIGINT, &old_int_, nullptr);
+    ::sigaction(SIGTERM, &old_term_, nullptr);
+    ::close(g_interrupt_pipe[0]);
+    ::close(g_interrupt_pipe[1]);
+    g_interrupt_pipe[0] = g_interrupt_pipe[1] = -1;
+  }
+  InterruptPipe(const InterruptPipe&) = delete;
+  InterruptPipe& operator=(const InterruptPipe&) = delete;
+  [[nodiscard]] int fd() const { return active_ ? g_interrupt_pipe[0] : -1; }
+
+ private:
+  bool active_ = false;
+  struct sigaction old_int_ {};
+  struct sigaction old_term_ {};
+};
+
+constexpr std::chrono::milliseconds kAbortAnswerTimeout{10000};
+
+// Reads the lines of one request until its final line; returns 0 / 1 by its "ok", or 69. With an
+// interrupt pipe: a signal sends an abort on the connection, then both final lines (the
+// request's and the abort's) are awaited and 128 + the signal is returned.
 int read_answer(int fd, std::string& buf, std::chrono::milliseconds timeout, const std::function<void(const std::string&)>& on_line,
-                std::ostream& err) {
+                std::ostream& err, int interrupt_fd = -1, bool until_accepted = false) {
+  int finals_due = 1;
+  int interrupted_by = 0;
   for (;;) {
     std::size_t pos;
     while ((pos = buf.find('\n')) != std::string::npos) {
@@ -114,24 +160,42 @@ int read_answer(int fd, std::string& buf, std::chrono::milliseconds timeout, con
       on_line(l);
       json j = json::parse(l, nullptr, false);
       const std::string ev = j.is_object() ? j.value("event", std::string()) : std::string();
+      if (ev == "accepted" && until_accepted && interrupted_by == 0) return 0;
       if (ev == "accepted" || ev == "progress") continue;
+      if (--finals_due > 0) continue;
+      if (interrupted_by != 0) return 128 + interrupted_by;
       return j.is_object() && j.value("ok", false) ? 0 : 1;
     }
-    pollfd p{fd, POLLIN, 0};
-    const int r = ::poll(&p, 1, static_cast<int>(timeout.count()));
+    pollfd p[2] = {{fd, POLLIN, 0}, {interrupt_fd, POLLIN, 0}};
+    const int r = ::poll(p, interrupt_fd >= 0 ? 2 : 1, static_cast<int>(timeout.count()));
     if (r == 0) {
       err << "handeyectl: no answer from handeyed within " << timeout.count() << " ms\n";
-      return kExitUnavailable;
+      return interrupted_by != 0 ? 128 + interrupted_by : kExitUnavailable;
     }
     if (r < 0) {
       if (errno == EINTR) continue;
       return kExitUnavailable;
     }
+    if (interrupt_fd >= 0 && (p[1].revents & POLLIN) != 0) {
+      char drain[16];
+      while (::read(interrupt_fd, drain, sizeof drain) > 0) {
+      }
+      if (interrupted_by != 0) {
+        err << "handeyectl: interrupted again: leaving without waiting (closing the connection stops what it started)\n";
+        return 128 + interrupted_by;
+      }
+      interrupted_by = g_signal;
+      err << "handeyectl: interrupted: asking handeyed to abort (again to leave at once)\n";
+      if (!send_line(fd, R"({"cmd": "abort"})")) return 128 + interrupted_by;
+      ++finals_due;
+      timeout = kAbortAnswerTimeout;
+      continue;
+    }
     char chunk[4096];
     const ssize_t n = ::recv(fd, chunk, sizeof chunk, 0);
     if (n <= 0) {
       err << "handeyectl: handeyed closed the connection\n";
-      return kExitUnavailable;
+      return interrupted_by != 0 ? 128 + interrupted_by : kExitUnavailable;
     }
     buf.append(chunk, static_cast<std::size_t>(n));
   }
@@ -173,12 +237,13 @@ int request(const ClientOptions& o, const std::string& request_json, const std::
       return auth == 1 ? kExitNoPermission : auth;
     }
   }
+  const InterruptPipe interrupts(o.abort_on_interrupt);  // from before the request is sent
   if (!send_line(fd, request_json)) {
     err << "handeyectl: cannot send to " << where << ": " << std::strerror(errno) << "\n";
     ::close(fd);
     return kExitUnavailable;
   }
-  status = read_answer(fd, buf, o.timeout, on_line, err);
+  status = read_answer(fd, buf, o.timeout, on_line, err, interrupts.fd(), o.until_accepted);
   ::close(fd);
   return status;
 }
@@ -189,7 +254,11 @@ std::string describe_line(const std::string& line) {
   const std::string ev = j.value("event", std::string());
   std::ostringstream s;
   s << std::fixed;
-  if (ev == "accepted") return "calibration accepted";
+  if (ev == "accepted" && j.value("watching", false)) return "watching every calibration";
+  if (ev == "accepted") {
+    return j.value("detached", false) ? "calibration accepted, detached: it goes on without this client (handeyectl watch follows it)"
+                                      : "calibration accepted";
+  }
   if (ev == "progress") {
     s << "[" << j.value("stage", std::string()) << "] ";
     if (j.value("views_planned", 0) > 0 && j.value("view", 0) > 0) s << "view " << j.value("view", 0) << " of " << j.value("views_planned", 0) << ": ";

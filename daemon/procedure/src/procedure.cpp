@@ -424,17 +424,20 @@ Detector vision_detector(const core::CameraModel& camera) {
   };
 }
 
-void write_recorded_session(const std::filesystem::path& dir, io::Session session, const std::vector<vision::Image>& images) {
-  std::filesystem::create_directories(dir / "images");
-  session.file = dir / "session.json";
+std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Session session,
+                                             const std::vector<vision::Image>& images) {
+  // Created here, never through a link: the folder and images/ are this run's own.
+  const io::ConfinedDir dir = sessions.subdir(name, true);
+  const io::ConfinedDir image_dir = dir.subdir("images", true);
+  session.file = dir.path() / "session.json";
   for (std::size_t i = 0; i < session.views.size() && i < images.size(); ++i) {
-    char name[32];
-    std::snprintf(name, sizeof name, "%03zu.png", i);
-    const std::filesystem::path p = dir / "images" / name;
-    vision::save_png(images[i], p);
-    session.views[i].image = p;
+    char file[32];
+    std::snprintf(file, sizeof file, "%03zu.png", i);
+    image_dir.write_file(file, vision::encode_png(images[i]));
+    session.views[i].image = image_dir.path() / file;
   }
-  io::write_file_atomic(session.file, io::session_to_json(session));
+  dir.write_file("session.json", io::session_to_json(session));
+  return dir.path();
 }
 
 }  // namespace handeye::procedure

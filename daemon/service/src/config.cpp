@@ -2,6 +2,7 @@
 
 #include <arpa/inet.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 
 #include <toml++/toml.h>
 
@@ -20,6 +21,8 @@
 namespace handeye::service {
 
 namespace {
+
+constexpr std::size_t kSunPathBytes = sizeof(sockaddr_un::sun_path);
 
 // A table with its dotted name; every read marks the key as known, so leftovers are unknown keys.
 class Table {
@@ -61,6 +64,14 @@ class Table {
     if (v < min || v > max) fail(key, describe(n), "must be in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
     out = static_cast<int>(v);
   }
+  void integer64(const std::string& key, std::int64_t& out, std::int64_t min, std::int64_t max) {
+    const toml::node* n = get(key);
+    if (!n) return;
+    if (!n->is_integer()) fail(key, describe(n), "must be an integer");
+    const auto v = *n->value<int64_t>();
+    if (v < min || v > max) fail(key, describe(n), "must be in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+    out = v;
+  }
   void boolean(const std::string& key, bool& out) {
     const toml::node* n = get(key);
     if (!n) return;
@@ -89,11 +100,21 @@ class Table {
     out = v;
   }
   void path(const std::string& key, std::filesystem::path& out, const std::filesystem::path& base) {
+    const toml::node* n = get(key);
+    if (!n) return;
     std::string s;
     string(key, s);
-    if (s.empty()) return;
+    if (s.empty()) fail(key, "\"\"", "must not be empty (leave the key out for the default)");
     std::filesystem::path p = s;
     out = p.is_absolute() ? p : base / p;
+  }
+  // A path a Unix socket is bound or connected to: sockaddr_un holds 107 bytes and a NUL.
+  void socket_path(const std::string& key, std::filesystem::path& out, const std::filesystem::path& base) {
+    path(key, out, base);
+    if (out.string().size() >= kSunPathBytes) {
+      fail(key, "\"" + out.string() + "\"",
+           "is " + std::to_string(out.string().size()) + " bytes long: a Unix socket path holds at most " + std::to_string(kSunPathBytes - 1));
+    }
   }
   template <int N>
   std::optional<Eigen::Matrix<double, N, 1>> vec(const std::string& key) {
@@ -192,7 +213,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   robot.integer("port", c.robot.port, 1, 65535);
   robot.integer("unit_id", c.robot.unit_id, 0, 255);
   robot.string("can_interface", c.robot.can_interface);
-  robot.path("can_socket", c.robot.can_socket, base);
+  robot.socket_path("can_socket", c.robot.can_socket, base);
   robot.millis("response_timeout_ms", c.robot.response_timeout, 10, 10000);
   robot.millis("poll_period_ms", c.robot.poll_period, 2, 1000);
   c.robot.flange_T_tcp = robot.pose("flange_T_tcp");
@@ -209,15 +230,21 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   cam.integer("width_px", c.camera.width_px, 16, 20000);
   cam.integer("height_px", c.camera.height_px, 16, 20000);
   cam.number("focal_length_px", c.camera.focal_length_px, 1.0, 1e6);
-  if (auto pp = cam.vec<2>("principal_point_px")) c.camera.principal_point_px = *pp;
+  const auto pp = cam.vec<2>("principal_point_px");
   cam.string("trigger", c.camera.trigger, {"free_run", "software"});
   c.camera.exposure_us = cam.number("exposure_us", 1.0, 1e7);
   c.camera.gain_db = cam.number("gain_db", -50, 100);
   cam.finish();
   if (c.camera.width_px == 0 || c.camera.height_px == 0) throw ConfigError(fname + ": camera.width_px, camera.height_px: required");
   if (c.camera.focal_length_px == 0) throw ConfigError(fname + ": camera.focal_length_px: required (the initial guess, px)");
-  if (c.camera.principal_point_px.isZero()) {
-    c.camera.principal_point_px = {(c.camera.width_px - 1) / 2.0, (c.camera.height_px - 1) / 2.0};
+  c.camera.principal_point_px = pp ? *pp : Eigen::Vector2d((c.camera.width_px - 1) / 2.0, (c.camera.height_px - 1) / 2.0);
+  if (pp && !((*pp)[0] >= 0 && (*pp)[0] <= c.camera.width_px - 1 && (*pp)[1] >= 0 && (*pp)[1] <= c.camera.height_px - 1)) {
+    std::ostringstream v;
+    v << "[" << (*pp)[0] << ", " << (*pp)[1] << "]";
+    throw ConfigError(fname + ": camera.principal_point_px = " + v.str() + ": must lie inside the image (x in [0, " +
+                      std::to_string(c.camera.width_px - 1) + "], y in [0, " + std::to_string(c.camera.height_px - 1) +
+                      "] for camera.width_px = " + std::to_string(c.camera.width_px) + ", camera.height_px = " +
+                      std::to_string(c.camera.height_px) + ")");
   }
   if (c.camera.kind == "files" && c.camera.directory.empty()) throw ConfigError(fname + ": camera.directory: required when camera.kind = \"files\"");
 
@@ -286,10 +313,13 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   Table storage = top.table("storage");
   storage.path("state_dir", c.state_dir, base);
   storage.path("presets_dir", c.presets_dir, base);
+  storage.integer("export_max_files_per_peer", c.exports.max_files_per_peer, 1, 100000);
+  storage.integer64("export_max_bytes_per_peer", c.exports.max_bytes_per_peer, 1024, 1ll << 40);
+  storage.integer64("exports_max_bytes", c.exports.max_bytes, 1024, 1ll << 40);
   storage.finish();
 
   Table control = top.table("control");
-  control.path("socket", c.control.socket, base);
+  control.socket_path("socket", c.control.socket, base);
   control.string("group", c.control.group);
   std::string mode = "0660";
   control.string("mode", mode);
@@ -305,6 +335,15 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   int max_req = static_cast<int>(c.control.max_request_bytes);
   control.integer("max_request_bytes", max_req, 256, 16 << 20);
   c.control.max_request_bytes = static_cast<std::size_t>(max_req);
+  control.millis("idle_timeout_ms", c.control.idle_timeout, 0, 86400000);
+  if (c.control.idle_timeout.count() > 0 && c.control.idle_timeout.count() < 1000) {
+    control.fail("idle_timeout_ms", std::to_string(c.control.idle_timeout.count()), "must be 0 (never) or at least 1000");
+  }
+  control.millis("auth_timeout_ms", c.control.auth_timeout, 100, 600000);
+  std::int64_t max_out = static_cast<std::int64_t>(c.control.max_output_bytes);
+  control.integer64("max_output_bytes", max_out, 65536, 1ll << 30);
+  c.control.max_output_bytes = static_cast<std::size_t>(max_out);
+  control.integer("max_queued_requests", c.control.max_queued_requests, 1, 1024);
   control.integer("tcp_port", c.control.tcp_port, 0, 65535);
   control.boolean("tcp_allow_remote", c.control.tcp_allow_remote);
   control.string("tcp_address", c.control.tcp_address);
@@ -341,8 +380,22 @@ Config load_config(const std::filesystem::path& file) {
     throw ConfigError(e.what());
   }
   Config c = parse_config(text, file);
+  check_paths(c);
   load_token(c);
   return c;
+}
+
+void check_paths(const Config& c) {
+  const std::string where = c.file.string() + ": ";
+  struct stat st {};
+  if (::lstat(c.control.socket.c_str(), &st) == 0 && !S_ISSOCK(st.st_mode)) {
+    const char* what = S_ISREG(st.st_mode) ? "a regular file" : S_ISDIR(st.st_mode) ? "a directory" : S_ISLNK(st.st_mode) ? "a symbolic link" : "a special file";
+    throw ConfigError(where + "control.socket = \"" + c.control.socket.string() + "\": exists and is " + what +
+                      ", not a socket: handeyed never removes it (choose another path, or remove it yourself)");
+  }
+  if (::stat(c.state_dir.c_str(), &st) == 0 && !S_ISDIR(st.st_mode)) {
+    throw ConfigError(where + "storage.state_dir = \"" + c.state_dir.string() + "\": exists and is not a directory");
+  }
 }
 
 bool is_loopback_address(const std::string& address) {

@@ -2,8 +2,11 @@
 
 #include <grp.h>
 #include <pwd.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 #include <systemd/sd-daemon.h>
 #include <unistd.h>
 
@@ -12,6 +15,8 @@
 #include <boost/asio.hpp>
 #include <spdlog/spdlog.h>
 
+#include <array>
+#include <cstring>
 #include <deque>
 #include <optional>
 #include <set>
@@ -53,9 +58,17 @@ std::string endpoint_name(const asio::ip::tcp::endpoint& ep) {
 }
 
 // One client on either listener. Requests are read one line at a time (bounded by
-// control.max_request_bytes) and handed to the service; its responses are queued and written in
-// order. A Next::kClose from the service (a wrong token) closes the connection once the lines
-// already queued are written.
+// control.max_request_bytes) and handed to the service; its answers are queued (bounded by
+// control.max_output_bytes: a client that does not read them is disconnected) and written in
+// order. Every request line counts as pending until its final line is written.
+//
+// The connection ends gracefully: once it is closing (the client sent EOF, a request was too
+// long, a wrong token, a deadline passed), it waits (bounded) for the final lines of the requests
+// still pending and writes them, shuts down its sending side, and reads and discards what the
+// client still sends until EOF (bounded), so that no reset destroys an answer in flight. EOF
+// tells the service the client sent its last request (Service::client_closed). Deadlines: a TCP
+// peer must authenticate within control.auth_timeout_ms of connecting; a Unix peer that may not
+// move the robot is closed after control.idle_timeout_ms without a request in progress.
 template <typename Protocol>
 class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
  public:
@@ -67,79 +80,172 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
         service_(service),
         all_(all),
         buffer_(service.config().control.max_request_bytes),
-        peer_(std::move(peer)) {}
+        peer_(std::move(peer)),
+        timer_(socket_.get_executor()) {}
 
-  void start() { read(); }
+  void start() {
+    arm_deadline();
+    read();
+  }
+  /// At once, without waiting for anything (the daemon is stopping).
   void close() {
     boost::system::error_code ec;
+    timer_.cancel();
     socket_.shutdown(asio::socket_base::shutdown_both, ec);
     socket_.close(ec);
+    closed_ = true;
   }
+  [[nodiscard]] const Peer& peer() const { return peer_; }
+  /// Counted with the peers that may move the robot (Unix: root or the group; TCP: authenticated).
+  [[nodiscard]] bool privileged() const { return peer_.transport == Peer::Transport::kTcp ? peer_.authenticated : peer_.may_move; }
 
  private:
+  static constexpr auto kPendingLinger = std::chrono::seconds(60);  // answers still due after EOF
+  static constexpr auto kDrainLinger = std::chrono::seconds(2);     // discarding input before the close
+  static constexpr std::size_t kDrainBytes = 1u << 20;
+
+  const ControlConfig& cc() const { return service_.config().control; }
+  void log(LogLimiter::Level level, const std::string& line) { service_.peer_log().log(level, source_of(peer_), line); }
+
   void read() {
     auto self = this->shared_from_this();
+    reading_ = true;
     asio::async_read_until(socket_, buffer_, '\n', [this, self](boost::system::error_code ec, std::size_t n) {
+      reading_ = false;
+      if (closed_) return;
+      if (closing_) return discard(ec);
+      if (ec == asio::error::not_found) {
+        send(encode_error("request too long (control.max_request_bytes = " + std::to_string(cc().max_request_bytes) + ")"), false);
+        return begin_closing("a request longer than control.max_request_bytes");
+      }
       if (ec) {
-        if (ec == asio::error::not_found) {
-          send("{\"ok\":false,\"error\":\"request too long (control.max_request_bytes = " +
-               std::to_string(service_.config().control.max_request_bytes) + ")\"}");
-          finish();
-        } else {
-          all_.erase(self);
-        }
-        return;
+        eof_ = true;
+        if (ec != asio::error::eof) return close_now();  // reset: nothing more can be written
+        return begin_closing("");
       }
       std::string line(asio::buffers_begin(buffer_.data()), asio::buffers_begin(buffer_.data()) + static_cast<std::ptrdiff_t>(n));
       buffer_.consume(n);
       while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.pop_back();
       if (!line.empty()) {
+        ++pending_;
+        arm_deadline();
         std::weak_ptr<Connection> weak = self;
         auto exec = socket_.get_executor();
-        const Next next = service_.handle(line, peer_, [weak, exec](const std::string& out, bool) {
-          asio::post(exec, [weak, out] {
-            if (auto c = weak.lock()) c->send(out);
+        const Next next = service_.handle(line, peer_, [weak, exec](const std::string& out, bool last) {
+          asio::post(exec, [weak, out, last] {
+            if (auto c = weak.lock()) c->send(out, last);
           });
         });
-        if (next == Next::kClose) {
-          // The service has answered (its answer is on its way to send()): close once it is written.
-          closing_ = true;
-          return;
-        }
+        if (next == Next::kClose) return begin_closing("");  // a wrong token: its answer is on its way
       }
       read();
     });
   }
-  // Closes once every queued line is written.
-  void finish() {
-    closing_ = true;
-    if (queue_.empty()) {
-      close();
-      all_.erase(this->shared_from_this());
-    }
+  static std::string encode_error(const std::string& message) {
+    std::string quoted;
+    for (char c : message) quoted += c == '"' || c == '\\' ? std::string("\\") + c : std::string(1, c);
+    return "{\"ok\":false,\"error\":\"" + quoted + "\"}";
   }
-  void send(const std::string& line) {
+  // No more requests are read. Tells the service (once), then closes when nothing is due.
+  void begin_closing(const std::string& why) {
+    if (!why.empty() && why != "idle") log(LogLimiter::Level::kWarn, "control: " + describe(peer_) + ": " + why + ": connection closed");
+    closing_ = true;
+    tell_service();
+    timer_.expires_after(kPendingLinger);
+    arm_timer();
+    maybe_finish();
+  }
+  void tell_service() {
+    if (told_) return;
+    told_ = true;
+    service_.client_closed(peer_);
+  }
+  void send(const std::string& line, bool last) {
+    if (closed_) return;
+    if (last) --pending_;
+    if (queued_bytes_ + line.size() + 1 > cc().max_output_bytes) {
+      log(LogLimiter::Level::kWarn, "control: " + describe(peer_) + ": " + std::to_string(queued_bytes_) +
+                                        " bytes of answers not read (control.max_output_bytes = " + std::to_string(cc().max_output_bytes) +
+                                        "): disconnected");
+      return close_now();
+    }
     const bool idle = queue_.empty();
     queue_.push_back(line + "\n");
+    queued_bytes_ += queue_.back().size();
     if (idle) write();
   }
   void write() {
     auto self = this->shared_from_this();
     asio::async_write(socket_, asio::buffer(queue_.front()), [this, self](boost::system::error_code ec, std::size_t) {
-      if (ec) {
-        // A pending read fails now and forgets the connection; a closing one has none pending
-        // (a peer that resets right after a wrong token must not keep its slot).
-        close();
-        if (closing_) all_.erase(self);
-        return;
-      }
+      if (closed_) return;
+      if (ec) return close_now();  // the peer is gone: its slot is freed now
+      queued_bytes_ -= queue_.front().size();
       queue_.pop_front();
-      if (!queue_.empty()) {
-        write();
-      } else if (closing_) {
-        close();
-        all_.erase(self);
+      if (!queue_.empty()) return write();
+      maybe_finish();
+    });
+  }
+  // Closing, everything due written: shut the sending side, discard what still comes, close.
+  void maybe_finish() {
+    if (!closing_ || closed_ || !queue_.empty() || pending_ > 0 || finishing_) return;
+    finishing_ = true;
+    boost::system::error_code ec;
+    socket_.shutdown(asio::socket_base::shutdown_send, ec);
+    if (eof_ || ec) return close_now();
+    timer_.expires_after(kDrainLinger);
+    arm_timer();
+    if (!reading_) discard({});
+  }
+  void discard(boost::system::error_code ec) {
+    buffer_.consume(buffer_.size());
+    if (ec || drained_ > kDrainBytes) {
+      eof_ = true;
+      tell_service();
+      return finishing_ ? close_now() : maybe_finish();
+    }
+    auto self = this->shared_from_this();
+    reading_ = true;
+    socket_.async_read_some(asio::buffer(scratch_), [this, self](boost::system::error_code rec, std::size_t n) {
+      reading_ = false;
+      if (closed_) return;
+      drained_ += n;
+      discard(rec);
+    });
+  }
+  void close_now() {
+    if (!closed_) close();
+    tell_service();
+    all_.erase(this->shared_from_this());
+  }
+  // The deadline of a peer that has not earned an open connection: authentication for TCP, a
+  // request now and then for a Unix peer that may not move the robot.
+  void arm_deadline() {
+    if (closing_) return;
+    if (peer_.transport == Peer::Transport::kTcp) {
+      if (peer_.authenticated || deadline_armed_) return;
+      timer_.expires_after(cc().auth_timeout);
+    } else {
+      if (peer_.may_move || cc().idle_timeout.count() == 0) return;
+      timer_.expires_after(cc().idle_timeout);
+    }
+    deadline_armed_ = true;
+    arm_timer();
+  }
+  void arm_timer() {
+    auto self = this->shared_from_this();
+    timer_.async_wait([this, self](boost::system::error_code ec) {
+      if (ec || closed_) return;  // cancelled or re-armed
+      if (closing_) return close_now();  // the linger bound passed
+      if (peer_.transport == Peer::Transport::kTcp && peer_.authenticated) return;
+      if (peer_.transport == Peer::Transport::kUnix && pending_ > 0) {  // a request in progress is not idleness
+        timer_.expires_after(cc().idle_timeout);
+        return arm_timer();
       }
+      const bool tcp = peer_.transport == Peer::Transport::kTcp;
+      const std::string why = tcp ? "not authenticated within control.auth_timeout_ms = " + std::to_string(cc().auth_timeout.count())
+                                  : "idle for control.idle_timeout_ms = " + std::to_string(cc().idle_timeout.count()) + " (it may not move the robot)";
+      send(encode_error(why + " (connection closed)"), false);
+      begin_closing(why);
     });
   }
 
@@ -148,11 +254,36 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
   Set& all_;
   asio::streambuf buffer_;
   std::deque<std::string> queue_;
+  std::size_t queued_bytes_ = 0;
   Peer peer_;
-  bool closing_ = false;
+  asio::steady_timer timer_;
+  std::array<char, 4096> scratch_{};
+  std::size_t drained_ = 0;
+  int pending_ = 0;        ///< requests whose final line has not been written
+  bool reading_ = false;   ///< a read is outstanding
+  bool eof_ = false;       ///< the client sent EOF (or its input was given up)
+  bool closing_ = false;   ///< no more requests: close once nothing is due
+  bool finishing_ = false; ///< the sending side is shut down
+  bool closed_ = false;
+  bool told_ = false;      ///< Service::client_closed was called
+  bool deadline_armed_ = false;
 };
 
-// Accepts on `acceptor` until it is closed; at most control.max_clients connections at a time.
+std::uint64_t g_next_connection = 0;  // both listeners, on the event loop's thread
+
+// TCP keepalive: a client whose host vanished (a pulled cable) is noticed within about 16 s.
+void keep_alive(tcp::socket& s) {
+  boost::system::error_code ec;
+  s.set_option(asio::socket_base::keep_alive(true), ec);
+  const int idle = 10, interval = 2, count = 3;
+  ::setsockopt(s.native_handle(), IPPROTO_TCP, TCP_KEEPIDLE, &idle, sizeof idle);
+  ::setsockopt(s.native_handle(), IPPROTO_TCP, TCP_KEEPINTVL, &interval, sizeof interval);
+  ::setsockopt(s.native_handle(), IPPROTO_TCP, TCP_KEEPCNT, &count, sizeof count);
+}
+
+// Accepts on `acceptor` until it is closed. Peers that may move the robot and those that may not
+// are counted apart, control.max_clients each: the others can never take the slots an operator
+// needs to stop the robot.
 template <typename Protocol>
 void accept_loop(typename Protocol::acceptor& acceptor, Service& service, typename Connection<Protocol>::Set& connections,
                  const std::function<Peer(typename Protocol::socket&)>& identify) {
@@ -160,19 +291,44 @@ void accept_loop(typename Protocol::acceptor& acceptor, Service& service, typena
     if (ec) return;  // closed (stopping)
     const ControlConfig& cc = service.config().control;
     Peer peer = identify(s);
-    if (static_cast<int>(connections.size()) >= cc.max_clients) {
-      spdlog::warn("control: {} refused: too many clients (control.max_clients = {})", describe(peer), cc.max_clients);
+    peer.connection = ++g_next_connection;
+    const bool privileged = peer.transport == Peer::Transport::kUnix && peer.may_move;
+    const auto same_class = std::count_if(connections.begin(), connections.end(), [&](const auto& c) { return c->privileged() == privileged; });
+    if (same_class >= cc.max_clients) {
+      service.peer_log().log(LogLimiter::Level::kWarn, source_of(peer),
+                             "control: " + describe(peer) + " refused: too many clients (control.max_clients = " + std::to_string(cc.max_clients) +
+                                 (privileged ? " that may move the robot)" : " that may not move the robot)"));
       const std::string busy = "{\"ok\":false,\"error\":\"too many clients\"}\n";
       boost::system::error_code wec;
       asio::write(s, asio::buffer(busy), wec);
     } else {
-      if (peer.transport == Peer::Transport::kTcp) spdlog::info("control: {} connected (not yet authenticated)", describe(peer));
+      if (peer.transport == Peer::Transport::kTcp) {
+        service.peer_log().log(LogLimiter::Level::kInfo, source_of(peer), "control: " + describe(peer) + " connected (not yet authenticated)");
+      }
       auto c = std::make_shared<Connection<Protocol>>(std::move(s), service, connections, std::move(peer));
       connections.insert(c);
       c->start();
     }
     accept_loop<Protocol>(acceptor, service, connections, identify);
   });
+}
+
+// Removes a stale socket file at `path` (a previous daemon's) before binding; never anything else
+// (check_paths refuses a configuration naming another kind of file), and never the socket of a
+// daemon that still answers on it. Returns why the path cannot be used, or "".
+std::string clear_socket_path(const std::filesystem::path& path) {
+  struct stat st {};
+  if (::lstat(path.c_str(), &st) != 0) return "";
+  if (!S_ISSOCK(st.st_mode)) return "exists and is not a socket: it is never removed";
+  const int probe = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  std::memcpy(addr.sun_path, path.c_str(), std::min(path.string().size(), sizeof addr.sun_path - 1));
+  const bool live = probe >= 0 && ::connect(probe, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0;
+  if (probe >= 0) ::close(probe);
+  if (live) return "another process (a running handeyed?) answers on it: not taken over";
+  ::unlink(path.c_str());
+  return "";
 }
 
 }  // namespace
@@ -182,7 +338,10 @@ int run_daemon(Service& service) {
   asio::io_context io;
   std::error_code fec;
   std::filesystem::create_directories(cc.socket.parent_path(), fec);
-  ::unlink(cc.socket.c_str());
+  if (const std::string refused = clear_socket_path(cc.socket); !refused.empty()) {
+    spdlog::critical("control.socket {}: {}", cc.socket.string(), refused);
+    return 71;
+  }
   local::acceptor acceptor(io);
   try {
     acceptor.open(local());
@@ -231,6 +390,7 @@ int run_daemon(Service& service) {
   accept_loop<local>(acceptor, service, connections, [group](local::socket& s) { return peer_of(s.native_handle(), group); });
   if (tcp_acceptor) {
     accept_loop<tcp>(*tcp_acceptor, service, tcp_connections, [](tcp::socket& s) {
+      keep_alive(s);
       Peer p;
       p.transport = Peer::Transport::kTcp;
       boost::system::error_code ec;
@@ -275,6 +435,7 @@ int run_daemon(Service& service) {
       last_status = st;
     }
     if (watchdog && healthy) sd_notify(0, "WATCHDOG=1");
+    service.peer_log().flush();
     timer.expires_after(tick);
     timer.async_wait([&](boost::system::error_code ec) {
       if (!ec) on_tick();

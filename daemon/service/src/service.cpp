@@ -5,12 +5,15 @@
 
 #include <ctime>
 #include <future>
+#include <map>
+#include <set>
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/export.hpp"
 #include "handeye/io/files.hpp"
 #include "handeye/io/session.hpp"
 #include "handeye/vision/detection.hpp"
+#include "handeye/vision/image.hpp"
 #include "handeye/vision/overlay.hpp"
 
 namespace handeye::service {
@@ -21,12 +24,58 @@ struct Service::Request {
   nlohmann::ordered_json body;
 };
 
+struct Service::Event {
+  nlohmann::ordered_json body;
+};
+
 std::filesystem::path result_path(const Config& c) { return c.state_dir / "result.json"; }
 std::filesystem::path history_dir(const Config& c) { return c.state_dir / "history"; }
 std::filesystem::path sessions_dir(const Config& c) { return c.state_dir / "sessions"; }
 std::filesystem::path exports_dir(const Config& c) { return c.state_dir / "exports"; }
 
+// The state directory and its subdirectories, opened once at start, never through a link; every
+// file the service reads or writes there goes through these (io::ConfinedDir). Directories get
+// 0750 (the group reads results, nobody else anything; nobody but the service creates, renames
+// or removes an entry, so nobody else can plant a link); one found more open is tightened.
+struct Service::StateDirs {
+  io::ConfinedDir root, history, sessions, exports;
+
+  static io::ConfinedDir tightened(io::ConfinedDir d) {
+    const unsigned mode = d.mode();
+    if ((mode & 0027) != 0) {
+      d.set_mode(mode & 0750);
+      spdlog::warn("{}: mode {:04o} let the group write or others in: set to {:04o}", d.path().string(), mode, mode & 0750);
+    }
+    return d;
+  }
+  static std::unique_ptr<StateDirs> open(const std::filesystem::path& state_dir) {
+    try {
+      if (state_dir.has_parent_path()) std::filesystem::create_directories(state_dir.parent_path());
+      io::ConfinedDir root = tightened(io::ConfinedDir::open(state_dir, true, 0750));
+      io::ConfinedDir history = tightened(root.subdir("history", true, 0750));
+      io::ConfinedDir sessions = tightened(root.subdir("sessions", true, 0750));
+      io::ConfinedDir exports = tightened(root.subdir("exports", true, 0750));
+      return std::make_unique<StateDirs>(StateDirs{std::move(root), std::move(history), std::move(sessions), std::move(exports)});
+    } catch (const std::exception& e) {
+      throw StateDirError(std::string("storage.state_dir: ") + e.what());
+    }
+  }
+};
+
+// Who wrote which file in exports/ since the daemon started, by source_of(peer).
+struct Service::Exports {
+  std::mutex mutex;
+  std::map<std::string, std::set<std::string>> by_source;
+};
+
 namespace {
+
+constexpr std::size_t kMaxStoredResultBytes = 16u << 20;  // a result is a few kilobytes
+constexpr std::size_t kMaxWatchers = 256;
+
+// Every line a client or watcher receives is encoded here: bytes that are not UTF-8 (from a file,
+// a controller's reason, a peer's request) are replaced, never a reason to throw.
+std::string encode(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
 
 json pose_json(const core::Pose& p) {
   const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(p.linear());
@@ -34,7 +83,7 @@ json pose_json(const core::Pose& p) {
           {"quaternion_xyzw", {q[0], q[1], q[2], q[3]}}};
 }
 
-std::string error_line(const std::string& message) { return json{{"ok", false}, {"error", message}}.dump(); }
+std::string error_line(const std::string& message) { return encode(json{{"ok", false}, {"error", message}}); }
 
 std::string timestamp() {
   std::time_t t = std::time(nullptr);
@@ -64,10 +113,13 @@ std::optional<T> wait(std::future<T>& f, std::chrono::milliseconds timeout) {
 
 Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique_ptr<camera::Camera> camera,
                  procedure::Detector detector)
-    : config_(std::move(config)), robot_(std::move(robot)), camera_(std::move(camera)), detector_(std::move(detector)) {
-  std::filesystem::create_directories(history_dir(config_));
-  std::filesystem::create_directories(sessions_dir(config_));
-  std::filesystem::create_directories(exports_dir(config_));
+    : config_(std::move(config)),
+      robot_(std::move(robot)),
+      camera_(std::move(camera)),
+      detector_(std::move(detector)),
+      dirs_(StateDirs::open(config_.state_dir)),
+      exports_(std::make_unique<Exports>()),
+      gate_(*robot_) {
   remove_stale_temporaries();
   worker_ = std::thread([this] { worker_loop(); });
 }
@@ -75,21 +127,26 @@ Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique
 Service::~Service() { shutdown(); }
 
 void Service::remove_stale_temporaries() {
-  // A daemon killed while writing (write_file_atomic) leaves its temporary file: never a result,
-  // and nothing else writes here before the worker starts.
-  std::vector<std::filesystem::path> dirs{config_.state_dir, history_dir(config_), exports_dir(config_)};
-  std::error_code ec;
-  for (const auto& e : std::filesystem::directory_iterator(sessions_dir(config_), ec)) {
-    if (e.is_directory(ec)) dirs.push_back(e.path());
-  }
-  for (const auto& d : dirs) {
+  // A daemon killed while writing leaves its temporary file: never a result, and nothing else
+  // writes here before the worker starts.
+  auto clean = [](const io::ConfinedDir& d) {
     try {
-      for (const auto& f : io::remove_stale_temporaries(d)) {
-        spdlog::warn("removed {}: a temporary file left by a write that was interrupted", f.string());
+      for (const auto& f : d.remove_stale_temporaries()) {
+        spdlog::warn("removed {}: a temporary file left by a write that was interrupted", (d.path() / f).string());
       }
     } catch (const std::exception& e) {
       spdlog::warn("{}", e.what());
     }
+  };
+  clean(dirs_->root);
+  clean(dirs_->history);
+  clean(dirs_->exports);
+  try {
+    for (const auto& n : dirs_->sessions.list()) {
+      if (dirs_->sessions.kind(n) == io::ConfinedDir::Kind::kDirectory) clean(dirs_->sessions.subdir(n));
+    }
+  } catch (const std::exception& e) {
+    spdlog::warn("{}", e.what());
   }
 }
 
@@ -100,6 +157,9 @@ void Service::shutdown() {
     if (stopping_) return;
     stopping_ = true;
   }
+  // Whatever moves is stopped first, and nothing queued will run: the worker ends with its job.
+  gate_.stop("handeyed is stopping", [](const robot::Error&) {});
+  drop_jobs([](const Job&) { return true; }, "dropped: handeyed is stopping");
   cv_.notify_all();
   if (worker_.joinable()) worker_.join();
   if (robot_) {
@@ -111,29 +171,61 @@ void Service::shutdown() {
   }
 }
 
-void Service::enqueue(std::function<void()> job) {
+bool Service::enqueue(Job job, const Responder& respond) {
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    jobs_.push_back(std::move(job));
+    const auto queued = std::count_if(jobs_.begin(), jobs_.end(), [&](const Job& j) { return j.owner == job.owner; });
+    if (!stopping_ && queued < config_.control.max_queued_requests) {
+      jobs_.push_back(std::move(job));
+      cv_.notify_one();
+      return true;
+    }
   }
-  cv_.notify_one();
+  respond(error_line(stopping_ ? "handeyed is stopping"
+                               : "busy: " + std::to_string(config_.control.max_queued_requests) +
+                                     " requests of this client are already waiting (control.max_queued_requests)"),
+          true);
+  return false;
+}
+
+int Service::drop_jobs(const std::function<bool(const Job&)>& which, const std::string& why) {
+  std::vector<Job> dropped;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (auto it = jobs_.begin(); it != jobs_.end();) {
+      if (which(*it)) {
+        dropped.push_back(std::move(*it));
+        it = jobs_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+  }
+  for (auto& j : dropped) j.drop(why);  // outside the lock: a drop may broadcast
+  return static_cast<int>(dropped.size());
 }
 
 void Service::worker_loop() {
   for (;;) {
-    std::function<void()> job;
+    Job job;
     {
       std::unique_lock<std::mutex> lock(mutex_);
       cv_.wait(lock, [this] { return stopping_ || !jobs_.empty(); });
-      if (stopping_ && jobs_.empty()) return;
+      if (jobs_.empty()) return;  // stopping, and shutdown() has answered what was queued
       job = std::move(jobs_.front());
       jobs_.pop_front();
+      running_owner_ = job.owner;
+      running_moves_ = job.moves;
     }
     try {
-      job();
-    } catch (const std::exception& e) {
+      job.run();
+    } catch (const std::exception& e) {  // the request still gets its final line
       spdlog::error("request failed: {}", e.what());
+      job.drop(std::string("internal error: ") + e.what());
     }
+    std::lock_guard<std::mutex> lock(mutex_);
+    running_owner_ = 0;
+    running_moves_ = false;
   }
 }
 
@@ -158,16 +250,25 @@ std::string Service::status_json() const {
          {"state", calibrating_ ? "calibrating" : "idle"},
          {"robot", {{"link", std::string(robot::to_string(st.state))}, {"reason", st.reason}, {"reconnects", st.reconnects}}},
          {"camera", camera_->device()}};
-  std::error_code ec;
-  j["result_available"] = std::filesystem::exists(result_path(config_), ec);
+  try {
+    j["result_available"] = dirs_->root.kind("result.json") == io::ConfinedDir::Kind::kFile;
+  } catch (const std::exception&) {
+    j["result_available"] = false;
+  }
   std::lock_guard<std::mutex> lock(mutex_);
   if (!last_error_.empty()) j["last_error"] = last_error_;
-  return j.dump();
+  return encode(j);
 }
 
 std::string describe(const Peer& peer) {
   if (peer.transport == Peer::Transport::kTcp) return "tcp " + (peer.address.empty() ? std::string("peer") : peer.address);
   return "uid " + std::to_string(peer.uid);
+}
+
+std::string source_of(const Peer& peer) {
+  if (peer.transport != Peer::Transport::kTcp) return describe(peer);
+  const auto colon = peer.address.rfind(':');
+  return "tcp " + (colon == std::string::npos ? peer.address : peer.address.substr(0, colon));
 }
 
 bool constant_time_equal(const std::string& secret, const std::string& candidate) {
@@ -185,7 +286,11 @@ Next Service::handle(const std::string& line, Peer& peer, Responder respond) {
   try {
     return handle_request(line, peer, respond);
   } catch (const std::exception& e) {
-    respond(error_line(std::string("malformed request: ") + e.what()), true);
+    try {
+      respond(error_line(std::string("malformed request: ") + e.what()), true);
+    } catch (const std::exception&) {  // encoding cannot fail; a responder out of memory might
+      respond("{\"ok\":false,\"error\":\"malformed request\"}", true);
+    }
   }
   return Next::kRead;
 }
@@ -202,7 +307,7 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
   const bool is_auth = has_cmd && req["cmd"].get<std::string>() == "auth";
   // A TCP peer proves the token before anything else is served.
   if (peer.transport == Peer::Transport::kTcp && !peer.authenticated && !is_auth) {
-    spdlog::warn("control: {}: request before auth refused", describe(peer));
+    peer_log_.log(LogLimiter::Level::kWarn, source_of(peer), "control: " + describe(peer) + ": request before auth refused");
     respond(error_line("not authenticated: on TCP the first request must be {\"cmd\": \"auth\", \"token\": \"...\"} "
                        "(control.token_file holds the token)"),
             true);
@@ -229,7 +334,9 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
     if (!right) {
       peer.authenticated = false;
       peer.may_move = false;
-      spdlog::warn("control: {} refused: {} (connection closed)", describe(peer), has_token ? "wrong token" : "auth without a token string");
+      peer_log_.log(LogLimiter::Level::kWarn, source_of(peer),
+                    "control: " + describe(peer) + " refused: " + (has_token ? "wrong token" : "auth without a token string") +
+                        " (connection closed)");
       respond(error_line(has_token ? "auth: wrong token (connection closed)" : "auth: needs a \"token\" string (connection closed)"), true);
       return Next::kClose;
     }
@@ -237,7 +344,7 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
     peer.authenticated = true;
     peer.may_move = true;  // the token is the permission to move the robot
     if (!already) spdlog::info("control: {} authenticated", describe(peer));
-    respond(json{{"ok", true}, {"authenticated", true}, {"may_move", true}}.dump(), true);
+    respond(encode(json{{"ok", true}, {"authenticated", true}, {"may_move", true}}), true);
     return Next::kRead;
   }
   const bool moves = cmd == "jog" || cmd == "calibrate";
@@ -245,87 +352,35 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
     const std::string who = config_.control.group.empty()
                                 ? std::string("only root may move the robot (control.group is not set)")
                                 : "only root and the group \"" + config_.control.group + "\" may move the robot";
-    spdlog::warn("control: {} refused to {} (gid {}): {}", cmd, describe(peer), peer.gid, who);
+    peer_log_.log(LogLimiter::Level::kWarn, source_of(peer),
+                  "control: " + cmd + " refused to " + describe(peer) + " (gid " + std::to_string(peer.gid) + "): " + who);
     respond(error_line(cmd + ": not permitted: " + who + " (peer " + describe(peer) + ")"), true);
     return Next::kRead;
   }
-  handle_command(cmd, Request{std::move(req)}, respond);
+  handle_command(cmd, Request{std::move(req)}, peer, respond);
   return Next::kRead;
 }
 
-void Service::handle_command(const std::string& cmd, const Request& request, const Responder& respond) {
+void Service::handle_command(const std::string& cmd, const Request& request, const Peer& peer, const Responder& respond) {
   const json& req = request.body;
   if (cmd == "status") {
     respond(status_json(), true);
   } else if (cmd == "watch") {
-    // Every calibration's events, whoever started it, until the client goes away.
-    std::lock_guard<std::mutex> lock(mutex_);
-    if (watchers_.size() >= 64) watchers_.erase(watchers_.begin());
-    watchers_.push_back(respond);
-    respond(json{{"event", "accepted"}, {"watching", true}}.dump(), false);
-  } else if (cmd == "abort") {
-    const bool was = calibrating_.load();
-    abort_ = true;
-    respond(json{{"ok", true}, {"aborting", was}}.dump(), true);
+    watch(peer, respond);
+  } else if (cmd == "abort" || cmd == "stop") {
+    halt(cmd, peer, respond);
   } else if (cmd == "result" || cmd == "export") {
-    std::string text;
-    try {
-      text = io::read_file(result_path(config_));
-    } catch (const std::exception&) {
-      respond(error_line("no calibration result stored yet"), true);
-      return;
-    }
-    std::string format = req.value("format", std::string("json"));
-    io::ExportFormat f;
-    try {
-      f = io::parse_export_format(format);
-    } catch (const std::exception& e) {
-      respond(error_line(e.what()), true);
-      return;
-    }
-    std::string out = text;
-    if (f != io::ExportFormat::kJson) {
-      const core::Pose X = io::result_flange_T_camera(text, result_path(config_).string());
-      out = f == io::ExportFormat::kRos ? io::to_ros_yaml(X) : f == io::ExportFormat::kUrdf ? io::to_urdf_joint(X) : io::to_opencv_yaml(X);
-    }
-    json j{{"ok", true}, {"format", format}, {"text", out}};
-    if (cmd == "export") {
-      const std::string name = req.value("name", std::string("flange_T_camera.") + (format == "urdf" ? "urdf" : format == "json" ? "json" : "yaml"));
-      if (!safe_name(name)) {
-        respond(error_line("export: name \"" + name + "\" must be a plain file name (it is written under the state directory's exports/)"), true);
-        return;
-      }
-      try {
-        io::write_file_atomic(exports_dir(config_) / name, out);
-      } catch (const std::exception& e) {
-        respond(error_line(e.what()), true);
-        return;
-      }
-      j["path"] = (exports_dir(config_) / name).string();
-    }
-    respond(j.dump(), true);
+    answer_stored(cmd, request, peer, respond);
   } else if (cmd == "history") {
-    json list = json::array();
-    std::error_code ec;
-    std::vector<std::string> names;
-    for (const auto& e : std::filesystem::directory_iterator(history_dir(config_), ec)) {
-      const std::string n = e.path().filename().string();
-      if (!n.empty() && n[0] != '.') names.push_back(n);  // not a write in progress (.NAME.tmp.XXXXXX)
-    }
-    std::sort(names.begin(), names.end());
-    for (const auto& n : names) list.push_back(n);
-    respond(json{{"ok", true}, {"history", list}}.dump(), true);
+    answer_history(respond);
   } else if (cmd == "pose") {
-    enqueue([this, respond] {
-      auto pr = std::make_shared<std::promise<robot::PoseResult>>();  // outlives a timed-out wait
-      auto f = pr->get_future();
-      robot_->async_read_pose([pr](const robot::PoseResult& r) { pr->set_value(r); });
-      const auto r = wait(f, config_.robot.response_timeout * 4 + std::chrono::milliseconds(500));
-      if (!r) return respond(error_line("pose: no reply from the robot driver"), true);
-      if (!r->ok()) return respond(error_line("pose: " + r->error.message), true);
-      respond(json{{"ok", true}, {"base_T_flange", pose_json(r->sample->base_T_flange)}, {"sequence", r->sample->sequence},
-                   {"heartbeat", r->sample->heartbeat}}
-                  .dump(),
+    // Answered from the driver's callback, not queued behind a calibration or a jog.
+    auto answered = std::make_shared<std::atomic<bool>>(false);
+    robot_->async_read_pose([respond, answered](const robot::PoseResult& r) {
+      if (answered->exchange(true)) return;
+      if (!r.ok()) return respond(error_line("pose: " + r.error.message), true);
+      respond(encode(json{{"ok", true}, {"base_T_flange", pose_json(r.sample->base_T_flange)}, {"sequence", r.sample->sequence},
+                          {"heartbeat", r.sample->heartbeat}}),
               true);
     });
   } else if (cmd == "jog") {
@@ -357,89 +412,257 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     if (!(speed > 0) || speed > config_.limits.max_speed_m_s) {
       return respond(error_line("jog: speed_m_s must be in (0, " + std::to_string(config_.limits.max_speed_m_s) + "]"), true);
     }
-    enqueue([this, respond, frame, dt, dr, speed] {
-      auto pr = std::make_shared<std::promise<robot::PoseResult>>();  // outlives a timed-out wait
-      auto f = pr->get_future();
-      robot_->async_read_pose([pr](const robot::PoseResult& r) { pr->set_value(r); });
-      const auto r = wait(f, std::chrono::milliseconds(2000));
-      if (!r || !r->ok()) return respond(error_line("jog: cannot read the flange pose" + (r ? ": " + r->error.message : "")), true);
-      core::Pose target = r->sample->base_T_flange;
-      const Eigen::Matrix3d dR = core::rotation_vector_to_matrix(dr * M_PI / 180.0);
-      if (frame == "base") {
-        target.translation() += dt;
-        target.linear() = dR * target.linear();
-      } else {
-        target.translation() += target.linear() * dt;
-        target.linear() = target.linear() * dR;
-      }
-      const auto& lim = config_.limits.plan;
-      for (int i = 0; i < 3; ++i) {
-        if (target.translation()[i] < lim.workspace_min_m[i] || target.translation()[i] > lim.workspace_max_m[i]) {
-          return respond(error_line(std::string("jog: target flange ") + "xyz"[i] + " = " + std::to_string(target.translation()[i]) +
-                                    " m is outside the workspace"),
-                         true);
-        }
-      }
-      auto pm = std::make_shared<std::promise<robot::MoveResult>>();  // outlives a timed-out wait
-      auto fm = pm->get_future();
-      robot_->async_move({target, speed, config_.procedure.move_timeout}, [pm](const robot::MoveResult& m) { pm->set_value(m); });
-      const auto m = wait(fm, config_.procedure.move_timeout + std::chrono::milliseconds(1000));
-      if (!m) {
-        auto ps = std::make_shared<std::promise<robot::Error>>();  // outlives a timed-out wait
-        auto fs = ps->get_future();
-        robot_->async_stop([ps](const robot::Error& e) { ps->set_value(e); });
-        (void)wait(fs, std::chrono::milliseconds(1500));
-        return respond(error_line("jog: move not completed in time (robot stopped)"), true);
-      }
-      if (!m->ok()) return respond(error_line("jog: " + m->error.message), true);
-      respond(json{{"ok", true}, {"base_T_flange", pose_json(target)}}.dump(), true);
-    });
+    const MotionGate::Ticket ticket = gate_.ticket();  // a stop from now on refuses this jog
+    enqueue({peer.connection, true, false, [this, ticket, respond, frame, dt, dr, speed] { run_jog(ticket, respond, frame, dt, dr, speed); },
+             [respond](const std::string& why) { respond(error_line("jog: " + why), true); }},
+            respond);
   } else if (cmd == "grab") {
     if (calibrating_) return respond(error_line("grab: a calibration is running"), true);
     const std::string overlay = req.value("overlay", std::string());
     if (!overlay.empty() && !safe_name(overlay)) {
       return respond(error_line("grab: overlay \"" + overlay + "\" must be a plain file name (written under exports/)"), true);
     }
-    enqueue([this, respond, overlay] {
-      vision::Image img;
-      try {
-        img = camera_->grab(camera::system_now_ns(), config_.camera.grab_timeout);
-      } catch (const std::exception& e) {
-        return respond(error_line(std::string("grab: ") + e.what()), true);
-      }
-      const vision::Detection d = vision::detect(img, config_.mask);
-      json j{{"ok", true}, {"width_px", img.width}, {"height_px", img.height}, {"detected", d.ok()}};
-      if (!d.ok()) j["reason"] = std::string(vision::to_string(d.status)) + ": " + d.reason;
-      j["points"] = d.points.size();
-      if (!overlay.empty()) {
-        try {
-          vision::write_overlay(img, d, exports_dir(config_) / overlay);
-          j["overlay"] = (exports_dir(config_) / overlay).string();
-        } catch (const std::exception& e) {
-          j["overlay_error"] = e.what();
-        }
-      }
-      respond(j.dump(), true);
-    });
+    enqueue({peer.connection, false, false, [this, source = source_of(peer), respond, overlay] { run_grab(source, respond, overlay); },
+             [respond](const std::string& why) { respond(error_line("grab: " + why), true); }},
+            respond);
   } else if (cmd == "calibrate") {
-    if (calibrating_.exchange(true)) return respond(error_line("calibrate: a calibration is already running"), true);
-    abort_ = false;
-    respond(json{{"event", "accepted"}}.dump(), false);
-    enqueue([this, respond] {
-      try {
-        run_calibration(respond);
-      } catch (const std::exception& e) {  // never leave the daemon "calibrating" for ever
-        spdlog::error("calibration: {}", e.what());
-        calibrating_ = false;
-        broadcast(respond, json{{"event", "done"}, {"ok", false}, {"error", std::string("internal error: ") + e.what()}}.dump(), true);
-      }
-    });
+    start_calibration(request, peer, respond);
   } else {
-    respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, watch, abort, result, history, export, auth)"), true);
+    respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, watch, abort, stop, result, history, export, auth)"), true);
   }
 }
 
-void Service::run_calibration(const Responder& respond) {
+void Service::watch(const Peer& peer, const Responder& respond) {
+  // Every calibration's events, whoever started it, until the client closes (client_closed()
+  // ends the watch with its final line). A second watch on a connection replaces the first.
+  std::optional<Responder> replaced;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = std::find_if(watchers_.begin(), watchers_.end(), [&](const Watcher& w) { return peer.connection != 0 && w.connection == peer.connection; });
+    if (it != watchers_.end()) {
+      replaced = it->respond;
+      watchers_.erase(it);
+    } else if (watchers_.size() >= kMaxWatchers) {
+      return respond(error_line("watch: " + std::to_string(kMaxWatchers) + " clients are watching already"), true);
+    }
+    watchers_.push_back({peer.connection, respond});
+  }
+  if (replaced) (*replaced)(encode(json{{"ok", true}, {"watching", false}, {"reason", "replaced by a new watch"}}), true);
+  respond(encode(json{{"event", "accepted"}, {"watching", true}}), false);
+}
+
+void Service::halt(const std::string& cmd, const Peer& peer, const Responder& respond) {
+  const bool was_calibrating = calibrating_.load();
+  abort_ = true;  // the procedure stops at its next step; reset by the next calibrate
+  const std::string who = describe(peer);
+  const int dropped = drop_jobs([](const Job& j) { return j.moves; }, "dropped: the robot was stopped by " + cmd + " from " + who +
+                                                                           " before it started");
+  bool jog_stopped = false;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    jog_stopped = running_moves_ && !was_calibrating;
+  }
+  spdlog::warn("control: {} by {}: {}{}, {} queued motion request{} dropped; stopping the robot", cmd, who,
+               was_calibrating ? "calibration aborted" : "no calibration running", jog_stopped ? ", jog stopped" : "", dropped,
+               dropped == 1 ? "" : "s");
+  gate_.stop(cmd + " from " + who, [respond, cmd, was_calibrating, jog_stopped, dropped](const robot::Error& e) {
+    json j{{"ok", e.ok()}, {"aborting", was_calibrating}, {"jog_stopped", jog_stopped}, {"dropped", dropped}};
+    if (!e.ok()) {
+      j["error"] = cmd + ": " + (was_calibrating ? "the calibration is aborted" : std::string("nothing more will move")) +
+                   ", but the stop command did not reach the robot: " + e.message;
+    }
+    respond(encode(j), true);
+  });
+}
+
+void Service::start_calibration(const Request& request, const Peer& peer, const Responder& respond) {
+  const json& req = request.body;
+  const auto detach_it = req.find("detach");
+  if (detach_it != req.end() && !detach_it->is_boolean()) return respond(error_line("calibrate: \"detach\" must be true or false"), true);
+  const bool detach = detach_it != req.end() && detach_it->get<bool>();
+  if (calibrating_.exchange(true)) return respond(error_line("calibrate: a calibration is already running"), true);
+  abort_ = false;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    calibration_owner_ = peer.connection;
+    calibration_detached_ = detach;
+  }
+  const MotionGate::Ticket ticket = gate_.ticket();
+  respond(encode(json{{"event", "accepted"}, {"detached", detach}}), false);
+  const bool queued = enqueue({peer.connection, true, detach,
+           [this, respond, ticket] {
+             try {
+               run_calibration(respond, ticket);
+             } catch (const std::exception& e) {  // never leave the daemon "calibrating" for ever
+               spdlog::error("calibration: {}", e.what());
+               calibrating_ = false;
+               broadcast(respond, Event{json{{"event", "done"}, {"ok", false}, {"error", std::string("internal error: ") + e.what()}}}, true);
+             }
+           },
+           [this, respond](const std::string& why) {
+             calibrating_ = false;
+             broadcast(respond, Event{json{{"event", "done"}, {"ok", false}, {"error", "calibration " + why}}}, true);
+           }},
+          respond);
+  if (!queued) calibrating_ = false;  // refused (busy, stopping): its final line is sent
+}
+
+void Service::answer_stored(const std::string& cmd, const Request& request, const Peer& peer, const Responder& respond) {
+  const json& req = request.body;
+  const std::string format = req.value("format", std::string("json"));
+  io::ExportFormat f;
+  try {
+    f = io::parse_export_format(format);
+  } catch (const std::exception& e) {
+    return respond(error_line(cmd + ": " + e.what()), true);
+  }
+  const std::string where = (dirs_->root.path() / "result.json").string();
+  std::string text, out;
+  try {
+    const auto stored = dirs_->root.read_file("result.json", kMaxStoredResultBytes);
+    if (!stored) return respond(error_line("no calibration result stored yet"), true);
+    text = *stored;
+    const json parsed = json::parse(text);  // a file that is not JSON, or not UTF-8, is refused here
+    const core::Pose X = io::result_flange_T_camera(text, where);
+    out = f == io::ExportFormat::kJson ? text
+          : f == io::ExportFormat::kRos ? io::to_ros_yaml(X)
+          : f == io::ExportFormat::kUrdf ? io::to_urdf_joint(X)
+                                         : io::to_opencv_yaml(X);
+  } catch (const std::exception& e) {
+    spdlog::error("{} is unreadable: {}", where, e.what());
+    return respond(error_line(cmd + ": " + where + " is unreadable: " + e.what()), true);
+  }
+  json j{{"ok", true}, {"format", format}, {"text", out}};
+  if (cmd == "export") {
+    const std::string name = req.value("name", std::string("flange_T_camera.") + (format == "urdf" ? "urdf" : format == "json" ? "json" : "yaml"));
+    if (!safe_name(name)) {
+      return respond(error_line("export: name \"" + name + "\" must be a plain file name (it is written under the state directory's exports/)"), true);
+    }
+    try {
+      write_export(source_of(peer), name, out);
+    } catch (const std::exception& e) {
+      return respond(error_line(std::string("export: ") + e.what()), true);
+    }
+    j["path"] = (dirs_->exports.path() / name).string();
+  }
+  respond(encode(j), true);
+}
+
+void Service::answer_history(const Responder& respond) {
+  json list = json::array();
+  try {
+    for (const auto& n : dirs_->history.list()) {
+      if (!n.empty() && n[0] != '.') list.push_back(n);  // not a write in progress (.NAME.tmp.XXXXXX)
+    }
+  } catch (const std::exception& e) {
+    return respond(error_line(std::string("history: ") + e.what()), true);
+  }
+  respond(encode(json{{"ok", true}, {"history", list}}), true);
+}
+
+void Service::write_export(const std::string& source, const std::string& name, const std::string& data) {
+  const ExportLimits& lim = config_.exports;
+  std::lock_guard<std::mutex> lock(exports_->mutex);
+  std::set<std::string>& mine = exports_->by_source[source];
+  std::int64_t my_files = 0, my_bytes = 0, all_bytes = 0;
+  for (auto it = mine.begin(); it != mine.end();) {  // what the operator removed no longer counts
+    if (dirs_->exports.kind(*it) != io::ConfinedDir::Kind::kFile) {
+      it = mine.erase(it);
+      continue;
+    }
+    if (*it != name) {
+      ++my_files;
+      my_bytes += static_cast<std::int64_t>(dirs_->exports.file_size(*it));
+    }
+    ++it;
+  }
+  for (const auto& n : dirs_->exports.list()) {
+    if (n != name) all_bytes += static_cast<std::int64_t>(dirs_->exports.file_size(n));
+  }
+  const auto size = static_cast<std::int64_t>(data.size());
+  const std::string who = "the exports of " + source;
+  if (my_files + 1 > lim.max_files_per_peer) {
+    throw std::runtime_error(who + " would pass storage.export_max_files_per_peer = " + std::to_string(lim.max_files_per_peer) +
+                             " (it wrote " + std::to_string(my_files) + " files still in exports/): remove some, or reuse a name");
+  }
+  if (my_bytes + size > lim.max_bytes_per_peer) {
+    throw std::runtime_error(who + " would pass storage.export_max_bytes_per_peer = " + std::to_string(lim.max_bytes_per_peer) + " (its files hold " +
+                             std::to_string(my_bytes) + " bytes, this one " + std::to_string(size) + ")");
+  }
+  if (all_bytes + size > lim.max_bytes) {
+    throw std::runtime_error("exports/ would pass storage.exports_max_bytes = " + std::to_string(lim.max_bytes) + " (it holds " +
+                             std::to_string(all_bytes) + " bytes, this file " + std::to_string(size) + ")");
+  }
+  dirs_->exports.write_file(name, data);
+  for (auto& [other, names] : exports_->by_source) {
+    if (other != source) names.erase(name);  // replaced: it counts for its new writer
+  }
+  mine.insert(name);
+}
+
+void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const std::string& frame, const Eigen::Vector3d& dt,
+                      const Eigen::Vector3d& dr, double speed) {
+  auto pr = std::make_shared<std::promise<robot::PoseResult>>();  // outlives a timed-out wait
+  auto f = pr->get_future();
+  robot_->async_read_pose([pr](const robot::PoseResult& r) { pr->set_value(r); });
+  const auto r = wait(f, std::chrono::milliseconds(2000));
+  if (!r || !r->ok()) return respond(error_line("jog: cannot read the flange pose" + (r ? ": " + r->error.message : "")), true);
+  core::Pose target = r->sample->base_T_flange;
+  const Eigen::Matrix3d dR = core::rotation_vector_to_matrix(dr * M_PI / 180.0);
+  if (frame == "base") {
+    target.translation() += dt;
+    target.linear() = dR * target.linear();
+  } else {
+    target.translation() += target.linear() * dt;
+    target.linear() = target.linear() * dR;
+  }
+  const auto& lim = config_.limits.plan;
+  for (int i = 0; i < 3; ++i) {
+    if (target.translation()[i] < lim.workspace_min_m[i] || target.translation()[i] > lim.workspace_max_m[i]) {
+      return respond(error_line(std::string("jog: target flange ") + "xyz"[i] + " = " + std::to_string(target.translation()[i]) +
+                                " m is outside the workspace"),
+                     true);
+    }
+  }
+  auto pm = std::make_shared<std::promise<robot::MoveResult>>();  // outlives a timed-out wait
+  auto fm = pm->get_future();
+  gate_.move(ticket, {target, speed, config_.procedure.move_timeout}, [pm](const robot::MoveResult& m) { pm->set_value(m); });
+  const auto m = wait(fm, config_.procedure.move_timeout + std::chrono::milliseconds(1000));
+  if (!m) {
+    auto ps = std::make_shared<std::promise<robot::Error>>();  // outlives a timed-out wait
+    auto fs = ps->get_future();
+    gate_.stop("a jog was not completed in time", [ps](const robot::Error& e) { ps->set_value(e); });
+    (void)wait(fs, std::chrono::milliseconds(1500));
+    return respond(error_line("jog: move not completed in time (robot stopped)"), true);
+  }
+  if (m->error.code == robot::ErrorCode::kAborted) return respond(error_line("jog: stopped: " + m->error.message), true);
+  if (!m->ok()) return respond(error_line("jog: " + m->error.message), true);
+  respond(encode(json{{"ok", true}, {"base_T_flange", pose_json(target)}}), true);
+}
+
+void Service::run_grab(const std::string& source, const Responder& respond, const std::string& overlay) {
+  vision::Image img;
+  try {
+    img = camera_->grab(camera::system_now_ns(), config_.camera.grab_timeout);
+  } catch (const std::exception& e) {
+    return respond(error_line(std::string("grab: ") + e.what()), true);
+  }
+  const vision::Detection d = vision::detect(img, config_.mask);
+  json j{{"ok", true}, {"width_px", img.width}, {"height_px", img.height}, {"detected", d.ok()}};
+  if (!d.ok()) j["reason"] = std::string(vision::to_string(d.status)) + ": " + d.reason;
+  j["points"] = d.points.size();
+  if (!overlay.empty()) {
+    try {
+      write_export(source, overlay, vision::encode_png(vision::draw_overlay(img, d)));
+      j["overlay"] = (dirs_->exports.path() / overlay).string();
+    } catch (const std::exception& e) {
+      j["overlay_error"] = e.what();
+    }
+  }
+  respond(encode(j), true);
+}
+
+void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticket) {
   procedure::ProcedureSettings s;
   s.camera.focal_length_px = config_.camera.focal_length_px;
   s.camera.principal_point_px = config_.camera.principal_point_px;
@@ -464,7 +687,9 @@ void Service::run_calibration(const Responder& respond) {
   s.max_leave_one_out_sigma = config_.procedure.max_leave_one_out_sigma;
   s.flange_translation_sigma_m = config_.robot.pose_sigma_m;
   s.flange_rotation_sigma_deg = config_.robot.pose_sigma_deg;
-  procedure::CalibrationProcedure proc(*robot_, *camera_, detector_, s, [this, &respond](const procedure::Progress& p) {
+  // Its moves pass the gate with the ticket of its request: after an abort none is sent.
+  const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);
+  procedure::CalibrationProcedure proc(*gated, *camera_, detector_, s, [this, &respond](const procedure::Progress& p) {
     json e{{"event", "progress"}, {"stage", p.stage}, {"view", p.view}, {"views_planned", p.views_planned},
            {"views_used", p.views_used}, {"message", p.message}};
     if (p.flange_T_camera) {
@@ -476,7 +701,7 @@ void Service::run_calibration(const Responder& respond) {
       std::lock_guard<std::mutex> lock(mutex_);
       last_event_ = p.stage + (p.view ? " " + std::to_string(p.view) + "/" + std::to_string(p.views_planned) : std::string());
     }
-    broadcast(respond, e.dump(), false);
+    broadcast(respond, Event{e}, false);
   });
   spdlog::info("calibration started");
   const std::uint64_t incomplete_before = camera_->incomplete_frames();
@@ -490,13 +715,15 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
   // otherwise replace the first one's history entry and session).
   std::string stamp = timestamp();
   {
-    std::error_code ec;
     const std::string base = stamp;
-    for (int n = 2; n < 1000 && (std::filesystem::exists(sessions_dir(config_) / stamp, ec) ||
-                                 std::filesystem::exists(history_dir(config_) / (stamp + ".json"), ec));
-         ++n) {
-      stamp = base + "-" + std::to_string(n);
-    }
+    auto taken = [&](const std::string& st) {
+      try {
+        return dirs_->sessions.kind(st) != io::ConfinedDir::Kind::kNone || dirs_->history.kind(st + ".json") != io::ConfinedDir::Kind::kNone;
+      } catch (const std::exception&) {
+        return true;
+      }
+    };
+    for (int n = 2; n < 1000 && taken(stamp); ++n) stamp = base + "-" + std::to_string(n);
   }
   // The recorded session is kept whatever happened (a failed run's partial session too).
   json done{{"event", "done"}, {"ok", out.ok}};
@@ -511,15 +738,17 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     spdlog::warn("{} incomplete frames from {} were discarded (lost packets)", incomplete_frames, camera_->device());
   }
   if (!out.session.views.empty()) {
-    const auto dir = sessions_dir(config_) / stamp;
+    const auto dir = dirs_->sessions.path() / stamp;
     try {
-      procedure::write_recorded_session(dir, out.session, out.images);
-      done["session"] = dir.string();
+      done["session"] = procedure::write_recorded_session(dirs_->sessions, stamp, out.session, out.images).string();
     } catch (const std::exception& e) {
       // An incomplete session (a full disk, say) is removed: it could not be replayed, and it
       // would keep the disk full. The folder is this run's own (the stamp is new).
-      std::error_code ec;
-      std::filesystem::remove_all(dir, ec);
+      try {
+        dirs_->sessions.remove_tree(stamp);
+      } catch (const std::exception& re) {
+        spdlog::error("{}", re.what());
+      }
       spdlog::error("cannot record the session in {} (removed): {}", dir.string(), e.what());
       done["session_error"] = std::string("cannot record the session in ") + dir.string() + ": " + e.what();
     }
@@ -531,13 +760,13 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     }
     spdlog::warn("calibration failed: {}", out.error);
     done["error"] = out.error;
-    broadcast(respond, done.dump(), true);
+    broadcast(respond, Event{done}, true);
     return;
   }
   const std::string text = io::result_to_json(*out.result, out.context);
   try {
-    io::write_file_atomic(history_dir(config_) / (stamp + ".json"), text);
-    io::write_file_atomic(result_path(config_), text);  // the previous result stays until this rename
+    dirs_->history.write_file(stamp + ".json", text);
+    dirs_->root.write_file("result.json", text);  // the previous result stays until this rename
   } catch (const std::exception& e) {
     done["ok"] = false;
     done["error"] = std::string("cannot store the result: ") + e.what();
@@ -546,7 +775,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
       last_error_ = done["error"].get<std::string>();
     }
     spdlog::error("{} (the previous result is kept)", done["error"].get<std::string>());
-    broadcast(respond, done.dump(), true);
+    broadcast(respond, Event{done}, true);
     return;
   }
   {
@@ -555,29 +784,59 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
   }
   spdlog::info("calibration stored: rms {:.3f} px, {} views", out.result->reprojection_rms_px, out.result->views_used);
   done["result"] = json::parse(text);
-  broadcast(respond, done.dump(), true);
+  broadcast(respond, Event{done}, true);
 }
 
-void Service::broadcast(const Responder& respond, const std::string& line, bool last) {
-  respond(line, last);
+void Service::broadcast(const Responder& respond, const Event& event, bool last) {
+  respond(encode(event.body), last);
   // For watchers the stream never ends: a calibration's end reaches them as a progress line with
   // stage "done" (and the outcome).
-  json j = json::parse(line);
-  const std::string event = j.value("event", std::string());
-  if (event == "done") {
+  json j = event.body;
+  const std::string kind = j.value("event", std::string());
+  if (kind == "done") {
     j["event"] = "progress";
     j["stage"] = "done";
     j["message"] = j.value("ok", false) ? "calibration stored" : "calibration failed: " + j.value("error", std::string());
     j.erase("result");
-  } else if (event != "progress") {
+  } else if (kind != "progress") {
     return;
   }
   std::vector<Responder> w;
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    w = watchers_;
+    for (const auto& watcher : watchers_) w.push_back(watcher.respond);
   }
-  for (const auto& r : w) r(j.dump(), false);
+  const std::string line = encode(j);
+  for (const auto& r : w) r(line, false);
+}
+
+void Service::client_closed(const Peer& peer) {
+  const std::uint64_t id = peer.connection;
+  std::vector<Responder> ended;
+  bool stop_jog = false, abort_calibration = false;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (auto it = watchers_.begin(); it != watchers_.end();) {
+      if (it->connection == id) {
+        ended.push_back(it->respond);
+        it = watchers_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    stop_jog = running_owner_ == id && running_moves_ && !calibrating_;
+    abort_calibration = calibrating_ && calibration_owner_ == id && !calibration_detached_;
+  }
+  for (const auto& r : ended) r(encode(json{{"ok", true}, {"watching", false}}), true);
+  const std::string who = describe(peer);
+  const int dropped = drop_jobs([id](const Job& j) { return j.owner == id && j.moves && !j.detached; },
+                                "dropped: its client (" + who + ") closed the connection");
+  if (!stop_jog && !abort_calibration && dropped == 0) return;
+  if (abort_calibration) abort_ = true;
+  const std::string what = abort_calibration ? "its calibration" : stop_jog ? "its jog" : "its queued jogs";
+  spdlog::warn("control: {} closed the connection during {}: {}{}", who, what, abort_calibration ? "calibration aborted, " : "",
+               stop_jog || abort_calibration ? "robot stopped" : std::to_string(dropped) + " dropped");
+  if (stop_jog || abort_calibration) gate_.stop(who + " closed the connection during " + what, [](const robot::Error&) {});
 }
 
 }  // namespace handeye::service

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 namespace handeye::vision {
@@ -45,6 +46,10 @@ Image to_mono(const Image& image);
 /// Loads a PNG (or any format OpenCV reads): grey files become kMono8, colour files kRgb8 (alpha
 /// dropped, 16-bit scaled to 8). Throws std::runtime_error naming the file when it cannot be read.
 Image load_image(const std::filesystem::path& path);
+
+/// The image encoded as a PNG file's bytes (for a caller that writes them itself, such as the
+/// daemon's confined state directory). Throws std::runtime_error when it cannot be encoded.
+std::string encode_png(const Image& image);
 
 /// Writes a PNG. Throws std::runtime_error naming the file when it cannot be written.
 void save_png(const Image& image, const std::filesystem::path& path);

@@ -17,13 +17,19 @@ struct ClientOptions {
   std::string tcp;
   std::filesystem::path token_file;  ///< with tcp: its first line is sent as {"cmd": "auth"}
   std::chrono::milliseconds timeout{60000};  ///< without any line from the daemon
+  /// For a request that moves the robot: SIGINT and SIGTERM (Ctrl-C) send {"cmd": "abort"} on the
+  /// same connection, and the answers to both are awaited (at most 10 s; a second signal leaves
+  /// at once). The exit status is then 128 + the signal.
+  bool abort_on_interrupt = false;
+  /// Return once the "accepted" event came (a detached calibration).
+  bool until_accepted = false;
 };
 
 /// Sends `request` (one JSON object) and calls on_line for every response line, the final one
 /// last; over TCP, authenticates first. Returns 0 if the final line has "ok": true, 1 if false,
 /// 69 (EX_UNAVAILABLE) if the daemon cannot be reached or goes silent, 66 (EX_NOINPUT) if the token
-/// file cannot be read, 77 (EX_NOPERM) if the daemon refused the token, 64 for a malformed --tcp;
-/// messages on err.
+/// file cannot be read, 77 (EX_NOPERM) if the daemon refused the token, 64 for a malformed --tcp,
+/// 128 + N when signal N interrupted it (abort_on_interrupt); messages on err.
 int request(const ClientOptions& options, const std::string& request_json,
             const std::function<void(const std::string& line)>& on_line, std::ostream& err);
 

@@ -21,6 +21,7 @@
 #include "handeye/camera/camera.hpp"
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/plan.hpp"
+#include "handeye/io/files.hpp"
 #include "handeye/io/session.hpp"
 #include "handeye/robot/robot.hpp"
 #include "handeye/vision/image.hpp"
@@ -123,8 +124,10 @@ class CalibrationProcedure {
 /// diameter is known) the perspective bias of the ellipse centres corrected with the camera guess.
 Detector vision_detector(const core::CameraModel& camera);
 
-/// Writes a recorded session into dir: session.json and images/NNN.png. Throws on failure.
-void write_recorded_session(const std::filesystem::path& dir, io::Session session,
-                            const std::vector<vision::Image>& images);
+/// Writes a recorded session into the new folder `name` under `sessions`: session.json and
+/// images/NNN.png, every file through the confined directory (no link followed). Returns the
+/// folder's path. Throws on failure (the caller removes the folder).
+std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Session session,
+                                             const std::vector<vision::Image>& images);
 
 }  // namespace handeye::procedure

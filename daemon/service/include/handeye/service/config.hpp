@@ -6,6 +6,7 @@
 #pragma once
 
 #include <chrono>
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 #include <stdexcept>
@@ -81,14 +82,28 @@ struct ControlConfig {
   std::filesystem::path socket = "/run/handeye/control.sock";
   std::string group;          ///< may move the robot besides root; empty: root only
   unsigned mode = 0660;
-  int max_clients = 8;        ///< per listener (the Unix socket, the TCP port)
+  int max_clients = 8;        ///< per listener and per class of peer (may move / may not)
   std::size_t max_request_bytes = 65536;
+  /// A Unix peer that may not move the robot, with no request in progress (a watch is one), is
+  /// disconnected after this long without a request; 0: never.
+  std::chrono::milliseconds idle_timeout{60000};
+  /// TCP: a connection not authenticated this long after it was accepted is closed.
+  std::chrono::milliseconds auth_timeout{10000};
+  std::size_t max_output_bytes = 4u << 20;  ///< answers queued unread for one client: past it, it is disconnected
+  int max_queued_requests = 16;              ///< one client's requests waiting for the worker
   /// The optional TCP listener: 0 = none (the default). Its peers authenticate with the token.
   int tcp_port = 0;
   std::string tcp_address = "127.0.0.1";  ///< a numeric IPv4 or IPv6 address
   bool tcp_allow_remote = false;          ///< without it only loopback addresses are accepted
   std::filesystem::path token_file;       ///< required with tcp_port
   std::string token;                      ///< read from token_file by load_config (never logged)
+};
+
+/// Bounds of the state directory's exports/ (export requests, grab overlays).
+struct ExportLimits {
+  int max_files_per_peer = 32;                   ///< files one peer wrote that are still there
+  std::int64_t max_bytes_per_peer = 64ll << 20;  ///< their bytes
+  std::int64_t max_bytes = 256ll << 20;          ///< exports/ as a whole, whoever wrote it
 };
 
 struct Config {
@@ -100,6 +115,7 @@ struct Config {
   LimitsConfig limits;
   std::filesystem::path state_dir = "/var/lib/handeye";
   std::filesystem::path presets_dir;  ///< where preset NAME.toml files live
+  ExportLimits exports;
   ControlConfig control;
   std::string log_level = "info";
   std::filesystem::path file;  ///< the file read
@@ -107,9 +123,14 @@ struct Config {
 
 /// Parses and validates; `file` names the source in messages and resolves relative paths.
 Config parse_config(const std::string& toml_text, const std::filesystem::path& file);
-/// Reads and parses a file, then reads control.token_file (load_token); throws ConfigError (also
-/// when a file cannot be read).
+/// Reads and parses a file, then checks what the paths name (check_paths) and reads
+/// control.token_file (load_token); throws ConfigError (also when a file cannot be read).
 Config load_config(const std::filesystem::path& file);
+
+/// What the configured paths name on this machine: control.socket must not be an existing file
+/// other than a socket (handeyed never removes one), storage.state_dir must be a directory if it
+/// exists; otherwise a ConfigError naming the key and the path.
+void check_paths(const Config& config);
 
 /// Reads the TCP token into config.control.token when control.tcp_port is set. The file must be a
 /// regular file with no permission for group or others, holding one line of 16 to 100 printable

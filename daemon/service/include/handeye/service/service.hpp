@@ -1,13 +1,21 @@
 // handeyed's logic, free of the event loop's types: requests in, responses and events out.
 //
 // Requests are JSON objects, one per line (docs/daemon.md lists them). handle() answers at once
-// what needs no hardware (status, abort, result, history, export) and queues the rest (pose, jog,
-// grab, calibrate) on the service's one worker thread, so that nothing waits on the robot or the
-// camera on the caller's thread. Responses and events go to the Responder, from either thread.
+// what needs no hardware (status, abort, stop, result, history, export) and queues the rest (pose,
+// jog, grab, calibrate) on the service's one worker thread, so that nothing waits on the robot or
+// the camera on the caller's thread. Responses and events go to the Responder, from either thread.
+// Every request gets exactly one final line, whatever happens to it (answered, refused, dropped by
+// an abort, or ended because its client closed); every line is encoded so that nothing a file or
+// a peer holds can make encoding fail.
+//
 // Requests that move the robot (jog, calibrate) are allowed to root and to the configured group on
 // the Unix socket, and to TCP peers that sent the token. A TCP peer's first request must be
 // {"cmd": "auth", "token": "..."}: until then every request is refused, and a wrong token ends the
-// connection (handle() says so).
+// connection (handle() says so). Every motion passes the MotionGate: abort and stop halt whatever
+// moves and drop the queued jogs; motion requested before a stop is never sent after it.
+//
+// Every file the service writes goes through the state directory's io::ConfinedDir (no link is
+// followed below it); exports are bounded per peer and as a whole (storage.export_*).
 #pragma once
 
 #include <atomic>
@@ -26,6 +34,8 @@
 #include "handeye/procedure/procedure.hpp"
 #include "handeye/robot/robot.hpp"
 #include "handeye/service/config.hpp"
+#include "handeye/service/log_limiter.hpp"
+#include "handeye/service/motion_gate.hpp"
 
 namespace handeye::service {
 
@@ -38,13 +48,24 @@ struct Peer {
   bool may_move = false;    ///< Unix: set by the server from uid, gid and the group; TCP: after auth
   bool authenticated = false;  ///< TCP: the token was sent (handle() sets it)
   std::string address;      ///< TCP: "ADDRESS:PORT" of the peer
+  std::uint64_t connection = 0;  ///< the server's number for the connection (0: none)
 };
 
 /// How a peer is named in logs and messages: "uid 1000" or "tcp 127.0.0.1:41234".
 std::string describe(const Peer& peer);
+/// Who a peer is for export quotas and log limits: "uid 1000", or "tcp 127.0.0.1" (without the
+/// port: a reconnecting client is the same source).
+std::string source_of(const Peer& peer);
 
 /// Compares a secret with a candidate in time that depends only on the candidate's length.
 bool constant_time_equal(const std::string& secret, const std::string& candidate);
+
+/// The state directory cannot be used (a link or a file where a directory should be, no
+/// permission): handeyed stops with exit status 73, and restarting would not help.
+class StateDirError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
 
 /// Sends one JSON line to the requesting client; `last` ends that request's stream.
 using Responder = std::function<void(const std::string& json_line, bool last)>;
@@ -57,6 +78,7 @@ enum class Next {
 
 class Service {
  public:
+  /// Opens the state directory (StateDirError when it cannot be used) and starts the worker.
   Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique_ptr<camera::Camera> camera,
           procedure::Detector detector);
   ~Service();
@@ -67,8 +89,18 @@ class Service {
   /// authenticates a TCP peer). Never throws: a malformed request is answered with an error line.
   Next handle(const std::string& line, Peer& peer, Responder respond);
 
-  /// Aborts a calibration in progress and stops the robot; waits (bounded) for the worker.
+  /// The client has sent its last request: it closed the connection or only its sending side
+  /// (EOF). It can no longer abort what it started, so its jog is stopped, its queued jogs are
+  /// dropped, its calibration is aborted unless it was started with "detach": true, and its watch
+  /// ends (each with its final line); its other queued requests (pose, grab) are still answered.
+  void client_closed(const Peer& peer);
+
+  /// Aborts a calibration in progress, stops the robot, answers every queued request; waits
+  /// (bounded) for the worker.
   void shutdown();
+
+  /// The log of what peers cause (shared with the server); the daemon's tick flushes it.
+  LogLimiter& peer_log() { return peer_log_; }
 
   /// True while the robot link is up and the worker is alive (the watchdog pings only then).
   [[nodiscard]] bool healthy() const;
@@ -79,31 +111,71 @@ class Service {
   const Config& config() const { return config_; }
 
  private:
-  struct Request;  ///< a parsed request (service.cpp)
+  struct Request;    ///< a parsed request (service.cpp)
+  struct Event;      ///< an event line before it is encoded (service.cpp)
+  struct StateDirs;  ///< the state directory and its subdirectories, opened once (service.cpp)
+  struct Exports;    ///< who wrote which export, for the quotas (service.cpp)
+  /// A request waiting for the worker.
+  struct Job {
+    std::uint64_t owner = 0;  ///< the connection that asked
+    bool moves = false;       ///< a jog or a calibration: dropped by abort, stop and its client closing
+    bool detached = false;    ///< a calibration started with "detach": its client may close
+    std::function<void()> run;
+    std::function<void(const std::string& why)> drop;  ///< answers it when it will not run
+  };
   Next handle_request(const std::string& line, Peer& peer, const Responder& respond);
-  void handle_command(const std::string& cmd, const Request& request, const Responder& respond);
-  void enqueue(std::function<void()> job);
+  void handle_command(const std::string& cmd, const Request& request, const Peer& peer, const Responder& respond);
+  void answer_stored(const std::string& cmd, const Request& request, const Peer& peer, const Responder& respond);
+  void answer_history(const Responder& respond);
+  void watch(const Peer& peer, const Responder& respond);
+  /// abort and stop: halt whatever moves, drop the queued jogs, abort a calibration; the answer
+  /// comes once the stop was sent to the robot.
+  void halt(const std::string& cmd, const Peer& peer, const Responder& respond);
+  void start_calibration(const Request& request, const Peer& peer, const Responder& respond);
+  void run_jog(MotionGate::Ticket ticket, const Responder& respond, const std::string& frame, const Eigen::Vector3d& dt,
+               const Eigen::Vector3d& dr, double speed);
+  void run_grab(const std::string& source, const Responder& respond, const std::string& overlay);
+  /// Writes exports/NAME for `source` within the quotas; throws std::runtime_error saying which
+  /// bound it would pass.
+  void write_export(const std::string& source, const std::string& name, const std::string& data);
+  /// Queues a job; false when refused (past control.max_queued_requests for its client, or
+  /// stopping), the refusal sent to `respond` as its final line.
+  bool enqueue(Job job, const Responder& respond);
+  /// Removes the queued jobs `which` selects and answers each with `why`; returns how many.
+  int drop_jobs(const std::function<bool(const Job&)>& which, const std::string& why);
   void worker_loop();
   std::string status_json() const;
-  void run_calibration(const Responder& respond);
+  void run_calibration(const Responder& respond, MotionGate::Ticket ticket);
   void store_result(const procedure::Outcome& out, std::uint64_t incomplete_frames, const Responder& respond);
   /// Removes the temporary files of interrupted writes from the state directory (at start).
   void remove_stale_temporaries();
   /// Sends an event line to the requesting client and to every watcher.
-  void broadcast(const Responder& respond, const std::string& line, bool last);
+  void broadcast(const Responder& respond, const Event& event, bool last);
 
   Config config_;
   std::unique_ptr<robot::Robot> robot_;
   std::unique_ptr<camera::Camera> camera_;
   procedure::Detector detector_;
+  std::unique_ptr<StateDirs> dirs_;
+  std::unique_ptr<Exports> exports_;
+  MotionGate gate_;
+  LogLimiter peer_log_;
 
   std::atomic<bool> calibrating_{false};
   std::atomic<bool> abort_{false};
   std::atomic<bool> stopping_{false};
   mutable std::mutex mutex_;
   std::condition_variable cv_;
-  std::deque<std::function<void()>> jobs_;
-  std::vector<Responder> watchers_;  ///< clients that asked to watch every calibration
+  std::deque<Job> jobs_;
+  std::uint64_t running_owner_ = 0;  ///< the job on the worker: whose, and whether it moves
+  bool running_moves_ = false;
+  std::uint64_t calibration_owner_ = 0;
+  bool calibration_detached_ = false;
+  struct Watcher {
+    std::uint64_t connection;
+    Responder respond;
+  };
+  std::vector<Watcher> watchers_;  ///< clients that asked to watch every calibration
   std::string last_error_;
   std::string last_event_;
   std::thread worker_;
