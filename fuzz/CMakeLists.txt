@@ -13,6 +13,9 @@ if(TARGET handeye_service)
   # Control requests through Service::handle, on the fake robot and camera of the unit tests.
   handeye_fuzzer(fuzz_request fuzz_request.cpp handeye::service spdlog::spdlog nlohmann_json::nlohmann_json)
   target_include_directories(fuzz_request PRIVATE ${PROJECT_SOURCE_DIR}/tests/daemon)
+  # The reply and export paths: arbitrary bytes as the stored result, links planted in exports/.
+  handeye_fuzzer(fuzz_reply fuzz_reply.cpp handeye::service spdlog::spdlog nlohmann_json::nlohmann_json)
+  target_include_directories(fuzz_reply PRIVATE ${PROJECT_SOURCE_DIR}/tests/daemon)
 endif()
 if(TARGET handeye_modbus)
   handeye_fuzzer(fuzz_modbus fuzz_modbus.cpp handeye_modbus)

@@ -5,8 +5,9 @@
 // that has not authenticated yet (the token is "fuzz-token-0123456789"). The rest is split into
 // lines as the server splits a stream (at most 8, '\r' stripped, empty lines skipped) and handed
 // over one by one to one connection's state; a Next::kClose ends the connection as the server
-// would. Oracles: handle() never throws, every line sent back is a JSON object, and each request
-// gets exactly one final line (a watch none, it streams), once the service has finished its work.
+// would, and the client's close is then handed over (Service::client_closed). Oracles: handle()
+// never throws, every line sent back is a JSON object, and each request gets exactly one final
+// line (a watch too: its stream ends when the client closes) once the service has finished.
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -52,6 +53,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   using handeye::service::Peer;
   if (size == 0) return 0;
   Peer peer;
+  peer.connection = 1;
   switch (data[0] % 3) {
     case 0:
       peer.uid = 0;
@@ -82,7 +84,6 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   if (!cur.empty() && requests.size() < 8) requests.push_back(cur);
 
   std::vector<Answers> answers(requests.size());
-  std::vector<bool> watching(requests.size(), false);
   {
     handeye::service::Service service(handeye::fake::config(g_dir, "fuzz-token-0123456789"), std::make_unique<handeye::fake::Robot>(),
                                       std::make_unique<handeye::fake::Camera>(64, 48), handeye::fake::no_mask_detector());
@@ -102,11 +103,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         break;
       }
     }
-    service.shutdown();  // every queued request has run
+    service.client_closed(peer);
+    service.shutdown();  // every queued request has run or was answered
   }
   for (std::size_t i = 0; i < requests.size(); ++i) {
     int finals = 0;
-    bool watch = false;
     for (const auto& [line, last] : answers[i].lines) {
       const auto j = nlohmann::json::parse(line, nullptr, false);
       if (!j.is_object()) fail("an answer is not a JSON object", line);
@@ -114,9 +115,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         ++finals;
         if (!j.contains("ok")) fail("a final line without \"ok\"", line);
       }
-      watch |= j.value("watching", false);
     }
-    if (finals != (watch ? 0 : 1)) fail(("request answered with " + std::to_string(finals) + " final lines").c_str(), requests[i]);
+    if (finals != 1) fail(("request answered with " + std::to_string(finals) + " final lines").c_str(), requests[i]);
   }
   return 0;
 }

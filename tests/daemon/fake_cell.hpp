@@ -15,13 +15,17 @@
 
 namespace handeye::fake {
 
-/// Reports a fixed pose (the last target), completes every move and stop at once, and records
-/// the moves it was given.
+/// Reports a fixed pose (the last target), completes every stop at once, and records the moves
+/// and stops it was given. Moves complete at once, or, with hold_moves(true), only when a stop
+/// comes (kAborted) or release() is called: a move in flight that a test can watch being stopped.
 class Robot final : public robot::Robot {
  public:
   void start() override {}
   void shutdown() override {}
-  [[nodiscard]] robot::LinkStatus status() const override { return {robot::LinkState::kReady, "", 0, 0}; }
+  [[nodiscard]] robot::LinkStatus status() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return {held_ ? robot::LinkState::kMoving : robot::LinkState::kReady, "", 0, 0};
+  }
   void async_read_pose(robot::PoseCallback done) override {
     robot::FlangeSample s;
     {
@@ -37,28 +41,72 @@ class Robot final : public robot::Robot {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       moves_.push_back(request.base_T_flange);
+      commands_.push_back("move");
+      if (hold_) {
+        held_ = std::move(done);
+        target_ = request.base_T_flange;
+        return;
+      }
       pose_ = request.base_T_flange;
     }
     done({});
   }
   void async_stop(robot::StopCallback done) override {
+    robot::MoveCallback held;
     {
       std::lock_guard<std::mutex> lock(mutex_);
       ++stops_;
+      commands_.push_back("stop");
+      held = std::move(held_);
+      held_ = nullptr;
     }
+    if (held) held({{robot::ErrorCode::kAborted, "stopped on request", 0}, std::chrono::milliseconds(0)});
     done(robot::Error::none());
+  }
+  void hold_moves(bool hold) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    hold_ = hold;
+  }
+  /// Completes the move held, at its target; false if none is held.
+  bool release() {
+    robot::MoveCallback held;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      held = std::move(held_);
+      held_ = nullptr;
+      if (held) pose_ = target_;
+    }
+    if (held) held({});
+    return static_cast<bool>(held);
+  }
+  [[nodiscard]] bool moving() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return static_cast<bool>(held_);
   }
   [[nodiscard]] std::size_t moves() const {
     std::lock_guard<std::mutex> lock(mutex_);
     return moves_.size();
   }
+  [[nodiscard]] int stops() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return stops_;
+  }
+  /// "move" and "stop" in the order received.
+  [[nodiscard]] std::vector<std::string> commands() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return commands_;
+  }
 
  private:
   mutable std::mutex mutex_;
   core::Pose pose_ = core::make_pose(Eigen::Matrix3d::Identity(), {0.4, 0.0, 0.3});
+  core::Pose target_ = core::Pose::Identity();
   std::uint64_t sequence_ = 0;
   std::vector<core::Pose> moves_;
+  std::vector<std::string> commands_;
   int stops_ = 0;
+  bool hold_ = false;
+  robot::MoveCallback held_;
 };
 
 /// Hands over a grey frame at once (no mask in it).

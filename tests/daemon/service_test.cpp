@@ -1,5 +1,7 @@
 // The service's request handling without the event loop: who may do what (Unix socket
-// credentials, the TCP token), and the control configuration keys behind it.
+// credentials, the TCP token), what abort and a closing client stop, replies that cannot fail to
+// encode, bounded exports and watchers, the peer-caused log limit, and the configuration keys
+// behind them.
 #include "handeye/service/service.hpp"
 
 #include <sys/stat.h>
@@ -10,6 +12,10 @@
 
 #include <condition_variable>
 #include <fstream>
+#include <thread>
+
+#include "handeye/service/log_limiter.hpp"
+#include "handeye/service/motion_gate.hpp"
 
 #include "fake_cell.hpp"
 #include "handeye/io/files.hpp"
@@ -56,11 +62,12 @@ class Replies {
 
 // A service on the fake robot and camera; the test keeps a pointer to the robot.
 struct Cell {
-  explicit Cell(const std::string& name) : dir(fresh_dir(name)) {
+  explicit Cell(const std::string& name, const std::function<void(service::Config&)>& adjust = {}) : dir(fresh_dir(name)) {
     auto r = std::make_unique<fake::Robot>();
     robot = r.get();
-    service = std::make_unique<service::Service>(fake::config(dir / "state", kToken), std::move(r),
-                                                 std::make_unique<fake::Camera>(64, 48), fake::no_mask_detector());
+    service::Config c = fake::config(dir / "state", kToken);
+    if (adjust) adjust(c);
+    service = std::make_unique<service::Service>(c, std::move(r), std::make_unique<fake::Camera>(64, 48), fake::no_mask_detector());
   }
   ~Cell() {
     service.reset();
@@ -78,12 +85,60 @@ service::Peer tcp_peer() {
   return p;
 }
 
-service::Peer unix_peer(int uid, bool may_move) {
+service::Peer unix_peer(int uid, bool may_move, std::uint64_t connection = 0) {
   service::Peer p;
   p.uid = uid;
   p.gid = uid;
   p.may_move = may_move;
+  p.connection = connection;
   return p;
+}
+
+// Every line one client received, final lines apart; waits (bounded) for what the worker sends.
+class Client {
+ public:
+  service::Responder responder() {
+    return [this](const std::string& line, bool last) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      lines_.push_back(line);
+      if (last) finals_.push_back(line);
+      cv_.notify_all();
+    };
+  }
+  // The final lines once there are n of them (fewer if they do not come within 20 s).
+  std::vector<json> finals(std::size_t n) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    cv_.wait_for(lock, std::chrono::seconds(20), [&] { return finals_.size() >= n; });
+    std::vector<json> out;
+    for (const auto& l : finals_) out.push_back(json::parse(l, nullptr, false));
+    return out;
+  }
+  // Every line so far, parsed (a line that is not JSON is kept as a discarded value).
+  std::vector<json> lines() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::vector<json> out;
+    for (const auto& l : lines_) out.push_back(json::parse(l, nullptr, false));
+    return out;
+  }
+  bool wait_for_line(const std::function<bool(const json&)>& match) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    return cv_.wait_for(lock, std::chrono::seconds(20), [&] {
+      return std::any_of(lines_.begin(), lines_.end(), [&](const std::string& l) { return match(json::parse(l, nullptr, false)); });
+    });
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  std::vector<std::string> lines_, finals_;
+};
+
+bool wait_until(const std::function<bool()>& done) {
+  for (int i = 0; i < 2000; ++i) {
+    if (done()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  return false;
 }
 
 const std::string kJog = R"({"cmd": "jog", "translation_m": [0.01, 0, 0]})";
@@ -283,6 +338,319 @@ TEST(ControlConfig, TokenFileMustBePrivateAndLongEnough) {
     ADD_FAILURE() << "a missing token file was accepted";
   } catch (const service::ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find((dir / "token").string() + "\": cannot read it"), std::string::npos) << e.what();
+  }
+  fs::remove_all(dir);
+}
+
+// ---- Class 1: a reply that cannot be encoded --------------------------------------------------
+
+// A stored result that is not UTF-8, not JSON or not a result: every request about it is answered
+// with a JSON line naming the file, and the service goes on (the daemon once exited 70 on a
+// result request while result.json held one byte that is not UTF-8).
+TEST(ServiceReplies, AStoredResultThatCannotBeEncodedIsReportedNeverFatal) {
+  Cell cell("bad_result");
+  const fs::path result = cell.dir / "state" / "result.json";
+  const std::vector<std::string> contents = {"{\"format\": \"handeye-result/1\", \"note\": \"\xff\"}", std::string("\xff\xfe\x00garbage", 10),
+                                             "not json \x80\x81", "{}", "[1, 2"};
+  const std::vector<std::string> requests = {R"({"cmd": "result"})", R"({"cmd": "result", "format": "ros"})",
+                                             R"({"cmd": "result", "format": "urdf"})", R"({"cmd": "result", "format": "opencv"})",
+                                             R"({"cmd": "export", "format": "json", "name": "x.json"})"};
+  for (const auto& text : contents) {
+    {
+      std::ofstream f(result, std::ios::binary | std::ios::trunc);
+      f << text;
+    }
+    for (const auto& req : requests) {
+      Client c;
+      service::Peer peer = unix_peer(65534, false);
+      ASSERT_NO_THROW(cell.service->handle(req, peer, c.responder())) << req;
+      const auto finals = c.finals(1);
+      ASSERT_EQ(finals.size(), 1u) << req;
+      ASSERT_TRUE(finals[0].is_object()) << req;
+      EXPECT_FALSE(finals[0].value("ok", true)) << finals[0].dump();
+      EXPECT_NE(finals[0].value("error", "").find(result.string() + " is unreadable: "), std::string::npos) << finals[0].dump();
+    }
+  }
+  EXPECT_FALSE(fs::exists(cell.dir / "state" / "exports" / "x.json"));
+  // A history entry whose name is not UTF-8, and a request string that is not: answered as JSON.
+  { std::ofstream(cell.dir / "state" / "history" / "\xff\xfe.json") << "{}"; }
+  for (const std::string req : {R"({"cmd": "history"})", "{\"cmd\": \"export\", \"name\": \"\xff\"}", R"({"cmd": "status"})"}) {
+    Client c;
+    service::Peer peer = unix_peer(0, true);
+    ASSERT_NO_THROW(cell.service->handle(req, peer, c.responder())) << req;
+    const auto finals = c.finals(1);
+    ASSERT_EQ(finals.size(), 1u);
+    EXPECT_TRUE(finals[0].is_object()) << req;
+  }
+}
+
+// ---- Class 3: what stops motion ----------------------------------------------------------------
+
+// Four jogs queued, the first in flight: abort (from another client) stops the first and drops
+// the other three, each answered; the robot received one move and then a stop, nothing after.
+TEST(ServiceMotion, AbortStopsTheJogInFlightAndDropsTheQueuedOnes) {
+  Cell cell("abort_jogs");
+  cell.robot->hold_moves(true);
+  Client jogger, aborter;
+  service::Peer a = unix_peer(0, true, 1), b = unix_peer(0, true, 2);
+  for (int i = 0; i < 4; ++i) cell.service->handle(kJog, a, jogger.responder());
+  ASSERT_TRUE(wait_until([&] { return cell.robot->moving(); }));
+  cell.service->handle(R"({"cmd": "abort"})", b, aborter.responder());
+  const auto reply = aborter.finals(1).at(0);
+  EXPECT_TRUE(reply.value("ok", false)) << reply.dump();
+  EXPECT_EQ(reply.value("dropped", -1), 3) << reply.dump();
+  EXPECT_TRUE(reply.value("jog_stopped", false)) << reply.dump();
+  const auto finals = jogger.finals(4);
+  ASSERT_EQ(finals.size(), 4u);
+  std::multiset<std::string> errors;
+  for (const auto& f : finals) errors.insert(f.value("error", f.dump()));
+  EXPECT_EQ(errors.count("jog: stopped: stopped on request"), 1u) << ::testing::PrintToString(errors);
+  EXPECT_EQ(errors.count("jog: dropped: the robot was stopped by abort from uid 0 before it started"), 3u) << ::testing::PrintToString(errors);
+  EXPECT_EQ(cell.robot->commands(), (std::vector<std::string>{"move", "stop"}));
+  // Motion requested after the abort runs as usual.
+  cell.robot->hold_moves(false);
+  Client again;
+  cell.service->handle(kJog, a, again.responder());
+  EXPECT_TRUE(again.finals(1).at(0).value("ok", false));
+  EXPECT_EQ(cell.robot->moves(), 2u);
+}
+
+// "stop" is abort under the name an operator reaches for.
+TEST(ServiceMotion, StopDoesWhatAbortDoes) {
+  Cell cell("stop_jogs");
+  cell.robot->hold_moves(true);
+  Client jogger, stopper;
+  service::Peer a = unix_peer(0, true, 1), b = unix_peer(65534, false, 2);
+  cell.service->handle(kJog, a, jogger.responder());
+  cell.service->handle(kJog, a, jogger.responder());
+  ASSERT_TRUE(wait_until([&] { return cell.robot->moving(); }));
+  cell.service->handle(R"({"cmd": "stop"})", b, stopper.responder());  // anyone who may connect may stop the robot
+  EXPECT_EQ(stopper.finals(1).at(0).value("dropped", -1), 1);
+  const auto finals = jogger.finals(2);
+  ASSERT_EQ(finals.size(), 2u);
+  EXPECT_TRUE(std::any_of(finals.begin(), finals.end(), [](const json& f) {
+    return f.value("error", "") == "jog: dropped: the robot was stopped by stop from uid 65534 before it started";
+  })) << finals[0].dump() << finals[1].dump();
+  EXPECT_EQ(cell.robot->commands(), (std::vector<std::string>{"move", "stop"}));
+}
+
+// The gate: once stop() returned, no motion requested before it is sent; after it, motion is.
+TEST(MotionGate, AStopIsFinalForEverythingRequestedBeforeIt) {
+  fake::Robot robot;
+  service::MotionGate gate(robot);
+  const auto before = gate.ticket();
+  auto gated = gate.gated(before);
+  gate.stop("abort from uid 0", [](const robot::Error&) {});
+  std::vector<robot::MoveResult> results;
+  gate.move(before, {}, [&](const robot::MoveResult& r) { results.push_back(r); });
+  gated->async_move({}, [&](const robot::MoveResult& r) { results.push_back(r); });
+  ASSERT_EQ(results.size(), 2u);
+  for (const auto& r : results) {
+    EXPECT_EQ(r.error.code, robot::ErrorCode::kAborted);
+    EXPECT_NE(r.error.message.find("not sent: the robot was stopped after this motion was requested (abort from uid 0)"), std::string::npos)
+        << r.error.message;
+  }
+  EXPECT_EQ(robot.commands(), std::vector<std::string>{"stop"});
+  gate.move(gate.ticket(), {}, [&](const robot::MoveResult& r) { results.push_back(r); });
+  EXPECT_TRUE(results.back().ok());
+  EXPECT_EQ(robot.commands(), (std::vector<std::string>{"stop", "move"}));
+  // stop_one: that ticket only.
+  const auto mine = gate.ticket(), theirs = gate.ticket();
+  gate.stop_one(mine, "uid 0 closed the connection during its jog", [](const robot::Error&) {});
+  gate.move(mine, {}, [&](const robot::MoveResult& r) { results.push_back(r); });
+  EXPECT_NE(results.back().error.message.find("(uid 0 closed the connection during its jog)"), std::string::npos) << results.back().error.message;
+  gate.move(theirs, {}, [&](const robot::MoveResult& r) { results.push_back(r); });
+  EXPECT_TRUE(results.back().ok());
+  EXPECT_EQ(robot.commands(), (std::vector<std::string>{"stop", "move", "stop", "move"}));
+}
+
+// A client that closes (or half-closes) its connection can no longer abort: its jog in flight is
+// stopped and its queued jogs dropped; its grab is still answered; another client's jog is not
+// touched.
+TEST(ServiceMotion, AClientThatClosesStopsItsOwnJogOnly) {
+  Cell cell("closed_jog");
+  cell.robot->hold_moves(true);
+  Client mine, other;
+  service::Peer a = unix_peer(0, true, 7), b = unix_peer(0, true, 8);
+  cell.service->handle(kJog, a, mine.responder());
+  cell.service->handle(kJog, a, mine.responder());
+  cell.service->handle(R"({"cmd": "grab"})", a, mine.responder());
+  cell.service->handle(kJog, b, other.responder());
+  ASSERT_TRUE(wait_until([&] { return cell.robot->moving(); }));
+  cell.service->client_closed(a);
+  const auto finals = mine.finals(3);
+  ASSERT_EQ(finals.size(), 3u);
+  std::multiset<std::string> seen;
+  for (const auto& f : finals) seen.insert(f.value("error", f.contains("detected") ? "grab answered" : f.dump()));
+  EXPECT_EQ(seen.count("grab answered"), 1u) << ::testing::PrintToString(seen);
+  EXPECT_EQ(seen.count("jog: stopped: stopped on request"), 1u) << ::testing::PrintToString(seen);
+  EXPECT_EQ(seen.count("jog: dropped: its client (uid 0) closed the connection"), 1u) << ::testing::PrintToString(seen);
+  // The other client's jog then runs.
+  ASSERT_TRUE(wait_until([&] { return cell.robot->moving(); }));
+  EXPECT_TRUE(cell.robot->release());
+  EXPECT_TRUE(other.finals(1).at(0).value("ok", false));
+  EXPECT_EQ(cell.robot->commands(), (std::vector<std::string>{"move", "stop", "move"}));
+}
+
+// ---- Class 5: bounded queues, exports, watchers and logs ----------------------------------------
+
+// One client may not queue without bound: past control.max_queued_requests it gets "busy".
+TEST(ServiceBounds, QueuedRequestsPerClientAreBounded) {
+  Cell cell("queue", [](service::Config& c) { c.control.max_queued_requests = 3; });
+  cell.robot->hold_moves(true);
+  Client c;
+  service::Peer a = unix_peer(0, true, 3);
+  cell.service->handle(kJog, a, c.responder());
+  ASSERT_TRUE(wait_until([&] { return cell.robot->moving(); }));
+  for (int i = 0; i < 5; ++i) cell.service->handle(kJog, a, c.responder());  // 3 queued, 2 refused
+  const auto busy = c.finals(2);
+  ASSERT_EQ(busy.size(), 2u);
+  for (const auto& b : busy) EXPECT_NE(b.value("error", "").find("busy: 3 requests of this client are already waiting"), std::string::npos) << b.dump();
+  cell.service->client_closed(a);
+  EXPECT_EQ(c.finals(6).size(), 6u);
+}
+
+// A live watcher keeps getting events after any number of short watch sessions (the list was
+// capped at 64 and never pruned, so the 65th pushed the live one out).
+TEST(ServiceBounds, WatchersOfClosedClientsArePruned) {
+  Cell cell("watchers");
+  Client live;
+  service::Peer watcher = unix_peer(65534, false, 1);
+  cell.service->handle(R"({"cmd": "watch"})", watcher, live.responder());
+  for (std::uint64_t i = 0; i < 300; ++i) {
+    Client brief;
+    service::Peer p = unix_peer(65534, false, 100 + i);
+    cell.service->handle(R"({"cmd": "watch"})", p, brief.responder());
+    cell.service->client_closed(p);
+    const auto end = brief.finals(1);
+    ASSERT_EQ(end.size(), 1u);
+    EXPECT_FALSE(end[0].value("watching", true));
+  }
+  Client starter;
+  service::Peer root = unix_peer(0, true, 2);
+  cell.service->handle(R"({"cmd": "calibrate"})", root, starter.responder());  // fails at once: no mask
+  ASSERT_EQ(starter.finals(1).size(), 1u);
+  EXPECT_TRUE(live.wait_for_line([](const json& j) { return j.is_object() && j.value("stage", "") == "done"; }))
+      << "the live watcher got no event";
+}
+
+// Exports one peer may write: at most storage.export_max_files_per_peer files and
+// export_max_bytes_per_peer bytes still in exports/; exports/ as a whole at most
+// exports_max_bytes. Replacing one's own file and removing files free the quota.
+TEST(ServiceBounds, ExportsArePerPeerAndAsAWholeBounded) {
+  auto grab = [](Cell& cell, service::Peer& peer, const std::string& name) {
+    Client c;
+    cell.service->handle(json{{"cmd", "grab"}, {"overlay", name}}.dump(), peer, c.responder());
+    return c.finals(1).at(0);
+  };
+  std::uintmax_t size = 0;
+  {
+    Cell probe("export_probe");
+    service::Peer root = unix_peer(0, true, 1);
+    ASSERT_TRUE(grab(probe, root, "probe.png").contains("overlay"));
+    size = fs::file_size(probe.dir / "state" / "exports" / "probe.png");
+  }
+  Cell cell("exports", [&](service::Config& c) {
+    c.exports.max_files_per_peer = 3;
+    c.exports.max_bytes = static_cast<std::int64_t>(5 * size + size / 2);
+  });
+  service::Peer alice = unix_peer(1000, false, 1), bob = unix_peer(1001, false, 2);
+  for (const char* n : {"a.png", "b.png", "c.png"}) EXPECT_TRUE(grab(cell, alice, n).contains("overlay")) << n;
+  const json refused = grab(cell, alice, "d.png");
+  EXPECT_NE(refused.value("overlay_error", "").find("the exports of uid 1000 would pass storage.export_max_files_per_peer = 3"), std::string::npos)
+      << refused.dump();
+  EXPECT_FALSE(fs::exists(cell.dir / "state" / "exports" / "d.png"));
+  EXPECT_TRUE(grab(cell, alice, "a.png").contains("overlay"));  // its own file, replaced
+  for (const char* n : {"e.png", "f.png"}) EXPECT_TRUE(grab(cell, bob, n).contains("overlay")) << n;
+  const json full = grab(cell, bob, "g.png");
+  EXPECT_NE(full.value("overlay_error", "").find("exports/ would pass storage.exports_max_bytes"), std::string::npos) << full.dump();
+  fs::remove(cell.dir / "state" / "exports" / "b.png");  // the operator clears some
+  EXPECT_TRUE(grab(cell, alice, "d.png").contains("overlay"));
+}
+
+TEST(LogLimiter, RepeatedLinesFromOneSourceAreSummarised) {
+  auto now = std::chrono::steady_clock::time_point{} + std::chrono::hours(1);
+  std::vector<std::string> written;
+  service::LogLimiter log(service::LogLimits{3, 5, std::chrono::milliseconds(1000), 4},
+                          [&](service::LogLimiter::Level, const std::string& l) { written.push_back(l); }, [&] { return now; });
+  for (int i = 0; i < 1000; ++i) log.log(service::LogLimiter::Level::kWarn, "tcp 127.0.0.1", "junk " + std::to_string(i));
+  log.log(service::LogLimiter::Level::kWarn, "uid 0", "root's line");
+  EXPECT_EQ(written, (std::vector<std::string>{"junk 0", "junk 1", "junk 2", "root's line"}));
+  log.flush();  // the window has not ended
+  EXPECT_EQ(written.size(), 4u);
+  now += std::chrono::milliseconds(1001);
+  log.flush();
+  ASSERT_EQ(written.size(), 5u);
+  EXPECT_EQ(written[4], "control: 997 similar lines from tcp 127.0.0.1 suppressed in the last 1 s (the last: junk 999)");
+  // Many sources: each its share, all together at most `total` a window, the rest summarised.
+  written.clear();
+  for (int s = 0; s < 100; ++s) log.log(service::LogLimiter::Level::kInfo, "tcp 10.0.0." + std::to_string(s), "hello");
+  EXPECT_EQ(written.size(), 5u);
+  now += std::chrono::milliseconds(1001);
+  log.flush();
+  bool summary = false;
+  for (const auto& l : written) summary |= l.find("similar lines from all sources suppressed") != std::string::npos;
+  EXPECT_TRUE(summary) << ::testing::PrintToString(written);
+}
+
+// ---- Class 10: what --check-config refuses -----------------------------------------------------
+
+TEST(ControlConfig, PathsAndThePrincipalPointAreChecked) {
+  const std::string camera = "[camera]\nwidth_px = 640\nheight_px = 480\nfocal_length_px = 500\n";
+  const std::string rest = "[mask]\nrows = 3\ncols = 3\npitch_m = 0.02\n";
+  struct Case {
+    std::string text;
+    std::string expected;  // empty: valid
+  };
+  const std::string long_name(120, 's');
+  const std::vector<Case> cases = {
+      {camera + rest + "[control]\nsocket = \"\"\n", "control.socket = \"\": must not be empty (leave the key out for the default)"},
+      {camera + rest + "[storage]\nstate_dir = \"\"\n", "storage.state_dir = \"\": must not be empty"},
+      {camera + rest + "[control]\nsocket = \"/run/" + long_name + "\"\n",
+       "control.socket = \"/run/" + long_name + "\": is 125 bytes long: a Unix socket path holds at most 107"},
+      {camera + rest + "[robot]\ncan_socket = \"/run/" + long_name + "\"\n", "robot.can_socket = \"/run/" + long_name + "\": is 125 bytes long"},
+      {camera + "principal_point_px = [700, 240]\n" + rest,
+       "camera.principal_point_px = [700, 240]: must lie inside the image (x in [0, 639], y in [0, 479] for camera.width_px = 640, "
+       "camera.height_px = 480)"},
+      {camera + "principal_point_px = [320, -1]\n" + rest, "camera.principal_point_px = [320, -1]: must lie inside the image"},
+      {camera + "principal_point_px = [0, 0]\n" + rest, ""},  // a corner, given: kept, not replaced by the centre
+      {camera + rest + "[control]\nidle_timeout_ms = 10\n", "control.idle_timeout_ms = 10: must be 0 (never) or at least 1000"},
+      {camera + rest + "[storage]\nexport_max_files_per_peer = 0\n", "storage.export_max_files_per_peer = 0: must be in [1, 100000]"},
+  };
+  for (const auto& c : cases) {
+    try {
+      const service::Config cfg = service::parse_config(c.text, "dir/h.toml");
+      EXPECT_TRUE(c.expected.empty()) << c.text << "was accepted; expected: " << c.expected;
+      if (c.text.find("[0, 0]") != std::string::npos) {
+        EXPECT_TRUE(cfg.camera.principal_point_px.isZero());
+      }
+    } catch (const service::ConfigError& e) {
+      EXPECT_FALSE(c.expected.empty()) << c.text << "was refused: " << e.what();
+      EXPECT_NE(std::string(e.what()).find("dir/h.toml: " + c.expected), std::string::npos) << "message: " << e.what() << "\nexpected: " << c.expected;
+    }
+  }
+  // What the paths name on this machine: a regular file as the socket (never removed), a file as
+  // the state directory.
+  const fs::path dir = fresh_dir("paths");
+  io::write_file_atomic(dir / "precious", "an operator's file\n");
+  const std::string base = camera + rest;
+  io::write_file_atomic(dir / "h.toml", base + "[control]\nsocket = \"precious\"\n");
+  try {
+    (void)service::load_config(dir / "h.toml");
+    ADD_FAILURE() << "a regular file as control.socket was accepted";
+  } catch (const service::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("control.socket = \"" + (dir / "precious").string() + "\": exists and is a regular file, not a socket"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(io::read_file(dir / "precious"), "an operator's file\n");
+  io::write_file_atomic(dir / "h.toml", base + "[storage]\nstate_dir = \"precious\"\n[control]\nsocket = \"c.sock\"\n");
+  try {
+    (void)service::load_config(dir / "h.toml");
+    ADD_FAILURE() << "a regular file as storage.state_dir was accepted";
+  } catch (const service::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("storage.state_dir = \"" + (dir / "precious").string() + "\": exists and is not a directory"), std::string::npos)
+        << e.what();
   }
   fs::remove_all(dir);
 }

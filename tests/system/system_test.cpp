@@ -374,13 +374,33 @@ socket = "control.sock"
       {good + "[limits]\nworkspace_min_m = [1, 0, 0]\nworkspace_max_m = [0, 1, 1]\n", "every minimum must be below its maximum (axis x)"},
       {"[robot\n", "not valid TOML"},
       {"[robot]\npoll_period_ms = 1\n", "robot.poll_period_ms = 1: must be in [2, 1000]"},
+      // Issue 12, class 10: what --check-config used to accept and the daemon then tripped on.
+      {std::regex_replace(good, std::regex("socket = \"control.sock\""), "socket = \"\""), "control.socket = \"\": must not be empty"},
+      {std::regex_replace(good, std::regex("control.sock"), std::string(110, 'x') + ".sock"), "a Unix socket path holds at most 107"},
+      {std::regex_replace(good, std::regex("state_dir = \"state\""), "state_dir = \"h.toml\""),
+       "storage.state_dir = \"" + (dir / "h.toml").string() + "\": exists and is not a directory"},
+      {std::regex_replace(good, std::regex("focal_length_px = 500"), "focal_length_px = 500\nprincipal_point_px = [800, 100]"),
+       "camera.principal_point_px = [800, 100]: must lie inside the image"},
+      {std::regex_replace(good, std::regex("socket = \"control.sock\""), "socket = \"precious.txt\""),
+       "control.socket = \"" + (dir / "precious.txt").string() + "\": exists and is a regular file, not a socket: handeyed never removes it"},
   };
+  io::write_file_atomic(dir / "precious.txt", "an operator's notes\n");
   for (const auto& c : cases) {
     io::write_file_atomic(dir / "h.toml", c.text);
     const CmdRun r = run(std::string(HANDEYED_PATH) + " --check-config --config " + (dir / "h.toml").string());
     EXPECT_EQ(r.status, 78) << r.out;
     EXPECT_NE(r.out.find(c.expected), std::string::npos) << "message: " << r.out << "expected: " << c.expected;
   }
+  // Started for real (not only checked), a regular file named as the socket stops it with 78 and
+  // is left as it was (it used to be deleted).
+  io::write_file_atomic(dir / "h.toml", std::regex_replace(good, std::regex("socket = \"control.sock\""), "socket = \"precious.txt\""));
+  {
+    Process daemon({HANDEYED_PATH, "--config", (dir / "h.toml").string()}, dir / "handeyed.log");
+    const auto status = daemon.wait_exit(std::chrono::seconds(20));
+    ASSERT_TRUE(status.has_value());
+    EXPECT_EQ(*status, 78) << io::read_file(dir / "handeyed.log");
+  }
+  EXPECT_EQ(io::read_file(dir / "precious.txt"), "an operator's notes\n");
   io::write_file_atomic(dir / "h.toml", good);
   EXPECT_EQ(run(std::string(HANDEYED_PATH) + " --check-config --config " + (dir / "h.toml").string()).status, 0);
   // The shipped example is valid.
@@ -458,6 +478,11 @@ TEST(System, SystemdUnitVerifiesAndIsHardened) {
   EXPECT_NE(unit.find("AF_CAN"), std::string::npos);
   EXPECT_NE(unit.find("DeviceAllow=char-video4linux"), std::string::npos);
   EXPECT_NE(unit.find("WatchdogSec="), std::string::npos);
+  // Issue 12: group members may read but not create entries (no planted links); exit 73 (the
+  // state directory cannot be used) is not restarted in a loop.
+  EXPECT_NE(unit.find("\nUMask=0027\n"), std::string::npos);
+  EXPECT_NE(unit.find("\nRestartPreventExitStatus=78 73\n"), std::string::npos);
+  EXPECT_NE(unit.find("\nStateDirectoryMode=0750\n"), std::string::npos);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 
@@ -657,11 +682,11 @@ int free_tcp_port() {
   return port;
 }
 
-// A raw JSON-lines client on 127.0.0.1:PORT; every read is bounded (10 s).
-class TcpClient {
+// A raw JSON-lines client on 127.0.0.1:PORT or on a Unix socket; every read is bounded (10 s).
+class LineClient {
  public:
-  enum class Read { kLine, kClosed, kTimeout };
-  explicit TcpClient(int port) {
+  enum class Read { kLine, kClosed, kReset, kTimeout };
+  explicit LineClient(int port) {
     fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
     sockaddr_in a{};
     a.sin_family = AF_INET;
@@ -671,8 +696,42 @@ class TcpClient {
     timeval tv{10, 0};
     ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
   }
-  ~TcpClient() {
+  explicit LineClient(const fs::path& unix_socket) {
+    fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::strncpy(a.sun_path, unix_socket.c_str(), sizeof a.sun_path - 1);
+    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+    timeval tv{10, 0};
+    ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  }
+  ~LineClient() {
     if (fd_ >= 0) ::close(fd_);
+  }
+  LineClient(const LineClient&) = delete;
+  LineClient& operator=(const LineClient&) = delete;
+  // Bytes as they are, no newline added; false if the daemon no longer takes them.
+  bool send_raw(const std::string& bytes) {
+    std::size_t done = 0;
+    while (done < bytes.size()) {
+      const ssize_t n = ::send(fd_, bytes.data() + done, bytes.size() - done, MSG_NOSIGNAL);
+      if (n <= 0) return false;
+      done += static_cast<std::size_t>(n);
+    }
+    return true;
+  }
+  // Shuts down the sending side only: no more requests, answers still read.
+  void shutdown_write() { ::shutdown(fd_, SHUT_WR); }
+  void close() {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+  // Every line until the connection ends (at most `max` lines); how it ended in `end`.
+  std::vector<std::string> read_all(Read& end, std::size_t max = 1000) {
+    std::vector<std::string> lines;
+    std::string l;
+    while (lines.size() < max && (end = read(l)) == Read::kLine) lines.push_back(l);
+    return lines;
   }
   // Closes at once with a reset (SO_LINGER 0), as a client that gives up does.
   void reset() {
@@ -696,6 +755,7 @@ class TcpClient {
       char b[4096];
       const ssize_t n = ::recv(fd_, b, sizeof b, 0);
       if (n == 0) return Read::kClosed;
+      if (n < 0 && errno == ECONNRESET) return Read::kReset;
       if (n < 0) return errno == EINTR ? Read::kTimeout : (errno == EAGAIN || errno == EWOULDBLOCK) ? Read::kTimeout : Read::kClosed;
       buf_.append(b, static_cast<std::size_t>(n));
     }
@@ -713,6 +773,8 @@ class TcpClient {
   bool connected_ = false;
   std::string buf_;
 };
+
+using TcpClient = LineClient;
 
 void write_private(const fs::path& p, const std::string& text, unsigned mode) {
   std::error_code ec;
@@ -1210,4 +1272,479 @@ TEST(System, ACameraWhoseFramesNeverArriveStopsTheDaemonAtStart) {
   EXPECT_FALSE(fs::exists(dir / "control.sock")) << "the control socket was served without a camera";
   EXPECT_EQ(sim.stop(), 0);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// ---- Issue 12: hardening of the service, its files and its connections -----------------------------
+
+namespace {
+
+// handeye-sim (recording every command) and handeyed configured for it; `control` is appended to
+// the configuration's [control] table, the last one the simulator writes.
+struct SimCell {
+  explicit SimCell(const std::string& name, const std::string& control = "", const std::vector<std::string>& sim_extra = {},
+                   const std::function<void(const fs::path&)>& prepare = {})
+      : dir(fresh_dir(name)) {
+    std::vector<std::string> args = {HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--truth", (dir / "truth.json").string(),
+                                     "--daemon-config", (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
+                                     "--lifetime", "240"};
+    args.insert(args.end(), sim_extra.begin(), sim_extra.end());
+    sim = std::make_unique<Process>(args, dir / "sim.log");
+    if (!wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) return;
+    if (!control.empty()) io::write_file_atomic(dir / "handeyed.toml", io::read_file(dir / "handeyed.toml") + control);
+    if (prepare) prepare(dir);
+    start_daemon();
+  }
+  void start_daemon(const std::string& log = "handeyed.log") {
+    daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / log);
+    ready = wait_for_daemon(dir);
+  }
+  [[nodiscard]] std::string log() const {
+    std::error_code ec;
+    if (fs::exists(dir / "handeyed.log", ec)) return io::read_file(dir / "handeyed.log");
+    return "(handeyed not started) " + (fs::exists(dir / "sim.log", ec) ? io::read_file(dir / "sim.log") : std::string());
+  }
+  [[nodiscard]] fs::path socket() const { return dir / "control.sock"; }
+  // Stops both (daemon first: exit 0 expected) and returns the commands the robot received.
+  json stop_and_record() {
+    EXPECT_EQ(daemon->stop(), 0) << log();
+    EXPECT_EQ(sim->stop(), 0);
+    if (!wait_for_file(dir / "commands.json", std::chrono::seconds(5))) return json::object();
+    return json::parse(io::read_file(dir / "commands.json"));
+  }
+  fs::path dir;
+  std::unique_ptr<Process> sim, daemon;
+  bool ready = false;
+};
+
+std::vector<std::string> command_kinds(const json& record) {
+  std::vector<std::string> kinds;
+  for (const auto& c : record.value("commands", json::array())) kinds.push_back(c["kind"]);
+  return kinds;
+}
+
+json status_of(const fs::path& dir) { return json::parse(run(ctl(dir) + " --json status").out, nullptr, false); }
+
+// Waits (bounded, 20 s) until `done` holds for the daemon's status.
+bool wait_for_status(const fs::path& dir, const std::function<bool(const json&)>& done) {
+  for (int i = 0; i < 200; ++i) {
+    const json st = status_of(dir);
+    if (st.is_object() && done(st)) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  return false;
+}
+bool robot_is(const json& st, const std::string& link) { return st.contains("robot") && st["robot"].value("link", "") == link; }
+
+const std::string kSlowJog = R"({"cmd": "jog", "translation_m": [0.03, 0, 0], "speed_m_s": 0.01})";  // 3 s
+
+}  // namespace
+
+// Class 3: four jogs queued on one connection, the first in flight, and an abort from another:
+// the robot received one move and then a stop, the jog in flight reports that it was stopped and
+// the three others that they were dropped; the log names who aborted. (Before: all four were
+// carried out and abort said {"ok": true, "aborting": false}.)
+TEST(System, AbortStopsTheJogInFlightAndDropsTheQueuedOnes) {
+  SimCell cell("abort_jogs");
+  ASSERT_TRUE(cell.ready) << cell.log();
+  LineClient jogger(cell.socket());
+  ASSERT_TRUE(jogger.send_raw(kSlowJog + "\n" + kSlowJog + "\n" + kSlowJog + "\n" + kSlowJog + "\n"));
+  ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "moving"); })) << cell.log();
+  const CmdRun abort = run(ctl(cell.dir) + " --json abort");
+  EXPECT_EQ(abort.status, 0) << abort.out;
+  const json reply = json::parse(abort.out, nullptr, false);
+  EXPECT_EQ(reply.value("dropped", -1), 3) << abort.out;
+  EXPECT_TRUE(reply.value("jog_stopped", false)) << abort.out;
+  std::multiset<std::string> errors;
+  for (int i = 0; i < 4; ++i) {
+    std::string line;
+    ASSERT_EQ(jogger.read(line), LineClient::Read::kLine) << i;
+    errors.insert(json::parse(line, nullptr, false).value("error", line));
+  }
+  EXPECT_EQ(errors.count("jog: dropped: the robot was stopped by abort from uid 0 before it started"), 3u) << ::testing::PrintToString(errors);
+  EXPECT_EQ(std::count_if(errors.begin(), errors.end(), [](const std::string& e) { return e.rfind("jog: stopped: ", 0) == 0; }), 1)
+      << ::testing::PrintToString(errors);
+  ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "ready"); }));
+  const std::string log = cell.log();
+  const json record = cell.stop_and_record();
+  const auto kinds = command_kinds(record);
+  EXPECT_EQ(std::count(kinds.begin(), kinds.end(), "move"), 1) << ::testing::PrintToString(kinds);
+  ASSERT_FALSE(kinds.empty());
+  EXPECT_EQ(kinds.front(), "move") << ::testing::PrintToString(kinds);
+  EXPECT_EQ(kinds.back(), "stop") << ::testing::PrintToString(kinds);
+  EXPECT_NE(log.find("control: abort by uid 0: no calibration running, jog stopped, 3 queued motion requests dropped"), std::string::npos) << log;
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 3: a client that goes away during its own jog (killed, or its connection closed) can no
+// longer stop it: the daemon stops it. (Before: the jog ran to its end, unwatched.)
+TEST(System, AClientThatGoesAwayDuringItsJogStopsIt) {
+  SimCell cell("vanished_jog");
+  ASSERT_TRUE(cell.ready) << cell.log();
+  {
+    LineClient jogger(cell.socket());
+    ASSERT_TRUE(jogger.send_raw(kSlowJog + "\n"));
+    ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "moving"); })) << cell.log();
+  }  // closed
+  ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "ready"); })) << cell.log();
+  const std::string log = cell.log();
+  const auto kinds = command_kinds(cell.stop_and_record());
+  EXPECT_EQ(kinds.size() >= 2 ? std::vector<std::string>(kinds.begin(), kinds.begin() + 2) : kinds, (std::vector<std::string>{"move", "stop"}))
+      << ::testing::PrintToString(kinds);
+  EXPECT_EQ(std::count(kinds.begin(), kinds.end(), "move"), 1);
+  EXPECT_NE(log.find("control: uid 0 closed the connection during its jog: robot stopped"), std::string::npos) << log;
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 3: Ctrl-C on `handeyectl calibrate` aborts the calibration it started (before: the daemon
+// went on calibrating, unwatched); a killed client's calibration is aborted too; a calibration
+// started with --detach goes on without its client until `handeyectl stop`.
+TEST(System, CtrlCOnHandeyectlAbortsTheCalibrationItStarted) {
+  SimCell cell("ctrl_c");
+  ASSERT_TRUE(cell.ready) << cell.log();
+  auto until_view = [&](const fs::path& log, int view) {
+    return wait_for_log(log, "view " + std::to_string(view) + " of");
+  };
+  for (const int sig : {SIGINT, SIGTERM, SIGKILL}) {
+    SCOPED_TRACE("signal " + std::to_string(sig));
+    const fs::path log = cell.dir / ("client_" + std::to_string(sig) + ".log");
+    Process client({HANDEYECTL_PATH, "--socket", cell.socket().string(), "calibrate"}, log);
+    ASSERT_TRUE(until_view(log, 2)) << io::read_file(log);
+    ::kill(client.pid(), sig);
+    const auto status = client.wait_exit(std::chrono::seconds(15));
+    ASSERT_TRUE(status.has_value()) << io::read_file(log);
+    const std::string out = io::read_file(log);
+    if (sig != SIGKILL) {
+      EXPECT_EQ(*status, 128 + sig) << out;
+      EXPECT_NE(out.find("interrupted: asking handeyed to abort"), std::string::npos) << out;
+      EXPECT_NE(out.find("calibration failed"), std::string::npos) << out;
+    }
+    EXPECT_TRUE(wait_for_status(cell.dir, [](const json& st) { return st.value("state", "") == "idle" && robot_is(st, "ready"); }))
+        << cell.log();
+  }
+  const CmdRun detached = run(ctl(cell.dir) + " calibrate --detach");
+  EXPECT_EQ(detached.status, 0) << detached.out;
+  EXPECT_NE(detached.out.find("detached"), std::string::npos) << detached.out;
+  ASSERT_TRUE(wait_for_log(cell.dir / "handeyed.log", "calibration started"));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // its client is gone by now
+  EXPECT_EQ(status_of(cell.dir).value("state", ""), "calibrating");
+  const CmdRun stop = run(ctl(cell.dir) + " --json stop");
+  EXPECT_EQ(stop.status, 0) << stop.out;
+  EXPECT_TRUE(json::parse(stop.out, nullptr, false).value("aborting", false)) << stop.out;
+  EXPECT_TRUE(wait_for_status(cell.dir, [](const json& st) { return st.value("state", "") == "idle"; }));
+  const std::string log = cell.log();
+  EXPECT_NE(log.find("closed the connection during its calibration: calibration aborted, robot stopped"), std::string::npos) << log;
+  EXPECT_NE(log.find("control: stop by uid 0: calibration aborted"), std::string::npos) << log;
+  const auto kinds = command_kinds(cell.stop_and_record());
+  ASSERT_FALSE(kinds.empty());
+  EXPECT_EQ(kinds.back(), "stop");
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 5: a live watcher keeps getting events after any number of short watch sessions (the
+// list was capped at 64 and never pruned: the 65th short session pushed the live one out).
+TEST(System, ALiveWatcherKeepsItsEventsAfterManyShortWatches) {
+  SimCell cell("watchers", "", {"--views", "3"});
+  ASSERT_TRUE(cell.ready) << cell.log();
+  Process watcher({HANDEYECTL_PATH, "--socket", cell.socket().string(), "watch"}, cell.dir / "watch.log");
+  ASSERT_TRUE(wait_for_log(cell.dir / "watch.log", "watching every calibration"));
+  for (int i = 0; i < 80; ++i) {
+    LineClient brief(cell.socket());
+    std::string line;
+    brief.send_raw("{\"cmd\": \"watch\"}\n");
+    ASSERT_EQ(brief.read(line), LineClient::Read::kLine) << i;
+  }
+  const CmdRun cal = run(ctl(cell.dir) + " calibrate");
+  EXPECT_TRUE(wait_for_log(cell.dir / "watch.log", "[done]")) << io::read_file(cell.dir / "watch.log") << cal.out;
+  watcher.stop();
+  (void)cell.stop_and_record();
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 4: with the socket open to everyone, an unprivileged peer (uid 65534) holding every slot
+// it may have (seven watches and an idle connection) cannot keep root out: root's abort and status
+// are served (peers that may move the robot are counted apart); the unprivileged ninth is turned
+// away; its idle connection is closed after control.idle_timeout_ms with a line saying so, and
+// that slot can be taken again. (Before: root's abort failed with a broken pipe.)
+TEST(System, AnUnprivilegedPeerCannotLockOutTheOperator) {
+  if (::geteuid() != 0) GTEST_SKIP() << "needs root: a child process becomes uid 65534";
+  SimCell cell("lockout", "mode = \"0666\"\nidle_timeout_ms = 2000\n");
+  ::chmod(cell.dir.c_str(), 0755);
+  ASSERT_TRUE(cell.ready) << cell.log();
+  const std::string path = cell.socket().string();
+  int to_parent[2], to_child[2];
+  ASSERT_EQ(::pipe(to_parent), 0);
+  ASSERT_EQ(::pipe(to_child), 0);
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    ::close(to_parent[0]);
+    ::close(to_child[1]);
+    auto say = [&](const std::string& s) { (void)!::write(to_parent[1], s.data(), s.size()); };
+    if (::setgroups(0, nullptr) != 0 || ::setgid(65534) != 0 || ::setuid(65534) != 0) {
+      say("cannot become uid 65534\n");
+      ::_exit(3);
+    }
+    std::vector<std::unique_ptr<LineClient>> held;
+    std::string line;
+    for (int i = 0; i < 7; ++i) {
+      held.push_back(std::make_unique<LineClient>(fs::path(path)));
+      held.back()->send_raw("{\"cmd\": \"watch\"}\n");
+      if (held.back()->read(line) != LineClient::Read::kLine) say("watch " + std::to_string(i) + " not served\n");
+    }
+    LineClient idle{fs::path(path)};
+    LineClient ninth{fs::path(path)};
+    say(ninth.read(line) == LineClient::Read::kLine ? "ninth: " + line + "\n" : "ninth: nothing\n");
+    say("held\n");
+    char go = 0;
+    (void)!::read(to_child[0], &go, 1);  // root has been served
+    LineClient::Read end;
+    for (const auto& l : idle.read_all(end, 5)) say("idle: " + l + "\n");
+    say(end == LineClient::Read::kClosed ? "idle: closed\n" : "idle: not closed\n");
+    idle.close();
+    // Its slot is free once the daemon has seen the close (bounded: it waits at most 2 s for it).
+    std::string answer;
+    for (int i = 0; i < 100; ++i) {
+      LineClient again{fs::path(path)};
+      answer = again.ask(R"({"cmd": "status"})");
+      if (answer.find("too many clients") == std::string::npos) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    say("again: " + answer + "\n");
+    ::_exit(0);
+  }
+  ::close(to_parent[1]);
+  ::close(to_child[0]);
+  std::string from_child;
+  auto read_child_until = [&](const std::string& marker) {
+    for (int i = 0; i < 100 && from_child.find(marker) == std::string::npos; ++i) {
+      pollfd p{to_parent[0], POLLIN, 0};
+      if (::poll(&p, 1, 30000) <= 0) break;
+      char b[4096];
+      const ssize_t n = ::read(to_parent[0], b, sizeof b);
+      if (n <= 0) break;
+      from_child.append(b, static_cast<std::size_t>(n));
+    }
+    return from_child.find(marker) != std::string::npos;
+  };
+  ASSERT_TRUE(read_child_until("held\n")) << from_child;
+  const CmdRun abort = run(ctl(cell.dir) + " --json abort");
+  EXPECT_EQ(abort.status, 0) << abort.out;
+  EXPECT_NE(abort.out.find("\"ok\":true"), std::string::npos) << abort.out;
+  EXPECT_EQ(run(ctl(cell.dir) + " status").status, 0);
+  (void)!::write(to_child[1], "g", 1);
+  EXPECT_TRUE(read_child_until("again: ")) << from_child;
+  read_child_until("\"state\"");
+  ::close(to_parent[0]);
+  ::close(to_child[1]);
+  int status = 0;
+  for (int i = 0; i < 200 && ::waitpid(child, &status, WNOHANG) != child; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  if (::waitpid(child, &status, WNOHANG) == 0) {
+    ::kill(child, SIGKILL);
+    ::waitpid(child, &status, 0);
+  }
+  EXPECT_EQ(from_child.find("not served"), std::string::npos) << from_child;
+  EXPECT_NE(from_child.find("ninth: {\"ok\":false,\"error\":\"too many clients\"}"), std::string::npos) << from_child;
+  EXPECT_NE(from_child.find("idle: {\"ok\":false,\"error\":\"idle for control.idle_timeout_ms = 2000 (it may not move the robot) (connection closed)\"}"),
+            std::string::npos)
+      << from_child;
+  EXPECT_NE(from_child.find("idle: closed"), std::string::npos) << from_child;
+  EXPECT_NE(from_child.find("again: {\"ok\":true"), std::string::npos) << from_child;
+  const std::string log = cell.log();
+  EXPECT_NE(log.find("control: abort by uid 0"), std::string::npos) << log;
+  EXPECT_NE(log.find("control: uid 65534 refused: too many clients (control.max_clients = 8 that may not move the robot)"), std::string::npos) << log;
+  (void)cell.stop_and_record();
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 1: result.json holding bytes that are not UTF-8 (and not a result): result in every
+// format, export, history and status are answered with JSON lines naming the file; the daemon
+// keeps serving and stops cleanly. (Before: it logged critical [json.exception...] and exited 70.)
+TEST(System, AStoredResultThatIsNotUtf8IsReportedAndTheDaemonKeepsServing) {
+  SimCell cell("not_utf8");
+  ASSERT_TRUE(cell.ready) << cell.log();
+  const fs::path result = cell.dir / "state" / "result.json";
+  for (const std::string& text : std::vector<std::string>{std::string("{\"format\": \"handeye-result/1\", \"x\": \"\xff\"}"), std::string("\xff\xfe\x00 junk", 8)}) {
+    { std::ofstream(result, std::ios::binary | std::ios::trunc) << text; }
+    for (const std::string req : {R"({"cmd": "result"})", R"({"cmd": "result", "format": "ros"})", R"({"cmd": "result", "format": "urdf"})",
+                                  R"({"cmd": "export", "format": "opencv"})"}) {
+      const std::string reply = raw_request(cell.socket(), req);
+      const json j = json::parse(reply, nullptr, false);
+      ASSERT_TRUE(j.is_object()) << req << " -> " << reply << cell.log();
+      EXPECT_FALSE(j.value("ok", true)) << reply;
+      EXPECT_NE(j.value("error", "").find(result.string() + " is unreadable"), std::string::npos) << reply;
+    }
+    EXPECT_NE(raw_request(cell.socket(), R"({"cmd": "history"})").find("\"ok\":true"), std::string::npos);
+    EXPECT_NE(raw_request(cell.socket(), R"({"cmd": "status"})").find("\"ok\":true"), std::string::npos);
+  }
+  const std::string log = cell.log();
+  EXPECT_EQ(log.find("critical"), std::string::npos) << log;
+  (void)cell.stop_and_record();  // exit 0
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 2: links planted in the state directory (by a member of the service's group, which the
+// unit's UMask used to allow) are never followed: a grab overlay and an export named like a link
+// to result.json and to a file outside are refused and both targets unchanged (before: the overlay
+// was written through the link over result.json); the subdirectories are 0750 (one found 0777 is
+// tightened); a directory replaced by a link stops the daemon at start (exit 73, named) and
+// nothing is written through it.
+TEST(System, LinksPlantedInTheStateDirectoryAreNeverFollowed) {
+  SimCell cell("links");
+  ASSERT_TRUE(cell.ready) << cell.log();
+  const fs::path state = cell.dir / "state", outside = cell.dir / "outside";
+  const std::string previous = seed_result(cell.dir, state / "result.json");
+  fs::create_directories(outside);
+  io::write_file_atomic(outside / "secret", "outside\n");
+  fs::create_symlink("../result.json", state / "exports" / "evil.png");
+  fs::create_symlink(outside / "secret", state / "exports" / "out.json");
+  const json grab = json::parse(raw_request(cell.socket(), R"({"cmd": "grab", "overlay": "evil.png"})"), nullptr, false);
+  EXPECT_NE(grab.value("overlay_error", "").find("evil.png: it is a symbolic link, not a regular file (left as it is)"), std::string::npos) << grab;
+  const json exp = json::parse(raw_request(cell.socket(), R"({"cmd": "export", "format": "ros", "name": "out.json"})"), nullptr, false);
+  EXPECT_NE(exp.value("error", "").find("out.json: it is a symbolic link"), std::string::npos) << exp;
+  EXPECT_EQ(io::read_file(state / "result.json"), previous);
+  EXPECT_EQ(io::read_file(outside / "secret"), "outside\n");
+  EXPECT_TRUE(fs::is_symlink(state / "exports" / "evil.png"));
+  EXPECT_NE(raw_request(cell.socket(), R"({"cmd": "grab", "overlay": "fine.png"})").find("\"overlay\""), std::string::npos);
+  EXPECT_EQ(cell.daemon->stop(), 0);
+
+  // Modes: a directory left group-writable is tightened at start; everything is 0750 / 0640.
+  ::chmod((state / "exports").c_str(), 0777);
+  cell.start_daemon("handeyed2.log");
+  ASSERT_TRUE(cell.ready);
+  for (const char* d : {"", "history", "sessions", "exports"}) {
+    struct stat st {};
+    ASSERT_EQ(::stat((state / d).c_str(), &st), 0) << d;
+    EXPECT_EQ(st.st_mode & 07777, 0750u) << "state/" << d;
+  }
+  struct stat fst {};
+  ASSERT_EQ(::stat((state / "exports" / "fine.png").c_str(), &fst), 0);
+  EXPECT_EQ(fst.st_mode & 07777, 0640u);
+  EXPECT_NE(io::read_file(cell.dir / "handeyed2.log").find("exports: mode 0777 let the group write or others in: set to 0750"), std::string::npos);
+  EXPECT_EQ(cell.daemon->stop(), 0);
+
+  // A directory replaced by a link to a folder outside: refused at start, named, not restarted.
+  fs::rename(state / "sessions", cell.dir / "sessions.moved");
+  fs::create_symlink(outside, state / "sessions");
+  Process refused({HANDEYED_PATH, "--config", (cell.dir / "handeyed.toml").string()}, cell.dir / "handeyed3.log");
+  const auto status = refused.wait_exit(std::chrono::seconds(30));
+  ASSERT_TRUE(status.has_value());
+  EXPECT_EQ(*status, 73);
+  EXPECT_NE(io::read_file(cell.dir / "handeyed3.log").find((state / "sessions").string() + " is a symbolic link, not a directory: it is not followed"),
+            std::string::npos)
+      << io::read_file(cell.dir / "handeyed3.log");
+  std::set<std::string> outside_entries;
+  for (const auto& e : fs::directory_iterator(outside)) outside_entries.insert(e.path().filename().string());
+  EXPECT_EQ(outside_entries, std::set<std::string>{"secret"});
+  EXPECT_EQ(cell.sim->stop(), 0);
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 5: a client that sends 20,000 result requests and never reads the answers is
+// disconnected once control.max_output_bytes of them are queued, logged once; the daemon's
+// resident memory stays near where it was (before: it grew from 116 MB to 446 MB) and it keeps
+// serving.
+TEST(System, AClientThatNeverReadsIsDisconnected) {
+  SimCell cell("never_reads");
+  ASSERT_TRUE(cell.ready) << cell.log();
+  (void)seed_result(cell.dir, cell.dir / "state" / "result.json");
+  const long before = rss_kib(cell.daemon->pid());
+  {
+    LineClient greedy(cell.socket());
+    std::string burst;
+    for (int i = 0; i < 1000; ++i) burst += "{\"cmd\": \"result\"}\n";
+    int sent = 0;
+    for (; sent < 20 && greedy.send_raw(burst); ++sent) {
+    }
+    ASSERT_TRUE(wait_for_log(cell.dir / "handeyed.log", "bytes of answers not read (control.max_output_bytes = 4194304): disconnected")) << cell.log();
+    std::printf("never-reading client: %d000 requests sent before the daemon stopped taking them\n", sent);
+  }
+  const long after = rss_kib(cell.daemon->pid());
+  std::printf("handeyed resident memory: %ld KiB before, %ld KiB after (%+ld KiB)\n", before, after, after - before);
+  EXPECT_LT(after - before, 64 * 1024) << "resident memory grew by 64 MiB or more";
+  EXPECT_EQ(run(ctl(cell.dir) + " status").status, 0);
+  const std::string log = cell.log();
+  const auto first = log.find("bytes of answers not read");
+  EXPECT_EQ(log.find("bytes of answers not read", first + 1), std::string::npos) << "logged more than once: " << log;
+  (void)cell.stop_and_record();
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 11: a client that half-closes its sending side after pose, grab and status still gets all
+// three answers, then a clean end (before: pose and grab got none); a request longer than
+// control.max_request_bytes without a newline gets its error line and then a clean end, not a
+// reset, on the Unix socket and over TCP (before: a reset came before the error).
+TEST(System, AnswersArriveAfterAHalfCloseAndBeforeAClose) {
+  const int port = free_tcp_port();
+  ASSERT_GT(port, 0);
+  SimCell cell("half_close", "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\nauth_timeout_ms = 1500\n", {},
+               [](const fs::path& d) { write_private(d / "token", "half-close-token-0123456789\n", 0600); });
+  ASSERT_TRUE(cell.ready) << cell.log();
+  {
+    LineClient c(cell.socket());
+    ASSERT_TRUE(c.send_raw("{\"cmd\": \"pose\"}\n{\"cmd\": \"grab\"}\n{\"cmd\": \"status\"}\n"));
+    c.shutdown_write();
+    LineClient::Read end;
+    const auto lines = c.read_all(end);
+    ASSERT_EQ(lines.size(), 3u) << ::testing::PrintToString(lines);
+    std::set<std::string> keys;
+    for (const auto& l : lines) {
+      const json j = json::parse(l, nullptr, false);
+      EXPECT_TRUE(j.value("ok", false)) << l;
+      for (const char* k : {"base_T_flange", "detected", "state"}) {
+        if (j.contains(k)) keys.insert(k);
+      }
+    }
+    EXPECT_EQ(keys, (std::set<std::string>{"base_T_flange", "detected", "state"}));
+    EXPECT_EQ(end, LineClient::Read::kClosed);
+  }
+  for (const bool tcp : {false, true}) {
+    SCOPED_TRACE(tcp ? "tcp" : "unix");
+    std::unique_ptr<LineClient> c = tcp ? std::make_unique<LineClient>(port) : std::make_unique<LineClient>(cell.socket());
+    (void)c->send_raw(std::string(70000, 'x'));  // more than control.max_request_bytes (65536), no newline
+    LineClient::Read end;
+    const auto lines = c->read_all(end);
+    ASSERT_EQ(lines.size(), 1u) << ::testing::PrintToString(lines);
+    EXPECT_EQ(lines[0], "{\"ok\":false,\"error\":\"request too long (control.max_request_bytes = 65536)\"}");
+    EXPECT_EQ(end, LineClient::Read::kClosed) << "not a clean end (a reset?)";
+  }
+  // TCP: a peer that does not authenticate within control.auth_timeout_ms is told and closed.
+  {
+    LineClient c(port);
+    LineClient::Read end;
+    const auto lines = c.read_all(end);
+    ASSERT_EQ(lines.size(), 1u);
+    EXPECT_EQ(lines[0], "{\"ok\":false,\"error\":\"not authenticated within control.auth_timeout_ms = 1500 (connection closed)\"}");
+    EXPECT_EQ(end, LineClient::Read::kClosed);
+  }
+  (void)cell.stop_and_record();
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 5: an unauthenticated TCP peer sending junk lines makes the daemon log a bounded number
+// of lines, then one summary (before: 10 MB of log in 3 s).
+TEST(System, JunkFromAnUnauthenticatedPeerIsLoggedBounded) {
+  const int port = free_tcp_port();
+  ASSERT_GT(port, 0);
+  SimCell cell("junk", "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\n", {},
+               [](const fs::path& d) { write_private(d / "token", "junk-test-token-0123456789\n", 0600); });
+  ASSERT_TRUE(cell.ready) << cell.log();
+  {
+    LineClient c(port);
+    std::string junk;
+    for (int i = 0; i < 5000; ++i) junk += "junk " + std::to_string(i) + "\n";
+    ASSERT_TRUE(c.send_raw(junk));
+    std::string line;
+    int answered = 0;
+    while (answered < 5000 && c.read(line) == LineClient::Read::kLine) ++answered;
+    EXPECT_EQ(answered, 5000);
+  }
+  ASSERT_TRUE(wait_for_log(cell.dir / "handeyed.log", "similar lines from tcp 127.0.0.1 suppressed")) << cell.log();
+  const std::string log = cell.log();
+  std::size_t refusals = 0;
+  for (auto pos = log.find("request before auth refused"); pos != std::string::npos; pos = log.find("request before auth refused", pos + 1)) ++refusals;
+  std::printf("5000 junk lines: %zu refusals logged, %zu bytes of log in all\n", refusals, log.size());
+  EXPECT_LE(refusals, 6u) << log;  // five, and the last one quoted in the summary
+  EXPECT_LT(log.size(), 64u * 1024);
+  (void)cell.stop_and_record();
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
 }

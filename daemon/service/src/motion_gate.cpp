@@ -23,33 +23,41 @@ class GatedRobot final : public robot::Robot {
 
 }  // namespace
 
-MotionGate::Ticket MotionGate::ticket() const {
+MotionGate::Ticket MotionGate::ticket() {
   std::lock_guard<std::mutex> lock(mutex_);
-  return generation_;
+  return next_++;
 }
 
 bool MotionGate::valid(Ticket ticket) const {
   std::lock_guard<std::mutex> lock(mutex_);
-  return ticket == generation_;
+  return valid_locked(ticket);
 }
 
 void MotionGate::move(Ticket ticket, const robot::MoveRequest& request, const robot::MoveCallback& done) {
   std::string refused;
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    if (ticket == generation_) {
+    if (valid_locked(ticket)) {
       robot_.async_move(request, done);  // queued on the driver before any later stop
       return;
     }
-    refused = "not sent: the robot was stopped after this motion was requested (" + last_reason_ + ")";
+    const auto it = revoked_.find(ticket);
+    refused = "not sent: the robot was stopped after this motion was requested (" + (it != revoked_.end() ? it->second : last_reason_) + ")";
   }
   done(robot::MoveResult{{robot::ErrorCode::kAborted, refused, 0}, std::chrono::milliseconds(0)});
 }
 
 void MotionGate::stop(const std::string& reason, const robot::StopCallback& done) {
   std::lock_guard<std::mutex> lock(mutex_);
-  ++generation_;
+  valid_from_ = next_;
+  revoked_.clear();
   last_reason_ = reason;
+  robot_.async_stop(done);
+}
+
+void MotionGate::stop_one(Ticket ticket, const std::string& reason, const robot::StopCallback& done) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (ticket >= valid_from_) revoked_[ticket] = reason;
   robot_.async_stop(done);
 }
 

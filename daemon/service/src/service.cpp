@@ -216,6 +216,7 @@ void Service::worker_loop() {
       jobs_.pop_front();
       running_owner_ = job.owner;
       running_moves_ = job.moves;
+      running_ticket_ = job.ticket;
     }
     try {
       job.run();
@@ -226,6 +227,7 @@ void Service::worker_loop() {
     std::lock_guard<std::mutex> lock(mutex_);
     running_owner_ = 0;
     running_moves_ = false;
+    running_ticket_ = 0;
   }
 }
 
@@ -413,7 +415,7 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
       return respond(error_line("jog: speed_m_s must be in (0, " + std::to_string(config_.limits.max_speed_m_s) + "]"), true);
     }
     const MotionGate::Ticket ticket = gate_.ticket();  // a stop from now on refuses this jog
-    enqueue({peer.connection, true, false, [this, ticket, respond, frame, dt, dr, speed] { run_jog(ticket, respond, frame, dt, dr, speed); },
+    enqueue({peer.connection, true, false, ticket, [this, ticket, respond, frame, dt, dr, speed] { run_jog(ticket, respond, frame, dt, dr, speed); },
              [respond](const std::string& why) { respond(error_line("jog: " + why), true); }},
             respond);
   } else if (cmd == "grab") {
@@ -422,7 +424,7 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     if (!overlay.empty() && !safe_name(overlay)) {
       return respond(error_line("grab: overlay \"" + overlay + "\" must be a plain file name (written under exports/)"), true);
     }
-    enqueue({peer.connection, false, false, [this, source = source_of(peer), respond, overlay] { run_grab(source, respond, overlay); },
+    enqueue({peer.connection, false, false, 0, [this, source = source_of(peer), respond, overlay] { run_grab(source, respond, overlay); },
              [respond](const std::string& why) { respond(error_line("grab: " + why), true); }},
             respond);
   } else if (cmd == "calibrate") {
@@ -488,8 +490,12 @@ void Service::start_calibration(const Request& request, const Peer& peer, const 
     calibration_detached_ = detach;
   }
   const MotionGate::Ticket ticket = gate_.ticket();
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    calibration_ticket_ = ticket;
+  }
   respond(encode(json{{"event", "accepted"}, {"detached", detach}}), false);
-  const bool queued = enqueue({peer.connection, true, detach,
+  const bool queued = enqueue({peer.connection, true, detach, ticket,
            [this, respond, ticket] {
              try {
                run_calibration(respond, ticket);
@@ -814,6 +820,7 @@ void Service::client_closed(const Peer& peer) {
   const std::uint64_t id = peer.connection;
   std::vector<Responder> ended;
   bool stop_jog = false, abort_calibration = false;
+  MotionGate::Ticket ticket = 0;
   {
     std::lock_guard<std::mutex> lock(mutex_);
     for (auto it = watchers_.begin(); it != watchers_.end();) {
@@ -826,6 +833,8 @@ void Service::client_closed(const Peer& peer) {
     }
     stop_jog = running_owner_ == id && running_moves_ && !calibrating_;
     abort_calibration = calibrating_ && calibration_owner_ == id && !calibration_detached_;
+    if (stop_jog) ticket = running_ticket_;
+    if (abort_calibration) ticket = calibration_ticket_;
   }
   for (const auto& r : ended) r(encode(json{{"ok", true}, {"watching", false}}), true);
   const std::string who = describe(peer);
@@ -836,7 +845,8 @@ void Service::client_closed(const Peer& peer) {
   const std::string what = abort_calibration ? "its calibration" : stop_jog ? "its jog" : "its queued jogs";
   spdlog::warn("control: {} closed the connection during {}: {}{}", who, what, abort_calibration ? "calibration aborted, " : "",
                stop_jog || abort_calibration ? "robot stopped" : std::to_string(dropped) + " dropped");
-  if (stop_jog || abort_calibration) gate_.stop(who + " closed the connection during " + what, [](const robot::Error&) {});
+  // Only that client's motion: another client's queued jog still runs.
+  if (stop_jog || abort_calibration) gate_.stop_one(ticket, who + " closed the connection during " + what, [](const robot::Error&) {});
 }
 
 }  // namespace handeye::service

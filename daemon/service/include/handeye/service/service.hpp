@@ -120,6 +120,7 @@ class Service {
     std::uint64_t owner = 0;  ///< the connection that asked
     bool moves = false;       ///< a jog or a calibration: dropped by abort, stop and its client closing
     bool detached = false;    ///< a calibration started with "detach": its client may close
+    MotionGate::Ticket ticket = 0;  ///< a motion's ticket (0: none)
     std::function<void()> run;
     std::function<void(const std::string& why)> drop;  ///< answers it when it will not run
   };
@@ -167,10 +168,12 @@ class Service {
   mutable std::mutex mutex_;
   std::condition_variable cv_;
   std::deque<Job> jobs_;
-  std::uint64_t running_owner_ = 0;  ///< the job on the worker: whose, and whether it moves
+  std::uint64_t running_owner_ = 0;  ///< the job on the worker: whose, whether it moves, its ticket
   bool running_moves_ = false;
+  MotionGate::Ticket running_ticket_ = 0;
   std::uint64_t calibration_owner_ = 0;
   bool calibration_detached_ = false;
+  MotionGate::Ticket calibration_ticket_ = 0;
   struct Watcher {
     std::uint64_t connection;
     Responder respond;
