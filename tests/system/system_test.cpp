@@ -1445,8 +1445,8 @@ TEST(System, CtrlCOnHandeyectlAbortsTheCalibrationItStarted) {
 TEST(System, ALiveWatcherKeepsItsEventsAfterManyShortWatches) {
   SimCell cell("watchers", "", {"--views", "3"});
   ASSERT_TRUE(cell.ready) << cell.log();
-  Process watcher({HANDEYECTL_PATH, "--socket", cell.socket().string(), "watch"}, cell.dir / "watch.log");
-  ASSERT_TRUE(wait_for_log(cell.dir / "watch.log", "watching every calibration"));
+  Process watcher({HANDEYECTL_PATH, "--socket", cell.socket().string(), "--json", "watch"}, cell.dir / "watch.log");
+  ASSERT_TRUE(wait_for_log(cell.dir / "watch.log", "\"watching\":true"));
   for (int i = 0; i < 80; ++i) {
     LineClient brief(cell.socket());
     std::string line;
@@ -1454,7 +1454,7 @@ TEST(System, ALiveWatcherKeepsItsEventsAfterManyShortWatches) {
     ASSERT_EQ(brief.read(line), LineClient::Read::kLine) << i;
   }
   const CmdRun cal = run(ctl(cell.dir) + " calibrate");
-  EXPECT_TRUE(wait_for_log(cell.dir / "watch.log", "[done]")) << io::read_file(cell.dir / "watch.log") << cal.out;
+  EXPECT_TRUE(wait_for_log(cell.dir / "watch.log", "\"stage\":\"done\"")) << io::read_file(cell.dir / "watch.log") << cal.out;
   watcher.stop();
   (void)cell.stop_and_record();
   if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);

@@ -1,5 +1,6 @@
 #include "handeye/service/server.hpp"
 
+#include <fcntl.h>
 #include <grp.h>
 #include <pwd.h>
 #include <netinet/in.h>
@@ -301,6 +302,12 @@ void accept_loop(typename Protocol::acceptor& acceptor, Service& service, typena
       const std::string busy = "{\"ok\":false,\"error\":\"too many clients\"}\n";
       boost::system::error_code wec;
       asio::write(s, asio::buffer(busy), wec);
+      // What the client already sent is read first, so that the close is not a reset that could
+      // overtake the line just written.
+      s.non_blocking(true, wec);
+      std::array<char, 4096> discard{};
+      for (int i = 0; i < 16 && !wec; ++i) (void)s.read_some(asio::buffer(discard), wec);
+      s.shutdown(asio::socket_base::shutdown_send, wec);
     } else {
       if (peer.transport == Peer::Transport::kTcp) {
         service.peer_log().log(LogLimiter::Level::kInfo, source_of(peer), "control: " + describe(peer) + " connected (not yet authenticated)");
@@ -351,10 +358,11 @@ int run_daemon(Service& service) {
     spdlog::critical("control socket {}: {}", cc.socket.string(), e.what());
     return 71;
   }
-  ::chmod(cc.socket.c_str(), cc.mode);
+  // Never through a link (the socket file is the daemon's own; nothing else gets its mode or group).
+  if (::fchmodat(AT_FDCWD, cc.socket.c_str(), cc.mode, AT_SYMLINK_NOFOLLOW) != 0) spdlog::warn("cannot set the mode of {}", cc.socket.string());
   if (!cc.group.empty()) {
     if (const struct group* g = ::getgrnam(cc.group.c_str())) {
-      if (::chown(cc.socket.c_str(), static_cast<uid_t>(-1), g->gr_gid) != 0) spdlog::warn("cannot chown {}", cc.socket.string());
+      if (::lchown(cc.socket.c_str(), static_cast<uid_t>(-1), g->gr_gid) != 0) spdlog::warn("cannot chown {}", cc.socket.string());
     } else {
       spdlog::warn("control.group \"{}\" does not exist: only root may move the robot", cc.group);
     }

@@ -464,9 +464,11 @@ void Service::halt(const std::string& cmd, const Peer& peer, const Responder& re
     std::lock_guard<std::mutex> lock(mutex_);
     jog_stopped = running_moves_ && !was_calibrating;
   }
-  spdlog::warn("control: {} by {}: {}{}, {} queued motion request{} dropped; stopping the robot", cmd, who,
-               was_calibrating ? "calibration aborted" : "no calibration running", jog_stopped ? ", jog stopped" : "", dropped,
-               dropped == 1 ? "" : "s");
+  // Any peer may stop the robot, so this line is limited like every line a peer can cause.
+  peer_log_.log(LogLimiter::Level::kWarn, source_of(peer),
+                "control: " + cmd + " by " + who + ": " + (was_calibrating ? "calibration aborted" : "no calibration running") +
+                    (jog_stopped ? ", jog stopped" : "") + ", " + std::to_string(dropped) + " queued motion request" + (dropped == 1 ? "" : "s") +
+                    " dropped; stopping the robot");
   gate_.stop(cmd + " from " + who, [respond, cmd, was_calibrating, jog_stopped, dropped](const robot::Error& e) {
     json j{{"ok", e.ok()}, {"aborting", was_calibrating}, {"jog_stopped", jog_stopped}, {"dropped", dropped}};
     if (!e.ok()) {
@@ -535,7 +537,7 @@ void Service::answer_stored(const std::string& cmd, const Request& request, cons
           : f == io::ExportFormat::kUrdf ? io::to_urdf_joint(X)
                                          : io::to_opencv_yaml(X);
   } catch (const std::exception& e) {
-    spdlog::error("{} is unreadable: {}", where, e.what());
+    peer_log_.log(LogLimiter::Level::kWarn, source_of(peer), where + " is unreadable: " + e.what());  // any peer may ask, often
     return respond(error_line(cmd + ": " + where + " is unreadable: " + e.what()), true);
   }
   json j{{"ok", true}, {"format", format}, {"text", out}};
