@@ -34,7 +34,7 @@ case "$kind" in
     cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests sim_tests daemon_tests system_tests handeyed handeyectl handeye-sim
     TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
       ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 \
-      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|System|Soak|StillSceneFrames)\.'
+      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|ServiceMotion|ServiceBounds|ServiceReplies|MotionGate|System|Soak|StillSceneFrames)\.'
     ;;
   *) echo "sanitize.sh: $kind: must be address or thread" >&2; exit 64 ;;
 esac

@@ -1697,6 +1697,16 @@ TEST(System, AnswersArriveAfterAHalfCloseAndBeforeAClose) {
     EXPECT_EQ(keys, (std::set<std::string>{"base_T_flange", "detected", "state"}));
     EXPECT_EQ(end, LineClient::Read::kClosed);
   }
+  {  // The last request before EOF without its newline (printf '...' | nc -N) is answered too.
+    LineClient c(cell.socket());
+    ASSERT_TRUE(c.send_raw("{\"cmd\": \"status\"}"));
+    c.shutdown_write();
+    LineClient::Read end;
+    const auto lines = c.read_all(end);
+    ASSERT_EQ(lines.size(), 1u);
+    EXPECT_NE(lines[0].find("\"state\""), std::string::npos) << lines[0];
+    EXPECT_EQ(end, LineClient::Read::kClosed);
+  }
   for (const bool tcp : {false, true}) {
     SCOPED_TRACE(tcp ? "tcp" : "unix");
     std::unique_ptr<LineClient> c = tcp ? std::make_unique<LineClient>(port) : std::make_unique<LineClient>(cell.socket());

@@ -122,24 +122,30 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
       if (ec) {
         eof_ = true;
         if (ec != asio::error::eof) return close_now();  // reset: nothing more can be written
+        // EOF: a last request without its newline (printf '...' | nc -N) is still a request.
+        const std::string rest(asio::buffers_begin(buffer_.data()), asio::buffers_end(buffer_.data()));
+        buffer_.consume(buffer_.size());
+        (void)request(rest);
         return begin_closing("");
       }
       std::string line(asio::buffers_begin(buffer_.data()), asio::buffers_begin(buffer_.data()) + static_cast<std::ptrdiff_t>(n));
       buffer_.consume(n);
-      while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.pop_back();
-      if (!line.empty()) {
-        ++pending_;
-        arm_deadline();
-        std::weak_ptr<Connection> weak = self;
-        auto exec = socket_.get_executor();
-        const Next next = service_.handle(line, peer_, [weak, exec](const std::string& out, bool last) {
-          asio::post(exec, [weak, out, last] {
-            if (auto c = weak.lock()) c->send(out, last);
-          });
-        });
-        if (next == Next::kClose) return begin_closing("");  // a wrong token: its answer is on its way
-      }
+      if (request(line) == Next::kClose) return begin_closing("");  // a wrong token: its answer is on its way
       read();
+    });
+  }
+  // One request line to the service; its answers come back through send().
+  Next request(std::string line) {
+    while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.pop_back();
+    if (line.empty()) return Next::kRead;
+    ++pending_;
+    arm_deadline();
+    std::weak_ptr<Connection> weak = this->shared_from_this();
+    auto exec = socket_.get_executor();
+    return service_.handle(line, peer_, [weak, exec](const std::string& out, bool last) {
+      asio::post(exec, [weak, out, last] {
+        if (auto c = weak.lock()) c->send(out, last);
+      });
     });
   }
   static std::string encode_error(const std::string& message) {
@@ -149,7 +155,7 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
   }
   // No more requests are read. Tells the service (once), then closes when nothing is due.
   void begin_closing(const std::string& why) {
-    if (!why.empty() && why != "idle") log(LogLimiter::Level::kWarn, "control: " + describe(peer_) + ": " + why + ": connection closed");
+    if (!why.empty()) log(LogLimiter::Level::kWarn, "control: " + describe(peer_) + ": " + why + ": connection closed");
     closing_ = true;
     tell_service();
     timer_.expires_after(kPendingLinger);
