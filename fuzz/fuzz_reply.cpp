@@ -118,6 +118,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const fs::path state = g_dir / "state", outside = g_dir / "outside";
   fs::create_directories(state / "exports");
   fs::create_directories(state / "history");
+  fs::create_directories(state / "sessions");
   fs::create_directories(outside);
   { std::ofstream(outside / "secret", std::ios::binary) << "outside"; }
   { std::ofstream(state / "result.json", std::ios::binary) << result; }

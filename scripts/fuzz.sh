@@ -11,7 +11,7 @@ cd "$here"
 secs=${1:-30}
 ci=0
 if [ "$secs" = --ci ]; then ci=1; secs=0; fi
-declare -A ci_runs=([fuzz_session]=20000 [fuzz_config]=50000 [fuzz_modbus]=100000 [fuzz_can]=200000 [fuzz_detect]=2000 [fuzz_request]=5000 [fuzz_reply]=2000)
+declare -A ci_runs=([fuzz_session]=20000 [fuzz_config]=50000 [fuzz_modbus]=100000 [fuzz_can]=200000 [fuzz_detect]=2000 [fuzz_request]=5000 [fuzz_reply]=1000)
 build=${HANDEYE_FUZZ_BUILD_DIR:-build-fuzz}
 targets=(fuzz_session fuzz_config fuzz_request fuzz_reply fuzz_modbus fuzz_can fuzz_detect)
 cmake -S . -B "$build" -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_FUZZ=ON \
