@@ -1380,12 +1380,20 @@ TEST(System, AbortStopsTheJogInFlightAndDropsTheQueuedOnes) {
 TEST(System, AClientThatGoesAwayDuringItsJogStopsIt) {
   SimCell cell("vanished_jog");
   ASSERT_TRUE(cell.ready) << cell.log();
+  const json start = json::parse(raw_request(cell.socket(), R"({"cmd": "pose"})"), nullptr, false);
+  ASSERT_TRUE(start.contains("base_T_flange")) << start;
   {
     LineClient jogger(cell.socket());
     ASSERT_TRUE(jogger.send_raw(kSlowJog + "\n"));
     ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "moving"); })) << cell.log();
   }  // closed
   ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "ready"); })) << cell.log();
+  // Stopped short of the jog's 30 mm (the jog takes 3 s; it ran to its end before).
+  const json end = json::parse(raw_request(cell.socket(), R"({"cmd": "pose"})"), nullptr, false);
+  ASSERT_TRUE(end.contains("base_T_flange")) << end;
+  const double moved_m = end["base_T_flange"]["translation_m"][0].get<double>() - start["base_T_flange"]["translation_m"][0].get<double>();
+  std::printf("the vanished client's jog moved %.1f mm of 30 mm\n", moved_m * 1e3);
+  EXPECT_LT(moved_m, 0.03 - 1e-3);
   const std::string log = cell.log();
   const auto kinds = command_kinds(cell.stop_and_record());
   EXPECT_EQ(kinds.size() >= 2 ? std::vector<std::string>(kinds.begin(), kinds.begin() + 2) : kinds, (std::vector<std::string>{"move", "stop"}))
@@ -1429,8 +1437,11 @@ TEST(System, CtrlCOnHandeyectlAbortsTheCalibrationItStarted) {
   EXPECT_EQ(status_of(cell.dir).value("state", ""), "calibrating");
   const CmdRun stop = run(ctl(cell.dir) + " --json stop");
   EXPECT_EQ(stop.status, 0) << stop.out;
-  EXPECT_TRUE(json::parse(stop.out, nullptr, false).value("aborting", false)) << stop.out;
+  const json stopped = json::parse(stop.out, nullptr, false);
+  EXPECT_TRUE(stopped.is_object() && stopped.value("aborting", false)) << stop.out;
   EXPECT_TRUE(wait_for_status(cell.dir, [](const json& st) { return st.value("state", "") == "idle"; }));
+  // None of the four calibrations ran to its end (before, an interrupted client's went on).
+  EXPECT_FALSE(fs::exists(cell.dir / "state" / "result.json"));
   const std::string log = cell.log();
   EXPECT_NE(log.find("closed the connection during its calibration: calibration aborted, robot stopped"), std::string::npos) << log;
   EXPECT_NE(log.find("control: stop by uid 0: calibration aborted"), std::string::npos) << log;
@@ -1460,14 +1471,14 @@ TEST(System, ALiveWatcherKeepsItsEventsAfterManyShortWatches) {
   if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
 }
 
-// Class 4: with the socket open to everyone, an unprivileged peer (uid 65534) holding every slot
-// it may have (seven watches and an idle connection) cannot keep root out: root's abort and status
-// are served (peers that may move the robot are counted apart); the unprivileged ninth is turned
-// away; its idle connection is closed after control.idle_timeout_ms with a line saying so, and
-// that slot can be taken again. (Before: root's abort failed with a broken pipe.)
-TEST(System, AnUnprivilegedPeerCannotLockOutTheOperator) {
-  if (::geteuid() != 0) GTEST_SKIP() << "needs root: a child process becomes uid 65534";
-  SimCell cell("lockout", "mode = \"0666\"\nidle_timeout_ms = 2000\n");
+namespace {
+
+// With the socket open to everyone, a child switched to uid 65534 takes every slot it may have
+// (seven watches and an idle connection) and a ninth; root then asks for abort and status. With
+// `idle_ms`, the idle connection must then be closed after control.idle_timeout_ms and its slot be
+// free again.
+void lockout(const std::string& name, int idle_ms) {
+  SimCell cell(name, "mode = \"0666\"\n" + (idle_ms > 0 ? "idle_timeout_ms = " + std::to_string(idle_ms) + "\n" : std::string()));
   ::chmod(cell.dir.c_str(), 0755);
   ASSERT_TRUE(cell.ready) << cell.log();
   const std::string path = cell.socket().string();
@@ -1497,6 +1508,7 @@ TEST(System, AnUnprivilegedPeerCannotLockOutTheOperator) {
     say("held\n");
     char go = 0;
     (void)!::read(to_child[0], &go, 1);  // root has been served
+    if (idle_ms == 0) ::_exit(0);
     LineClient::Read end;
     for (const auto& l : idle.read_all(end, 5)) say("idle: " + l + "\n");
     say(end == LineClient::Read::kClosed ? "idle: closed\n" : "idle: not closed\n");
@@ -1532,8 +1544,10 @@ TEST(System, AnUnprivilegedPeerCannotLockOutTheOperator) {
   EXPECT_NE(abort.out.find("\"ok\":true"), std::string::npos) << abort.out;
   EXPECT_EQ(run(ctl(cell.dir) + " status").status, 0);
   (void)!::write(to_child[1], "g", 1);
-  EXPECT_TRUE(read_child_until("again: ")) << from_child;
-  read_child_until("\"state\"");
+  if (idle_ms > 0) {
+    EXPECT_TRUE(read_child_until("again: ")) << from_child;
+    read_child_until("\"state\"");
+  }
   ::close(to_parent[0]);
   ::close(to_child[1]);
   int status = 0;
@@ -1544,17 +1558,39 @@ TEST(System, AnUnprivilegedPeerCannotLockOutTheOperator) {
   }
   EXPECT_EQ(from_child.find("not served"), std::string::npos) << from_child;
   EXPECT_NE(from_child.find("ninth: {\"ok\":false,\"error\":\"too many clients\"}"), std::string::npos) << from_child;
-  EXPECT_NE(from_child.find("idle: {\"ok\":false,\"error\":\"idle for control.idle_timeout_ms = 2000 (it may not move the robot) (connection closed)\"}"),
-            std::string::npos)
-      << from_child;
-  EXPECT_NE(from_child.find("idle: closed"), std::string::npos) << from_child;
-  EXPECT_NE(from_child.find("again: {\"ok\":true"), std::string::npos) << from_child;
+  if (idle_ms > 0) {
+    EXPECT_NE(from_child.find("idle: {\"ok\":false,\"error\":\"idle for control.idle_timeout_ms = " + std::to_string(idle_ms) +
+                              " (it may not move the robot) (connection closed)\"}"),
+              std::string::npos)
+        << from_child;
+    EXPECT_NE(from_child.find("idle: closed"), std::string::npos) << from_child;
+    EXPECT_NE(from_child.find("again: {\"ok\":true"), std::string::npos) << from_child;
+  }
   const std::string log = cell.log();
   EXPECT_NE(log.find("control: abort by uid 0"), std::string::npos) << log;
   EXPECT_NE(log.find("control: uid 65534 refused: too many clients (control.max_clients = 8 that may not move the robot)"), std::string::npos) << log;
   (void)cell.stop_and_record();
   if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
 }
+
+}  // namespace
+
+// Class 4: an unprivileged peer (uid 65534) holding every slot it may have cannot keep root out:
+// root's abort and status are served, since peers that may move the robot are counted apart; the
+// unprivileged ninth is turned away; the log says who aborted. (Before: 8 idle connections from
+// uid 65534 exhausted control.max_clients and root's abort failed with a broken pipe.)
+TEST(System, AnUnprivilegedPeerCannotLockOutTheOperator) {
+  if (::geteuid() != 0) GTEST_SKIP() << "needs root: a child process becomes uid 65534";
+  lockout("lockout", 0);
+}
+
+// Class 4: an unprivileged peer's idle connection is closed after control.idle_timeout_ms with a
+// line saying so, and its slot can be taken again; its watches (requests in progress) are kept.
+TEST(System, AnIdleUnprivilegedConnectionIsClosed) {
+  if (::geteuid() != 0) GTEST_SKIP() << "needs root: a child process becomes uid 65534";
+  lockout("idle", 2000);
+}
+
 
 // Class 1: result.json holding bytes that are not UTF-8 (and not a result): result in every
 // format, export, history and status are answered with JSON lines naming the file; the daemon
@@ -1597,10 +1633,11 @@ TEST(System, LinksPlantedInTheStateDirectoryAreNeverFollowed) {
   io::write_file_atomic(outside / "secret", "outside\n");
   fs::create_symlink("../result.json", state / "exports" / "evil.png");
   fs::create_symlink(outside / "secret", state / "exports" / "out.json");
-  const json grab = json::parse(raw_request(cell.socket(), R"({"cmd": "grab", "overlay": "evil.png"})"), nullptr, false);
-  EXPECT_NE(grab.value("overlay_error", "").find("evil.png: it is a symbolic link, not a regular file (left as it is)"), std::string::npos) << grab;
-  const json exp = json::parse(raw_request(cell.socket(), R"({"cmd": "export", "format": "ros", "name": "out.json"})"), nullptr, false);
-  EXPECT_NE(exp.value("error", "").find("out.json: it is a symbolic link"), std::string::npos) << exp;
+  const std::string grab = raw_request(cell.socket(), R"({"cmd": "grab", "overlay": "evil.png"})");
+  EXPECT_NE(grab.find("evil.png: it is a symbolic link, not a regular file (left as it is)"), std::string::npos) << grab;
+  EXPECT_EQ(io::read_file(state / "result.json"), previous);
+  const std::string exp = raw_request(cell.socket(), R"({"cmd": "export", "format": "ros", "name": "out.json"})");
+  EXPECT_NE(exp.find("out.json: it is a symbolic link"), std::string::npos) << exp;
   EXPECT_EQ(io::read_file(state / "result.json"), previous);
   EXPECT_EQ(io::read_file(outside / "secret"), "outside\n");
   EXPECT_TRUE(fs::is_symlink(state / "exports" / "evil.png"));
@@ -1676,7 +1713,7 @@ TEST(System, AClientThatNeverReadsIsDisconnected) {
 TEST(System, AnswersArriveAfterAHalfCloseAndBeforeAClose) {
   const int port = free_tcp_port();
   ASSERT_GT(port, 0);
-  SimCell cell("half_close", "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\nauth_timeout_ms = 1500\n", {},
+  SimCell cell("half_close", "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\n", {},
                [](const fs::path& d) { write_private(d / "token", "half-close-token-0123456789\n", 0600); });
   ASSERT_TRUE(cell.ready) << cell.log();
   {
@@ -1717,15 +1754,36 @@ TEST(System, AnswersArriveAfterAHalfCloseAndBeforeAClose) {
     EXPECT_EQ(lines[0], "{\"ok\":false,\"error\":\"request too long (control.max_request_bytes = 65536)\"}");
     EXPECT_EQ(end, LineClient::Read::kClosed) << "not a clean end (a reset?)";
   }
-  // TCP: a peer that does not authenticate within control.auth_timeout_ms is told and closed.
-  {
-    LineClient c(port);
+  (void)cell.stop_and_record();
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+// Class 4, over TCP: a peer that does not authenticate within control.auth_timeout_ms is told so
+// and closed, so unauthenticated peers cannot hold the TCP slots a token holder needs.
+TEST(System, ATcpPeerThatDoesNotAuthenticateInTimeIsClosed) {
+  const int port = free_tcp_port();
+  ASSERT_GT(port, 0);
+  SimCell cell("auth_timeout", "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\nauth_timeout_ms = 1500\n", {},
+               [](const fs::path& d) { write_private(d / "token", "auth-timeout-token-0123456789\n", 0600); });
+  ASSERT_TRUE(cell.ready) << cell.log();
+  std::vector<std::unique_ptr<LineClient>> idle;
+  for (int i = 0; i < 8; ++i) idle.push_back(std::make_unique<LineClient>(port));  // the unauthenticated pool, full
+  for (auto& c : idle) {
     LineClient::Read end;
-    const auto lines = c.read_all(end);
+    const auto lines = c->read_all(end);
     ASSERT_EQ(lines.size(), 1u);
     EXPECT_EQ(lines[0], "{\"ok\":false,\"error\":\"not authenticated within control.auth_timeout_ms = 1500 (connection closed)\"}");
     EXPECT_EQ(end, LineClient::Read::kClosed);
   }
+  idle.clear();
+  // Their slots are free: a token holder gets in (bounded retries while the daemon sees them go).
+  std::string auth;
+  for (int i = 0; i < 100 && auth.find("\"ok\":true") == std::string::npos; ++i) {
+    LineClient c(port);
+    auth = c.ask(R"({"cmd": "auth", "token": "auth-timeout-token-0123456789"})");
+    if (auth.find("\"ok\":true") == std::string::npos) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_NE(auth.find("\"authenticated\":true"), std::string::npos) << auth;
   (void)cell.stop_and_record();
   if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
 }
