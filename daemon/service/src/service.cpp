@@ -215,7 +215,7 @@ void Service::worker_loop() {
       job = std::move(jobs_.front());
       jobs_.pop_front();
       running_owner_ = job.owner;
-      running_moves_ = job.moves;
+      running_kind_ = job.kind;
       running_ticket_ = job.ticket;
     }
     try {
@@ -226,7 +226,7 @@ void Service::worker_loop() {
     }
     std::lock_guard<std::mutex> lock(mutex_);
     running_owner_ = 0;
-    running_moves_ = false;
+    running_kind_ = Job::Kind::kOther;
     running_ticket_ = 0;
   }
 }
@@ -415,7 +415,7 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
       return respond(error_line("jog: speed_m_s must be in (0, " + std::to_string(config_.limits.max_speed_m_s) + "]"), true);
     }
     const MotionGate::Ticket ticket = gate_.ticket();  // a stop from now on refuses this jog
-    enqueue({peer.connection, true, false, ticket, [this, ticket, respond, frame, dt, dr, speed] { run_jog(ticket, respond, frame, dt, dr, speed); },
+    enqueue({peer.connection, Job::Kind::kJog, false, ticket, [this, ticket, respond, frame, dt, dr, speed] { run_jog(ticket, respond, frame, dt, dr, speed); },
              [respond](const std::string& why) { respond(error_line("jog: " + why), true); }},
             respond);
   } else if (cmd == "grab") {
@@ -424,7 +424,7 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     if (!overlay.empty() && !safe_name(overlay)) {
       return respond(error_line("grab: overlay \"" + overlay + "\" must be a plain file name (written under exports/)"), true);
     }
-    enqueue({peer.connection, false, false, 0, [this, source = source_of(peer), respond, overlay] { run_grab(source, respond, overlay); },
+    enqueue({peer.connection, Job::Kind::kOther, false, 0, [this, source = source_of(peer), respond, overlay] { run_grab(source, respond, overlay); },
              [respond](const std::string& why) { respond(error_line("grab: " + why), true); }},
             respond);
   } else if (cmd == "calibrate") {
@@ -457,12 +457,12 @@ void Service::halt(const std::string& cmd, const Peer& peer, const Responder& re
   const bool was_calibrating = calibrating_.load();
   abort_ = true;  // the procedure stops at its next step; reset by the next calibrate
   const std::string who = describe(peer);
-  const int dropped = drop_jobs([](const Job& j) { return j.moves; }, "dropped: the robot was stopped by " + cmd + " from " + who +
+  const int dropped = drop_jobs([](const Job& j) { return j.kind != Job::Kind::kOther; }, "dropped: the robot was stopped by " + cmd + " from " + who +
                                                                            " before it started");
   bool jog_stopped = false;
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    jog_stopped = running_moves_ && !was_calibrating;
+    jog_stopped = running_kind_ == Job::Kind::kJog;
   }
   // Any peer may stop the robot, so this line is limited like every line a peer can cause.
   peer_log_.log(LogLimiter::Level::kWarn, source_of(peer),
@@ -497,7 +497,7 @@ void Service::start_calibration(const Request& request, const Peer& peer, const 
     calibration_ticket_ = ticket;
   }
   respond(encode(json{{"event", "accepted"}, {"detached", detach}}), false);
-  const bool queued = enqueue({peer.connection, true, detach, ticket,
+  const bool queued = enqueue({peer.connection, Job::Kind::kCalibration, detach, ticket,
            [this, respond, ticket] {
              try {
                run_calibration(respond, ticket);
@@ -735,6 +735,12 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
   }
   // The recorded session is kept whatever happened (a failed run's partial session too).
   json done{{"event", "done"}, {"ok", out.ok}};
+  // Idle before the outcome is sent: a client that reads it and closes (or asks the status) must
+  // not find the calibration still running.
+  auto finish = [&] {
+    calibrating_ = false;
+    broadcast(respond, Event{done}, true);
+  };
   const procedure::Timing& t = out.timing;
   done["timing"] = {{"total_s", t.total_s}, {"move_s", t.move_s}, {"settle_s", t.settle_s}, {"grab_s", t.grab_s},
                     {"detect_s", t.detect_s}, {"estimate_s", t.estimate_s}, {"solve_s", t.solve_s},
@@ -768,7 +774,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     }
     spdlog::warn("calibration failed: {}", out.error);
     done["error"] = out.error;
-    broadcast(respond, Event{done}, true);
+    finish();
     return;
   }
   const std::string text = io::result_to_json(*out.result, out.context);
@@ -783,7 +789,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
       last_error_ = done["error"].get<std::string>();
     }
     spdlog::error("{} (the previous result is kept)", done["error"].get<std::string>());
-    broadcast(respond, Event{done}, true);
+    finish();
     return;
   }
   {
@@ -792,7 +798,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
   }
   spdlog::info("calibration stored: rms {:.3f} px, {} views", out.result->reprojection_rms_px, out.result->views_used);
   done["result"] = json::parse(text);
-  broadcast(respond, Event{done}, true);
+  finish();
 }
 
 void Service::broadcast(const Responder& respond, const Event& event, bool last) {
@@ -833,14 +839,14 @@ void Service::client_closed(const Peer& peer) {
         ++it;
       }
     }
-    stop_jog = running_owner_ == id && running_moves_ && !calibrating_;
+    stop_jog = running_owner_ == id && running_kind_ == Job::Kind::kJog;
     abort_calibration = calibrating_ && calibration_owner_ == id && !calibration_detached_;
     if (stop_jog) ticket = running_ticket_;
     if (abort_calibration) ticket = calibration_ticket_;
   }
   for (const auto& r : ended) r(encode(json{{"ok", true}, {"watching", false}}), true);
   const std::string who = describe(peer);
-  const int dropped = drop_jobs([id](const Job& j) { return j.owner == id && j.moves && !j.detached; },
+  const int dropped = drop_jobs([id](const Job& j) { return j.owner == id && j.kind != Job::Kind::kOther && !j.detached; },
                                 "dropped: its client (" + who + ") closed the connection");
   if (!stop_jog && !abort_calibration && dropped == 0) return;
   if (abort_calibration) abort_ = true;

@@ -118,7 +118,8 @@ class Service {
   /// A request waiting for the worker.
   struct Job {
     std::uint64_t owner = 0;  ///< the connection that asked
-    bool moves = false;       ///< a jog or a calibration: dropped by abort, stop and its client closing
+    enum class Kind { kOther, kJog, kCalibration };
+    Kind kind = Kind::kOther;  ///< jogs and calibrations move: dropped by abort, stop and their client closing
     bool detached = false;    ///< a calibration started with "detach": its client may close
     MotionGate::Ticket ticket = 0;  ///< a motion's ticket (0: none)
     std::function<void()> run;
@@ -168,8 +169,8 @@ class Service {
   mutable std::mutex mutex_;
   std::condition_variable cv_;
   std::deque<Job> jobs_;
-  std::uint64_t running_owner_ = 0;  ///< the job on the worker: whose, whether it moves, its ticket
-  bool running_moves_ = false;
+  std::uint64_t running_owner_ = 0;  ///< the job on the worker: whose, what, its ticket
+  Job::Kind running_kind_ = Job::Kind::kOther;
   MotionGate::Ticket running_ticket_ = 0;
   std::uint64_t calibration_owner_ = 0;
   bool calibration_detached_ = false;
