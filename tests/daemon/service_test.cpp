@@ -492,6 +492,20 @@ TEST(ServiceMotion, AClientThatClosesStopsItsOwnJogOnly) {
   EXPECT_EQ(cell.robot->commands(), (std::vector<std::string>{"move", "stop", "move"}));
 }
 
+// A client that reads its calibration's outcome and closes has not left a calibration running:
+// nothing is stopped, nothing aborted (the service was still "calibrating" when the outcome went
+// out, and the close was taken for one mid-calibration).
+TEST(ServiceMotion, AClientThatClosesAfterItsCalibrationEndedStopsNothing) {
+  Cell cell("closed_after");
+  Client c;
+  service::Peer a = unix_peer(0, true, 9);
+  cell.service->handle(R"({"cmd": "calibrate"})", a, c.responder());  // ends at once: the fake sees no mask
+  ASSERT_EQ(c.finals(1).size(), 1u);
+  EXPECT_FALSE(cell.service->calibrating());
+  cell.service->client_closed(a);
+  EXPECT_EQ(cell.robot->stops(), 0) << ::testing::PrintToString(cell.robot->commands());
+}
+
 // ---- Class 5: bounded queues, exports, watchers and logs ----------------------------------------
 
 // One client may not queue without bound: past control.max_queued_requests it gets "busy".

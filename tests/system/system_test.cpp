@@ -225,6 +225,8 @@ core::Pose pose_of(const json& p) {
   return core::pose_from_translation_quaternion({t[0], t[1], t[2]}, {q[0], q[1], q[2], q[3]});
 }
 
+bool wait_for_log(const fs::path& log, const std::string& text);  // below, with the TCP helpers
+
 // The whole procedure through the processes; checks the result and what the robot was told.
 void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false) {
   const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
@@ -246,7 +248,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
 
   // Another client follows the calibration.
   Process watcher({HANDEYECTL_PATH, "--socket", (dir / "control.sock").string(), "watch"}, dir / "watch.log");
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_TRUE(wait_for_log(dir / "watch.log", "watching every calibration"));  // registered before the first view
   const CmdRun cal = run(ctl(dir) + " calibrate");
   ASSERT_EQ(cal.status, 0) << cal.out << io::read_file(dir / "handeyed.log");
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
