@@ -8,8 +8,8 @@
 
 namespace handeye::service {
 
-ReportWritten write_calibration_report(const Config& config, const std::string& stamp, const procedure::Outcome& out,
-                                       const std::string& result_json) {
+ReportWritten write_calibration_report(const Config& config, const io::ConfinedDir& root, const io::ConfinedDir& history,
+                                       const std::string& stamp, const procedure::Outcome& out, const std::string& result_json) {
   ReportWritten w;
   try {
     report::ReportInput in;
@@ -21,9 +21,9 @@ ReportWritten write_calibration_report(const Config& config, const std::string& 
     in.frames = config.export_frames;
     in.generator = "handeyed";
     const std::string html = report::render_report(in);
-    io::write_file_atomic(history_dir(config) / (stamp + ".html"), html);
-    io::write_file_atomic(config.state_dir / "report.html", html);
-    w.path = config.state_dir / "report.html";
+    history.write_file(stamp + ".html", html);
+    root.write_file("report.html", html);
+    w.path = root.path() / "report.html";
     spdlog::info("calibration report: {}", w.path.string());
   } catch (const std::exception& e) {
     w.error = std::string("cannot write the calibration report: ") + e.what();

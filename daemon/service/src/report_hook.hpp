@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <string>
 
+#include "handeye/io/files.hpp"
 #include "handeye/procedure/procedure.hpp"
 #include "handeye/service/config.hpp"
 
@@ -17,9 +18,10 @@ struct ReportWritten {
 };
 
 /// Renders the report of a stored result from the run's session and frames and writes both files
-/// atomically. Never throws: a report that cannot be made is an error string, never a failed
-/// calibration.
-ReportWritten write_calibration_report(const Config& config, const std::string& stamp, const procedure::Outcome& out,
-                                       const std::string& result_json);
+/// atomically through the state directory's confined handles (`root`: the state directory,
+/// `history`: its history/). Never throws: a report that cannot be made is an error string, never
+/// a failed calibration.
+ReportWritten write_calibration_report(const Config& config, const io::ConfinedDir& root, const io::ConfinedDir& history,
+                                       const std::string& stamp, const procedure::Outcome& out, const std::string& result_json);
 
 }  // namespace handeye::service
