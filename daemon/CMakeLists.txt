@@ -1,17 +1,26 @@
 # The service (handeyed) and its command-line client (handeyectl).
 
-# handeyectl's commands as a library, so tests run them in-process.
-add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/image_detector.cpp)
+# handeyectl's commands as a library, so tests run them in-process. `import` reads other tools'
+# files: YAML with yaml-cpp, OpenCV FileStorage with OpenCV's core, JSON with nlohmann (all PRIVATE).
+find_package(yaml-cpp REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core)
+add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/image_detector.cpp
+                        cli/src/import/document.cpp cli/src/import/conventions.cpp cli/src/import/consistency.cpp
+                        cli/src/import/reader_util.cpp cli/src/import/readers_lists.cpp
+                        cli/src/import/readers_tools.cpp cli/src/import/import_observe.cpp
+                        cli/src/import/import_images.cpp cli/src/import/import_write.cpp cli/src/import/import.cpp)
 add_library(handeye::cli ALIAS handeye_cli)
 target_include_directories(handeye_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cli/include)
-target_link_libraries(handeye_cli PUBLIC handeye::core handeye::io PRIVATE nlohmann_json::nlohmann_json)
+target_include_directories(handeye_cli SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(handeye_cli PUBLIC handeye::core handeye::io
+                                  PRIVATE nlohmann_json::nlohmann_json yaml-cpp opencv_core)
 handeye_set_warnings(handeye_cli)
 if(TARGET handeye_vision)
   target_link_libraries(handeye_cli PRIVATE handeye_vision)
   target_compile_definitions(handeye_cli PRIVATE HANDEYE_HAVE_VISION=1)
 endif()
 
-add_executable(handeyectl handeyectl/main.cpp)
+add_executable(handeyectl handeyectl/main.cpp handeyectl/import_command.cpp)
 target_link_libraries(handeyectl PRIVATE handeye::cli CLI11::CLI11)
 handeye_set_warnings(handeyectl)
 install(TARGETS handeyectl RUNTIME DESTINATION bin)

@@ -6,6 +6,7 @@ set -euo pipefail
 packages=(
   build-essential cmake pkg-config git
   libeigen3-dev nlohmann-json3-dev libcli11-dev libtomlplusplus-dev libspdlog-dev libfmt-dev
+  libyaml-cpp-dev
   libboost-dev libboost-system-dev
   libmodbus-dev
   libopencv-dev

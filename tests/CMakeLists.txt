@@ -20,7 +20,7 @@ function(handeye_add_test name)
   gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST PROPERTIES ${props} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(dir core io robot vision camera sim daemon system)
+foreach(dir core io cli robot vision camera sim daemon system)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt")
     add_subdirectory(${dir})
   endif()

@@ -8,6 +8,7 @@
 #include "handeye/cli/commands.hpp"
 #include "handeye/core/pose.hpp"
 #include "handeye/core/rotation.hpp"
+#include "import_command.hpp"
 
 namespace {
 
@@ -81,6 +82,8 @@ int main(int argc, char** argv) {
   cmp->add_option("RESULT", cmp_result)->required();
   cmp->add_option("TRUTH", cmp_truth)->required();
 
+  handeye::ctl::ImportCommand import_command(app);
+
   std::string p0, px, pxy;
   auto* teach = app.add_subcommand("teach-mask", "base_T_mask from three taught points (tool tip on the mask origin, on +x, in the x-y plane)");
   teach->add_option("ORIGIN", p0, "x,y,z (m) of the mask origin, point (0, 0)")->required();
@@ -137,6 +140,7 @@ int main(int argc, char** argv) {
       return handeye::cli::run_simulate(sim, std::cout, std::cerr);
     }
     if (*cmp) return handeye::cli::run_compare(cmp_result, cmp_truth, std::cout, std::cerr);
+    if (import_command.chosen()) return import_command.run(std::cout, std::cerr);
     if (*dt) {
       det.image = det_image;
       if (!det_overlay.empty()) det.overlay = det_overlay;

@@ -1,0 +1,14 @@
+# handeyectl import: the convention detection on synthetic data, every layout written from a
+# synthetic scene and imported, malformed files, and what a failed import leaves behind.
+if(TARGET handeye_sim_camera)
+  find_package(OpenCV 4 REQUIRED COMPONENTS core)
+  add_library(handeye_import_fixtures STATIC import_fixtures.cpp)
+  target_include_directories(handeye_import_fixtures SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_link_libraries(handeye_import_fixtures PUBLIC handeye::cli handeye::core PRIVATE handeye_sim_camera opencv_core)
+  handeye_set_warnings(handeye_import_fixtures)
+
+  handeye_add_test(import_tests
+    SOURCES import_conventions_test.cpp import_formats_test.cpp import_errors_test.cpp
+    LIBS handeye_import_fixtures handeye::cli nlohmann_json::nlohmann_json
+    LABELS unit)
+endif()
