@@ -11,7 +11,7 @@ namespace importer = cli::importer;
 struct ImportCommand::Options {
   cli::ImportArgs args;
   std::string format, source, directory, camera, images;
-  std::vector<double> principal_point, image_size;
+  std::vector<double> principal_point, image_size, flange_sigma;
   double focal_length_px = 0.0;
   std::string quaternion_order, euler, angle_units, units, matrix_layout;
   bool inverse = false, not_inverse = false, reference_images = false;
@@ -47,6 +47,8 @@ ImportCommand::ImportCommand(CLI::App& app) : options_(std::make_unique<Options>
   c->add_option("--min-margin", o.args.detection.min_margin, "Next best convention / best, at least (default 3)")->check(CLI::PositiveNumber);
   c->add_option("--max-residual-mm", o.max_residual_mm, "The best convention may leave at most this at the mask (default 20)")
       ->check(CLI::PositiveNumber);
+  c->add_option("--flange-pose-sigma", o.flange_sigma, "The robot's pose noise per axis: translation (mm) rotation (deg), written as flange_pose_sigma")
+      ->expected(2);
   c->add_flag("--reference-images", o.reference_images, "Do not copy the images: the session names them where they are");
 }
 
@@ -84,6 +86,13 @@ int ImportCommand::run(std::ostream& out, std::ostream& err) {
   if (o.inverse) a.forced.direction = importer::PoseDirection::kFlangeTBase;
   if (o.not_inverse) a.forced.direction = importer::PoseDirection::kBaseTFlange;
   a.detection.max_mask_rms_m = o.max_residual_mm * 1e-3;
+  if (o.flange_sigma.size() == 2) {
+    if (!(o.flange_sigma[0] >= 0 && o.flange_sigma[1] >= 0)) {
+      err << "handeyectl import: --flange-pose-sigma: both values must be >= 0\n";
+      return cli::kExitUsage;
+    }
+    a.flange_pose_sigma = std::make_pair(o.flange_sigma[0] * 1e-3, o.flange_sigma[1]);
+  }
   a.copy_images = !o.reference_images;
   a.detector = cli::default_image_detector();
   return cli::run_import(a, out, err);

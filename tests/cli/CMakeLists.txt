@@ -11,4 +11,6 @@ if(TARGET handeye_sim_camera)
     SOURCES import_conventions_test.cpp import_formats_test.cpp import_errors_test.cpp
     LIBS handeye_import_fixtures handeye::cli nlohmann_json::nlohmann_json
     LABELS unit)
+  add_dependencies(import_tests handeyectl)
+  target_compile_definitions(import_tests PRIVATE HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>")
 endif()

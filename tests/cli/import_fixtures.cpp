@@ -52,10 +52,26 @@ std::vector<double> rows_of(const Eigen::Matrix4d& M) {
 
 }  // namespace
 
+namespace {
+// Every directory fresh_dir made, removed when the test program ends.
+struct Made {
+  std::vector<fs::path> dirs;
+  ~Made() {
+    std::error_code ec;
+    for (const auto& d : dirs) fs::remove_all(d, ec);
+  }
+};
+Made& made() {
+  static Made m;
+  return m;
+}
+}  // namespace
+
 fs::path fresh_dir(const std::string& name) {
   const fs::path d = fs::temp_directory_path() / ("handeye_import_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(d);
   fs::create_directories(d);
+  made().dirs.push_back(d);
   return d;
 }
 

@@ -170,11 +170,15 @@ std::optional<Decided> decide(const ConventionDecision& d, const ImportArgs& a, 
   return out;
 }
 
-void print_decision(const ConventionDecision& d, const importer::Samples& s, std::ostream& out) {
+bool any_forced(const importer::ConventionConstraints& f) {
+  return f.rotation || f.euler || f.angle || f.length || f.direction;
+}
+
+void print_decision(const ConventionDecision& d, const importer::Samples& s, const ImportArgs& a, std::ostream& out) {
   const RankedReading& best = d.best();
   out << "robot poses: " << best.conventions.front().describe();
-  const bool stated = d.runner_up < 0;
-  out << (stated ? "  [stated by the format]" : "  [detected]") << "\n";
+  if (d.runner_up >= 0) out << "  [detected]\n";
+  else out << (any_forced(a.forced) ? "  [stated by the flags]\n" : "  [stated by the format]\n");
   for (const auto& why : s.stated_why) out << "  stated: " << why << "\n";
   out << "  leaves " << figures(best) << "\n";
   if (d.runner_up >= 0) {
@@ -251,12 +255,16 @@ std::optional<Observed> observe(const ImportArgs& a, const io::Session& mask_ses
   return std::nullopt;
 }
 
-io::Session build_session(const Observed& o, const io::Session& mask_session, const importer::Convention& c,
+io::Session build_session(const ImportArgs& a, const Observed& o, const io::Session& mask_session, const importer::Convention& c,
                           std::vector<std::string>& comments, ImportOutcome& outcome) {
   io::Session s = mask_session;
   s.image_width_px = o.camera.width_px;
   s.image_height_px = o.camera.height_px;
   s.camera = o.camera.camera;
+  if (a.flange_pose_sigma) {
+    s.flange_translation_sigma_m = a.flange_pose_sigma->first;
+    s.flange_rotation_sigma_deg = a.flange_pose_sigma->second;
+  }
   for (std::size_t k = 0; k < o.views.size(); ++k) {
     const importer::ViewResult& r = o.views[k];
     const importer::SampleView& v = o.samples.views[k];
@@ -327,7 +335,7 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
   }
 
   std::vector<std::string> comments;
-  io::Session session = build_session(o, mask_session, decided->convention, comments, outcome);
+  io::Session session = build_session(a, o, mask_session, decided->convention, comments, outcome);
   std::ostringstream comment;
   comment << "imported by handeyectl import " << to_string(a.format) << " from " << a.source.string()
           << "; robot poses read as " << decided->convention.describe() << ", leaving " << figures(outcome.decision->best());
@@ -346,7 +354,7 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
 
   out << "handeyectl import " << to_string(a.format) << ": " << outcome.views_read << " views read from " << a.source.string() << "\n";
   for (const auto& line : o.camera.report) out << "camera: " << line << "\n";
-  print_decision(*outcome.decision, o.samples, out);
+  print_decision(*outcome.decision, o.samples, a, out);
   for (const auto& n : outcome.notes) out << "note: " << n << "\n";
   out << "wrote " << outcome.session_file.string() << ": " << outcome.views_written << " views";
   if (outcome.views_reconstructed > 0) {

@@ -57,6 +57,7 @@ SampleView view_from(const DocNode& m, Pick pick, const std::filesystem::path& d
   bool found = false;
   for (const RtKeys& k : kRobotRt) {
     const DocNode *r = m.find(k.rotation), *t = m.find(k.translation);
+    if (r && !t) (void)m.at(k.translation);  // fails naming the missing key
     if (!r || !t) continue;
     v.robot = raw_pose_from_rt(pick(*r), pick(*t));
     s.named_direction = k.direction;

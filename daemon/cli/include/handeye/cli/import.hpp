@@ -58,6 +58,9 @@ struct ImportArgs {
   std::optional<std::pair<int, int>> image_size_px;
 
   std::optional<std::filesystem::path> images_dir;  ///< csv without an image column
+  /// The robot's pose noise per axis (translation m, rotation deg), written as flange_pose_sigma:
+  /// the solve's standard deviations then include it. Other tools' files do not say it.
+  std::optional<std::pair<double, double>> flange_pose_sigma;
 
   /// Conventions fixed on the command line (--quaternion-order, --euler, --units, ...); they
   /// override what the format states.
