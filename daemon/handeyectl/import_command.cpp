@@ -11,7 +11,8 @@ namespace importer = cli::importer;
 struct ImportCommand::Options {
   cli::ImportArgs args;
   std::string format, source, directory, camera, images;
-  std::vector<double> principal_point, image_size, flange_sigma;
+  std::vector<double> principal_point, flange_sigma;
+  std::vector<int> image_size;
   double focal_length_px = 0.0;
   std::string quaternion_order, euler, angle_units, units, matrix_layout;
   bool inverse = false, not_inverse = false, reference_images = false;
@@ -34,7 +35,7 @@ ImportCommand::ImportCommand(CLI::App& app) : options_(std::make_unique<Options>
   c->add_option("--camera", o.camera, "OpenCV calibration file (camera_matrix, distortion_coefficients, image_width, image_height)");
   c->add_option("--focal-length-px", o.focal_length_px, "Focal length (px)")->check(CLI::PositiveNumber);
   c->add_option("--principal-point-px", o.principal_point, "cx cy (px)")->expected(2);
-  c->add_option("--image-size-px", o.image_size, "width height (px)")->expected(2);
+  c->add_option("--image-size-px", o.image_size, "width height (px)")->expected(2)->check(CLI::Range(1, 100000));
   c->add_option("--images", o.images, "csv without an image column: the images, paired with the lines in name order");
   c->add_option("--quaternion-order", o.quaternion_order, "xyzw or wxyz")->check(CLI::IsMember({"xyzw", "wxyz"}));
   c->add_option("--euler", o.euler, "rotvec, or an Euler convention: ZYX or Z'Y'X' (intrinsic), XYZ-fixed or xyz (extrinsic)");
@@ -67,7 +68,7 @@ int ImportCommand::run(std::ostream& out, std::ostream& err) {
   if (!o.images.empty()) a.images_dir = o.images;
   if (o.focal_length_px > 0) a.focal_length_px = o.focal_length_px;
   if (o.principal_point.size() == 2) a.principal_point_px = Eigen::Vector2d(o.principal_point[0], o.principal_point[1]);
-  if (o.image_size.size() == 2) a.image_size_px = std::make_pair(static_cast<int>(o.image_size[0]), static_cast<int>(o.image_size[1]));
+  if (o.image_size.size() == 2) a.image_size_px = std::make_pair(o.image_size[0], o.image_size[1]);
   if (!o.quaternion_order.empty()) a.forced.rotation = o.quaternion_order == "xyzw" ? RotationForm::kQuaternionXyzw : RotationForm::kQuaternionWxyz;
   if (!o.matrix_layout.empty()) a.forced.rotation = o.matrix_layout == "rows" ? RotationForm::kMatrix : RotationForm::kMatrixTransposed;
   if (o.euler == "rotvec") {

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include <fstream>
+#include <random>
 #include <sstream>
 
 #include "handeye/cli/commands.hpp"
@@ -429,4 +430,91 @@ TEST(ImportFormats, TwoViewsAreRefusedWithBothFigures) {
   EXPECT_EQ(r.outcome.exit_status, cli::kExitDataError);
   EXPECT_TRUE(contains(r.err, "ambiguous")) << r.err;
   EXPECT_TRUE(contains(r.err, "over 2 views")) << r.err;
+}
+
+// Eye-to-hand samples (camera fixed 0.9 m above the table, mask on the flange) fit eye-in-hand
+// with the poses inverted just as well; only the sizes tell, and the import refuses them unless
+// the direction is given.
+TEST(ImportFormats, EyeToHandSamplesAreRefusedByTheirProportions) {
+  const core::Pose base_T_camera = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI), Eigen::Vector3d(0.5, 0.0, 0.9));
+  const core::Pose flange_T_mask = core::make_pose(core::axis_rotation(core::Axis::kZ, 0.2), Eigen::Vector3d(0.02, -0.01, 0.03));
+  core::SyntheticScene scene;
+  scene.problem.mask = {10, 10, 0.02};
+  scene.problem.camera = core::SyntheticSceneOptions::default_camera();
+  std::mt19937_64 rng(45);
+  std::uniform_real_distribution<double> uni(-1.0, 1.0);
+  std::normal_distribution<double> gauss(0.0, 0.3);
+  const Eigen::Vector3d centre(0.09, 0.09, 0.0);
+  for (int k = 0; k < 12; ++k) {
+    const Eigen::Matrix3d R = core::axis_rotation(core::Axis::kZ, 0.4 * uni(rng)) * core::axis_rotation(core::Axis::kX, 0.5 * uni(rng)) *
+                              core::axis_rotation(core::Axis::kY, 0.5 * uni(rng));
+    const Eigen::Vector3d at(0.05 * uni(rng), 0.05 * uni(rng), 0.45 + 0.05 * uni(rng));
+    const core::Pose camera_T_mask = core::make_pose(R, at - R * centre);
+    core::View v;
+    v.base_T_flange = base_T_camera * camera_T_mask * flange_T_mask.inverse();
+    for (int row = 0; row < 10; ++row) {
+      for (int col = 0; col < 10; ++col) {
+        const Eigen::Vector2d px = scene.problem.camera.project(camera_T_mask * scene.problem.mask.point(row, col));
+        v.points.push_back({row, col, px + Eigen::Vector2d(gauss(rng), gauss(rng))});
+      }
+    }
+    scene.problem.views.push_back(v);
+  }
+  const fs::path src = fixtures::fresh_dir("eth_src"), dir = fixtures::fresh_dir("eth_out");
+  fixtures::write_opencv_json(src / "eth.json", scene, conv(RotationForm::kQuaternionXyzw, LengthUnit::kMetres, PoseDirection::kBaseTFlange),
+                              1280, 1024);
+  cli::ImportArgs a = args_for(cli::SampleFormat::kOpenCv, src / "eth.json", dir, scene.problem.mask);
+  a.focal_length_px = scene.problem.camera.focal_length_px;
+  const Imported r = run(a);
+  EXPECT_EQ(r.outcome.exit_status, cli::kExitDataError);
+  ASSERT_TRUE(r.outcome.decision);
+  EXPECT_EQ(r.outcome.decision->best().conventions.front().direction, PoseDirection::kFlangeTBase);
+  EXPECT_TRUE(contains(r.err, "eye-to-hand")) << r.err;
+  EXPECT_TRUE(contains(r.err, "--inverse-poses")) << r.err;
+  EXPECT_TRUE(fs::is_empty(dir));
+  a.forced.direction = PoseDirection::kFlangeTBase;
+  const Imported f = run(a);
+  EXPECT_EQ(f.outcome.exit_status, 0) << f.err;
+  EXPECT_TRUE(contains(f.out, "warning: this reading puts the camera")) << f.out;
+}
+
+// What the docs say of reconstructed views: a solve's standard deviations are about sqrt(3) too
+// small (9 exact projections of one recorded pose carry 6 numbers, not 18). Over 20 seeded
+// scenes (tracker poses from 0.3 px of pixel noise, no robot error) the errors in units of
+// sqrt(3) sigma have an RMS near 1 and cover 2 sigma at about the rate a normal law gives; in
+// units of the reported sigma they do not.
+TEST(ImportFormats, ReconstructedViewsStandardDeviationsAreSqrt3TooSmall) {
+  double z2 = 0.0;
+  int within = 0, n = 0;
+  for (std::uint64_t seed = 200; seed < 220; ++seed) {
+    auto o = fixtures::realistic_options(Plan::kTiltedViews, 14, seed);
+    o.camera.k1 = 0.0;
+    o.flange_translation_noise_m = 0.0;
+    o.flange_rotation_noise_deg = 0.0;
+    const core::SyntheticScene scene = core::make_synthetic_scene(o);
+    const fs::path src = fixtures::fresh_dir("cov_src"), dir = fixtures::fresh_dir("cov_out");
+    fixtures::write_easy_handeye2(src / "c.samples", scene, "eye_in_hand");
+    cli::ImportArgs a = args_for(cli::SampleFormat::kEasyHandeye2, src / "c.samples", dir, scene.problem.mask);
+    a.focal_length_px = scene.true_camera.focal_length_px;
+    a.principal_point_px = scene.true_camera.principal_point_px;
+    a.image_size_px = std::make_pair(o.image_width_px, o.image_height_px);
+    ASSERT_EQ(run(a).outcome.exit_status, 0);
+    const Solved s = solve(dir, false, true);
+    const Eigen::Vector3d dt = s.flange_T_camera.translation() - scene.true_flange_T_camera.translation();
+    const Eigen::Vector3d dr = core::matrix_to_rotation_vector(s.flange_T_camera.linear() *
+                                                               scene.true_flange_T_camera.linear().transpose()) * 180.0 / M_PI;
+    for (int i = 0; i < 3; ++i) {
+      for (const double z : {dt[i] / (std::sqrt(3.0) * s.sd_translation_m[i]), dr[i] / (std::sqrt(3.0) * s.sd_rotation_deg[i])}) {
+        z2 += z * z;
+        within += std::abs(z) < 2.0;
+        ++n;
+      }
+    }
+  }
+  const double rms = std::sqrt(z2 / n);
+  std::cout << "reconstructed views: RMS error / (sqrt 3 sigma) " << rms << ", within 2 of them " << within << " of " << n << "\n";
+  EXPECT_GT(rms, 0.75);
+  EXPECT_LT(rms, 1.3);
+  EXPECT_GE(within, static_cast<int>(0.88 * n));
+  EXPECT_GT(rms * std::sqrt(3.0), 1.3);  // the reported sigma alone is too small
 }

@@ -170,9 +170,8 @@ const DocNode* matrix_data(const DocNode& n, int& rows, int& cols) {
   const DocNode* c = n.find("cols");
   const DocNode* d = n.find("data");
   if (!r || !c || !d) return nullptr;
-  rows = static_cast<int>(r->number());
-  cols = static_cast<int>(c->number());
-  if (rows < 1 || cols < 1 || rows > 100000 || cols > 100000) n.fail("rows and cols must be positive");
+  rows = r->integer(1, 1000000);
+  cols = c->integer(1, 1000000);
   return d;
 }
 
@@ -210,6 +209,14 @@ double DocNode::number() const {
   if (!is_scalar() || !parse_double(scalar, v)) fail("expected a number, got " + describe(*this));
   if (!std::isfinite(v)) fail("expected a finite number, got " + describe(*this));
   return v;
+}
+
+int DocNode::integer(int min_value, int max_value) const {
+  const double v = number();
+  if (v != std::floor(v) || v < min_value || v > max_value) {
+    fail("expected an integer from " + std::to_string(min_value) + " to " + std::to_string(max_value) + ", got " + scalar);
+  }
+  return static_cast<int>(v);
 }
 
 std::string DocNode::text() const {

@@ -54,6 +54,8 @@ class DocNode {
 
   /// A finite number; throws naming the path otherwise.
   [[nodiscard]] double number() const;
+  /// An integer in [min_value, max_value]; throws naming the path otherwise.
+  [[nodiscard]] int integer(int min_value, int max_value) const;
   /// A string scalar.
   [[nodiscard]] std::string text() const;
   /// Every number below this node, depth first (a number, a nested list of numbers, or an OpenCV

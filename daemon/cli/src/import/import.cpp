@@ -358,9 +358,10 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
   for (const auto& n : outcome.notes) out << "note: " << n << "\n";
   out << "wrote " << outcome.session_file.string() << ": " << outcome.views_written << " views";
   if (outcome.views_reconstructed > 0) {
-    out << " (" << outcome.views_reconstructed << " reconstructed from the recorded target poses: their points are "
-        << "exact projections, so the solve's pixel residual measures how the robot and the recorded poses disagree, "
-        << "not detection noise; solve with --fix-focal-length)";
+    out << " (" << outcome.views_reconstructed << " reconstructed from the recorded target poses: 9 points each, exact "
+        << "projections, so a solve's pixel residual measures how the robot and the recorded poses disagree, not "
+        << "detection noise, and its standard deviations are about 1.7 (sqrt 3) times too small; solve with "
+        << "--fix-focal-length)";
   }
   out << (copied ? ", images copied" : "") << "\n";
   outcome.exit_status = kExitOk;

@@ -1,5 +1,6 @@
 // The camera model of an import and each view's points and camera pose (import_steps.hpp).
 #include <algorithm>
+#include <set>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -106,31 +107,41 @@ double estimate_focal(const std::vector<ViewResult>& views, const core::MaskGeom
 }
 
 // Points of the mask, laid in the recorded target frame (point (0, 0) at its origin), projected
-// through the pinhole without distortion: what the other tool's pose says the camera saw.
+// through the pinhole without distortion: what the other tool's pose says the camera saw. Only a
+// 3 x 3 subgrid (corners, edge middles, centre): the points are exact projections of one pose, so
+// a view carries 6 numbers whatever their count, and a solve that takes its 2N coordinates as
+// independent reports standard deviations sqrt(N / 3) too small: sqrt(3) with 9 points (the
+// fewest the line-based linear stage takes), rather than 5.8 with a 10 x 10 grid.
 void reconstruct(const core::Pose& camera_T_target, const core::MaskGeometry& mask, const CameraSetup& c, ViewResult& r) {
   std::vector<core::PointObservation> pts;
   core::CameraModel pinhole = c.camera;
   pinhole.k1 = pinhole.k2 = 0.0;
-  for (int row = 0; row < mask.rows; ++row) {
-    for (int col = 0; col < mask.cols; ++col) {
+  const std::set<int> rows = {0, mask.rows / 2, mask.rows - 1}, cols = {0, mask.cols / 2, mask.cols - 1};
+  int outside = 0;
+  for (int row : rows) {
+    for (int col : cols) {
       const Eigen::Vector3d p = camera_T_target * mask.point(row, col);
-      if (p.z() <= 0) continue;
-      const Eigen::Vector2d px = pinhole.project(p);
-      if (px.x() < 0 || px.y() < 0 || px.x() > c.width_px - 1 || px.y() > c.height_px - 1) continue;
+      const Eigen::Vector2d px = p.z() > 0 ? pinhole.project(p) : Eigen::Vector2d(-1, -1);
+      if (px.x() < 0 || px.y() < 0 || px.x() > c.width_px - 1 || px.y() > c.height_px - 1) {
+        ++outside;
+        continue;
+      }
       pts.push_back({row, col, px});
     }
   }
-  if (pts.size() < 6) {
+  if (outside > 0) {
     std::ostringstream s;
-    s << "skipped: the recorded target pose puts only " << pts.size() << " of the mask's points in the image (target at "
-      << fixed(camera_T_target.translation().z(), 3) << " m along the optical axis)";
+    s << "skipped: the recorded target pose puts " << outside << " of the mask's corners, edge middles and centre outside the "
+      << "image or behind the camera (target origin at " << fixed(camera_T_target.translation().z(), 3)
+      << " m along the optical axis: check --rows, --cols, --pitch and the intrinsics)";
     r.note = s.str();
     return;
   }
   r.points = std::move(pts);
   r.mask_T_camera = camera_T_target.inverse();
   r.reconstructed = true;
-  r.note = "reconstructed: points projected from the recorded target pose, not detected";
+  r.note = "reconstructed: points projected from the recorded target pose, not detected (a solve's standard deviations are "
+           "about 1.7 times too small for these views)";
 }
 
 }  // namespace

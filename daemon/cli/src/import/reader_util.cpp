@@ -126,8 +126,8 @@ std::vector<core::PointObservation> points_from_node(const DocNode& node, const 
   if (node.is_sequence() && !node.items.empty() && node.items.front().is_map()) {
     for (const DocNode& item : node.items) {
       core::PointObservation o;
-      o.row = static_cast<int>(item.at("row").number());
-      o.col = static_cast<int>(item.at("col").number());
+      o.row = item.at("row").integer(0, 1000000);
+      o.col = item.at("col").integer(0, 1000000);
       if (o.row < 0 || o.row >= mask.rows || o.col < 0 || o.col >= mask.cols) {
         item.fail("point (" + std::to_string(o.row) + ", " + std::to_string(o.col) + ") is outside the " +
                   std::to_string(mask.rows) + " x " + std::to_string(mask.cols) + " mask");

@@ -102,11 +102,10 @@ void read_camera_hints(const DocNode& root, CameraHints& c) {
     if (d.size() >= 2 && (d[0] != 0 || d[1] != 0)) c.distortion_k1_k2 = Eigen::Vector2d(d[0], d[1]);
   }
   const DocNode *w = root.find("image_width"), *h = root.find("image_height");
-  if (w && h) c.image_size_px = std::make_pair(static_cast<int>(w->number()), static_cast<int>(h->number()));
+  if (w && h) c.image_size_px = std::make_pair(w->integer(1, 100000), h->integer(1, 100000));
   if (const DocNode* sz = root.find("image_size")) {
-    const std::vector<double> v = sz->numbers();
-    if (v.size() != 2) sz->fail("expected [width, height]");
-    c.image_size_px = std::make_pair(static_cast<int>(v[0]), static_cast<int>(v[1]));
+    if (!sz->is_sequence() || sz->items.size() != 2) sz->fail("expected [width, height]");
+    c.image_size_px = std::make_pair(sz->items[0].integer(1, 100000), sz->items[1].integer(1, 100000));
   }
 }
 
