@@ -5,6 +5,7 @@
 #include <array>
 #include <cstdio>
 #include <fstream>
+#include <random>
 #include <set>
 #include <sstream>
 #include <sys/wait.h>
@@ -264,4 +265,51 @@ TEST(ImportErrors, TheProgramsFlagsFixTheConvention) {
   EXPECT_FALSE(fs::exists(src / "out2"));
   const Outcome usage = program("import nosuch " + (src / "s.yaml").string() + " " + (src / "out3").string() + common);
   EXPECT_EQ(usage.status, cli::kExitUsage) << usage.out;
+}
+
+// Whatever a file holds, the import answers with a status and a message, never a crash or an
+// internal error: bytes of valid files of three layouts changed, cut and duplicated at random.
+TEST(ImportErrors, MutatedFilesNeverCrashTheImport) {
+  const auto o = fixtures::realistic_options(Plan::kTiltedViews, 4, 46);
+  const auto scene = core::make_synthetic_scene(o);
+  const fs::path src = fixtures::fresh_dir("mut_src");
+  Convention c;
+  c.rotation = RotationForm::kQuaternionXyzw;
+  fixtures::write_opencv_json(src / "a.json", scene, c, 1280, 1024);
+  fixtures::write_opencv_yaml_records(src / "b.yaml", scene, c);
+  fixtures::write_easy_handeye2(src / "c.samples", scene, "eye_in_hand");
+  const std::vector<std::pair<cli::SampleFormat, fs::path>> files = {
+      {cli::SampleFormat::kOpenCv, src / "a.json"}, {cli::SampleFormat::kOpenCv, src / "b.yaml"},
+      {cli::SampleFormat::kEasyHandeye2, src / "c.samples"}};
+  std::mt19937 rng(47);
+  const std::string junk = "{}[]:,-.0123456789e\"' \n\t#&*!|>%@xyzw";
+  int refused = 0, accepted = 0;
+  for (const auto& [format, file] : files) {
+    const std::string original = io::read_file(file);
+    for (int trial = 0; trial < 60; ++trial) {
+      std::string text = original;
+      const int edits = 1 + static_cast<int>(rng() % 4);
+      for (int e = 0; e < edits && !text.empty(); ++e) {
+        const std::size_t at = rng() % text.size();
+        switch (rng() % 4) {
+          case 0: text[at] = junk[rng() % junk.size()]; break;
+          case 1: text.erase(at, 1 + rng() % 40); break;
+          case 2: text.insert(at, text.substr(rng() % text.size(), 1 + rng() % 60)); break;
+          default: text.resize(at); break;
+        }
+      }
+      const fs::path mutated = src / ("m" + file.extension().string());
+      write(mutated, text);
+      const Outcome r = import_file(format, mutated, fixtures::fresh_dir("mut_out"));
+      ASSERT_TRUE(r.status == 0 || r.status == cli::kExitDataError) << "status " << r.status << ": " << r.err << "\n" << text;
+      if (r.status == 0) ++accepted;
+      else {
+        ++refused;
+        EXPECT_TRUE(contains(r.err, mutated.filename().string()) || contains(r.err, "convention") || contains(r.err, "camera pose"))
+            << r.err;
+      }
+    }
+  }
+  std::cout << "mutated files: " << refused << " refused, " << accepted << " imported\n";
+  EXPECT_GT(refused, 90);
 }

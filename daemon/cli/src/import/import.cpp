@@ -251,6 +251,9 @@ std::optional<Observed> observe(const ImportArgs& a, const io::Session& mask_ses
   } catch (const std::invalid_argument& e) {
     err << "handeyectl import: " << a.source.string() << ": " << e.what() << "\n";
     status = kExitDataError;
+  } catch (const std::exception& e) {  // a reader's own bug must still not crash the program
+    err << "handeyectl import: " << a.source.string() << ": cannot be read: " << e.what() << "\n";
+    status = kExitSoftware;
   }
   return std::nullopt;
 }
@@ -268,10 +271,7 @@ io::Session build_session(const ImportArgs& a, const Observed& o, const io::Sess
   for (std::size_t k = 0; k < o.views.size(); ++k) {
     const importer::ViewResult& r = o.views[k];
     const importer::SampleView& v = o.samples.views[k];
-    if (!r.points && !v.seen.image) {
-      outcome.notes.push_back(v.label + ": " + r.note);
-      continue;
-    }
+    if (!r.points && !v.seen.image) continue;  // noted by detection_input
     io::SessionView sv;
     sv.base_T_flange = importer::apply_convention(v.robot, c);
     sv.points = r.points;
@@ -285,6 +285,69 @@ io::Session build_session(const ImportArgs& a, const Observed& o, const io::Sess
 
 }  // namespace
 
+namespace {
+
+// The robot poses and camera poses the decision rests on (views with a camera pose), or nullopt
+// with the message on err and the status set.
+struct DetectionInput {
+  std::vector<importer::RawPose> raw;
+  std::vector<core::Pose> mask_T_camera;
+  int arity = 0;
+  bool rows_known = true;
+};
+
+std::optional<DetectionInput> detection_input(const Observed& o, const ImportArgs& a, ImportOutcome& outcome, std::ostream& err) {
+  DetectionInput in;
+  in.arity = static_cast<int>(o.samples.views.front().robot.rotation.size());
+  for (std::size_t k = 0; k < o.views.size(); ++k) {
+    const importer::RawPose& r = o.samples.views[k].robot;
+    if (static_cast<int>(r.rotation.size()) != in.arity) {
+      err << "handeyectl import: " << r.origin << ": " << r.rotation.size() << " rotation numbers, the first view has " << in.arity << "\n";
+      outcome.exit_status = kExitDataError;
+      return std::nullopt;
+    }
+    in.rows_known = in.rows_known && r.rows_known;
+    if (!o.views[k].mask_T_camera) {
+      const bool dropped = !o.views[k].points && !o.samples.views[k].seen.image;
+      outcome.notes.push_back(o.samples.views[k].label + ": " + o.views[k].note +
+                              (dropped ? " (left out of the session)" : " (kept, not used to decide the convention)"));
+      continue;
+    }
+    in.raw.push_back(r);
+    in.mask_T_camera.push_back(*o.views[k].mask_T_camera);
+  }
+  if (const std::string m = flag_mismatch(a.forced, in.arity); !m.empty()) {
+    err << "handeyectl import: " << m << "\n";
+    outcome.exit_status = kExitUsage;
+    return std::nullopt;
+  }
+  if (in.raw.empty()) {
+    err << "handeyectl import: " << a.source.string() << ": no view gives a camera pose";
+    for (std::size_t k = 0; k < o.views.size() && k < 3; ++k) err << (k ? "; " : " (") << o.samples.views[k].label << ": " << o.views[k].note;
+    err << ")\n";
+    outcome.exit_status = kExitDataError;
+    return std::nullopt;
+  }
+  return in;
+}
+
+void print_report(const ImportOutcome& outcome, const Observed& o, const ImportArgs& a, bool copied, std::ostream& out) {
+  out << "handeyectl import " << to_string(a.format) << ": " << outcome.views_read << " views read from " << a.source.string() << "\n";
+  for (const auto& line : o.camera.report) out << "camera: " << line << "\n";
+  print_decision(*outcome.decision, o.samples, a, out);
+  for (const auto& n : outcome.notes) out << "note: " << n << "\n";
+  out << "wrote " << outcome.session_file.string() << ": " << outcome.views_written << " views";
+  if (outcome.views_reconstructed > 0) {
+    out << " (" << outcome.views_reconstructed << " reconstructed from the recorded target poses: 9 points each, exact "
+        << "projections, so a solve's pixel residual measures how the robot and the recorded poses disagree, not "
+        << "detection noise, and its standard deviations are about 1.7 (sqrt 3) times too small; solve with "
+        << "--fix-focal-length)";
+  }
+  out << (copied ? ", images copied" : "") << "\n";
+}
+
+}  // namespace
+
 ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostream& err) {
   ImportOutcome outcome;
   io::Session mask_session;
@@ -292,48 +355,20 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
     outcome.exit_status = kExitUsage;
     return outcome;
   }
-  auto observed = observe(a, mask_session, outcome.exit_status, err);
+  const auto observed = observe(a, mask_session, outcome.exit_status, err);
   if (!observed) return outcome;
   const Observed& o = *observed;
   outcome.views_read = static_cast<int>(o.samples.views.size());
-
-  std::vector<importer::RawPose> raw;
-  std::vector<core::Pose> mask_T_camera;
-  bool rows_known = true;
-  const std::size_t arity = o.samples.views.front().robot.rotation.size();
-  for (std::size_t k = 0; k < o.views.size(); ++k) {
-    const importer::RawPose& r = o.samples.views[k].robot;
-    if (r.rotation.size() != arity) {
-      err << "handeyectl import: " << r.origin << ": " << r.rotation.size() << " rotation numbers, the first view has " << arity << "\n";
-      outcome.exit_status = kExitDataError;
-      return outcome;
-    }
-    rows_known = rows_known && r.rows_known;
-    if (!o.views[k].mask_T_camera) continue;
-    raw.push_back(r);
-    mask_T_camera.push_back(*o.views[k].mask_T_camera);
-  }
-  if (const std::string m = flag_mismatch(a.forced, static_cast<int>(arity)); !m.empty()) {
-    err << "handeyectl import: " << m << "\n";
-    outcome.exit_status = kExitUsage;
-    return outcome;
-  }
-  if (raw.empty()) {
-    err << "handeyectl import: " << a.source.string() << ": no view gives a camera pose";
-    for (std::size_t k = 0; k < o.views.size() && k < 3; ++k) err << (k ? "; " : " (") << o.samples.views[k].label << ": " << o.views[k].note;
-    err << ")\n";
-    outcome.exit_status = kExitDataError;
-    return outcome;
-  }
-  outcome.decision = importer::detect_convention(raw, mask_T_camera, importer::mask_probe_points(mask_session.mask),
-                                               importer::candidate_conventions(static_cast<int>(arity), rows_known),
-                                               in_force(o.samples, a), a.detection);
+  const auto in = detection_input(o, a, outcome, err);
+  if (!in) return outcome;
+  outcome.decision = importer::detect_convention(in->raw, in->mask_T_camera, importer::mask_probe_points(mask_session.mask),
+                                                 importer::candidate_conventions(in->arity, in->rows_known),
+                                                 in_force(o.samples, a), a.detection);
   const auto decided = decide(*outcome.decision, a, err);
   if (!decided) {
     outcome.exit_status = kExitDataError;
     return outcome;
   }
-
   std::vector<std::string> comments;
   io::Session session = build_session(a, o, mask_session, decided->convention, comments, outcome);
   std::ostringstream comment;
@@ -351,19 +386,7 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
   outcome.views_written = static_cast<int>(session.views.size());
   for (const auto& n : o.samples.notes) outcome.notes.push_back(n);
   for (const auto& w : decided->warnings) outcome.notes.push_back("warning: " + w);
-
-  out << "handeyectl import " << to_string(a.format) << ": " << outcome.views_read << " views read from " << a.source.string() << "\n";
-  for (const auto& line : o.camera.report) out << "camera: " << line << "\n";
-  print_decision(*outcome.decision, o.samples, a, out);
-  for (const auto& n : outcome.notes) out << "note: " << n << "\n";
-  out << "wrote " << outcome.session_file.string() << ": " << outcome.views_written << " views";
-  if (outcome.views_reconstructed > 0) {
-    out << " (" << outcome.views_reconstructed << " reconstructed from the recorded target poses: 9 points each, exact "
-        << "projections, so a solve's pixel residual measures how the robot and the recorded poses disagree, not "
-        << "detection noise, and its standard deviations are about 1.7 (sqrt 3) times too small; solve with "
-        << "--fix-focal-length)";
-  }
-  out << (copied ? ", images copied" : "") << "\n";
+  print_report(outcome, o, a, copied, out);
   outcome.exit_status = kExitOk;
   return outcome;
 }

@@ -120,13 +120,18 @@ std::size_t list_length(const DocNode& m) {
          ", or a list of per-view records (under \"samples\" or at the top level)");
 }
 
+// Every per-view list of a map of lists must have one entry per robot pose.
 void check_lengths(const DocNode& m, std::size_t n) {
+  std::vector<std::string> per_view(kPointKeys.begin(), kPointKeys.end());
+  per_view.insert(per_view.end(), kImageKeys.begin(), kImageKeys.end());
+  for (const auto& k : kRobotRt) per_view.insert(per_view.end(), {k.rotation, k.translation});
+  for (const auto& k : kRobotMatrix) per_view.emplace_back(k.key);
+  for (const auto& [r, t] : kCameraRt) per_view.insert(per_view.end(), {r, t});
+  per_view.emplace_back("T_target2cam");
   for (const auto& [k, v] : m.members) {
-    if (!v.is_sequence() || v.items.size() == n) continue;
-    const bool per_view = std::find(kPointKeys.begin(), kPointKeys.end(), k) != kPointKeys.end() ||
-                          std::find(kImageKeys.begin(), kImageKeys.end(), k) != kImageKeys.end() || k.find("target2cam") != std::string::npos ||
-                          k.find("gripper") != std::string::npos || k == "rvecs" || k == "tvecs";
-    if (per_view) v.fail("has " + std::to_string(v.items.size()) + " entries, the robot poses " + std::to_string(n));
+    if (std::find(per_view.begin(), per_view.end(), k) == per_view.end()) continue;
+    if (!v.is_sequence()) v.fail("expected a list with one entry per view");
+    if (v.items.size() != n) v.fail("has " + std::to_string(v.items.size()) + " entries, the robot poses " + std::to_string(n));
   }
 }
 
@@ -300,6 +305,49 @@ void quaternion_order_from_header(const std::vector<std::string>& header, Sample
 
 }  // namespace
 
+namespace {
+
+// One pose line: x y z + 3, 4 or 9 rotation numbers [+ image].
+SampleView csv_view(const std::vector<std::string>& f, const std::filesystem::path& file, const std::string& where) {
+  auto scalar = [&](const std::string& text, const std::string& what) {
+    DocNode n;
+    n.kind = DocNode::Kind::kScalar;
+    n.scalar = text;
+    n.file = file.string();
+    n.path = where + ", " + what;
+    return n;
+  };
+  const bool has_image = !f.empty() && !is_number(f.back());
+  const std::size_t numeric = f.size() - (has_image ? 1 : 0);
+  if (numeric != 6 && numeric != 7 && numeric != 12) {
+    throw io::InputError(file.string(), where, "expected x y z and 3, 4 or 9 rotation numbers (6, 7 or 12 columns), got " + std::to_string(numeric));
+  }
+  std::vector<double> v;
+  for (std::size_t i = 0; i < numeric; ++i) v.push_back(scalar(f[i], "column " + std::to_string(i + 1)).number());
+  SampleView view;
+  // x y z + 9 is a matrix after the translation (row or column order unknown), not a 3 x 4 block.
+  view.robot.origin = file.string() + ": " + where;
+  view.robot.translation = Eigen::Vector3d(v[0], v[1], v[2]);
+  view.robot.rotation.assign(v.begin() + 3, v.end());
+  check_raw_pose(view.robot);
+  if (has_image) view.seen.image = image_path(scalar(f.back(), "image column"), file.parent_path());
+  view.label = where;
+  return view;
+}
+
+void pair_images(Samples& s, const std::filesystem::path& file, const ReaderOptions& o) {
+  if (!o.images_dir) throw io::InputError(file.string(), "", "no image column: name the images' directory with --images DIR");
+  const auto imgs = image_files(*o.images_dir);
+  if (imgs.size() != s.views.size()) {
+    throw io::InputError(o.images_dir->string(), "",
+                         std::to_string(imgs.size()) + " images for " + std::to_string(s.views.size()) + " pose lines of " + file.string());
+  }
+  for (std::size_t k = 0; k < imgs.size(); ++k) s.views[k].seen.image = imgs[k];
+  s.notes.push_back("images paired with the lines in name order from " + o.images_dir->string());
+}
+
+}  // namespace
+
 Samples read_csv(const std::filesystem::path& file, const ReaderOptions& o) {
   std::string text;
   try {
@@ -314,58 +362,22 @@ Samples read_csv(const std::filesystem::path& file, const ReaderOptions& o) {
   std::size_t width = 0;
   while (std::getline(in, line)) {
     ++line_no;
-    if (line.find_first_not_of(" \t\r") == std::string::npos || line[line.find_first_not_of(" \t\r")] == '#') continue;
+    const std::size_t first = line.find_first_not_of(" \t\r");
+    if (first == std::string::npos || line[first] == '#') continue;
     const std::vector<std::string> f = split_fields(line);
     const std::string where = "line " + std::to_string(line_no);
     if (s.views.empty() && !f.empty() && !is_number(f[0])) {
       quaternion_order_from_header(f, s);
       continue;
     }
-    const bool has_image = !f.empty() && !is_number(f.back());
-    const std::size_t numeric = f.size() - (has_image ? 1 : 0);
-    if (numeric != 6 && numeric != 7 && numeric != 12) {
-      throw io::InputError(file.string(), where, "expected x y z and 3, 4 or 9 rotation numbers (6, 7 or 12 columns), got " + std::to_string(numeric));
+    if (width != 0 && f.size() != width) {
+      throw io::InputError(file.string(), where, std::to_string(f.size()) + " columns, the lines before have " + std::to_string(width));
     }
-    if (width != 0 && f.size() != width) throw io::InputError(file.string(), where, std::to_string(f.size()) + " columns, the lines before have " + std::to_string(width));
     width = f.size();
-    std::vector<double> v;
-    for (std::size_t i = 0; i < numeric; ++i) {
-      DocNode n;
-      n.kind = DocNode::Kind::kScalar;
-      n.scalar = f[i];
-      n.file = file.string();
-      n.path = where + ", column " + std::to_string(i + 1);
-      v.push_back(n.number());
-    }
-    SampleView view;
-    // x y z + 9 is a matrix row by row after the translation, not a 3 x 4 block.
-    view.robot.origin = file.string() + ": " + where;
-    view.robot.translation = Eigen::Vector3d(v[0], v[1], v[2]);
-    view.robot.rotation.assign(v.begin() + 3, v.end());
-    view.robot.rows_known = false;
-    check_raw_pose(view.robot);
-    if (has_image) {
-      DocNode n;
-      n.kind = DocNode::Kind::kScalar;
-      n.scalar = f.back();
-      n.file = file.string();
-      n.path = where + ", image column";
-      view.seen.image = image_path(n, file.parent_path());
-    }
-    view.label = where;
-    s.views.push_back(std::move(view));
+    s.views.push_back(csv_view(f, file, where));
   }
   if (s.views.empty()) throw io::InputError(file.string(), "", "no pose lines");
-  const bool with_images = s.views.front().seen.image.has_value();
-  if (!with_images) {
-    if (!o.images_dir) throw io::InputError(file.string(), "", "no image column: name the images' directory with --images DIR");
-    const auto imgs = image_files(*o.images_dir);
-    if (imgs.size() != s.views.size()) {
-      throw io::InputError(o.images_dir->string(), "", std::to_string(imgs.size()) + " images for " + std::to_string(s.views.size()) + " pose lines of " + file.string());
-    }
-    for (std::size_t k = 0; k < imgs.size(); ++k) s.views[k].seen.image = imgs[k];
-    s.notes.push_back("images paired with the lines in name order from " + o.images_dir->string());
-  }
+  if (!s.views.front().seen.image) pair_images(s, file, o);
   return s;
 }
 
