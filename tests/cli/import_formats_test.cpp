@@ -518,3 +518,36 @@ TEST(ImportFormats, ReconstructedViewsStandardDeviationsAreSqrt3TooSmall) {
   EXPECT_GE(within, static_cast<int>(0.88 * n));
   EXPECT_GT(rms * std::sqrt(3.0), 1.3);  // the reported sigma alone is too small
 }
+
+// Every rotation form through a file: OpenCV JSON lists written in each (rotation vector and the
+// 12 Euler orders in radians and degrees, both quaternion orders, both matrix layouts), with the
+// units and direction varied, are read back as written.
+TEST(ImportFormats, OpenCvJsonInEveryRotationForm) {
+  const auto o = fixtures::realistic_options(Plan::kTiltedViews, 10, 32);
+  const core::SyntheticScene scene = core::make_synthetic_scene(o);
+  const fs::path src = fixtures::fresh_dir("every_src");
+  std::vector<Convention> forms;
+  for (int arity : {3, 4, 9}) {
+    for (const Convention& c : candidate_conventions(arity, false)) {
+      if (c.length == LengthUnit::kMetres && c.direction == PoseDirection::kBaseTFlange) forms.push_back(c);
+    }
+  }
+  ASSERT_EQ(forms.size(), 30u);
+  for (std::size_t i = 0; i < forms.size(); ++i) {
+    Convention truth = forms[i];
+    truth.length = i % 2 ? LengthUnit::kMillimetres : LengthUnit::kMetres;
+    truth.direction = i % 3 ? PoseDirection::kBaseTFlange : PoseDirection::kFlangeTBase;
+    fixtures::write_opencv_json(src / "p.json", scene, truth, o.image_width_px, o.image_height_px);
+    cli::ImportArgs a = args_for(cli::SampleFormat::kOpenCv, src / "p.json", fixtures::fresh_dir("every_out"), scene.problem.mask);
+    a.focal_length_px = o.camera.focal_length_px;
+    const Imported r = run(a);
+    ASSERT_EQ(r.outcome.exit_status, 0) << truth.describe() << ": " << r.err;
+    EXPECT_EQ(*r.outcome.chosen, truth) << r.out;
+    EXPECT_GE(r.outcome.decision->margin, 3.0) << truth.describe();
+    const io::Session s = io::load_session(a.directory);
+    for (std::size_t k = 0; k < s.views.size(); ++k) {
+      EXPECT_LT(core::rotation_error_deg(s.views[k].base_T_flange, scene.problem.views[k].base_T_flange), 1e-9);
+      EXPECT_LT(core::translation_error_m(s.views[k].base_T_flange, scene.problem.views[k].base_T_flange), 1e-12);
+    }
+  }
+}
