@@ -307,7 +307,9 @@ TEST(ImportFormats, VispPosesWithImagesAndWithRecordedCameraPoses) {
   for (std::size_t k = 0; k < scene.problem.views.size(); ++k) {
     fixtures::write_visp_pose(src / ("pose_fPe_" + std::to_string(k + 1) + ".yaml"), scene.problem.views[k].base_T_flange);
   }
-  const Imported r = run(args_for(cli::SampleFormat::kVisp, src, dir, scene.problem.mask, "modified_circle_grid"));
+  cli::ImportArgs va = args_for(cli::SampleFormat::kVisp, src, dir, scene.problem.mask, "modified_circle_grid");
+  va.flange_pose_sigma = std::make_pair(o.flange_translation_noise_m, o.flange_rotation_noise_deg);
+  const Imported r = run(va);
   ASSERT_EQ(r.outcome.exit_status, 0) << r.err;
   EXPECT_EQ(r.outcome.views_written, 10);
   EXPECT_EQ(r.outcome.chosen->rotation, RotationForm::kRotationVector);
