@@ -313,3 +313,18 @@ TEST(ImportErrors, MutatedFilesNeverCrashTheImport) {
   std::cout << "mutated files: " << refused << " refused, " << accepted << " imported\n";
   EXPECT_GT(refused, 90);
 }
+
+// Nested YAML aliases would expand to 10^9 values: refused, not expanded.
+TEST(ImportErrors, ExpandingYamlAliasesAreRefused) {
+  const fs::path src = fixtures::fresh_dir("laughs");
+  std::string y = "a0: &a0 [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]\n";
+  for (int i = 1; i < 10; ++i) {
+    y += "a" + std::to_string(i) + ": &a" + std::to_string(i) + " [";
+    for (int j = 0; j < 10; ++j) y += std::string(j ? ", " : "") + "*a" + std::to_string(i - 1);
+    y += "]\n";
+  }
+  write(src / "l.yaml", y);
+  const Outcome r = import_file(cli::SampleFormat::kOpenCv, src / "l.yaml", fixtures::fresh_dir("laughs_out"));
+  EXPECT_EQ(r.status, cli::kExitDataError);
+  EXPECT_TRUE(contains(r.err, "aliases")) << r.err;
+}

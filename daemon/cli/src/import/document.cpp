@@ -16,6 +16,10 @@ namespace handeye::cli::importer {
 namespace {
 
 constexpr int kMaxDepth = 64;
+// YAML aliases share nodes that the tree copies: a file of nested aliases would expand without
+// bound ("billion laughs"). 500 000 values (about 230 MB of tree at most) hold some 800 views of
+// 100 labelled points; sample files are far smaller.
+constexpr std::size_t kMaxNodes = 500'000;
 
 std::string child_path(const std::string& parent, const std::string& key) {
   return parent.empty() ? key : parent + "." + key;
@@ -28,9 +32,14 @@ void check_depth(int depth, const std::string& file, const std::string& path) {
   }
 }
 
+void count_node(std::size_t& nodes, const std::string& file, const std::string& path) {
+  if (++nodes > kMaxNodes) throw io::InputError(file, path, "more than " + std::to_string(kMaxNodes) + " values (aliases expanding?)");
+}
+
 // ---- yaml-cpp ------------------------------------------------------------------------------
-DocNode from_yaml(const YAML::Node& y, const std::string& path, const std::string& file, int depth) {
+DocNode from_yaml(const YAML::Node& y, const std::string& path, const std::string& file, int depth, std::size_t& nodes) {
   check_depth(depth, file, path);
+  count_node(nodes, file, path);
   DocNode n;
   n.path = path;
   n.file = file;
@@ -42,13 +51,13 @@ DocNode from_yaml(const YAML::Node& y, const std::string& path, const std::strin
       break;
     case YAML::NodeType::Sequence:
       n.kind = DocNode::Kind::kSequence;
-      for (std::size_t i = 0; i < y.size(); ++i) n.items.push_back(from_yaml(y[i], item_path(path, i), file, depth + 1));
+      for (std::size_t i = 0; i < y.size(); ++i) n.items.push_back(from_yaml(y[i], item_path(path, i), file, depth + 1, nodes));
       break;
     case YAML::NodeType::Map:
       n.kind = DocNode::Kind::kMap;
       for (const auto& kv : y) {
         const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : std::string("?");
-        n.members.emplace_back(key, from_yaml(kv.second, child_path(path, key), file, depth + 1));
+        n.members.emplace_back(key, from_yaml(kv.second, child_path(path, key), file, depth + 1, nodes));
       }
       break;
     default:
@@ -59,7 +68,8 @@ DocNode from_yaml(const YAML::Node& y, const std::string& path, const std::strin
 
 DocNode parse_yaml(const std::string& text, const std::string& file) {
   try {
-    return from_yaml(YAML::Load(text), "", file, 0);
+    std::size_t nodes = 0;
+    return from_yaml(YAML::Load(text), "", file, 0, nodes);
   } catch (const YAML::Exception& e) {
     const std::string where = e.mark.is_null() ? std::string() : "(line " + std::to_string(e.mark.line + 1) + ")";
     throw io::InputError(file, where, "not valid YAML: " + e.msg);
