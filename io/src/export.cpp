@@ -232,8 +232,7 @@ std::string to_opencv_yaml(const StoredResult& r, const ExportFrames& f) {
 
 std::string export_result(const std::string& result_json, const std::string& file, ExportFormat format,
                           const ExportFrames& frames) {
-  if (format == ExportFormat::kJson) return result_json;
-  const StoredResult r = parse_result(result_json, file);
+  const StoredResult r = parse_result(result_json, file);  // every format: a file that is not a result is refused
   switch (format) {
     case ExportFormat::kRos: return to_ros_yaml(r, frames);
     case ExportFormat::kUrdf: return to_urdf(r, frames);

@@ -428,6 +428,7 @@ TEST(CameraAndSpeedConfig, KeysAreValidatedAndSpeedsBelowTheLinksStepRefused) {
             std::string::npos);
   EXPECT_EQ(speed_error(base + "[procedure]\nspeed_m_s = 0.001\n"), "");
   EXPECT_EQ(speed_error(base + "[procedure]\nspeed_m_s = 0.0001\n").find("limits"), std::string::npos);
+}
 
 // ---- Class 1: a reply that cannot be encoded --------------------------------------------------
 

@@ -43,8 +43,8 @@ std::string to_urdf(const StoredResult& result, const ExportFrames& frames = {})
 /// file) and the standard deviations; cv::FileStorage reads it.
 std::string to_opencv_yaml(const StoredResult& result, const ExportFrames& frames = {});
 
-/// The stored result text in `format`: kJson returns it unchanged, the others parse it first
-/// (throws InputError naming `file` when it is malformed).
+/// The stored result text in `format` (kJson: unchanged). Every format reads it first: a file that
+/// is not a handeye-result/1 throws InputError naming `file` and what is wrong.
 std::string export_result(const std::string& result_json, const std::string& file, ExportFormat format,
                           const ExportFrames& frames = {});
 
