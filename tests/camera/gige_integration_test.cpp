@@ -18,8 +18,12 @@
 #include <fstream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <regex>
+#include <string>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include "handeye/camera/camera.hpp"
 #include "handeye/sim/gige_camera.hpp"
@@ -73,6 +77,10 @@ class LoopbackLock {
   int fd_ = -1;
 };
 
+/// The bound of a grab that must succeed: it ends at the first whole frame, so a generous bound
+/// costs nothing on an idle machine and fails only when no frame ever comes.
+constexpr milliseconds kFrameMustArrive{30'000};
+
 double rms_error(const hv::Detection& d, const hs::RenderResult& r) {
   double sum = 0.0;
   for (const auto& p : d.points) {
@@ -112,7 +120,7 @@ TEST(GigELoopback, RenderedFrameGrabbedDetectedAndMatchesTheTruth) {
   if (cam->has_gain()) cam->set_gain_db(1.0);
 
   const std::int64_t asked = hc::system_now_ns();
-  const auto frame = cam->grab(asked, milliseconds(5000));
+  const auto frame = cam->grab(asked, kFrameMustArrive);
   EXPECT_GE(frame.timestamp_ns, asked);
   EXPECT_LT(frame.timestamp_ns, hc::system_now_ns());
   ASSERT_EQ(frame.width, s.width_px);
@@ -136,7 +144,7 @@ TEST(GigELoopback, RenderedFrameGrabbedDetectedAndMatchesTheTruth) {
     return rendered2.image;
   });
   const std::int64_t asked2 = hc::system_now_ns();
-  const auto frame2 = cam->grab(asked2, milliseconds(5000));
+  const auto frame2 = cam->grab(asked2, kFrameMustArrive);
   EXPECT_GT(calls.load(), 0);
   EXPECT_EQ(frame2.pixels, rendered2.image.pixels);
   const auto d2 = hv::detect(frame2, s2.mask);
@@ -146,22 +154,27 @@ TEST(GigELoopback, RenderedFrameGrabbedDetectedAndMatchesTheTruth) {
   // Software trigger: one frame per trigger.
   ASSERT_TRUE(cam->has_trigger());
   cam->set_trigger(hc::TriggerMode::kSoftware);
-  const auto frame3 = cam->grab(hc::system_now_ns(), milliseconds(5000));
+  const auto frame3 = cam->grab(hc::system_now_ns(), kFrameMustArrive);
   EXPECT_EQ(frame3.width, s.width_px);
   cam->set_trigger(hc::TriggerMode::kFreeRun);
 
-  // A frame that cannot arrive in time: bounded by the timeout, and the error says so.
+  // A frame that cannot arrive in time (its exposure an hour ahead): the grab ends at its timeout,
+  // not before, and the error says so. One that waited for the frame would take the hour; the
+  // upper bound is a hundredth of that, so that only a grab that ignored its timeout fails it.
   std::string msg;
+  const auto timeout = milliseconds(300);
+  const auto ahead = std::chrono::hours(1);
   const auto t0 = std::chrono::steady_clock::now();
   try {
-    (void)cam->grab(hc::system_now_ns() + 60'000'000'000, milliseconds(300));
+    (void)cam->grab(hc::system_now_ns() + std::chrono::nanoseconds(ahead).count(), timeout);
   } catch (const hc::CameraError& e) {
     msg = e.what();
   }
   const auto waited = std::chrono::steady_clock::now() - t0;
   EXPECT_NE(msg.find("gige:127.0.0.1"), std::string::npos) << msg;
   EXPECT_NE(msg.find("300 ms"), std::string::npos) << msg;
-  EXPECT_LT(waited, milliseconds(2000));
+  EXPECT_GE(waited, timeout);
+  EXPECT_LT(waited, std::chrono::seconds(ahead) / 100);
   EXPECT_GT(server.frames_served(), 2u);
   server.set_frame_source(nullptr);
 }
@@ -185,7 +198,7 @@ TEST(GigELoopback, ATriggeredFrameArrivesNoSoonerThanItsExposure) {
       const std::uint64_t served = server.frames_served();
       const auto t0 = std::chrono::steady_clock::now();
       const std::int64_t asked = hc::system_now_ns();
-      const auto frame = cam->grab(asked, milliseconds(5000));
+      const auto frame = cam->grab(asked, kFrameMustArrive);
       const auto took = std::chrono::steady_clock::now() - t0;
       std::printf("exposure %.0f us: frame %d in hand after %.1f ms\n", exposure_us, i,
                   std::chrono::duration<double, std::milli>(took).count());
@@ -197,39 +210,67 @@ TEST(GigELoopback, ATriggeredFrameArrivesNoSoonerThanItsExposure) {
   }
 }
 
-// The standalone program: serves a rendering for a bounded time, writes its ground truth, and
-// exits by itself.
+namespace {
+/// Starts handeye-sim-camera with `args` (after the program's path); 0 if it cannot start.
+pid_t spawn_sim_camera(std::vector<std::string> args) {
+  namespace fs = std::filesystem;
+  const fs::path program = fs::path(HANDEYE_BINARY_DIR) / "sim" / "camera" / "handeye-sim-camera";
+  args.insert(args.begin(), program.string());
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  std::printf("starting %s\n", program.c_str());
+  pid_t pid = 0;
+  return posix_spawn(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ) == 0 ? pid : 0;
+}
+
+/// Waits for `pid` to exit, at most `bound`; its wait status, or nullopt (it is then killed).
+std::optional<int> wait_exit(pid_t pid, std::chrono::milliseconds bound) {
+  int status = 0;
+  const auto until = std::chrono::steady_clock::now() + bound;
+  while (waitpid(pid, &status, WNOHANG) == 0) {
+    if (std::chrono::steady_clock::now() > until) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      return std::nullopt;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return status;
+}
+}  // namespace
+
+// The standalone program: serves its rendering and writes its ground truth; SIGTERM ends it
+// cleanly, and without one it stops by itself after --seconds. Its camera is waited for until it
+// answers or the program ends (rendering first takes longer on a loaded machine), and its
+// lifetime here is generous, since the test ends it once the frame is in hand.
 TEST(GigELoopback, StandaloneProgramServesItsRenderingAndStops) {
   const LoopbackLock lock;
   ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
   namespace fs = std::filesystem;
-  const fs::path program = fs::path(HANDEYE_BINARY_DIR) / "sim" / "camera" / "handeye-sim-camera";
-  ASSERT_TRUE(fs::exists(program)) << program;
   const fs::path truth = fs::path(HANDEYE_BINARY_DIR) / "tests" / "camera" / "program_truth.json";
   fs::create_directories(truth.parent_path());
   fs::remove(truth);
-  std::vector<std::string> args{program.string(), "--seconds", "6",      "--tilt-deg", "20",
-                                "--noise",        "2",         "--seed", "9",          "--truth",
-                                truth.string()};
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  std::printf("starting %s (seed 9)\n", program.c_str());
-  pid_t pid = 0;
-  ASSERT_EQ(posix_spawn(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ), 0);
+  std::printf("seed 9\n");
+  const pid_t pid = spawn_sim_camera({"--seconds", "120", "--tilt-deg", "20", "--noise", "2", "--seed", "9", "--truth", truth.string()});
+  ASSERT_GT(pid, 0);
 
   std::unique_ptr<hc::Camera> cam;
-  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(5);
-  while (!cam && std::chrono::steady_clock::now() < end) {
+  int status = 0;
+  while (!cam && waitpid(pid, &status, WNOHANG) == 0) {
     try {
       cam = hc::open_gige_camera("127.0.0.1");
     } catch (const hc::CameraError&) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
   }
-  ASSERT_TRUE(cam) << "the program's camera never answered on 127.0.0.1";
-  const auto frame = cam->grab(hc::system_now_ns(), milliseconds(3000));
+  ASSERT_TRUE(cam) << "the program ended (status " << status << ") before its camera answered on 127.0.0.1";
+  const auto frame = cam->grab(hc::system_now_ns(), kFrameMustArrive);
   cam.reset();
+  kill(pid, SIGTERM);
+  const auto ended = wait_exit(pid, std::chrono::seconds(30));
+  ASSERT_TRUE(ended.has_value()) << "handeye-sim-camera did not stop on SIGTERM";
+  EXPECT_TRUE(WIFEXITED(*ended) && WEXITSTATUS(*ended) == 0) << "wait status " << *ended;
 
   std::ifstream in(truth);
   ASSERT_TRUE(in) << truth;
@@ -251,21 +292,12 @@ TEST(GigELoopback, StandaloneProgramServesItsRenderingAndStops) {
   std::printf("program frame: %.4f px RMS against its ground truth\n", rms);
   EXPECT_LT(rms, 0.08);
 
-  // It stops by itself (6 s); give it 10 s, then end it by its pid.
-  int status = 0;
-  pid_t done = 0;
-  const auto stop_by = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-  while ((done = waitpid(pid, &status, WNOHANG)) == 0 &&
-         std::chrono::steady_clock::now() < stop_by) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
-  if (done == 0) {
-    kill(pid, SIGTERM);
-    waitpid(pid, &status, 0);
-    FAIL() << "handeye-sim-camera did not stop by itself";
-  }
-  EXPECT_TRUE(WIFEXITED(status));
-  EXPECT_EQ(WEXITSTATUS(status), 0);
+  // Unattended it stops by itself (0.5 s of serving); waited for generously.
+  const pid_t brief = spawn_sim_camera({"--seconds", "0.5"});
+  ASSERT_GT(brief, 0);
+  const auto stopped = wait_exit(brief, std::chrono::seconds(60));
+  ASSERT_TRUE(stopped.has_value()) << "handeye-sim-camera --seconds 0.5 did not stop by itself within 60 s";
+  EXPECT_TRUE(WIFEXITED(*stopped) && WEXITSTATUS(*stopped) == 0) << "wait status " << *stopped;
 }
 
 TEST(GigELoopback, SimulatedCameraSettingsAreChecked) {
@@ -273,12 +305,48 @@ TEST(GigELoopback, SimulatedCameraSettingsAreChecked) {
   EXPECT_THROW(hs::SimGigECamera(4096, 480), std::invalid_argument);
 }
 
+namespace {
+/// One grab under packet loss: the frame (checked bit-exact against `expected`), or the error,
+/// the count of incomplete frames it names, and the frames the driver discarded meanwhile.
+struct LossyGrab {
+  bool ok = false;
+  std::string error;
+  long long counted = -1;  ///< the error's "(N incomplete frames", -1 if none or unreadable
+  std::uint64_t discarded = 0;
+};
+
+LossyGrab grab_under_loss(hc::Camera& cam, const hv::Image& expected, milliseconds timeout) {
+  static const std::regex counted(R"(within ([0-9]+) ms \(([0-9]+) incomplete frames)");
+  LossyGrab g;
+  const std::uint64_t before = cam.incomplete_frames();
+  try {
+    const auto frame = cam.grab(hc::system_now_ns(), timeout);
+    EXPECT_EQ(frame.width, expected.width);
+    EXPECT_EQ(frame.height, expected.height);
+    EXPECT_TRUE(frame.pixels == expected.pixels) << "a corrupt frame was handed over";
+    g.ok = true;
+  } catch (const hc::CameraError& e) {
+    g.error = e.what();
+    EXPECT_NE(g.error.find("gige:127.0.0.1"), std::string::npos) << g.error;
+    std::smatch m;
+    if (std::regex_search(g.error, m, counted) && std::stoll(m[1].str()) == timeout.count()) g.counted = std::stoll(m[2].str());
+    EXPECT_GE(g.counted, 0) << "the error does not name the timeout and count the incomplete frames: " << g.error;
+  }
+  g.discarded = cam.incomplete_frames() - before;
+  return g;
+}
+}  // namespace
+
 // Lost stream packets: the fake camera drops each GVSP packet with a probability and never
 // resends, so a frame that lost one arrives incomplete. Every grab either returns the frame
-// bit-exact (incomplete frames are skipped and the next one waited for) or fails within its
-// timeout with an error naming the camera and counting the incomplete frames; never a corrupt
-// image. The fraction of grabs that succeed is measured per loss ratio, free-running and
-// software-triggered.
+// bit-exact (incomplete frames are skipped and the next one waited for) or fails at its timeout
+// with an error naming the camera and counting the incomplete frames it discarded; never a
+// corrupt image. Free-running and software-triggered. Asserted on what the driver must do, not on
+// how many frames a machine delivers within a timeout (a loaded one delivers fewer): grabs that
+// can succeed have a generous bound (they end at the first whole frame); at 30 % loss every frame
+// loses packets, so those grabs end at their 600 ms timeout, and are repeated (bounded) until the
+// driver has seen an incomplete frame. The share of grabs that succeed within a given timeout per
+// loss ratio is a timing figure: bench/vision/bench_gige.cpp reports it.
 TEST(GigELoopback, LostPacketsGiveCompleteFramesOrAClearErrorNeverACorruptOne) {
   const LoopbackLock lock;
   ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
@@ -291,7 +359,7 @@ TEST(GigELoopback, LostPacketsGiveCompleteFramesOrAClearErrorNeverACorruptOne) {
   EXPECT_THROW(server.set_packet_loss(std::nan("")), std::invalid_argument);
 
   auto cam = hc::open_gige_camera("127.0.0.1");
-  (void)cam->grab(hc::system_now_ns(), milliseconds(5000));  // streaming, packet size set up
+  (void)cam->grab(hc::system_now_ns(), kFrameMustArrive);  // streaming, packet size set up
   const std::uint32_t packet = server.stream_packet_size();
   ASSERT_GT(packet, 36u);
   // Leader + payload packets + trailer; IP, UDP and GVSP headers take 36 bytes of each.
@@ -299,50 +367,46 @@ TEST(GigELoopback, LostPacketsGiveCompleteFramesOrAClearErrorNeverACorruptOne) {
   const std::size_t packets = 2 + (pixels + packet - 37) / (packet - 36);
   std::printf("%d x %d Mono8 frames in %zu GVSP packets of %u bytes\n", s.width_px, s.height_px, packets, packet);
 
-  const int grabs = 8;
-  const auto timeout = milliseconds(600);
-  std::regex counted(R"(within 600 ms \(([0-9]+) incomplete frames)");
+  // Grabs per loss ratio. At 1 % a frame arrives whole with probability 0.10, so that the first
+  // frame of all 2 x 6 grabs came whole (nothing to count) has probability 1e-12.
+  const std::vector<std::pair<double, int>> plan = {{0.0, 4}, {0.002, 4}, {0.01, 6}};
+  std::uint64_t discarded_at_1_percent = 0;
   for (const bool software : {false, true}) {
+    const char* mode = software ? "software trigger" : "free run";
     cam->set_trigger(software ? hc::TriggerMode::kSoftware : hc::TriggerMode::kFreeRun);
-    for (const double ratio : {0.0, 0.0005, 0.002, 0.01, 0.3}) {
+    for (const auto& [ratio, grabs] : plan) {
       server.set_packet_loss(ratio);
-      const std::uint64_t incomplete_before = cam->incomplete_frames();
-      int ok = 0;
-      std::string last_error;
+      std::uint64_t discarded = 0;
       for (int g = 0; g < grabs; ++g) {
-        try {
-          const auto frame = cam->grab(hc::system_now_ns(), timeout);
-          ASSERT_EQ(frame.width, s.width_px);
-          ASSERT_EQ(frame.height, s.height_px);
-          ASSERT_EQ(frame.pixels, rendered.image.pixels) << "a corrupt frame at packet loss " << ratio;
-          ++ok;
-        } catch (const hc::CameraError& e) {
-          last_error = e.what();
-          EXPECT_NE(last_error.find("gige:127.0.0.1"), std::string::npos) << last_error;
-          std::smatch m;
-          ASSERT_TRUE(std::regex_search(last_error, m, counted)) << last_error;
-          if (ratio >= 0.3) {
-            EXPECT_GT(std::stoi(m[1].str()), 0) << last_error;
-          }
-        }
+        const LossyGrab r = grab_under_loss(*cam, rendered.image, kFrameMustArrive);
+        EXPECT_TRUE(r.ok) << mode << ", packet loss " << ratio << ": no whole frame within " << kFrameMustArrive.count() << " ms: " << r.error;
+        discarded += r.discarded;
       }
-      const double frame_ok = std::pow(1.0 - ratio, static_cast<double>(packets));
-      std::printf("%s, packet loss %.4f: %d of %d grabs succeeded; %llu incomplete frames discarded "
-                  "(a frame arrives whole with probability %.3f)%s%s\n",
-                  software ? "software trigger" : "free run", ratio, ok, grabs,
-                  static_cast<unsigned long long>(cam->incomplete_frames() - incomplete_before), frame_ok,
-                  last_error.empty() ? "" : "; last error: ", last_error.c_str());
-      if (ratio == 0.0) {
-        EXPECT_EQ(ok, grabs) << last_error;  // nothing lost: every grab succeeds
-      }
-      if (ratio >= 0.3) {
-        EXPECT_EQ(ok, 0);  // every frame loses packets
-      }
+      const double whole = std::pow(1.0 - ratio, static_cast<double>(packets));
+      std::printf("%s, packet loss %.4f: %d whole frames, %llu incomplete frames discarded (a frame arrives whole with probability %.3f)\n",
+                  mode, ratio, grabs, static_cast<unsigned long long>(discarded), whole);
+      if (ratio == 0.01) discarded_at_1_percent += discarded;
     }
+    server.set_packet_loss(0.3);
+    const milliseconds timeout(600);
+    long long counted = 0;
+    int failed = 0;
+    for (int g = 0; g < 50 && (g < 2 || counted == 0); ++g) {  // bounded: 50 x 600 ms
+      const LossyGrab r = grab_under_loss(*cam, rendered.image, timeout);
+      EXPECT_FALSE(r.ok) << mode << ": a whole frame at 30 % packet loss";
+      if (r.ok) continue;
+      ++failed;
+      EXPECT_EQ(r.counted, static_cast<long long>(r.discarded)) << "the error counts what the grab discarded: " << r.error;
+      counted += std::max(0LL, r.counted);
+      if (g == 0) std::printf("%s, packet loss 0.3: %s\n", mode, r.error.c_str());
+    }
+    std::printf("%s, packet loss 0.3: %d grabs failed at their timeout, counting %lld incomplete frames\n", mode, failed, counted);
+    EXPECT_GT(counted, 0) << mode << ": no incomplete frame was counted at 30 % packet loss in " << failed << " grabs";
   }
+  EXPECT_GT(discarded_at_1_percent, 0u) << "packets were lost at 1 % and no incomplete frame was counted";
   server.set_packet_loss(0.0);
   cam->set_trigger(hc::TriggerMode::kFreeRun);
-  EXPECT_EQ(cam->grab(hc::system_now_ns(), milliseconds(5000)).pixels, rendered.image.pixels);
+  EXPECT_EQ(cam->grab(hc::system_now_ns(), kFrameMustArrive).pixels, rendered.image.pixels);
 }
 
 TEST(GigELoopback, SecondSimulatedCameraOnTheSameAddressIsRefused) {
@@ -356,4 +420,59 @@ TEST(GigELoopback, SecondSimulatedCameraOnTheSameAddressIsRefused) {
     msg = e.what();
   }
   EXPECT_NE(msg.find("another simulated camera serves 127.0.0.1"), std::string::npos) << msg;
+}
+
+// Closing a camera gives up its control channel before it returns: the camera has no controller
+// right after, and a camera opened at once takes control and streams. (A controller left behind
+// holds the camera until its heartbeat timeout, seconds later; meanwhile a new client's stream is
+// refused: "Controller privilege required for streaming control".) While one client holds the
+// camera, another is refused at open with an error that says so.
+TEST(GigELoopback, ACameraOpenedRightAfterAnotherIsClosedGetsControl) {
+  const LoopbackLock lock;
+  ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
+  const auto s = scene(12);
+  const auto rendered = hs::render_mask(s, hs::look_at_mask(s.mask, 0.45, 10.0, 0.0, 0.0));
+  hs::SimGigECamera server(s.width_px, s.height_px, "HANDEYE-CTRL");
+  server.set_frame(rendered.image);
+  EXPECT_FALSE(server.has_controller());
+  for (int i = 0; i < 3; ++i) {
+    auto cam = hc::open_gige_camera("127.0.0.1");
+    EXPECT_TRUE(server.has_controller()) << "camera " << i;
+    if (i == 1) cam->set_trigger(hc::TriggerMode::kSoftware);  // the next camera starts free-running
+    EXPECT_EQ(cam->grab(hc::system_now_ns(), kFrameMustArrive).pixels, rendered.image.pixels) << "camera " << i;
+    cam.reset();
+    EXPECT_FALSE(server.has_controller()) << "camera " << i << " kept the control channel after it was closed";
+  }
+  auto holder = hc::open_gige_camera("127.0.0.1");
+  std::string msg;
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    (void)hc::open_gige_camera("127.0.0.1");
+  } catch (const hc::CameraError& e) {
+    msg = e.what();
+  }
+  std::printf("refused after %.1f s: %s\n", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), msg.c_str());
+  EXPECT_NE(msg.find("gige:127.0.0.1: cannot take control of the camera: another client holds its control channel"), std::string::npos)
+      << msg;
+  EXPECT_EQ(holder->grab(hc::system_now_ns(), kFrameMustArrive).pixels, rendered.image.pixels) << "the holder lost the camera";
+}
+
+// A camera that missed its controller's heartbeat (a loaded host, a pulled cable) lets it go and
+// streams to nobody. The driver takes control again when it next starts a stream.
+TEST(GigELoopback, ControlIsTakenAgainAfterTheCameraLetItGo) {
+  const LoopbackLock lock;
+  ASSERT_TRUE(lock.held()) << "another test kept GigE loopback for 60 s";
+  const auto s = scene(13);
+  const auto rendered = hs::render_mask(s, hs::look_at_mask(s.mask, 0.45, 10.0, 0.0, 0.0));
+  hs::SimGigECamera server(s.width_px, s.height_px, "HANDEYE-LETGO");
+  server.set_frame(rendered.image);
+  auto cam = hc::open_gige_camera("127.0.0.1");
+  EXPECT_EQ(cam->grab(hc::system_now_ns(), kFrameMustArrive).pixels, rendered.image.pixels);
+  for (const auto mode : {hc::TriggerMode::kSoftware, hc::TriggerMode::kFreeRun}) {
+    server.drop_controller();
+    ASSERT_FALSE(server.has_controller());
+    cam->set_trigger(mode);  // restarts the stream
+    EXPECT_TRUE(server.has_controller());
+    EXPECT_EQ(cam->grab(hc::system_now_ns(), kFrameMustArrive).pixels, rendered.image.pixels);
+  }
 }

@@ -31,11 +31,16 @@ struct CanCell {
   std::mutex log_mu;
   std::vector<can::CandumpRecord> log;
   sim::SimCanConfig sim_cfg;
+  std::chrono::milliseconds stale_after{};
   std::unique_ptr<sim::SimCanRobot> sim;
   std::unique_ptr<can::CanRobot> robot;
 };
 
-std::unique_ptr<CanCell> make_can_cell(const std::function<void(sim::SimCanConfig&)>& tweak = {}) {
+/// stale_after: how long without a complete feedback cycle the pose is stale. Generous by default,
+/// so that a simulator thread a loaded machine delays is not taken for a silent arm (see
+/// robot_test_util.hpp); the tests about staleness set the driver's default order of magnitude.
+std::unique_ptr<CanCell> make_can_cell(const std::function<void(sim::SimCanConfig&)>& tweak = {},
+                                       std::chrono::milliseconds stale_after = 2000ms) {
   auto c = std::make_unique<CanCell>();
   c->sim_cfg.initial_base_T_flange = home_pose();
   if (tweak) tweak(c->sim_cfg);
@@ -46,7 +51,9 @@ std::unique_ptr<CanCell> make_can_cell(const std::function<void(sim::SimCanConfi
   cfg.limits.workspace_min_m = {0.1, -0.5, 0.05};
   cfg.limits.workspace_max_m = {0.8, 0.5, 0.8};
   cfg.limits.max_speed_m_s = 0.2;
-  cfg.stale_after = 250ms;  // 25 feedback cycles: robust to a loaded 2-core test machine
+  cfg.stale_after = stale_after;
+  c->stale_after = stale_after;
+  cfg.start_grace = 2000ms;  // "target reached" is trusted without "moving" only after this
   CanCell* raw = c.get();
   cfg.recorder = [raw](const can::CandumpRecord& r) {
     std::lock_guard lk(raw->log_mu);
@@ -55,11 +62,11 @@ std::unique_ptr<CanCell> make_can_cell(const std::function<void(sim::SimCanConfi
   c->robot = std::make_unique<can::CanRobot>(cfg, can::CanBus::adopt_fd(a, "seam0"));
   c->sim->start();
   c->robot->start();
-  EXPECT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r && r->ok(); }, 2000ms));
+  EXPECT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r && r->ok(); }));
   return c;
 }
 
-robot::MoveRequest req(const core::Pose& target, double speed = 0.1, std::chrono::milliseconds timeout = 5000ms) {
+robot::MoveRequest req(const core::Pose& target, double speed = 0.1, std::chrono::milliseconds timeout = kEventually) {
   robot::MoveRequest r;
   r.base_T_flange = target;
   r.speed_m_s = speed;
@@ -88,7 +95,7 @@ TEST(CanDriver, PoseMatchesTruthWithinQuantisation) {
   EXPECT_LE(core::rotation_error_deg(r->sample->base_T_flange, truth) * M_PI / 180.0, kRotBoundRad);
   EXPECT_TRUE(r->sample->heartbeat_available);
   EXPECT_GT(r->sample->heartbeat, 0u);  // complete cycles seen
-  EXPECT_LE(r->sample->heartbeat_age_ms, 100.0);
+  EXPECT_LE(r->sample->heartbeat_age_ms, static_cast<double>(c->stale_after.count()));  // fresh: the driver's bound
   EXPECT_EQ(c->robot->status().state, LinkState::kReady);
 }
 
@@ -107,17 +114,21 @@ TEST(CanDriver, MoveCompletesAndTheArmWasToldExactlyThat) {
   EXPECT_NEAR(cmds[0].speed_m_s, 0.1, 0.002);
 }
 
+// The first move runs at a tenth of its speed (30 s), so that the stop lands during it however late
+// a loaded machine lets the test send it.
 TEST(CanDriver, StopStopsAndTheNextMoveResumes) {
   auto c = make_can_cell();
   const core::Pose start = home_pose();
+  c->sim->set_speed_factor(0.1);
   auto h = start_move(*c->robot, req(shifted({0.15, 0, 0}), 0.05));
-  ASSERT_TRUE(eventually([&] { return (c->sim->true_base_T_flange().translation() - start.translation()).norm() > 0.005; }, 2000ms));
+  ASSERT_TRUE(eventually([&] { return (c->sim->true_base_T_flange().translation() - start.translation()).norm() > 0.001; }));
   auto s = stop(*c->robot);
   ASSERT_TRUE(s && s->ok());
-  auto r = wait_for(h.future, 1000ms);
+  auto r = wait_for(h.future, kEventually);
   ASSERT_TRUE(r.has_value());
   EXPECT_EQ(r->error.code, ErrorCode::kAborted);
-  ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }, 500ms));
+  ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }));
+  c->sim->set_speed_factor(1.0);
   auto next = move(*c->robot, req(shifted({0.0, 0.02, 0}), 0.1));
   ASSERT_TRUE(next.has_value());
   EXPECT_TRUE(next->ok()) << next->error.message;
@@ -154,42 +165,45 @@ TEST(CanDriver, EmergencyStopOnTheArm) {
 }
 
 TEST(CanDriver, MissingFramesMakeThePoseStaleAndAreNamed) {
-  auto c = make_can_cell();
+  auto c = make_can_cell({}, 250ms);
   c->sim->drop_frames(0x2A3, 1000000);
   std::optional<robot::PoseResult> r;
-  ASSERT_TRUE(eventually([&] { r = read_pose(*c->robot); return r && r->error.code == ErrorCode::kStale; }, 2000ms));
+  ASSERT_TRUE(eventually([&] { r = read_pose(*c->robot); return r && r->error.code == ErrorCode::kStale; }));
   EXPECT_NE(r->error.message.find("no 0x2A3 before it"), std::string::npos) << r->error.message;
   EXPECT_GT(c->robot->counters().discarded_cycles, 0u);
   c->sim->drop_frames(0x2A3, 0);
-  EXPECT_TRUE(eventually([&] { auto p = read_pose(*c->robot); return p && p->ok(); }, 2000ms));
+  EXPECT_TRUE(eventually([&] { auto p = read_pose(*c->robot); return p && p->ok(); }));
 }
 
 TEST(CanDriver, LateFrameDiscardsItsCycle) {
   auto c = make_can_cell();
   const auto before = c->robot->counters();
   c->sim->delay_frame(0x2A4, 8000us);
-  ASSERT_TRUE(eventually([&] { return c->robot->counters().discarded_cycles > before.discarded_cycles; }, 2000ms));
+  ASSERT_TRUE(eventually([&] { return c->robot->counters().discarded_cycles > before.discarded_cycles; }));
   EXPECT_NE(c->robot->counters().last_problem.find("late"), std::string::npos) << c->robot->counters().last_problem;
 }
 
 TEST(CanDriver, SilentArmIsReported) {
-  auto c = make_can_cell();
+  auto c = make_can_cell({}, 250ms);
   c->sim->stop_feedback(true);
-  ASSERT_TRUE(eventually([&] { return c->robot->status().state == LinkState::kDisconnected; }, 2000ms));
+  ASSERT_TRUE(eventually([&] { return c->robot->status().state == LinkState::kDisconnected; }));
   EXPECT_NE(c->robot->status().reason.find("no feedback"), std::string::npos) << c->robot->status().reason;
+  EXPECT_NE(c->robot->status().reason.find("for more than 250 ms"), std::string::npos) << c->robot->status().reason;
   auto r = read_pose(*c->robot);
   ASSERT_TRUE(r.has_value());
   EXPECT_EQ(r->error.code, ErrorCode::kStale);
   c->sim->stop_feedback(false);
-  EXPECT_TRUE(eventually([&] { return c->robot->status().state == LinkState::kReady; }, 2000ms));
+  EXPECT_TRUE(eventually([&] { return c->robot->status().state == LinkState::kReady; }));
 }
 
+// The move runs at a tenth of its speed (20 s): the error frame lands during it.
 TEST(CanDriver, BusOffErrorFrameIsReported) {
   auto c = make_can_cell();
+  c->sim->set_speed_factor(0.1);
   auto h = start_move(*c->robot, req(shifted({0.1, 0, 0}), 0.05));
-  ASSERT_TRUE(eventually([&] { return c->sim->moving(); }, 1000ms));
+  ASSERT_TRUE(eventually([&] { return c->sim->moving(); }));
   c->sim->send_error_frame(can::kErrBusOff);
-  auto m = wait_for(h.future, 2000ms);
+  auto m = wait_for(h.future, kEventually);
   ASSERT_TRUE(m.has_value());
   EXPECT_EQ(m->error.code, ErrorCode::kNotConnected);
   EXPECT_NE(m->error.message.find("bus-off"), std::string::npos) << m->error.message;
@@ -206,18 +220,22 @@ TEST(CanDriver, LimitsAndTimeout) {
   ASSERT_TRUE(fast.has_value());
   EXPECT_EQ(fast->error.code, ErrorCode::kOutOfLimits);
   EXPECT_TRUE(c->sim->commands().empty());
-  c->sim->set_speed_factor(0.05);
-  auto slow = move(*c->robot, req(shifted({0.05, 0, 0}), 0.1, 500ms), 2000ms);
+  c->sim->set_speed_factor(0.01);  // 50 s for the move: its 500 ms timeout ends it
+  auto slow = move(*c->robot, req(shifted({0.05, 0, 0}), 0.1, 500ms));
   ASSERT_TRUE(slow.has_value());
   EXPECT_EQ(slow->error.code, ErrorCode::kTimeout);
   EXPECT_NE(slow->error.message.find("did not complete within 500 ms"), std::string::npos);
-  ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }, 500ms));
+  ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }));
   EXPECT_EQ(c->sim->commands().back().kind, sim::CommandRecord::Kind::kStop);
 }
 
 TEST(CanDriver, RecordedTrafficReplaysToTheSamePoses) {
   auto c = make_can_cell([](sim::SimCanConfig& s) { s.noise_translation_m = 20e-6; });
-  std::this_thread::sleep_for(100ms);
+  // Enough traffic recorded for the checks below (a cycle is a few frames every 10 ms).
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard lk(c->log_mu);
+    return c->log.size() > 100;
+  }));
   auto last = read_pose(*c->robot);
   ASSERT_TRUE(last && last->ok());
   std::vector<std::string> lines;
@@ -273,7 +291,7 @@ TEST(CanDriver, RealSocketCanOnVcan0) {
   can::CanRobot robot(cfg, std::move(bus));
   simr.start();
   robot.start();
-  ASSERT_TRUE(eventually([&] { auto r = read_pose(robot); return r && r->ok(); }, 2000ms));
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(robot); return r && r->ok(); }));
   auto m = move(robot, req(shifted({0.02, 0, 0})));
   ASSERT_TRUE(m.has_value());
   EXPECT_TRUE(m->ok()) << m->error.message;

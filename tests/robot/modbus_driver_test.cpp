@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <mutex>
+#include <regex>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -19,7 +20,7 @@ using robot::LinkState;
 namespace {
 
 robot::MoveRequest request_to(const core::Pose& target, double speed = 0.2,
-                              std::chrono::milliseconds timeout = 5000ms) {
+                              std::chrono::milliseconds timeout = kEventually) {
   robot::MoveRequest r;
   r.base_T_flange = target;
   r.speed_m_s = speed;
@@ -106,34 +107,29 @@ TEST(ModbusDriver, MoveCompletesAndTheRobotWasToldExactlyThat) {
   EXPECT_LE(core::translation_error_m(p->sample->base_T_flange, target), cell->sim_cfg.in_position_m + 2 * quant_bound(1e-6));
 }
 
+// Over the driver: a move of d at speed v is done no sooner than its trapezoidal profile
+// (d / v + v / a) and the settling time, on the driver's clock and on the simulator's (a loaded
+// machine only delays it). The speed and acceleration limits themselves are asserted on the motion
+// model stepped on a clock the test drives (tests/sim/motion_test.cpp): sampling the pose of the
+// live simulator measured the machine's scheduling as much as the motion (a delayed sample made
+// 0.109 m/s of 0.1). How soon after the profile the driver reports the move done is a timing
+// figure: bench/robot (BM_ModbusMoveDoneAfterProfile).
 TEST(SimulatedMotion, HonoursSpeedAccelerationAndSettling) {
   auto cell = make_cell("generic");
   const double v = 0.1, a = cell->sim_cfg.max_accel_m_s2, d = 0.1;
-  const core::Pose start = cell->sim->true_base_T_flange();
-  auto h = start_move(*cell->robot, request_to(offset(home_pose(), {d, 0, 0}), v));
-  // Sample the true position; no 200 ms window may be faster than the speed limit (+5 % for
-  // sampling jitter).
-  std::vector<std::pair<std::chrono::steady_clock::time_point, double>> samples;
-  const auto end = std::chrono::steady_clock::now() + 3000ms;
-  while (h.future.wait_for(5ms) != std::future_status::ready && std::chrono::steady_clock::now() < end) {
-    samples.emplace_back(std::chrono::steady_clock::now(),
-                         (cell->sim->true_base_T_flange().translation() - start.translation()).norm());
-  }
-  auto res = wait_for(h.future, 100ms);
-  ASSERT_TRUE(res && res->ok());
-  double max_speed = 0;
-  for (std::size_t i = 0, j = 0; i < samples.size(); ++i) {
-    while (j < samples.size() && samples[j].first - samples[i].first < 200ms) ++j;
-    if (j == samples.size()) break;
-    const double dt = std::chrono::duration<double>(samples[j].first - samples[i].first).count();
-    max_speed = std::max(max_speed, (samples[j].second - samples[i].second) / dt);
-  }
-  EXPECT_LE(max_speed, 1.05 * v);
-  EXPECT_GE(max_speed, 0.8 * v);  // it did reach cruise speed
-  // Trapezoid: d / v + v / a, then settling (20 ms) and the servo lag.
+  const core::Pose target = offset(home_pose(), {d, 0, 0});
+  auto res = move(*cell->robot, request_to(target, v));
+  ASSERT_TRUE(res && res->ok()) << (res ? res->error.message : "no result");
   const double t_profile_ms = 1000.0 * (d / v + v / a);
-  EXPECT_GE(static_cast<double>(res->duration.count()), t_profile_ms + static_cast<double>(cell->sim_cfg.settle.count()) - 5.0);
-  EXPECT_LE(static_cast<double>(res->duration.count()), t_profile_ms + 400.0);
+  const double settle_ms = static_cast<double>(cell->sim_cfg.settle.count());
+  EXPECT_GE(static_cast<double>(res->duration.count()), t_profile_ms + settle_ms - 5.0);  // whole ms on the driver's clock
+  const sim::MotionTotals totals = cell->sim->completed_motion();
+  EXPECT_EQ(totals.moves, 1u);
+  EXPECT_GE(totals.seconds * 1000.0, t_profile_ms + settle_ms);
+  EXPECT_LE(core::translation_error_m(cell->sim->true_base_T_flange(), target), cell->sim_cfg.in_position_m + quant_bound(1e-6));
+  const auto cmds = cell->sim->commands();
+  ASSERT_EQ(cmds.size(), 1u);
+  EXPECT_NEAR(cmds[0].speed_m_s, v, 1e-6);
 }
 
 TEST(ModbusDriver, CallbacksGoThroughTheDispatcher) {
@@ -147,7 +143,7 @@ TEST(ModbusDriver, CallbacksGoThroughTheDispatcher) {
   });
   bool got = false;
   cell->robot->async_read_pose([&](const robot::PoseResult& r) { got = r.ok(); });
-  ASSERT_TRUE(eventually([&] { std::lock_guard lk(mu); return !posted.empty(); }, 2000ms));
+  ASSERT_TRUE(eventually([&] { std::lock_guard lk(mu); return !posted.empty(); }));
   EXPECT_FALSE(got);  // not run on the driver's thread
   std::vector<std::function<void()>> run;
   {
@@ -158,18 +154,21 @@ TEST(ModbusDriver, CallbacksGoThroughTheDispatcher) {
   EXPECT_TRUE(got);
 }
 
+// The robot moves at a tenth of the commanded speed (0.15 m: 30 s), so that the stop lands during
+// the move however late a loaded machine lets the test send it.
 TEST(ModbusDriver, StopStopsAMoveInProgress) {
   auto cell = make_cell("generic");
+  cell->sim->set_speed_factor(0.1);
   const core::Pose start = home_pose();
   const core::Pose target = offset(start, {0.15, 0, 0});
   auto h = start_move(*cell->robot, request_to(target, 0.05));
   ASSERT_TRUE(eventually([&] {
-    return (cell->sim->true_base_T_flange().translation() - start.translation()).norm() > 0.005;
-  }, 2000ms));
+    return (cell->sim->true_base_T_flange().translation() - start.translation()).norm() > 0.001;
+  }));
   auto s = stop(*cell->robot);
   ASSERT_TRUE(s.has_value());
   EXPECT_TRUE(s->ok()) << s->message;
-  auto res = wait_for(h.future, 2000ms);
+  auto res = wait_for(h.future, kEventually);
   ASSERT_TRUE(res.has_value());
   EXPECT_EQ(res->error.code, ErrorCode::kAborted) << res->error.message;
   EXPECT_FALSE(cell->sim->moving());
@@ -194,7 +193,7 @@ TEST(ModbusDriver, FaultDuringMoveCarriesTheControllersReason) {
   EXPECT_EQ(st.state, LinkState::kFault);
   EXPECT_NE(st.reason.find("joint limit"), std::string::npos) << st.reason;
   cell->sim->clear_fault();
-  EXPECT_TRUE(eventually([&] { return cell->robot->status().state == LinkState::kReady; }, 2000ms));
+  EXPECT_TRUE(eventually([&] { return cell->robot->status().state == LinkState::kReady; }));
 }
 
 TEST(ModbusDriver, EmergencyStopDuringMoveCarriesTheReason) {
@@ -218,38 +217,46 @@ TEST(ModbusDriver, RefusedMoveCarriesTheReason) {
   EXPECT_FALSE(cell->sim->moving());
 }
 
+// The preset's bound (500 ms) here, not make_cell's generous one. The driver judges staleness by
+// the time since it last saw the heartbeat change, so the stale error it gives must say that the
+// heartbeat was unchanged for longer than the bound; when a loaded machine lets it notice is a
+// timing figure (bench/robot: BM_ModbusStaleHeartbeatDetected).
 TEST(ModbusDriver, FrozenHeartbeatMakesReadsStale) {
-  auto cell = make_cell("generic");
+  auto cell = make_cell("generic", {}, [](modbus::ModbusRobotConfig& c) { c.map.heartbeat_stale_ms = 500; });
+  ASSERT_TRUE(read_pose(*cell->robot)->ok());
   cell->sim->freeze_heartbeat(true);
-  const auto frozen_at = std::chrono::steady_clock::now();
   std::optional<robot::PoseResult> last;
   ASSERT_TRUE(eventually([&] {
     last = read_pose(*cell->robot);
     return last && last->error.code == ErrorCode::kStale;
-  }, 3000ms));
-  const double detected_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - frozen_at).count();
-  // Not before the configured bound (minus one heartbeat period), and not much after.
-  EXPECT_GE(detected_ms, cell->drv_cfg.map.heartbeat_stale_ms - 20.0);
-  EXPECT_LE(detected_ms, cell->drv_cfg.map.heartbeat_stale_ms + 500.0);
+  }));
   EXPECT_NE(last->error.message.find("heartbeat (input register 0"), std::string::npos) << last->error.message;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(last->error.message, m, std::regex(R"(unchanged at [0-9.]+ for ([0-9.]+) ms \(bound 500 ms\))")))
+      << last->error.message;
+  EXPECT_GT(std::stod(m[1].str()), 500.0) << last->error.message;
   // A move is not sent on stale data.
-  auto m = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_EQ(m->error.code, ErrorCode::kStale);
+  auto mv = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
+  ASSERT_TRUE(mv.has_value());
+  EXPECT_EQ(mv->error.code, ErrorCode::kStale);
   EXPECT_TRUE(cell->sim->commands().empty());
   cell->sim->freeze_heartbeat(false);
-  EXPECT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r && r->ok(); }, 2000ms));
+  EXPECT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r && r->ok(); }));
 }
 
+// At a hundredth of its speed the move would take 50 s; its 800 ms timeout ends it: not before
+// the timeout, and well before the move could have completed (within ten times the timeout, a
+// margin that only a driver ignoring its timeout exceeds).
 TEST(ModbusDriver, SlowMoveTimesOutAndIsStopped) {
   auto cell = make_cell("generic");
-  cell->sim->set_speed_factor(0.05);
-  auto res = move(*cell->robot, request_to(offset(home_pose(), {0.05, 0, 0}), 0.1, 800ms), 3000ms);
+  cell->sim->set_speed_factor(0.01);
+  const auto timeout = 800ms;
+  auto res = move(*cell->robot, request_to(offset(home_pose(), {0.05, 0, 0}), 0.1, timeout));
   ASSERT_TRUE(res.has_value());
   EXPECT_EQ(res->error.code, ErrorCode::kTimeout);
   EXPECT_NE(res->error.message.find("did not complete within 800 ms"), std::string::npos) << res->error.message;
-  EXPECT_GE(res->duration.count(), 800);
-  EXPECT_LT(res->duration.count(), 1500);
+  EXPECT_GE(res->duration, timeout);
+  EXPECT_LT(res->duration, 10 * timeout);
   const auto cmds = cell->sim->commands();
   ASSERT_EQ(cmds.size(), 2u);
   EXPECT_EQ(cmds.back().kind, sim::CommandRecord::Kind::kStop);
@@ -265,42 +272,53 @@ TEST(ModbusDriver, TargetsOutsideTheLimitsAreNeverSent) {
   auto fast = move(*cell->robot, request_to(offset(home_pose(), {0.01, 0, 0}), 0.6));
   ASSERT_TRUE(fast.has_value());
   EXPECT_EQ(fast->error.code, ErrorCode::kOutOfLimits);
-  std::this_thread::sleep_for(50ms);
+  // The driver serves requests in order: once a later read is answered, anything the refused
+  // moves had sent would have reached the simulator.
+  ASSERT_TRUE(read_pose(*cell->robot)->ok());
   EXPECT_TRUE(cell->sim->commands().empty());
 }
 
+// The first move takes 200 s (a hundredth of its speed): still in progress when the second comes.
 TEST(ModbusDriver, SecondMoveWhileMovingIsBusy) {
   auto cell = make_cell("generic");
+  cell->sim->set_speed_factor(0.01);
   auto h = start_move(*cell->robot, request_to(offset(home_pose(), {0.1, 0, 0}), 0.05));
-  ASSERT_TRUE(eventually([&] { return cell->sim->moving(); }, 2000ms));
+  ASSERT_TRUE(eventually([&] { return cell->sim->moving(); }));
   auto second = move(*cell->robot, request_to(offset(home_pose(), {0.0, 0.1, 0})));
   ASSERT_TRUE(second.has_value());
   EXPECT_EQ(second->error.code, ErrorCode::kBusy);
   ASSERT_TRUE(stop(*cell->robot).has_value());
-  auto first = wait_for(h.future, 2000ms);
+  auto first = wait_for(h.future, kEventually);
   ASSERT_TRUE(first.has_value());
   EXPECT_EQ(first->error.code, ErrorCode::kAborted);
 }
 
+// The link stays down until the test ends the drop (drop_link(0)), so that the failed reads are
+// seen however late a loaded machine lets the test look.
 TEST(ModbusDriver, ReconnectsAfterALinkDrop) {
   auto cell = make_cell("generic", {}, [](modbus::ModbusRobotConfig& c) {
     c.backoff_initial = 50ms;
     c.backoff_max = 400ms;
   });
   ASSERT_TRUE(read_pose(*cell->robot)->ok());
-  cell->sim->drop_link(300ms);
+  cell->sim->drop_link(std::chrono::hours(1));
   std::optional<robot::PoseResult> r;
-  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r && !r->ok(); }, 2000ms));
+  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r && !r->ok(); }));
   EXPECT_TRUE(r->error.code == ErrorCode::kNotConnected || r->error.code == ErrorCode::kTimeout) << r->error.message;
   EXPECT_FALSE(r->error.message.empty());
-  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r && r->ok(); }, 5000ms))
-      << cell->robot->status().reason;
+  cell->sim->drop_link(0ms);
+  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r && r->ok(); })) << cell->robot->status().reason;
   EXPECT_GE(cell->robot->status().reconnects, 1u);
   auto m = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
   ASSERT_TRUE(m.has_value());
   EXPECT_TRUE(m->ok()) << m->error.message;
 }
 
+// While the link is down every connection is accepted and closed at once, so each attempt fails
+// and the next waits its backoff: 50, 100, 200, 400 ms. The fourth attempt therefore comes at
+// least 50 + 100 + 200 + 400 = 750 ms after the drop (a fixed 50 ms retry: 200 ms). That is a
+// lower bound, which a loaded machine can only lengthen; a backoff that fails to grow shows on
+// an idle one.
 TEST(ModbusDriver, ReconnectBacksOffExponentially) {
   auto cell = make_cell("generic", {}, [](modbus::ModbusRobotConfig& c) {
     c.backoff_initial = 50ms;
@@ -308,18 +326,18 @@ TEST(ModbusDriver, ReconnectBacksOffExponentially) {
   });
   ASSERT_TRUE(read_pose(*cell->robot)->ok());
   const auto before = cell->sim->connections_accepted();
-  cell->sim->drop_link(1000ms);
+  const auto dropped_at = std::chrono::steady_clock::now();
+  cell->sim->drop_link(std::chrono::hours(1));
   // Keep the driver busy so it notices the drop at once.
-  const auto end = std::chrono::steady_clock::now() + 1000ms;
-  while (std::chrono::steady_clock::now() < end) {
+  ASSERT_TRUE(eventually([&] {
     read_pose(*cell->robot, 500ms);
-    std::this_thread::sleep_for(10ms);
-  }
-  const auto attempts = cell->sim->connections_accepted() - before;
-  // 50 + 100 + 200 + 400 + 400 ms: about 5 attempts in 1 s; a fixed 50 ms retry would make 20.
-  EXPECT_GE(attempts, 2u);
-  EXPECT_LE(attempts, 8u);
-  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r && r->ok(); }, 3000ms));
+    return cell->sim->connections_accepted() - before >= 4;
+  }));
+  const auto fourth_after = std::chrono::steady_clock::now() - dropped_at;
+  std::printf("fourth reconnection attempt seen %.0f ms after the drop\n", std::chrono::duration<double, std::milli>(fourth_after).count());
+  EXPECT_GE(fourth_after, 750ms);
+  cell->sim->drop_link(0ms);
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r && r->ok(); }));
   EXPECT_EQ(cell->robot->status().reconnects, 1u);
 }
 
@@ -334,20 +352,22 @@ TEST(ModbusDriver, NothingListeningFailsFastWithTheReason) {
   socklen_t len = sizeof a;
   getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
   close(fd);
+  // The next connection attempt an hour away: a read that waited for the link instead of failing
+  // at once would not be answered within the (generous) bound of the wait.
   modbus::ModbusRobotConfig cfg;
   cfg.map = modbus::load_register_map(preset_path("generic"));
   cfg.port = ntohs(a.sin_port);
+  cfg.backoff_initial = std::chrono::hours(1);
+  cfg.backoff_max = std::chrono::hours(1);
   modbus::ModbusRobot robot(cfg);
   robot.start();
-  ASSERT_TRUE(eventually([&] { return !robot.status().reason.empty(); }, 2000ms));
-  const auto t0 = std::chrono::steady_clock::now();
-  auto r = read_pose(robot, 1000ms);
-  ASSERT_TRUE(r.has_value());
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, 600ms);
+  ASSERT_TRUE(eventually([&] { return !robot.status().reason.empty(); }));
+  auto r = read_pose(robot);
+  ASSERT_TRUE(r.has_value()) << "the read waited for the link";
   EXPECT_EQ(r->error.code, ErrorCode::kNotConnected);
   EXPECT_NE(r->error.message.find("Connection refused"), std::string::npos) << r->error.message;
   robot.shutdown();
-  auto after = read_pose(robot, 500ms);
+  auto after = read_pose(robot);
   ASSERT_TRUE(after.has_value());
   EXPECT_EQ(after->error.code, ErrorCode::kShutdown);
 }

@@ -1,5 +1,11 @@
 // Test helpers: the in-process simulated cell (SimRobot + ModbusRobot over 127.0.0.1) and
 // bounded waits on the driver's callbacks.
+//
+// A test's verdict must not depend on how loaded the machine is. The waits here end as soon as
+// what they wait for happens, so their bounds are generous (a failure only when it never
+// happens): kEventually. The driver's own timing (response timeout, heartbeat bound) is set
+// generous in make_cell too, so that a simulator thread a loaded machine delays is not taken for a
+// controller fault; a test about one of them sets it back.
 #pragma once
 
 #include <gtest/gtest.h>
@@ -19,6 +25,9 @@ namespace handeye::test {
 
 using namespace std::chrono_literals;
 
+/// The bound of a wait for something that must happen: generous, since it ends when it happens.
+inline constexpr std::chrono::milliseconds kEventually = 30s;
+
 inline std::string preset_path(const std::string& name) {
   return std::string(HANDEYE_SOURCE_DIR) + "/config/presets/" + name + ".toml";
 }
@@ -34,7 +43,7 @@ std::optional<T> wait_for(std::future<T>& f, std::chrono::milliseconds bound) {
   return f.get();
 }
 
-inline std::optional<robot::PoseResult> read_pose(robot::Robot& r, std::chrono::milliseconds bound = 2000ms) {
+inline std::optional<robot::PoseResult> read_pose(robot::Robot& r, std::chrono::milliseconds bound = kEventually) {
   auto p = std::make_shared<std::promise<robot::PoseResult>>();
   auto f = p->get_future();
   r.async_read_pose([p](const robot::PoseResult& res) { p->set_value(res); });
@@ -53,12 +62,12 @@ inline MoveHandle start_move(robot::Robot& r, const robot::MoveRequest& req) {
 }
 
 inline std::optional<robot::MoveResult> move(robot::Robot& r, const robot::MoveRequest& req,
-                                            std::chrono::milliseconds bound = 5000ms) {
+                                            std::chrono::milliseconds bound = 2 * kEventually) {
   auto h = start_move(r, req);
   return wait_for(h.future, bound);
 }
 
-inline std::optional<robot::Error> stop(robot::Robot& r, std::chrono::milliseconds bound = 2000ms) {
+inline std::optional<robot::Error> stop(robot::Robot& r, std::chrono::milliseconds bound = kEventually) {
   auto p = std::make_shared<std::promise<robot::Error>>();
   auto f = p->get_future();
   r.async_stop([p](const robot::Error& e) { p->set_value(e); });
@@ -66,7 +75,7 @@ inline std::optional<robot::Error> stop(robot::Robot& r, std::chrono::millisecon
 }
 
 /// Polls pred every 5 ms until it holds or the bound expires.
-inline bool eventually(const std::function<bool()>& pred, std::chrono::milliseconds bound) {
+inline bool eventually(const std::function<bool()>& pred, std::chrono::milliseconds bound = kEventually) {
   const auto end = std::chrono::steady_clock::now() + bound;
   while (std::chrono::steady_clock::now() < end) {
     if (pred()) return true;
@@ -101,10 +110,13 @@ inline std::unique_ptr<Cell> make_cell(const std::string& preset,
   c->drv_cfg.limits.workspace_max_m = {0.8, 0.5, 0.8};
   c->drv_cfg.limits.max_speed_m_s = 0.5;
   c->drv_cfg.flange_T_tcp = c->sim_cfg.flange_T_tcp;
+  // Generous: a loaded machine delays the simulator's thread (see the top of this file).
+  c->drv_cfg.response_timeout = 2s;
+  c->drv_cfg.map.heartbeat_stale_ms = 5000;
   if (tweak_drv) tweak_drv(c->drv_cfg);
   c->robot = std::make_unique<modbus::ModbusRobot>(c->drv_cfg);
   c->robot->start();
-  EXPECT_TRUE(eventually([&] { return c->robot->status().state == robot::LinkState::kReady; }, 3000ms))
+  EXPECT_TRUE(eventually([&] { return c->robot->status().state == robot::LinkState::kReady; }))
       << "driver never became ready: " << c->robot->status().reason;
   return c;
 }

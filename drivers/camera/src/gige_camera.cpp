@@ -15,6 +15,12 @@ namespace handeye::camera {
 
 namespace {
 
+/// GigE Vision bootstrap register CCP (control channel privilege) and its access bits: a client
+/// streams only while it holds control; the camera drops a controller whose heartbeat it missed.
+constexpr guint64 kControlChannelPrivilege = 0x0a00;
+constexpr guint32 kExclusiveAccess = 1u << 0;
+constexpr guint32 kControlAccess = 1u << 1;
+
 const char* status_name(ArvBufferStatus status) {
   switch (status) {
     case ARV_BUFFER_STATUS_MISSING_PACKETS: return "missing packets";
@@ -60,22 +66,39 @@ class GigECamera final : public Camera {
       throw CameraError(message);
     }
     if (error != nullptr) g_clear_error(&error);
-    const ArvPixelFormat format = arv_camera_get_pixel_format(camera_, &error);
-    check(error, device(), "reading PixelFormat");
-    if (format != ARV_PIXEL_FORMAT_MONO_8) {
-      arv_camera_set_pixel_format(camera_, ARV_PIXEL_FORMAT_MONO_8, &error);
-      check(error, device(), "setting PixelFormat to Mono8 (the only format supported here)");
+    // Anything that fails from here closes the camera again, giving its control channel back.
+    try {
+      ensure_control();  // first: a camera another client holds ignores our writes
+      const ArvPixelFormat format = arv_camera_get_pixel_format(camera_, &error);
+      check(error, device(), "reading PixelFormat");
+      if (format != ARV_PIXEL_FORMAT_MONO_8) {
+        arv_camera_set_pixel_format(camera_, ARV_PIXEL_FORMAT_MONO_8, &error);
+        check(error, device(), "setting PixelFormat to Mono8 (the only format supported here)");
+      }
+      has_exposure_ = arv_camera_is_exposure_time_available(camera_, &error) != 0;
+      if (error != nullptr) g_clear_error(&error);
+      has_gain_ = arv_camera_is_gain_available(camera_, &error) != 0;
+      if (error != nullptr) g_clear_error(&error);
+      has_trigger_ = arv_camera_is_software_trigger_supported(camera_, &error) != 0;
+      if (error != nullptr) g_clear_error(&error);
+      // The camera keeps its trigger mode from its previous client: start free-running, as
+      // trigger_ says (a camera left waiting for software triggers sends nothing).
+      if (has_trigger_) {
+        arv_camera_clear_triggers(camera_, &error);
+        check(error, device(), "clearing the triggers");
+      }
+    } catch (...) {
+      release_control();
+      g_object_unref(camera_);
+      throw;
     }
-    has_exposure_ = arv_camera_is_exposure_time_available(camera_, &error) != 0;
-    if (error != nullptr) g_clear_error(&error);
-    has_gain_ = arv_camera_is_gain_available(camera_, &error) != 0;
-    if (error != nullptr) g_clear_error(&error);
-    has_trigger_ = arv_camera_is_software_trigger_supported(camera_, &error) != 0;
-    if (error != nullptr) g_clear_error(&error);
   }
 
+  // Gives the control channel back before returning, so that a client opening the camera next
+  // gets it at once (not after the camera's heartbeat timeout, seconds later).
   ~GigECamera() override {
     stop();
+    release_control();
     if (camera_ != nullptr) g_object_unref(camera_);
   }
 
@@ -202,6 +225,7 @@ class GigECamera final : public Camera {
         exposure_us_ = 0.0;
       }
     }
+    ensure_control();
     stream_ = arv_camera_create_stream(camera_, nullptr, nullptr, &error);
     if (stream_ == nullptr) {
       check(error, device(), "creating the stream");
@@ -214,6 +238,45 @@ class GigECamera final : public Camera {
     }
     arv_camera_start_acquisition(camera_, &error);
     check(error, device(), "starting the acquisition");
+  }
+
+  // ---- the control channel (delimited: open, stream start, close) ----
+  [[nodiscard]] ArvGvDevice* gv_device() const {
+    return arv_camera_is_gv_device(camera_) != 0 ? ARV_GV_DEVICE(arv_camera_get_device(camera_)) : nullptr;
+  }
+
+  // Holds control of the camera on return, or throws naming the camera: at open, and before each
+  // stream starts, since a camera that missed this client's heartbeat (a loaded host, a pulled
+  // cable) has let it go and streams to nobody until control is taken again.
+  void ensure_control() {
+    ArvGvDevice* gv = gv_device();
+    if (gv == nullptr) return;
+    const std::string held_elsewhere = device() + ": cannot take control of the camera: another client holds its " +
+                                       "control channel (until that client closes the camera or misses its heartbeat)";
+    GError* error = nullptr;
+    guint32 privilege = 0;
+    const bool read = arv_device_read_register(ARV_DEVICE(gv), kControlChannelPrivilege, &privilege, &error) != 0;
+    if (error != nullptr) g_clear_error(&error);
+    const bool held = read && (privilege & (kControlAccess | kExclusiveAccess)) != 0;
+    const bool ours = arv_gv_device_is_controller(gv) != 0;
+    if (held && ours) return;
+    if (held) throw CameraError(held_elsewhere);  // taking it would be refused (or unanswered)
+    if (arv_gv_device_take_control(gv, &error) == 0) {
+      std::string message = held_elsewhere;
+      if (error != nullptr) {
+        message += std::string(": ") + error->message;
+        g_error_free(error);
+      }
+      throw CameraError(message);
+    }
+  }
+
+  void release_control() noexcept {
+    ArvGvDevice* gv = camera_ != nullptr ? gv_device() : nullptr;
+    if (gv == nullptr || arv_gv_device_is_controller(gv) == 0) return;
+    GError* error = nullptr;
+    (void)arv_gv_device_leave_control(gv, &error);  // unanswered: the camera times us out itself
+    if (error != nullptr) g_clear_error(&error);
   }
 
   void stop() noexcept {

@@ -177,6 +177,15 @@ std::uint32_t SimGigECamera::stream_packet_size() const {
   return value & 0xffffu;
 }
 
+bool SimGigECamera::has_controller() const {
+  return arv_fake_camera_get_control_channel_privilege(arv_gv_fake_camera_get_fake_camera(impl_->gv)) != 0;
+}
+
+void SimGigECamera::drop_controller() {
+  // The camera's thread forgets the controller's address at the next control packet it handles.
+  arv_fake_camera_set_control_channel_privilege(arv_gv_fake_camera_get_fake_camera(impl_->gv), 0);
+}
+
 const std::string& SimGigECamera::address() const { return impl_->address; }
 int SimGigECamera::width_px() const { return impl_->width; }
 int SimGigECamera::height_px() const { return impl_->height; }

@@ -45,6 +45,12 @@ class SimGigECamera {
   /// The GVSP packet size the client set up (bytes, headers included; 0 before a client streams).
   [[nodiscard]] std::uint32_t stream_packet_size() const;
 
+  /// Whether a client holds the camera's control channel (the privilege register is set).
+  [[nodiscard]] bool has_controller() const;
+  /// Lets the controller go, as a camera does when it misses its controller's heartbeat (3 s
+  /// here): streaming stops until a client takes control again.
+  void drop_controller();
+
   [[nodiscard]] const std::string& address() const;
   [[nodiscard]] int width_px() const;
   [[nodiscard]] int height_px() const;
