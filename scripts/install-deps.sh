@@ -12,6 +12,7 @@ packages=(
   libaravis-dev libusb-1.0-0-dev aravis-tools
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   mbpoll can-utils iproute2
+  stress-ng  # scripts/test.sh --under-load
   systemd libsystemd-dev
   python3
 )

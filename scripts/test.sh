@@ -1,12 +1,95 @@
 #!/usr/bin/env bash
 # The project's test command: installs what is missing, builds (Release), runs every test.
-# Usage: scripts/test.sh [extra ctest arguments]
+# Usage: scripts/test.sh [--under-load] [--runs N] [--isolated] [extra ctest arguments]
+#   --under-load  runs the suite under a CPU load the script starts itself (stress-ng, one busy
+#                 worker per core, as another CPU-heavy job beside it would) and always stops:
+#                 the check that no test's verdict depends on machine load. Implies --runs 3.
+#   --runs N      runs the suite N times in a row; every run must pass (stops at the first that
+#                 does not).
+#   --isolated    runs the tests in a network namespace of their own, with a TMPDIR of their own,
+#                 so that another test run on the machine (another checkout, a CI job) cannot hold
+#                 the simulated GigE camera's fixed address 127.0.0.1:3956 (needs root, or
+#                 unprivileged user namespaces).
+# Without options it is what CI runs: one run, no load, the machine's own network and TMPDIR.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
+
+under_load=0
+isolated=0
+runs=""
+ctest_args=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --under-load) under_load=1 ;;
+    --isolated) isolated=1 ;;
+    --runs)
+      [ $# -ge 2 ] || { echo "test.sh: --runs needs a number" >&2; exit 2; }
+      runs=$2
+      shift
+      ;;
+    --runs=*) runs=${1#--runs=} ;;
+    *) ctest_args+=("$1") ;;
+  esac
+  shift
+done
+if [ -z "$runs" ]; then
+  if [ "$under_load" -eq 1 ]; then runs=3; else runs=1; fi
+fi
+if ! [[ "$runs" =~ ^[1-9][0-9]*$ ]]; then
+  echo "test.sh: --runs $runs: must be a whole number of at least 1" >&2
+  exit 2
+fi
+
 bash scripts/install-deps.sh
 build=${HANDEYE_BUILD_DIR:-build}
 jobs=${HANDEYE_JOBS:-$(nproc)}
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DHANDEYE_WERROR=ON
 cmake --build "$build" -j "$jobs"
-ctest --test-dir "$build" --output-on-failure -j "$jobs" "$@"
+
+runner=()
+if [ "$isolated" -eq 1 ]; then
+  private_tmp="$here/$build/tmp-isolated"
+  rm -rf "$private_tmp"
+  mkdir -p "$private_tmp"
+  unshare_args=(--net)
+  if [ "$(id -u)" -ne 0 ]; then unshare_args+=(--map-root-user); fi
+  if ! unshare "${unshare_args[@]}" true 2>/dev/null; then
+    echo "test.sh: --isolated: cannot create a network namespace here (unshare ${unshare_args[*]} failed)" >&2
+    exit 2
+  fi
+  # The namespace's loopback starts down.
+  runner=(env "TMPDIR=$private_tmp" unshare "${unshare_args[@]}" bash -c 'ip link set lo up && exec "$@"' isolated)
+fi
+
+# The load: stress-ng bounded by its own timeout (it stops by itself even if this script is
+# killed), and stopped by its process id when the runs end, whichever way they end.
+load_pid=""
+stop_load() {
+  if [ -n "$load_pid" ]; then
+    kill "$load_pid" 2>/dev/null || true
+    wait "$load_pid" 2>/dev/null || true
+    load_pid=""
+    echo "test.sh: load stopped"
+  fi
+}
+trap stop_load EXIT
+trap 'stop_load; exit 130' INT TERM
+if [ "$under_load" -eq 1 ]; then
+  workers=${HANDEYE_LOAD_CPUS:-$(nproc)}
+  bound_s=$((runs * 3600))
+  stress-ng --cpu "$workers" --timeout "${bound_s}s" --quiet &
+  load_pid=$!
+  echo "test.sh: load started: stress-ng --cpu $workers (pid $load_pid, stops by itself after ${bound_s} s)"
+fi
+
+for ((run = 1; run <= runs; run++)); do
+  if [ "$runs" -gt 1 ]; then echo "test.sh: run $run of $runs"; fi
+  started=$SECONDS
+  status=0
+  "${runner[@]}" ctest --test-dir "$build" --output-on-failure -j "$jobs" "${ctest_args[@]}" || status=$?
+  if [ "$runs" -gt 1 ]; then
+    echo "test.sh: run $run of $runs $([ "$status" -eq 0 ] && echo passed || echo FAILED) in $((SECONDS - started)) s"
+  fi
+  if [ "$status" -ne 0 ]; then exit "$status"; fi
+done

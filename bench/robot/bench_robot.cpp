@@ -5,6 +5,11 @@
 //   BM_DriverPoseReadChained: the completion handler issues the next read (streaming).
 //   BM_DriverVsBareInterleaved: both, alternating, with their ratio (robust to load drift).
 // Also: register decoding of a pose, and PiPER CAN frames through the feedback assembler.
+// Latencies the driver tests do not assert (a loaded machine stretches them; the tests assert only
+// what load cannot change):
+//   BM_ModbusMoveDoneAfterProfile: how long after its trapezoidal profile and settling time a
+//     move is reported done (status polling, servo lag, transport).
+//   BM_ModbusStaleHeartbeatDetected: how long after the bound a frozen heartbeat makes a read stale.
 #include <benchmark/benchmark.h>
 #include <modbus/modbus.h>
 #include <spdlog/spdlog.h>
@@ -177,6 +182,84 @@ void BM_DriverVsBareInterleaved(benchmark::State& state) {
   sim->stop();
 }
 
+// A started driver on the simulator, ready (bounded wait).
+std::unique_ptr<modbus::ModbusRobot> ready_driver(const modbus::RegisterMap& map, int port) {
+  modbus::ModbusRobotConfig cfg;
+  cfg.map = map;
+  cfg.port = port;
+  cfg.limits.workspace_min_m = {0.1, -0.5, 0.05};
+  cfg.limits.workspace_max_m = {0.8, 0.5, 0.8};
+  auto robot = std::make_unique<modbus::ModbusRobot>(cfg);
+  robot->start();
+  for (int i = 0; i < 300 && robot->status().state != robot::LinkState::kReady; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return robot;
+}
+
+// Moves of 0.1 m at 0.1 m/s, back and forth; reported: the driver's duration beyond the profile
+// (d / v + v / a) plus the settling time, mean and largest.
+void BM_ModbusMoveDoneAfterProfile(benchmark::State& state) {
+  spdlog::set_level(spdlog::level::warn);
+  const auto map = generic_map();
+  auto sim = start_sim(map);
+  auto robot = ready_driver(map, sim->port());
+  const core::Pose home = core::pose_from_translation_rotvec({0.45, 0.05, 0.4}, {2.8, 0.1, 0.05});
+  const double d = 0.1, v = 0.1, a = sim::SimRobotConfig{}.max_accel_m_s2;
+  const double expected_ms = 1000.0 * (d / v + v / a) + static_cast<double>(sim::SimRobotConfig{}.settle.count());
+  double sum_ms = 0, worst_ms = 0;
+  std::int64_t failures = 0, k = 0;
+  for (auto _ : state) {
+    robot::MoveRequest req;
+    req.base_T_flange = home;
+    if (k++ % 2 == 0) req.base_T_flange.translation().x() += d;
+    req.speed_m_s = v;
+    std::promise<robot::MoveResult> p;
+    auto f = p.get_future();
+    robot->async_move(req, [&p](const robot::MoveResult& r) { p.set_value(r); });
+    const auto r = f.get();
+    if (!r.ok()) ++failures;
+    const double over = static_cast<double>(r.duration.count()) - expected_ms;
+    sum_ms += over;
+    worst_ms = std::max(worst_ms, over);
+  }
+  state.counters["after_profile_ms"] = sum_ms / static_cast<double>(state.iterations());
+  state.counters["worst_ms"] = worst_ms;
+  state.counters["failures"] = static_cast<double>(failures);
+  robot->shutdown();
+  sim->stop();
+}
+
+// The heartbeat frozen, reads every 5 ms until one is stale; reported: the time from the freeze
+// beyond the bound (the preset's 500 ms), mean and largest.
+void BM_ModbusStaleHeartbeatDetected(benchmark::State& state) {
+  spdlog::set_level(spdlog::level::warn);
+  const auto map = generic_map();
+  auto sim = start_sim(map);
+  auto robot = ready_driver(map, sim->port());
+  auto read = [&] {
+    std::promise<robot::PoseResult> p;
+    auto f = p.get_future();
+    robot->async_read_pose([&p](const robot::PoseResult& r) { p.set_value(r); });
+    return f.get();
+  };
+  double sum_ms = 0, worst_ms = 0;
+  for (auto _ : state) {
+    sim->freeze_heartbeat(true);
+    const auto frozen = std::chrono::steady_clock::now();
+    while (read().error.code != robot::ErrorCode::kStale) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    const double over = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - frozen).count() - map.heartbeat_stale_ms;
+    sum_ms += over;
+    worst_ms = std::max(worst_ms, over);
+    sim->freeze_heartbeat(false);
+    while (!read().ok()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  state.counters["after_bound_ms"] = sum_ms / static_cast<double>(state.iterations());
+  state.counters["worst_ms"] = worst_ms;
+  robot->shutdown();
+  sim->stop();
+}
+
 void BM_DecodePose(benchmark::State& state) {
   const auto map = generic_map();
   modbus::RegisterImage image;
@@ -220,6 +303,8 @@ BENCHMARK(BM_DriverPoseRead)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_DriverPoseReadChained)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_BareLibmodbusRead)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_DriverVsBareInterleaved)->UseRealTime()->MinTime(4.0);
+BENCHMARK(BM_ModbusMoveDoneAfterProfile)->UseRealTime()->Iterations(10)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ModbusStaleHeartbeatDetected)->UseRealTime()->Iterations(10)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_DecodePose);
 BENCHMARK(BM_CanFramesDecoded);
 

@@ -4,6 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <functional>
+#include <memory>
+#include <mutex>
 #include <random>
 #include <optional>
 #include <thread>
@@ -86,7 +89,19 @@ procedure::ProcedureSettings settings_for(const Cell& cell, bool taught) {
   s.plan.tilt_deg = 18;
   s.speed_m_s = 0.25;
   s.settle = std::chrono::milliseconds(30);
+  // Generous: a pose read ends when its reply comes; a loaded machine only delays it.
+  s.read_timeout = std::chrono::milliseconds(10000);
   return s;
+}
+
+/// Polls pred every 5 ms until it holds, for at most 30 s (a failure only when it never does).
+bool eventually(const std::function<bool()>& pred) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (!pred()) {
+    if (std::chrono::steady_clock::now() > end) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  return true;
 }
 
 struct Rig {
@@ -111,18 +126,64 @@ struct Rig {
     rc.limits.workspace_min_m = st - Eigen::Vector3d(0.25, 0.25, 0.25);
     rc.limits.workspace_max_m = st + Eigen::Vector3d(0.25, 0.25, 0.25);
     rc.limits.max_speed_m_s = 0.3;
+    // Generous: a simulator thread a loaded machine delays is not a controller fault here.
+    rc.response_timeout = std::chrono::milliseconds(2000);
+    rc.map.heartbeat_stale_ms = 5000;
     robot = std::make_unique<modbus::ModbusRobot>(rc);
     robot->start();
     camera = std::make_unique<RenderedCamera>(*sim, cell.flange_T_camera, cell.base_T_mask, render_settings(cell));
-    // Wait (bounded) for the link.
-    for (int i = 0; i < 200 && robot->status().state != robot::LinkState::kReady; ++i) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
+    (void)eventually([&] { return robot->status().state == robot::LinkState::kReady; });  // asserted by each test
   }
   ~Rig() {
     robot->shutdown();
     sim->stop();
   }
+};
+
+/// Forwards to the driver and keeps, in the order the procedure called, the moves it commanded and
+/// whether each has completed. before_move runs before a move is forwarded.
+class RecordingRobot final : public robot::Robot {
+ public:
+  struct Move {
+    core::Pose target;
+    bool completed = false;
+  };
+  explicit RecordingRobot(robot::Robot& inner) : inner_(inner) {}
+  void start() override { inner_.start(); }
+  void shutdown() override { inner_.shutdown(); }
+  [[nodiscard]] robot::LinkStatus status() const override { return inner_.status(); }
+  void async_read_pose(robot::PoseCallback done) override { inner_.async_read_pose(std::move(done)); }
+  void async_stop(robot::StopCallback done) override { inner_.async_stop(std::move(done)); }
+  void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override {
+    if (before_move) before_move(request.base_T_flange);
+    std::size_t index = 0;
+    {
+      std::lock_guard<std::mutex> lock(state_->mutex);
+      state_->moves.push_back({request.base_T_flange, false});
+      index = state_->moves.size() - 1;
+    }
+    // The state is shared with the callback: the driver may complete a move after this is gone.
+    inner_.async_move(request, [state = state_, index, done = std::move(done)](const robot::MoveResult& r) {
+      {
+        std::lock_guard<std::mutex> lock(state->mutex);
+        state->moves[index].completed = true;
+      }
+      done(r);
+    });
+  }
+  [[nodiscard]] std::vector<Move> moves() const {
+    std::lock_guard<std::mutex> lock(state_->mutex);
+    return state_->moves;
+  }
+  std::function<void(const core::Pose&)> before_move;
+
+ private:
+  struct State {
+    std::mutex mutex;
+    std::vector<Move> moves;
+  };
+  robot::Robot& inner_;
+  std::shared_ptr<State> state_ = std::make_shared<State>();
 };
 
 void expect_commands_within_limits(const Rig& rig, const procedure::ProcedureSettings& s) {
@@ -211,15 +272,18 @@ TEST(Procedure, FaultDuringAMoveAbortsWithTheReasonAndCommandsNothingMore) {
   EXPECT_EQ(moves, 1) << "no move after the fault (no return to start while faulted)";
 }
 
+// The robot moves at a thousandth of the commanded speed (the first move: minutes), so that the
+// abort lands during it however late a loaded machine lets the trigger thread run.
 TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   Rig rig{Cell{}};
   ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
   auto s = settings_for(rig.cell, true);
-  s.speed_m_s = 0.01;  // slow, so that the abort lands during a move
+  rig.sim->set_speed_factor(0.001);
+  s.move_timeout = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
   std::atomic<bool> abort{false};
   // Sets abort once the simulated robot is moving (bounded wait).
   std::thread trigger([&] {
-    for (int i = 0; i < 1000 && !rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    (void)eventually([&] { return rig.sim->moving(); });
     abort = true;
   });
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
@@ -234,50 +298,56 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   }
   EXPECT_EQ(moves, 1);
   EXPECT_EQ(stops, 1);
-  // Bounded wait for the stop to take effect.
-  for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  EXPECT_FALSE(rig.sim->moving());
+  EXPECT_TRUE(eventually([&] { return !rig.sim->moving(); })) << "the stop did not take effect";
 }
 
 TEST(Procedure, TheRobotReturnsWhileTheSolveRunsAndAnAbortThenStopsIt) {
   // With every frame in hand the return to the start pose is commanded first, and the final solve
   // and its validation run while the robot travels; an abort then stops that move, and the
-  // result stands. Slow moves so that the return is still under way when the solve is done.
+  // result stands. Asserted on the order of the procedure's own calls (a recording robot), not on
+  // what the simulator had received when the solve ended (a loaded machine delays the command);
+  // the return runs at a hundredth of the speed, so it is still under way when the solve is done
+  // however long a loaded machine takes to solve.
   Rig rig{Cell{}};
   ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
   auto s = settings_for(rig.cell, true);
   s.plan.views = 6;
   s.min_views = 4;
-  s.speed_m_s = 0.02;
   s.max_leave_one_out_sigma = 0;  // six views leave one out-of-plane translation: not what this is about
+  // The return goes to the start pose as the driver read it (1 um quantisation); views are
+  // centimetres apart.
+  const core::Pose start = rig.cell.start_flange();
+  const auto is_start = [&](const core::Pose& p) { return core::translation_error_m(p, start) < 1e-5; };
+  RecordingRobot robot(*rig.robot);
+  robot.before_move = [&](const core::Pose& target) {
+    if (is_start(target)) rig.sim->set_speed_factor(0.01);
+  };
   std::atomic<bool> abort{false};
-  std::optional<sim::CommandRecord> last_at_solved;
-  bool moving_at_solved = false;
+  std::vector<RecordingRobot::Move> at_solved;
   std::vector<procedure::Progress> events;
-  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s,
+  procedure::CalibrationProcedure proc(robot, *rig.camera, procedure::vision_detector(s.camera), s,
                                        [&](const procedure::Progress& p) {
                                          events.push_back(p);
                                          if (p.stage != "solved") return;
-                                         const auto commands = rig.sim->commands();
-                                         if (!commands.empty()) last_at_solved = commands.back();
-                                         moving_at_solved = rig.sim->moving();
+                                         at_solved = robot.moves();
                                          abort = true;
                                        });
   const procedure::Outcome out = proc.run(abort);
   ASSERT_TRUE(out.ok) << out.error;  // the abort came after the result: it stands
-  ASSERT_TRUE(last_at_solved.has_value());
-  EXPECT_EQ(last_at_solved->kind, sim::CommandRecord::Kind::kMove);
-  EXPECT_LT(core::translation_error_m(last_at_solved->base_T_flange, rig.cell.start_flange()), 1e-6)
-      << "the return was not commanded before the solve";
-  EXPECT_TRUE(moving_at_solved) << "the solve did not overlap the return";
-  const auto commands = rig.sim->commands();
-  ASSERT_FALSE(commands.empty());
-  EXPECT_EQ(commands.back().kind, sim::CommandRecord::Kind::kStop) << "the abort did not stop the return";
+  ASSERT_FALSE(at_solved.empty());
+  EXPECT_TRUE(is_start(at_solved.back().target)) << "the return was not commanded before the solve";
+  EXPECT_FALSE(at_solved.back().completed) << "the solve did not overlap the return";
+  for (std::size_t i = 0; i + 1 < at_solved.size(); ++i) EXPECT_TRUE(at_solved[i].completed) << "view move " << i;
   ASSERT_FALSE(events.empty());
   EXPECT_EQ(events.back().stage, "returned");
   EXPECT_NE(events.back().message.find("could not return"), std::string::npos) << events.back().message;
-  for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  EXPECT_FALSE(rig.sim->moving());
+  // The simulator received the return, then the stop.
+  EXPECT_TRUE(eventually([&] { return !rig.sim->moving(); })) << "the abort did not stop the return";
+  const auto commands = rig.sim->commands();
+  ASSERT_GE(commands.size(), 2u);
+  EXPECT_EQ(commands.back().kind, sim::CommandRecord::Kind::kStop) << "the abort did not stop the return";
+  EXPECT_EQ(commands[commands.size() - 2].kind, sim::CommandRecord::Kind::kMove);
+  EXPECT_TRUE(is_start(commands[commands.size() - 2].base_T_flange));
   expect_commands_within_limits(rig, s);
 }
 

@@ -137,7 +137,7 @@ TEST(SimRobotProgram, PrintsItsPortServesAndStopsOnSigterm) {
   close(fds[1]);
   std::string line;
   pollfd pfd{fds[0], POLLIN, 0};
-  const auto end = std::chrono::steady_clock::now() + 5s;
+  const auto end = std::chrono::steady_clock::now() + 30s;  // the line ends the wait
   while (line.find('\n') == std::string::npos && std::chrono::steady_clock::now() < end) {
     if (poll(&pfd, 1, 100) > 0) {
       char c[256];
@@ -158,7 +158,8 @@ TEST(SimRobotProgram, PrintsItsPortServesAndStopsOnSigterm) {
   kill(pid, SIGTERM);
   int status = 0;
   bool exited = false;
-  for (int i = 0; i < 200 && !exited; ++i) {
+  const auto stop_by = std::chrono::steady_clock::now() + 30s;  // generous: its exit ends the wait
+  while (!exited && std::chrono::steady_clock::now() < stop_by) {
     exited = waitpid(pid, &status, WNOHANG) == pid;
     if (!exited) std::this_thread::sleep_for(10ms);
   }
@@ -167,6 +168,6 @@ TEST(SimRobotProgram, PrintsItsPortServesAndStopsOnSigterm) {
     waitpid(pid, &status, 0);
   }
   close(fds[0]);
-  EXPECT_TRUE(exited) << "handeye-sim-robot did not stop within 2 s of SIGTERM";
+  EXPECT_TRUE(exited) << "handeye-sim-robot did not stop within 30 s of SIGTERM";
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
 }

@@ -76,9 +76,10 @@ struct Scene {
   }
 };
 
-/// Waits (bounded: 5 s) until the preparing thread has rendered `n` images ahead.
+/// Waits (bounded: 30 s, generous since it ends when they are) until the preparing thread has
+/// rendered `n` images ahead.
 bool wait_prepared(const hs::StillSceneFrames& frames, std::uint64_t n) {
-  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
   while (frames.stats().prepared < n) {
     if (std::chrono::steady_clock::now() > end) return false;
     std::this_thread::sleep_for(milliseconds(1));
@@ -167,7 +168,7 @@ TEST(StillSceneFrames, AFrameAskedWhileItsImageIsPreparedWaitsForIt) {
   Scene scene;
   scene.render_time = milliseconds(150);
   hs::StillSceneFrames frames(scene.pose_now(), scene.pose_at_rest(), scene.render(), 1, kTol, kPoll, kNever);
-  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
   while (scene.renders_started.load() == 0 && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(milliseconds(1));
   ASSERT_EQ(scene.renders_started.load(), 1);
   const auto image = frames.frame();

@@ -37,6 +37,10 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// A test's verdict must not depend on how loaded the machine is: every wait below ends as soon as
+// what it waits for happens, so its bound is generous, a failure only when it never happens.
+constexpr std::chrono::seconds kEventually{60};
+
 fs::path fresh_dir(const std::string& name) {
   const fs::path d = fs::temp_directory_path() / ("handeye_system_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(d);
@@ -67,16 +71,7 @@ class Process {
   int stop(int sig = SIGTERM) {
     if (pid_ <= 0) return status_;
     ::kill(pid_, sig);
-    for (int i = 0; i < 200; ++i) {
-      int st = 0;
-      if (::waitpid(pid_, &st, WNOHANG) == pid_) {
-        pid_ = 0;
-        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-        signal_ = WIFSIGNALED(st) ? WTERMSIG(st) : 0;
-        return status_;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
+    if (const auto st = wait_exit(kEventually)) return *st;
     ::kill(pid_, SIGKILL);
     ::waitpid(pid_, nullptr, 0);
     pid_ = 0;
@@ -133,12 +128,15 @@ bool wait_for_file(const fs::path& p, std::chrono::milliseconds timeout) {
 std::string ctl(const fs::path& dir) { return std::string(HANDEYECTL_PATH) + " --socket " + (dir / "control.sock").string(); }
 
 bool wait_for_daemon(const fs::path& dir) {
-  for (int i = 0; i < 150; ++i) {
+  const auto until = std::chrono::steady_clock::now() + kEventually;
+  while (std::chrono::steady_clock::now() < until) {
     if (run(ctl(dir) + " status").status == 0) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
   return false;
 }
+
+bool wait_for_log(const fs::path& log, const std::string& text);
 
 // One raw line to the control socket, the first line back.
 std::string raw_request(const fs::path& socket_path, const std::string& line) {
@@ -152,7 +150,7 @@ std::string raw_request(const fs::path& socket_path, const std::string& line) {
   }
   const std::string l = line + "\n";
   (void)::send(fd, l.data(), l.size(), MSG_NOSIGNAL);
-  timeval tv{5, 0};
+  timeval tv{30, 0};  // a reply ends the wait
   ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
   std::string out;
   char buf[4096];
@@ -239,17 +237,18 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
     sim_args.push_back((dir / "can.sock").string());
   }
   Process sim(sim_args, dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                           dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
 
-  // Another client follows the calibration.
+  // Another client follows the calibration: started once the daemon has taken it as a watcher
+  // (its "accepted" line), and stopped once it has seen the end.
   Process watcher({HANDEYECTL_PATH, "--socket", (dir / "control.sock").string(), "watch"}, dir / "watch.log");
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_TRUE(wait_for_log(dir / "watch.log", "accepted")) << io::read_file(dir / "watch.log");
   const CmdRun cal = run(ctl(dir) + " calibrate");
   ASSERT_EQ(cal.status, 0) << cal.out << io::read_file(dir / "handeyed.log");
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EXPECT_TRUE(wait_for_log(dir / "watch.log", "[done] calibration stored")) << io::read_file(dir / "watch.log");
   watcher.stop();
   const std::string watched = io::read_file(dir / "watch.log");
   EXPECT_NE(watched.find("view 1 of"), std::string::npos) << watched;
@@ -317,7 +316,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
 
   // Every pose the simulator received lay inside the configured limits.
   EXPECT_EQ(sim.stop(), 0);
-  ASSERT_TRUE(wait_for_file(dir / "commands.json", std::chrono::seconds(5)));
+  ASSERT_TRUE(wait_for_file(dir / "commands.json", kEventually));
   const service::Config cfg = service::load_config(dir / "handeyed.toml");
   const json cmds = json::parse(io::read_file(dir / "commands.json"));
   core::Pose start = core::Pose::Identity();
@@ -393,7 +392,7 @@ TEST(System, NotifyProtocolReadyStatusWatchdogStopping) {
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "60"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20)));
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually));
   // The test's own notify socket.
   const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
   ASSERT_GE(fd, 0);
@@ -407,7 +406,7 @@ TEST(System, NotifyProtocolReadyStatusWatchdogStopping) {
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log",
                  {"NOTIFY_SOCKET=" + path, "WATCHDOG_USEC=600000"});
   std::string seen;
-  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  const auto until = std::chrono::steady_clock::now() + kEventually;
   while (std::chrono::steady_clock::now() < until &&
          !(seen.find("READY=1") != std::string::npos && seen.find("WATCHDOG=1") != std::string::npos &&
            seen.find("STATUS=") != std::string::npos)) {
@@ -467,21 +466,15 @@ TEST(System, SigtermDuringACalibrationStopsTheRobotAndExitsCleanly) {
                "--daemon-config", (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
                "--lifetime", "120"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20)));
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually));
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                           dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir));
   Process client({HANDEYECTL_PATH, "--socket", (dir / "control.sock").string(), "calibrate"}, dir / "client.log");
   // Wait (bounded) until a few views are done, then SIGTERM the daemon in the middle.
-  bool midway = false;
-  for (int i = 0; i < 300 && !midway; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    std::error_code ec;
-    midway = fs::exists(dir / "client.log", ec) && io::read_file(dir / "client.log").find("view 3 of") != std::string::npos;
-  }
-  ASSERT_TRUE(midway) << io::read_file(dir / "client.log");
+  ASSERT_TRUE(wait_for_log(dir / "client.log", "view 3 of")) << io::read_file(dir / "client.log");
   EXPECT_EQ(daemon->stop(SIGTERM), 0) << io::read_file(dir / "handeyed.log");
-  const auto client_status = client.wait_exit(std::chrono::seconds(10));
+  const auto client_status = client.wait_exit(kEventually);
   ASSERT_TRUE(client_status.has_value());
   EXPECT_NE(*client_status, 0);  // the calibration did not complete
   EXPECT_FALSE(fs::exists(dir / "state" / "result.json"));  // nothing half-done was stored
@@ -543,7 +536,7 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
                "--truth", (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(), "--views", "8",
                "--lifetime", std::to_string(120 + 60 * runs)},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
@@ -657,7 +650,7 @@ int free_tcp_port() {
   return port;
 }
 
-// A raw JSON-lines client on 127.0.0.1:PORT; every read is bounded (10 s).
+// A raw JSON-lines client on 127.0.0.1:PORT; every read is bounded (30 s; a line ends it).
 class TcpClient {
  public:
   enum class Read { kLine, kClosed, kTimeout };
@@ -668,7 +661,7 @@ class TcpClient {
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
     a.sin_port = htons(static_cast<std::uint16_t>(port));
     connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-    timeval tv{10, 0};
+    timeval tv{30, 0};  // a line ends the wait
     ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
   }
   ~TcpClient() {
@@ -726,7 +719,8 @@ void write_private(const fs::path& p, const std::string& text, unsigned mode) {
 
 // Waits (bounded) until a log file holds `text`.
 bool wait_for_log(const fs::path& log, const std::string& text) {
-  for (int i = 0; i < 400; ++i) {
+  const auto until = std::chrono::steady_clock::now() + kEventually;
+  while (std::chrono::steady_clock::now() < until) {
     std::error_code ec;
     if (fs::exists(log, ec) && io::read_file(log).find(text) != std::string::npos) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -749,7 +743,7 @@ TEST(System, TcpControlListenerIsOffByDefault) {
   const fs::path dir = fresh_dir("tcp_off");
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "60"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   // The simulator's configuration sets no tcp key: the defaults apply.
   ASSERT_EQ(io::read_file(dir / "handeyed.toml").find("tcp_"), std::string::npos);
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
@@ -771,7 +765,7 @@ TEST(System, TcpControlRequiresTheToken) {
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config", (dir / "handeyed.toml").string(), "--record",
                (dir / "commands.json").string(), "--lifetime", "120"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   const std::string token = "tcp-test-token-5f1c9a7e";
   write_private(dir / "token", token + "\n", 0600);
   write_private(dir / "wrong-token", "tcp-test-token-5f1c9a7f\n", 0600);
@@ -811,7 +805,8 @@ TEST(System, TcpControlRequiresTheToken) {
   }
   // Until a new client is served (bounded): the daemon frees a slot when it sees a client go.
   auto served_again = [&] {
-    for (int i = 0; i < 100; ++i) {
+    const auto until = std::chrono::steady_clock::now() + kEventually;
+    while (std::chrono::steady_clock::now() < until) {
       TcpClient c(port);
       if (c.ask(R"({"cmd": "status"})").find("not authenticated") != std::string::npos) return true;
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -881,7 +876,7 @@ TEST(System, TcpControlRequiresTheToken) {
   EXPECT_EQ(log.find(token), std::string::npos) << "the token was logged";
   // Only the authenticated jog reached the robot.
   EXPECT_EQ(sim.stop(), 0);
-  ASSERT_TRUE(wait_for_file(dir / "commands.json", std::chrono::seconds(5)));
+  ASSERT_TRUE(wait_for_file(dir / "commands.json", kEventually));
   EXPECT_EQ(count_moves(dir / "commands.json"), 1);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
@@ -918,7 +913,7 @@ TEST(System, TcpConfigurationIsRefusedWithStatus78) {
   io::write_file_atomic(dir / "h.toml", good);
   write_private(dir / "token", "0123456789abcdef\n", 0644);
   Process daemon({HANDEYED_PATH, "--config", (dir / "h.toml").string()}, dir / "handeyed.log");
-  const auto status = daemon.wait_exit(std::chrono::seconds(20));
+  const auto status = daemon.wait_exit(kEventually);
   ASSERT_TRUE(status.has_value()) << "handeyed kept running with a world-readable token file";
   EXPECT_EQ(*status, 78);
   EXPECT_NE(io::read_file(dir / "handeyed.log").find(token_path + "\": is accessible by group or others"), std::string::npos)
@@ -936,7 +931,7 @@ TEST(System, UnprivilegedUnixPeerMayNotMoveTheRobot) {
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config", (dir / "handeyed.toml").string(), "--record",
                (dir / "commands.json").string(), "--lifetime", "120"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   // Anyone may connect (mode 0666): the credentials, not the file mode, decide who moves the robot.
   io::write_file_atomic(dir / "handeyed.toml", io::read_file(dir / "handeyed.toml") + "mode = \"0666\"\n");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
@@ -990,12 +985,14 @@ TEST(System, UnprivilegedUnixPeerMayNotMoveTheRobot) {
   }
   ::close(fds[0]);
   int child_status = -1;
-  for (int i = 0; i < 100 && ::waitpid(child, &child_status, WNOHANG) != child; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    if (i == 99) {
+  const auto child_until = std::chrono::steady_clock::now() + kEventually;
+  while (::waitpid(child, &child_status, WNOHANG) != child) {
+    if (std::chrono::steady_clock::now() > child_until) {
       ::kill(child, SIGKILL);
       ::waitpid(child, &child_status, 0);
+      break;
     }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   ASSERT_TRUE(WIFEXITED(child_status) && WEXITSTATUS(child_status) == 0)
       << "child status " << child_status << " (signal " << (WIFSIGNALED(child_status) ? WTERMSIG(child_status) : 0) << "): " << answers;
@@ -1019,7 +1016,7 @@ TEST(System, UnprivilegedUnixPeerMayNotMoveTheRobot) {
   EXPECT_NE(log.find("control: jog refused to uid 65534 (gid 65534)"), std::string::npos) << log;
   EXPECT_NE(log.find("control: calibrate refused to uid 65534 (gid 65534)"), std::string::npos) << log;
   EXPECT_EQ(sim.stop(), 0);
-  ASSERT_TRUE(wait_for_file(dir / "commands.json", std::chrono::seconds(5)));
+  ASSERT_TRUE(wait_for_file(dir / "commands.json", kEventually));
   EXPECT_EQ(count_moves(dir / "commands.json"), 0) << "the robot was commanded to move";
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
@@ -1048,7 +1045,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
     Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                  "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
                 dir / ("sim_" + c.at + ".log"));
-    ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / ("sim_" + c.at + ".log"));
+    ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / ("sim_" + c.at + ".log"));
     {
       Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_" + c.at + ".log"),
                      {"LD_PRELOAD=" HANDEYE_KILL_SHIM_PATH, "HANDEYE_KILL_AT=" + c.at, "HANDEYE_KILL_FILE=" + result.string(),
@@ -1056,7 +1053,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
       ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / ("handeyed_" + c.at + ".log"));
       const CmdRun cal = run(ctl(dir) + " calibrate");
       EXPECT_NE(cal.status, 0) << cal.out;  // the daemon died before it answered
-      ASSERT_TRUE(daemon.wait_exit(std::chrono::seconds(10)).has_value()) << cal.out;
+      ASSERT_TRUE(daemon.wait_exit(kEventually).has_value()) << cal.out;
       ASSERT_EQ(daemon.signal(), SIGKILL) << io::read_file(dir / ("handeyed_" + c.at + ".log"));
     }
     ++runs;
@@ -1078,7 +1075,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
     Process sim_again({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                        "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
                       dir / ("sim_after_" + c.at + ".log"));
-    ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / ("sim_after_" + c.at + ".log"));
+    ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / ("sim_after_" + c.at + ".log"));
     Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_after_" + c.at + ".log"));
     ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / ("handeyed_after_" + c.at + ".log"));
     const json served = json::parse(run(ctl(dir) + " --json result").out, nullptr, false);
@@ -1111,7 +1108,7 @@ TEST(System, FullDiskDuringAStoreKeepsThePreviousResultAndNamesTheFile) {
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                "--daemon-config", (dir / "handeyed.toml").string(), "--state-dir", state.string(), "--lifetime", "240"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   const std::string previous = seed_result(dir, state / "result.json");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
@@ -1162,7 +1159,7 @@ TEST(System, CalibrationUnderPacketLossSucceeds) {
                "--truth", (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(),
                "--packet-loss", "0.001", "--lifetime", "240"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   const CmdRun cal = run(ctl(dir) + " --json calibrate");
@@ -1198,9 +1195,9 @@ TEST(System, ACameraWhoseFramesNeverArriveStopsTheDaemonAtStart) {
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                "--daemon-config", (dir / "handeyed.toml").string(), "--packet-loss", "1", "--lifetime", "60"},
               dir / "sim.log");
-  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", std::chrono::seconds(20))) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
-  const auto status = daemon.wait_exit(std::chrono::seconds(30));
+  const auto status = daemon.wait_exit(kEventually);
   const std::string log = io::read_file(dir / "handeyed.log");
   ASSERT_TRUE(status.has_value()) << "handeyed kept running without frames: " << log;
   EXPECT_EQ(*status, 69) << log;
