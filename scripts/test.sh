@@ -8,8 +8,7 @@
 #                 does not).
 #   --isolated    runs the tests in a network namespace of their own, with a TMPDIR of their own,
 #                 so that another test run on the machine (another checkout, a CI job) cannot hold
-#                 the simulated GigE camera's fixed address 127.0.0.1:3956 (needs root, or
-#                 unprivileged user namespaces).
+#                 the simulated GigE camera's fixed address 127.0.0.1:3956 (needs root).
 # Without options it is what CI runs: one run, no load, the machine's own network and TMPDIR.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -52,14 +51,17 @@ if [ "$isolated" -eq 1 ]; then
   private_tmp="$here/$build/tmp-isolated"
   rm -rf "$private_tmp"
   mkdir -p "$private_tmp"
-  unshare_args=(--net)
-  if [ "$(id -u)" -ne 0 ]; then unshare_args+=(--map-root-user); fi
-  if ! unshare "${unshare_args[@]}" true 2>/dev/null; then
-    echo "test.sh: --isolated: cannot create a network namespace here (unshare ${unshare_args[*]} failed)" >&2
+  # Root: in a user namespace (unshare --map-root-user) the tests that switch to uid 65534 fail.
+  if [ "$(id -u)" -ne 0 ]; then
+    echo "test.sh: --isolated needs root (it creates a network namespace)" >&2
+    exit 2
+  fi
+  if ! unshare --net true 2>/dev/null; then
+    echo "test.sh: --isolated: cannot create a network namespace here (unshare --net failed)" >&2
     exit 2
   fi
   # The namespace's loopback starts down.
-  runner=(env "TMPDIR=$private_tmp" unshare "${unshare_args[@]}" bash -c 'ip link set lo up && exec "$@"' isolated)
+  runner=(env "TMPDIR=$private_tmp" unshare --net bash -c 'ip link set lo up && exec "$@"' isolated)
 fi
 
 # The load: stress-ng bounded by its own timeout (it stops by itself even if this script is

@@ -196,6 +196,7 @@ TEST(GigELoopback, ATriggeredFrameArrivesNoSoonerThanItsExposure) {
     cam->set_trigger(hc::TriggerMode::kSoftware);
     for (int i = 0; i < 3; ++i) {
       const std::uint64_t served = server.frames_served();
+      const std::uint64_t incomplete = cam->incomplete_frames();
       const auto t0 = std::chrono::steady_clock::now();
       const std::int64_t asked = hc::system_now_ns();
       const auto frame = cam->grab(asked, kFrameMustArrive);
@@ -204,7 +205,9 @@ TEST(GigELoopback, ATriggeredFrameArrivesNoSoonerThanItsExposure) {
                   std::chrono::duration<double, std::milli>(took).count());
       EXPECT_GE(took, std::chrono::microseconds(static_cast<long long>(exposure_us)));
       EXPECT_GE(frame.timestamp_ns, asked);
-      EXPECT_EQ(server.frames_served(), served + 1) << "one trigger, one frame: none discarded";
+      // One trigger, one frame: no whole frame discarded as exposed too early. (A frame a loaded
+      // host received incomplete is discarded and triggered again; the driver counts those.)
+      EXPECT_EQ(server.frames_served(), served + 1 + (cam->incomplete_frames() - incomplete)) << "a whole frame was discarded";
     }
     cam->set_trigger(hc::TriggerMode::kFreeRun);
   }

@@ -114,10 +114,14 @@ TEST(Files, AtomicWriteKilledAtRandomMomentsLeavesOneCompleteVersion) {
   io::write_file_atomic(target, text_of(0));
   std::uint64_t current = 0;
 
-  // The child's count of completed writes, shared with the parent.
-  void* shared = ::mmap(nullptr, sizeof(std::atomic<std::uint64_t>), PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+  // The child's count of completed writes, and whether it has begun writing, shared with the
+  // parent: each kill comes a random delay after the child began (not after the fork, which a
+  // loaded machine may take long to schedule: every kill would land before the first write).
+  const std::size_t shared_size = 2 * sizeof(std::atomic<std::uint64_t>);
+  void* shared = ::mmap(nullptr, shared_size, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
   ASSERT_NE(shared, MAP_FAILED);
   auto* completed = new (shared) std::atomic<std::uint64_t>(0);
+  auto* began = new (static_cast<std::atomic<std::uint64_t>*>(shared) + 1) std::atomic<std::uint64_t>(0);
 
   const std::uint32_t seed = 20240611;
   std::mt19937 rng(seed);
@@ -127,11 +131,13 @@ TEST(Files, AtomicWriteKilledAtRandomMomentsLeavesOneCompleteVersion) {
   std::printf("seed %u, %d kills, one write of %zu bytes takes about %lld us\n", seed, kills, text_of(0).size(), per_write_us);
   for (int k = 0; k < kills; ++k) {
     completed->store(current);
+    began->store(0);
     const pid_t pid = ::fork();
     ASSERT_GE(pid, 0);
     if (pid == 0) {
       // Bounded: if the kill never came the child ends by itself (and the check below fails).
       try {
+        began->store(1);
         for (std::uint64_t n = current + 1; n <= current + 1000; ++n) {
           io::write_file_atomic(target, text_of(n));
           completed->store(n);
@@ -142,6 +148,8 @@ TEST(Files, AtomicWriteKilledAtRandomMomentsLeavesOneCompleteVersion) {
       }
       ::_exit(0);
     }
+    const auto began_by = std::chrono::steady_clock::now() + std::chrono::seconds(30);  // generous: it ends when the child begins
+    while (began->load() == 0 && std::chrono::steady_clock::now() < began_by) std::this_thread::sleep_for(std::chrono::microseconds(50));
     std::this_thread::sleep_for(std::chrono::microseconds(delay_us(rng)));
     ::kill(pid, SIGKILL);
     int status = 0;
@@ -175,7 +183,7 @@ TEST(Files, AtomicWriteKilledAtRandomMomentsLeavesOneCompleteVersion) {
               kills, temporaries_left, renamed_in_flight, before_any_write, static_cast<unsigned long long>(current));
   // The kills did land inside writes (else this test would prove nothing).
   EXPECT_GT(temporaries_left, 0);
-  ::munmap(shared, sizeof(std::atomic<std::uint64_t>));
+  ::munmap(shared, shared_size);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 
