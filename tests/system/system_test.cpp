@@ -125,6 +125,30 @@ bool wait_for_file(const fs::path& p, std::chrono::milliseconds timeout) {
   return false;
 }
 
+// Rewrites handeye-sim's handeyed configuration with generous link and camera timing: the
+// simulated controller and camera run on the machine under test, so a loaded machine delays them
+// as it would never delay a real controller or camera (seen: 1.3 s per frame and Modbus replies
+// later than 250 ms at a load average of 18 on 2 cores). Modbus response timeout 2 s, grab
+// timeout 20 s, and a copy of the register map with a 5 s heartbeat bound. The product's defaults
+// are what the tests of the driver and the configuration check.
+void generous_timing(const fs::path& config) {
+  std::string text = io::read_file(config);
+  auto insert_after = [&](const std::string& header, const std::string& line) {
+    const auto at = text.find(header);
+    if (at != std::string::npos) text.insert(at + header.size(), line);
+  };
+  insert_after("[robot]\n", "response_timeout_ms = 2000\n");
+  insert_after("[camera]\n", "grab_timeout_ms = 20000\n");
+  std::smatch m;
+  const std::string copy = text;
+  if (std::regex_search(copy, m, std::regex("\nmap = \"([^\"]+)\""))) {
+    const fs::path generous_map = config.parent_path() / "map_generous_heartbeat.toml";
+    io::write_file_atomic(generous_map, std::regex_replace(io::read_file(m[1].str()), std::regex("stale_after_ms = [0-9]+"), "stale_after_ms = 5000"));
+    text.replace(static_cast<std::size_t>(m.position(1)), static_cast<std::size_t>(m.length(1)), generous_map.string());
+  }
+  io::write_file_atomic(config, text);
+}
+
 std::string ctl(const fs::path& dir) { return std::string(HANDEYECTL_PATH) + " --socket " + (dir / "control.sock").string(); }
 
 bool wait_for_daemon(const fs::path& dir) {
@@ -238,6 +262,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   }
   Process sim(sim_args, dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  generous_timing(dir / "handeyed.toml");
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                           dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
@@ -393,6 +418,7 @@ TEST(System, NotifyProtocolReadyStatusWatchdogStopping) {
                "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "60"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually));
+  generous_timing(dir / "handeyed.toml");
   // The test's own notify socket.
   const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
   ASSERT_GE(fd, 0);
@@ -467,6 +493,7 @@ TEST(System, SigtermDuringACalibrationStopsTheRobotAndExitsCleanly) {
                "--lifetime", "120"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually));
+  generous_timing(dir / "handeyed.toml");
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                           dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir));
@@ -537,6 +564,7 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
                "--lifetime", std::to_string(120 + 60 * runs)},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  generous_timing(dir / "handeyed.toml");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
@@ -560,7 +588,17 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
     worst_sigma = std::max(worst_sigma, sigma);
     sum_max2 += sigma * sigma;
     outside += sigma > 3.0;
-    fds.push_back(open_fds(daemon.pid()));
+    // A descriptor of the run just ended (the client's connection, a link being reopened) may
+    // still be open when the client has its answer: on a loaded machine the daemon closes it a
+    // little later. A leak stays; so the count is taken once it is back to the first run's, or
+    // after a generous bound (then the check below fails).
+    int n = open_fds(daemon.pid());
+    const auto settle_by = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    while (!fds.empty() && n > fds.front() && std::chrono::steady_clock::now() < settle_by) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      n = open_fds(daemon.pid());
+    }
+    fds.push_back(n);
     rss.push_back(rss_kib(daemon.pid()));
     std::printf("%3d  %3d  %7ld  %12.4f  %14.3f  %9.2f\n", i, fds.back(), rss.back(), dw.norm(), dt.norm() * 1e3, sigma);
     std::fflush(stdout);
@@ -746,6 +784,7 @@ TEST(System, TcpControlListenerIsOffByDefault) {
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   // The simulator's configuration sets no tcp key: the defaults apply.
   ASSERT_EQ(io::read_file(dir / "handeyed.toml").find("tcp_"), std::string::npos);
+  generous_timing(dir / "handeyed.toml");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   ASSERT_TRUE(wait_for_log(dir / "handeyed.log", "ready: control socket")) << io::read_file(dir / "handeyed.log");
@@ -766,6 +805,7 @@ TEST(System, TcpControlRequiresTheToken) {
                (dir / "commands.json").string(), "--lifetime", "120"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  generous_timing(dir / "handeyed.toml");
   const std::string token = "tcp-test-token-5f1c9a7e";
   write_private(dir / "token", token + "\n", 0600);
   write_private(dir / "wrong-token", "tcp-test-token-5f1c9a7f\n", 0600);
@@ -932,6 +972,7 @@ TEST(System, UnprivilegedUnixPeerMayNotMoveTheRobot) {
                (dir / "commands.json").string(), "--lifetime", "120"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  generous_timing(dir / "handeyed.toml");
   // Anyone may connect (mode 0666): the credentials, not the file mode, decide who moves the robot.
   io::write_file_atomic(dir / "handeyed.toml", io::read_file(dir / "handeyed.toml") + "mode = \"0666\"\n");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
@@ -1046,6 +1087,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
                  "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
                 dir / ("sim_" + c.at + ".log"));
     ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / ("sim_" + c.at + ".log"));
+    generous_timing(dir / "handeyed.toml");
     {
       Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_" + c.at + ".log"),
                      {"LD_PRELOAD=" HANDEYE_KILL_SHIM_PATH, "HANDEYE_KILL_AT=" + c.at, "HANDEYE_KILL_FILE=" + result.string(),
@@ -1076,6 +1118,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
                        "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
                       dir / ("sim_after_" + c.at + ".log"));
     ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / ("sim_after_" + c.at + ".log"));
+    generous_timing(dir / "handeyed.toml");
     Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_after_" + c.at + ".log"));
     ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / ("handeyed_after_" + c.at + ".log"));
     const json served = json::parse(run(ctl(dir) + " --json result").out, nullptr, false);
@@ -1109,6 +1152,7 @@ TEST(System, FullDiskDuringAStoreKeepsThePreviousResultAndNamesTheFile) {
                "--daemon-config", (dir / "handeyed.toml").string(), "--state-dir", state.string(), "--lifetime", "240"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  generous_timing(dir / "handeyed.toml");
   const std::string previous = seed_result(dir, state / "result.json");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
@@ -1160,6 +1204,7 @@ TEST(System, CalibrationUnderPacketLossSucceeds) {
                "--packet-loss", "0.001", "--lifetime", "240"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  generous_timing(dir / "handeyed.toml");
   Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
   const CmdRun cal = run(ctl(dir) + " --json calibrate");
