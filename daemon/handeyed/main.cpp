@@ -78,6 +78,7 @@ std::unique_ptr<handeye::robot::Robot> make_can_robot(const handeye::service::Co
   rc.limits.workspace_max_m = c.limits.plan.workspace_max_m;
   rc.limits.max_speed_m_s = c.limits.max_speed_m_s;
   if (c.robot.flange_T_tcp) rc.flange_T_tcp = *c.robot.flange_T_tcp;
+  rc.stale_after = c.robot.stale_after;
   auto bus = open_can_bus(c);
   spdlog::info("robot: CAN (PiPER frames) on {}", bus->name());
   return std::make_unique<can::CanRobot>(rc, std::move(bus));

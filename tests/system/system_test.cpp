@@ -137,7 +137,7 @@ void generous_timing(const fs::path& config) {
     const auto at = text.find(header);
     if (at != std::string::npos) text.insert(at + header.size(), line);
   };
-  insert_after("[robot]\n", "response_timeout_ms = 2000\n");
+  insert_after("[robot]\n", "response_timeout_ms = 2000\nstale_after_ms = 2000\n");
   insert_after("[camera]\n", "grab_timeout_ms = 20000\n");
   std::smatch m;
   const std::string copy = text;
@@ -398,6 +398,7 @@ socket = "control.sock"
       {good + "[limits]\nworkspace_min_m = [1, 0, 0]\nworkspace_max_m = [0, 1, 1]\n", "every minimum must be below its maximum (axis x)"},
       {"[robot\n", "not valid TOML"},
       {"[robot]\npoll_period_ms = 1\n", "robot.poll_period_ms = 1: must be in [2, 1000]"},
+      {"[robot]\nlink = \"can\"\nstale_after_ms = 5\n", "robot.stale_after_ms = 5: must be in [10, 60000]"},
   };
   for (const auto& c : cases) {
     io::write_file_atomic(dir / "h.toml", c.text);

@@ -195,6 +195,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   robot.path("can_socket", c.robot.can_socket, base);
   robot.millis("response_timeout_ms", c.robot.response_timeout, 10, 10000);
   robot.millis("poll_period_ms", c.robot.poll_period, 2, 1000);
+  robot.millis("stale_after_ms", c.robot.stale_after, 10, 60000);
   c.robot.flange_T_tcp = robot.pose("flange_T_tcp");
   robot.number("pose_sigma_m", c.robot.pose_sigma_m, 0.0, 0.01);
   robot.number("pose_sigma_deg", c.robot.pose_sigma_deg, 0.0, 1.0);

@@ -36,6 +36,8 @@ struct RobotConfig {
   std::filesystem::path can_socket;
   std::chrono::milliseconds response_timeout{250};
   std::chrono::milliseconds poll_period{10};  ///< Modbus: status polling during a move
+  /// CAN: no complete feedback cycle for this long and the pose is stale (reads fail, moves stop).
+  std::chrono::milliseconds stale_after{100};
   std::optional<core::Pose> flange_T_tcp;  ///< controllers that report the TCP
   double pose_sigma_m = 0.0;    ///< reported flange position noise, per axis (repeatability, resolution)
   double pose_sigma_deg = 0.0;  ///< reported flange rotation noise
