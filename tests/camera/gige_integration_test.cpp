@@ -134,7 +134,11 @@ TEST(GigELoopback, RenderedFrameGrabbedDetectedAndMatchesTheTruth) {
   EXPECT_LT(rms, 0.06);  // noise 2 grey levels, 25 deg tilt, ellipse bias uncorrected
   EXPECT_GT(rms, 0.001);
 
-  // A frame source callback: a new rendering per frame, each frame requested after the change.
+  // A frame source callback: a new rendering per frame. Free-running, a frame already on its way
+  // when the source changes shows the old image, and the driver dates a frame by its receipt
+  // (minus the exposure), which a loaded machine delays: so frames are taken until the new
+  // rendering comes (at most 50), each bit-exact the old image or the new one, never a mix.
+  // Triggered, the first frame after the change is the new rendering.
   std::atomic<int> calls{0};
   const auto s2 = scene(6);
   const auto pose2 = hs::look_at_mask(s2.mask, 0.5, 10.0, 0.0, -8.0);
@@ -143,19 +147,30 @@ TEST(GigELoopback, RenderedFrameGrabbedDetectedAndMatchesTheTruth) {
     ++calls;
     return rendered2.image;
   });
-  const std::int64_t asked2 = hc::system_now_ns();
-  const auto frame2 = cam->grab(asked2, kFrameMustArrive);
+  std::optional<hv::Image> frame2;
+  int old_frames = 0;
+  for (int i = 0; i < 50 && !frame2; ++i) {
+    auto f = cam->grab(hc::system_now_ns(), kFrameMustArrive);
+    if (f.pixels == rendered2.image.pixels) {
+      frame2 = std::move(f);
+    } else {
+      EXPECT_TRUE(f.pixels == rendered.image.pixels) << "frame " << i << " is neither the old image nor the new one";
+      ++old_frames;
+    }
+  }
+  std::printf("the new rendering after %d frames of the old one\n", old_frames);
   EXPECT_GT(calls.load(), 0);
-  EXPECT_EQ(frame2.pixels, rendered2.image.pixels);
-  const auto d2 = hv::detect(frame2, s2.mask);
+  ASSERT_TRUE(frame2.has_value()) << "the frame source's rendering never came";
+  const auto d2 = hv::detect(*frame2, s2.mask);
   ASSERT_TRUE(d2.ok()) << d2.reason;
   EXPECT_LT(rms_error(d2, rendered2), 0.06);
 
-  // Software trigger: one frame per trigger.
+  // Software trigger: one frame per trigger, filled after it.
   ASSERT_TRUE(cam->has_trigger());
   cam->set_trigger(hc::TriggerMode::kSoftware);
   const auto frame3 = cam->grab(hc::system_now_ns(), kFrameMustArrive);
   EXPECT_EQ(frame3.width, s.width_px);
+  EXPECT_TRUE(frame3.pixels == rendered2.image.pixels) << "the triggered frame is not the source's rendering";
   cam->set_trigger(hc::TriggerMode::kFreeRun);
 
   // A frame that cannot arrive in time (its exposure an hour ahead): the grab ends at its timeout,
