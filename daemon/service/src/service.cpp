@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <ctime>
 #include <future>
 
@@ -453,6 +454,9 @@ void Service::run_calibration(const Responder& respond) {
   s.limits = config_.limits.plan;
   s.speed_m_s = config_.procedure.speed_m_s;
   s.move_timeout = config_.procedure.move_timeout;
+  // A pose read waits behind the driver's transaction in progress and takes one or two of its own,
+  // each bounded by robot.response_timeout_ms: the procedure gives it no less than four of them.
+  s.read_timeout = std::max(s.read_timeout, 4 * config_.robot.response_timeout);
   s.settle = config_.procedure.settle;
   s.grab_timeout = config_.camera.grab_timeout;
   // A software-triggered frame is exposed after its trigger: no frame from the move can slip in.
