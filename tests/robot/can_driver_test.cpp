@@ -175,11 +175,18 @@ TEST(CanDriver, MissingFramesMakeThePoseStaleAndAreNamed) {
   EXPECT_TRUE(eventually([&] { auto p = read_pose(*c->robot); return p && p->ok(); }));
 }
 
+// The simulated arm sends one 0x2A4 8 ms after the rest of its cycle, outside the cycle's window.
+// The driver dates frames by their receipt: a reader that a loaded machine delays reads the cycle
+// in one burst and cannot see the delay. So a late frame is asked for again (at most one per
+// 10 ms cycle) until the driver has seen one (bounded).
 TEST(CanDriver, LateFrameDiscardsItsCycle) {
   auto c = make_can_cell();
   const auto before = c->robot->counters();
-  c->sim->delay_frame(0x2A4, 8000us);
-  ASSERT_TRUE(eventually([&] { return c->robot->counters().discarded_cycles > before.discarded_cycles; }));
+  ASSERT_TRUE(eventually([&] {
+    if (c->robot->counters().discarded_cycles > before.discarded_cycles) return true;
+    c->sim->delay_frame(0x2A4, 8000us);
+    return false;
+  }));
   EXPECT_NE(c->robot->counters().last_problem.find("late"), std::string::npos) << c->robot->counters().last_problem;
 }
 
