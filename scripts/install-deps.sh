@@ -14,6 +14,7 @@ packages=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   mbpoll can-utils iproute2
   chromium
+  stress-ng  # scripts/test.sh --under-load
   systemd libsystemd-dev
   python3
 )

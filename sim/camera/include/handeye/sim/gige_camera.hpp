@@ -55,6 +55,11 @@ class SimGigECamera {
   /// go_offline() then come_back(): the camera restarts.
   void restart();
   [[nodiscard]] bool online() const;
+  /// Whether a client holds the camera's control channel (the privilege register is set).
+  [[nodiscard]] bool has_controller() const;
+  /// Lets the controller go, as a camera does when it misses its controller's heartbeat (3 s
+  /// here): streaming stops until a client takes control again.
+  void drop_controller();
 
   [[nodiscard]] const std::string& address() const;
   [[nodiscard]] int width_px() const;
