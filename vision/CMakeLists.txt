@@ -6,6 +6,17 @@ add_library(handeye_vision
   src/image.cpp
   src/mask.cpp
   src/detection.cpp
+  src/detection/common.cpp
+  src/detection/blobs.cpp
+  src/detection/grid.cpp
+  src/detection/checks.cpp
+  src/detection/refinement.cpp
+  src/detection/labelling.cpp
+  src/detection/dots.cpp
+  src/detection/chessboard.cpp
+  src/detection/chessboard_corners.cpp
+  src/detection/chessboard_refinement.cpp
+  src/detection/chessboard_checks.cpp
   src/overlay.cpp
   src/camera_model.cpp
 )

@@ -1,0 +1,39 @@
+#include "chessboard.hpp"
+
+#include <sstream>
+#include <variant>
+
+#include "chessboard_checks.hpp"
+#include "chessboard_corners.hpp"
+#include "chessboard_refinement.hpp"
+#include "common.hpp"
+#include "labelling.hpp"
+
+namespace handeye::vision::detail {
+
+Detection detect_chessboard(const cv::Mat& gray, const MaskSpec& mask,
+                            const DetectorOptions& options) {
+  auto coarse = find_chessboard_corners(gray, mask, options);
+  if (auto* rejected = std::get_if<Detection>(&coarse)) return std::move(*rejected);
+  IndexGrid g = std::move(std::get<IndexGrid>(coarse));
+  refine_corners(gray, g);
+  const CellShades shades = cell_shades(gray, g);
+  if (!shades.alternate || shades.contrast < 20.0) {
+    std::ostringstream os;
+    os << "the " << mask.rows << " x " << mask.cols
+       << " corners found do not bound alternating squares (contrast " << shades.contrast
+       << " grey levels): a false detection, e.g. on every second corner of a larger board";
+    return reject(mask, options, DetectionStatus::kNotFound, os.str());
+  }
+  std::string side;
+  if (chessboard_continues(gray, g, &side)) {
+    std::ostringstream os;
+    os << "more chessboard corners continue the " << mask.rows << " x " << mask.cols
+       << " corners found beyond their " << side
+       << ": the board is larger than specified; labelling a part of it would be a guess";
+    return reject(mask, options, DetectionStatus::kAmbiguous, os.str());
+  }
+  return label_symmetric(g, mask, options);
+}
+
+}  // namespace handeye::vision::detail
