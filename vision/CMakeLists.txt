@@ -29,3 +29,8 @@ target_link_libraries(handeye_vision
   PRIVATE opencv_core opencv_imgproc opencv_imgcodecs opencv_features2d opencv_calib3d)
 target_compile_features(handeye_vision PUBLIC cxx_std_20)
 handeye_set_warnings(handeye_vision)
+if(HANDEYE_SANITIZE MATCHES "thread")
+  # OpenCV's thread pool (oneTBB, uninstrumented) synchronises where TSan cannot see: the chessboard
+  # corner fits run serially in that build.
+  target_compile_definitions(handeye_vision PRIVATE HANDEYE_VISION_SERIAL)
+endif()

@@ -15,7 +15,7 @@ Detection detect_chessboard(const cv::Mat& gray, const MaskSpec& mask,
                             const DetectorOptions& options) {
   auto coarse = find_chessboard_corners(gray, mask, options);
   if (auto* rejected = std::get_if<Detection>(&coarse)) return std::move(*rejected);
-  IndexGrid g = std::move(std::get<IndexGrid>(coarse));
+  IndexGrid g = std::move(std::get<CoarseCorners>(coarse).grid);
   refine_corners(gray, g);
   const CellShades shades = cell_shades(gray, g);
   if (!shades.alternate || shades.contrast < 20.0) {
@@ -33,7 +33,8 @@ Detection detect_chessboard(const cv::Mat& gray, const MaskSpec& mask,
        << ": the board is larger than specified; labelling a part of it would be a guess";
     return reject(mask, options, DetectionStatus::kAmbiguous, os.str());
   }
-  return label_symmetric(g, mask, options);
+  return colour_fixes_orientation(mask) ? label_by_colour(g, mask, shades.dark_parity, options)
+                                        : label_symmetric(g, mask, options);
 }
 
 }  // namespace handeye::vision::detail

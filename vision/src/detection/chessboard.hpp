@@ -1,6 +1,6 @@
 // Private to vision/: chessboard detection, by stage: coarse corners (chessboard_corners.hpp),
 // sub-pixel corners (chessboard_refinement.hpp), checks (chessboard_checks.hpp), labelling
-// (labelling.hpp).
+// (labelling.hpp: by the colours where they fix the orientation, else by the convention).
 #pragma once
 
 #include <opencv2/core.hpp>

@@ -1,7 +1,7 @@
 // Private to vision/: the checks of found chessboard corners before labelling.
 //   - The cells between the corners must be squares of alternating shade: OpenCV 4.6 "finds" a
 //     4 x 6 board on every second corner of a 6 x 8 one, whose cells then sit on corners and look
-//     grey.
+//     grey. The same measurement tells which cells are dark, for label_by_colour().
 //   - No X corners may continue the board beyond a side: a board larger than specified, of which
 //     the finder returned a part.
 #pragma once

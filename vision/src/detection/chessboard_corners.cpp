@@ -7,39 +7,65 @@
 
 namespace handeye::vision::detail {
 
-std::variant<IndexGrid, Detection> find_chessboard_corners(const cv::Mat& gray,
-                                                           const MaskSpec& mask,
-                                                           const DetectorOptions& options) {
-  std::vector<cv::Point2f> corners;
+namespace {
+
+/// Adaptive threshold only: with CALIB_CB_NORMALIZE_IMAGE as well, OpenCV 4.6 takes 1 - 3 s of CPU
+/// to give up on a 640 x 480 view of a board cut by the border or larger than asked (50 - 90 ms
+/// without it), and succeeds no more often on these boards.
+bool classic(const cv::Mat& image, cv::Size size, std::vector<cv::Point2f>* corners) {
+  return cv::findChessboardCorners(image, size, *corners, cv::CALIB_CB_ADAPTIVE_THRESH);
+}
+
+bool sector(const cv::Mat& image, cv::Size size, std::vector<cv::Point2f>* corners) {
+  return cv::findChessboardCornersSB(image, size, *corners,
+                                     cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_EXHAUSTIVE);
+}
+
+/// The finders in order, until one returns all corners; *used names it. Throws cv::Exception.
+bool run_finders(const cv::Mat& gray, const cv::Mat& coarse, double scale, cv::Size size,
+                 std::vector<cv::Point2f>* corners, ChessboardFinder* used) {
+  const auto complete = [&] {
+    return static_cast<int>(corners->size()) == size.width * size.height;
+  };
+  *used = ChessboardFinder::kClassicCoarse;
+  if (classic(coarse, size, corners) && complete()) return true;
+  *used = ChessboardFinder::kSectorCoarse;
+  if (sector(coarse, size, corners) && complete()) return true;
+  if (scale >= 1.0) return false;
+  *used = ChessboardFinder::kClassicFull;
+  return classic(gray, size, corners) && complete();
+}
+
+}  // namespace
+
+std::variant<CoarseCorners, Detection> find_chessboard_corners(const cv::Mat& gray,
+                                                               const MaskSpec& mask,
+                                                               const DetectorOptions& options) {
+  const double scale = coarse_scale(gray, options);
   const cv::Size size(mask.cols, mask.rows);
+  std::vector<cv::Point2f> corners;
+  CoarseCorners out;
   bool found = false;
   try {
-    found = cv::findChessboardCornersSB(
-        gray, size, corners,
-        cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_EXHAUSTIVE | cv::CALIB_CB_ACCURACY);
-    if (!found) {
-      found = cv::findChessboardCorners(
-          gray, size, corners, cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE);
-      if (found) {
-        cv::cornerSubPix(
-            gray, corners, cv::Size(5, 5), cv::Size(-1, -1),
-            cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 40, 0.001));
-      }
-    }
+    cv::Mat coarse = gray;
+    if (scale < 1.0) cv::resize(gray, coarse, cv::Size(), scale, scale, cv::INTER_AREA);
+    found = run_finders(gray, coarse, scale, size, &corners, &out.finder);
   } catch (const cv::Exception& e) {
     return reject(mask, options, DetectionStatus::kNotFound,
                   std::string("OpenCV chessboard search failed: ") + e.what());
   }
-  if (!found || static_cast<int>(corners.size()) != mask.point_count()) {
+  if (!found) {
     std::ostringstream os;
     os << "no complete chessboard with " << mask.rows << " x " << mask.cols << " inner corners";
     return reject(mask, options, DetectionStatus::kNotFound, os.str());
   }
-  IndexGrid g;
-  g.h = mask.rows;
-  g.w = mask.cols;
-  for (const auto& c : corners) g.p.emplace_back(c.x, c.y);
-  return g;
+  const double from = out.finder == ChessboardFinder::kClassicFull ? 1.0 : scale;
+  out.grid.h = mask.rows;
+  out.grid.w = mask.cols;
+  for (const auto& c : corners) {
+    out.grid.p.push_back(from < 1.0 ? search_to_full_px(c, from) : cv::Point2d(c.x, c.y));
+  }
+  return out;
 }
 
 }  // namespace handeye::vision::detail

@@ -162,4 +162,26 @@ Detection label_modified(const IndexGrid& g, const MaskSpec& mask, const Detecto
   return reject(mask, options, DetectionStatus::kNotFound, "internal: no labelling fits");
 }
 
+bool colour_fixes_orientation(const MaskSpec& mask) {
+  return mask.type == MaskType::kChessboard && (mask.rows + mask.cols) % 2 == 1;
+}
+
+Detection label_by_colour(const IndexGrid& g, const MaskSpec& mask, int dark_parity,
+                          const DetectorOptions& options) {
+  std::vector<Labelling> dark_origin;
+  for (const Labelling& l : right_handed_labellings(g, mask)) {
+    const auto [i0, j0] = source_index(l, g, 0, 0);
+    const auto [i1, j1] = source_index(l, g, 1, 1);
+    const int cell_parity = (std::min(i0, i1) + std::min(j0, j1)) & 1;
+    if (cell_parity == dark_parity) dark_origin.push_back(l);
+  }
+  if (dark_origin.size() != 1) {
+    std::ostringstream os;
+    os << "internal: " << dark_origin.size()
+       << " right-handed labellings of the chessboard have a dark square at (0, 0)";
+    return reject(mask, options, DetectionStatus::kNotFound, os.str());
+  }
+  return accept(mask, g, dark_origin.front());
+}
+
 }  // namespace handeye::vision::detail

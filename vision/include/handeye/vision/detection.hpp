@@ -42,7 +42,8 @@ struct Detection {
   MaskSpec mask;
   /// When ok: rows * cols points in row-major order (index row * cols + col). Empty otherwise.
   std::vector<DetectedPoint> points;
-  /// True when the labelling is a convention, not read from the pattern (dot_grid, chessboard).
+  /// True when the labelling is a convention, not read from the pattern (dot_grid, and
+  /// chessboards whose colours do not fix the orientation: see mask.hpp).
   bool ambiguous_orientation = false;
   /// Dot grids: the contrast found (true = light dots on a dark background).
   bool light_on_dark = false;
@@ -61,7 +62,10 @@ struct DetectorOptions {
   /// off = the blob detector's centres).
   bool refine_centres = true;
   /// Coarse search on a copy scaled down so its larger side is at most this many pixels
-  /// (0 = never scale); the centres are refined at full resolution either way.
+  /// (0 = never scale); the centres (chessboards: the corners) are refined at full resolution
+  /// either way. A chessboard whose squares are too small for the scaled copy (under about 8 of
+  /// its pixels) is looked for at full resolution by the classic finder only; set 0 to search
+  /// with every finder at full resolution.
   int coarse_max_side_px = 1024;
 };
 

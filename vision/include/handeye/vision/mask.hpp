@@ -11,10 +11,16 @@
 // y, so when rows != cols the grid's shape fixes which way is which.
 //   - modified_circle_grid: the one larger dot is point (0, 0). Fully determined; a view that can
 //     only be labelled left-handed is rejected as mirrored.
-//   - dot_grid, chessboard: the pattern is symmetric, so the labelling is a convention: (0, 0) is
-//     the corner nearest the image's top-left pixel among the right-handed labellings, and the
-//     result says so (Detection::ambiguous_orientation). When two candidate corners are about
-//     equally near the top-left, the view is rejected as ambiguous instead of guessed.
+//   - chessboard with an odd number of squares along one side and an even number along the other
+//     (rows + cols odd, e.g. 17 x 28 inner corners = 18 x 29 squares): the colours fix the
+//     orientation. The square between points (0, 0) and (1, 1) is dark (so is the board's corner
+//     square beyond (0, 0)); of the two dark corners the labelling is the right-handed one. Such a
+//     board is its own mirror image, so a mirrored view is labelled right-handed too.
+//   - dot_grid, other chessboards (even x even or odd x odd squares, square boards): the pattern is
+//     symmetric, so the labelling is a convention: (0, 0) is the corner nearest the image's
+//     top-left pixel among the right-handed labellings, and the result says so
+//     (Detection::ambiguous_orientation). When two candidate corners are about equally near the
+//     top-left, the view is rejected as ambiguous instead of guessed.
 #pragma once
 
 #include <Eigen/Core>
