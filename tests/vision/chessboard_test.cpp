@@ -181,14 +181,38 @@ TEST(ChessboardFinders, ClassicFirstSectorBasedForABoardPrintedToItsEdge) {
                        const_cast<std::uint8_t*>(r.image.pixels.data()));
     const auto coarse = hd::find_chessboard_corners(gray, m, {});
     ASSERT_TRUE(std::holds_alternative<hd::CoarseCorners>(coarse)) << "margin " << margin;
-    EXPECT_EQ(std::get<hd::CoarseCorners>(coarse).finder, margin > 0.0
-                                                              ? hd::ChessboardFinder::kClassicCoarse
-                                                              : hd::ChessboardFinder::kSectorCoarse)
+    EXPECT_EQ(std::get<hd::CoarseCorners>(coarse).finder,
+              margin > 0.0 ? hd::ChessboardFinder::kClassic : hd::ChessboardFinder::kSectorBased)
         << "margin " << margin;
     const auto d = hv::detect(r.image, m);
     ASSERT_TRUE(d.ok()) << "margin " << margin << ": " << d.reason;
     EXPECT_LT(worst_error_px(d, r, same), 0.1) << "margin " << margin;
   }
+}
+
+TEST(ChessboardFinders, SmallSquaresAreFoundWithTheFullResolutionSearch) {
+  // 17 x 28 inner corners at 2 MP with squares of 12 px: about 6 px in the default coarse copy
+  // (1024 px), too small for the finders there; with coarse_max_side_px = 0 they search the full
+  // frame.
+  hs::RenderSettings s;
+  s.width_px = 1928;
+  s.height_px = 1208;
+  s.intrinsics = {2000.0, 2000.0, 963.5, 603.5, 0.05, 0.0};
+  s.mask = board(17, 28);
+  s.mask.pitch_m = 0.015;
+  s.blur_sigma_px = 0.8;
+  s.noise_sigma_grey = 2.0;
+  s.lighting_variation = 0.2;
+  s.supersampling = 4;
+  s.seed = 5;
+  const auto r =
+      hs::render_mask(s, hs::look_at_mask(s.mask, 2000.0 * 0.015 / 12.0, 30.0, 30.0, 10.0));
+  hv::DetectorOptions full;
+  full.coarse_max_side_px = 0;
+  const auto d = hv::detect(r.image, s.mask, full);
+  ASSERT_TRUE(d.ok()) << d.reason;
+  EXPECT_FALSE(d.ambiguous_orientation);
+  EXPECT_LT(worst_error_px(d, r, same), 0.1);
 }
 
 TEST(ChessboardCornerFit, FitsACornerAndRefusesAPatchWithoutOne) {

@@ -11,7 +11,7 @@ namespace {
 
 /// Adaptive threshold only: with CALIB_CB_NORMALIZE_IMAGE as well, OpenCV 4.6 takes 1 - 3 s of CPU
 /// to give up on a 640 x 480 view of a board cut by the border or larger than asked (50 - 90 ms
-/// without it), and succeeds no more often on these boards.
+/// without it), and minutes on such a 2 MP view.
 bool classic(const cv::Mat& image, cv::Size size, std::vector<cv::Point2f>* corners) {
   return cv::findChessboardCorners(image, size, *corners, cv::CALIB_CB_ADAPTIVE_THRESH);
 }
@@ -22,18 +22,15 @@ bool sector(const cv::Mat& image, cv::Size size, std::vector<cv::Point2f>* corne
 }
 
 /// The finders in order, until one returns all corners; *used names it. Throws cv::Exception.
-bool run_finders(const cv::Mat& gray, const cv::Mat& coarse, double scale, cv::Size size,
-                 std::vector<cv::Point2f>* corners, ChessboardFinder* used) {
+bool run_finders(const cv::Mat& coarse, cv::Size size, std::vector<cv::Point2f>* corners,
+                 ChessboardFinder* used) {
   const auto complete = [&] {
     return static_cast<int>(corners->size()) == size.width * size.height;
   };
-  *used = ChessboardFinder::kClassicCoarse;
+  *used = ChessboardFinder::kClassic;
   if (classic(coarse, size, corners) && complete()) return true;
-  *used = ChessboardFinder::kSectorCoarse;
-  if (sector(coarse, size, corners) && complete()) return true;
-  if (scale >= 1.0) return false;
-  *used = ChessboardFinder::kClassicFull;
-  return classic(gray, size, corners) && complete();
+  *used = ChessboardFinder::kSectorBased;
+  return sector(coarse, size, corners) && complete();
 }
 
 }  // namespace
@@ -49,7 +46,7 @@ std::variant<CoarseCorners, Detection> find_chessboard_corners(const cv::Mat& gr
   try {
     cv::Mat coarse = gray;
     if (scale < 1.0) cv::resize(gray, coarse, cv::Size(), scale, scale, cv::INTER_AREA);
-    found = run_finders(gray, coarse, scale, size, &corners, &out.finder);
+    found = run_finders(coarse, size, &corners, &out.finder);
   } catch (const cv::Exception& e) {
     return reject(mask, options, DetectionStatus::kNotFound,
                   std::string("OpenCV chessboard search failed: ") + e.what());
@@ -59,11 +56,10 @@ std::variant<CoarseCorners, Detection> find_chessboard_corners(const cv::Mat& gr
     os << "no complete chessboard with " << mask.rows << " x " << mask.cols << " inner corners";
     return reject(mask, options, DetectionStatus::kNotFound, os.str());
   }
-  const double from = out.finder == ChessboardFinder::kClassicFull ? 1.0 : scale;
   out.grid.h = mask.rows;
   out.grid.w = mask.cols;
   for (const auto& c : corners) {
-    out.grid.p.push_back(from < 1.0 ? search_to_full_px(c, from) : cv::Point2d(c.x, c.y));
+    out.grid.p.push_back(scale < 1.0 ? search_to_full_px(c, scale) : cv::Point2d(c.x, c.y));
   }
   return out;
 }

@@ -63,9 +63,8 @@ struct DetectorOptions {
   bool refine_centres = true;
   /// Coarse search on a copy scaled down so its larger side is at most this many pixels
   /// (0 = never scale); the centres (chessboards: the corners) are refined at full resolution
-  /// either way. A chessboard whose squares are too small for the scaled copy (under about 8 of
-  /// its pixels) is looked for at full resolution by the classic finder only; set 0 to search
-  /// with every finder at full resolution.
+  /// either way. Chessboards are searched for on that copy only: squares under about 8 of its
+  /// pixels are not found, so a small or distant board needs a larger value (or 0).
   int coarse_max_side_px = 1024;
 };
 
