@@ -15,6 +15,7 @@
 #include <variant>
 #include <vector>
 
+#include "detection/checks.hpp"
 #include "detection/chessboard_corners.hpp"
 #include "detection/chessboard_refinement.hpp"
 #include "handeye/sim/renderer.hpp"
@@ -213,6 +214,35 @@ TEST(ChessboardFinders, SmallSquaresAreFoundWithTheFullResolutionSearch) {
   ASSERT_TRUE(d.ok()) << d.reason;
   EXPECT_FALSE(d.ambiguous_orientation);
   EXPECT_LT(worst_error_px(d, r, same), 0.1);
+}
+
+TEST(ChessboardLattice, ACornerASquareOffIsRepairedBeforeRefinement) {
+  // The classic finder can put a corner of a strongly blurred board most of a square off (seen on
+  // a 2 MP frame, blur 2.5 px, noise 5). Its neighbours' predictions are spoilt by it too, so the
+  // worst goes first; then the refinement starts from the prediction.
+  const hv::MaskSpec m = board(5, 8);
+  const auto r = hs::render_mask(settings(m, 10), hs::look_at_mask(m, 0.55, 30.0, 20.0, 5.0));
+  const cv::Mat gray(r.image.height, r.image.width, CV_8UC1,
+                     const_cast<std::uint8_t*>(r.image.pixels.data()));
+  hd::IndexGrid g;
+  g.h = m.rows;
+  g.w = m.cols;
+  for (const auto& t : r.truth) g.p.emplace_back(t.u_px + 0.4, t.v_px - 0.3);  // coarse corners
+  const std::size_t bad = 2 * static_cast<std::size_t>(m.cols);                // corner (2, 0)
+  const cv::Point2d step = g.p[bad + 1] - g.p[bad];
+  g.p[bad] += 0.7 * cv::Point2d(step.y, -step.x);
+  ASSERT_EQ(hd::repair_worst_outliers(g.p, g.h, g.w, 3), 1);
+  ASSERT_FALSE(hd::first_lattice_outlier(g.p, g.h, g.w).has_value());
+  hd::refine_corners(gray, g);
+  for (std::size_t k = 0; k < g.p.size(); ++k) {
+    EXPECT_LT(std::hypot(g.p[k].x - r.truth[k].u_px, g.p[k].y - r.truth[k].v_px), 0.05)
+        << "corner " << k;
+  }
+  // More bad corners than allowed: reported as such.
+  g.p[0] += 0.7 * step;
+  g.p[10] -= 0.7 * step;
+  g.p[20] += 0.7 * cv::Point2d(step.y, -step.x);
+  EXPECT_EQ(hd::repair_worst_outliers(g.p, g.h, g.w, 2), 3);
 }
 
 TEST(ChessboardCornerFit, FitsACornerAndRefusesAPatchWithoutOne) {

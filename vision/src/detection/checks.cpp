@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <optional>
 #include <utility>
 
 namespace handeye::vision::detail {
@@ -57,24 +58,70 @@ std::vector<cv::Point2d> neighbour_estimates(const std::vector<cv::Point2d>& q, 
 
 }  // namespace
 
+bool lattice_prediction(const std::vector<cv::Point2d>& q, int h, int w, int i, int j,
+                        cv::Point2d* prediction, double* tolerance_px) {
+  double spacing = 0.0;
+  int n_spacing = 0;
+  const std::vector<cv::Point2d> est = neighbour_estimates(q, h, w, i, j, &spacing, &n_spacing);
+  if (est.size() < 2 || n_spacing == 0) return false;
+  *prediction = median_point(est);
+  *tolerance_px = 0.2 * spacing / n_spacing;
+  return true;
+}
+
 int repair_outliers(std::vector<cv::Point2d>& p, int h, int w) {
   const std::vector<cv::Point2d> q = p;
   int replaced = 0;
   for (int i = 0; i < h; ++i) {
     for (int j = 0; j < w; ++j) {
-      double spacing = 0.0;
-      int n_spacing = 0;
-      const std::vector<cv::Point2d> est = neighbour_estimates(q, h, w, i, j, &spacing, &n_spacing);
-      if (est.size() < 2 || n_spacing == 0) continue;
-      const cv::Point2d median = median_point(est);
+      cv::Point2d median;
+      double tolerance = 0.0;
+      if (!lattice_prediction(q, h, w, i, j, &median, &tolerance)) continue;
       const std::size_t k = static_cast<std::size_t>(i * w + j);
-      if (cv::norm(q[k] - median) > 0.2 * spacing / n_spacing) {
+      if (cv::norm(q[k] - median) > tolerance) {
         p[k] = median;
         ++replaced;
       }
     }
   }
   return replaced;
+}
+
+int repair_worst_outliers(std::vector<cv::Point2d>& p, int h, int w, int max_repairs) {
+  for (int repaired = 0;; ++repaired) {
+    double worst_ratio = 1.0;
+    std::optional<std::size_t> worst;
+    cv::Point2d worst_prediction;
+    for (int i = 0; i < h; ++i) {
+      for (int j = 0; j < w; ++j) {
+        cv::Point2d prediction;
+        double tolerance = 0.0;
+        if (!lattice_prediction(p, h, w, i, j, &prediction, &tolerance)) continue;
+        const std::size_t k = static_cast<std::size_t>(i * w + j);
+        const double ratio = cv::norm(p[k] - prediction) / tolerance;
+        if (ratio > worst_ratio) {
+          worst_ratio = ratio;
+          worst = k;
+          worst_prediction = prediction;
+        }
+      }
+    }
+    if (!worst || repaired == max_repairs) return worst ? repaired + 1 : repaired;
+    p[*worst] = worst_prediction;
+  }
+}
+
+std::optional<std::size_t> first_lattice_outlier(const std::vector<cv::Point2d>& p, int h, int w) {
+  for (int i = 0; i < h; ++i) {
+    for (int j = 0; j < w; ++j) {
+      cv::Point2d median;
+      double tolerance = 0.0;
+      if (!lattice_prediction(p, h, w, i, j, &median, &tolerance)) continue;
+      const std::size_t k = static_cast<std::size_t>(i * w + j);
+      if (cv::norm(p[k] - median) > tolerance) return k;
+    }
+  }
+  return std::nullopt;
 }
 
 bool grid_continues(const IndexGrid& g, const std::vector<cv::KeyPoint>& blobs,

@@ -1,6 +1,8 @@
 // Private to vision/: chessboard detection, by stage: coarse corners (chessboard_corners.hpp),
-// sub-pixel corners (chessboard_refinement.hpp), checks (chessboard_checks.hpp), labelling
-// (labelling.hpp: by the colours where they fix the orientation, else by the convention).
+// outliers repaired from their neighbours (checks.hpp), sub-pixel corners
+// (chessboard_refinement.hpp), no outlier left, alternating squares and no board beyond a side
+// (chessboard_checks.hpp), labelling (labelling.hpp: by the colours where they fix the
+// orientation, else by the convention).
 #pragma once
 
 #include <opencv2/core.hpp>

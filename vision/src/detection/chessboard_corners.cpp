@@ -16,9 +16,10 @@ bool classic(const cv::Mat& image, cv::Size size, std::vector<cv::Point2f>* corn
   return cv::findChessboardCorners(image, size, *corners, cv::CALIB_CB_ADAPTIVE_THRESH);
 }
 
+/// Exhaustive, without CALIB_CB_NORMALIZE_IMAGE: histogram equalisation under uneven lighting lost
+/// boards (strongly blurred, tilted) that the plain search finds in a tenth of the time.
 bool sector(const cv::Mat& image, cv::Size size, std::vector<cv::Point2f>* corners) {
-  return cv::findChessboardCornersSB(image, size, *corners,
-                                     cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_EXHAUSTIVE);
+  return cv::findChessboardCornersSB(image, size, *corners, cv::CALIB_CB_EXHAUSTIVE);
 }
 
 /// The finders in order, until one returns all corners; *used names it. Throws cv::Exception.
