@@ -8,6 +8,15 @@ target_link_libraries(bench_vision PRIVATE handeye::vision handeye_sim_camera be
 target_compile_definitions(bench_vision PRIVATE HANDEYE_TESTDATA_DIR="${HANDEYE_TESTDATA_DIR}")
 handeye_set_warnings(bench_vision)
 
+# Chessboard detection side by side with OpenCV's finders on the same rendered 2 MP and 5 MP frames:
+# time per frame, corner error against the renderer's truth, detection rate.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc calib3d)
+add_executable(bench_chessboard bench_chessboard.cpp)
+target_include_directories(bench_chessboard SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(bench_chessboard PRIVATE handeye::vision handeye_sim_camera benchmark::benchmark
+                                               opencv_core opencv_imgproc opencv_calib3d)
+handeye_set_warnings(bench_chessboard)
+
 # Trigger-to-frame time over GigE Vision on loopback against the simulated camera.
 add_executable(bench_gige bench_gige.cpp)
 target_link_libraries(bench_gige PRIVATE handeye::camera handeye_sim_camera benchmark::benchmark)
