@@ -5,7 +5,11 @@ add_library(handeye_core
   src/camera.cpp
   src/rls.cpp
   src/linear.cpp
+  src/mixed_system.cpp
+  src/variance_components.cpp
   src/refine.cpp
+  src/model_choice.cpp
+  src/budget.cpp
   src/calibrate.cpp
   src/synthetic.cpp
   src/plan.cpp

@@ -40,7 +40,8 @@ core::Pose view_pose(const core::View& v, const core::CalibrationProblem& p, con
   const auto lin = core::single_view_pose(one.views[0], p.mask, cam, reason, true);
   core::RefineOptions ro;
   ro.estimate_mask_pose = false;
-  ro.estimate_focal_length = false;
+  ro.intrinsics.focal_length = false;
+  ro.noise.pose_corrections = false;
   ro.huber_threshold_px = 1e9;
   const core::ModelParameters start{lin ? lin->mask_T_camera : core::Pose::Identity(), core::Pose::Identity(), cam};
   return core::refine(one, start, ro).parameters.flange_T_camera;  // X = mask_T_camera here
@@ -65,9 +66,11 @@ int main(int argc, char** argv) {
   std::printf("|---|---|---|---|---|---|---|\n");
   for (const Variant& v : variants) {
     core::CalibrationOptions o;
-    o.estimate_principal_point = v.pp;
-    o.estimate_aspect = v.aspect;
-    o.estimate_distortion = v.dist;
+    core::CameraModelSpec spec;
+    spec.principal_point = v.pp;
+    spec.aspect = v.aspect;
+    spec.k1 = spec.k2 = v.dist;
+    o.reuse_model = spec;
     o.huber_threshold_px = 1e9;  // plain least squares, as the quoted reference fits
     const core::CalibrationResult r = core::calibrate(p, o);
     // Mask position implied by each view alone (with the joint X and intrinsics).

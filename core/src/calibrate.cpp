@@ -407,12 +407,15 @@ std::pair<Pose, Pose> solve_ax_zb(const std::vector<Pose>& A, const std::vector<
   return {make_pose(RX, t.head<3>()), make_pose(RZ, t.tail<3>())};
 }
 
-CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options) {
-  check_problem(problem);
-  CalibrationResult result;
-  const bool taught = problem.base_T_mask.has_value();
-  result.mask_pose_estimated = !taught;
+std::string to_string(PoseWeighting weighting) {
+  return weighting == PoseWeighting::kNoiseModel ? "noise_model" : "pixel_only";
+}
 
+namespace {
+
+// Views that pass check_view; the others go to views_rejected. Refuses when none is left.
+std::vector<int> usable_views(const CalibrationProblem& problem, const CalibrationOptions& options,
+                              CalibrationResult& result) {
   std::vector<int> usable;
   int collinear = 0;
   for (int k = 0; k < static_cast<int>(problem.views.size()); ++k) {
@@ -424,184 +427,340 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
       result.views_rejected.push_back({k, why});
     }
   }
-  if (usable.empty()) {
-    if (collinear > 0) {
-      throw CalibrationError(CalibrationErrorKind::kCollinearPoints,
-                             "no usable view: the points of every view are collinear (" +
-                                 result.views_rejected.front().reason + " in view " +
-                                 std::to_string(result.views_rejected.front().view) + ")");
-    }
-    throw CalibrationError(CalibrationErrorKind::kTooFewPoints,
-                           "no usable view: " + result.views_rejected.front().reason + " in view " +
-                               std::to_string(result.views_rejected.front().view));
-  }
+  if (!usable.empty()) return usable;
+  const ViewRejection& first = result.views_rejected.front();
+  throw CalibrationError(collinear > 0 ? CalibrationErrorKind::kCollinearPoints : CalibrationErrorKind::kTooFewPoints,
+                         "no usable view: " + std::string(collinear > 0 ? "the points of every view are collinear (" : "") +
+                             first.reason + (collinear > 0 ? ")" : "") + " in view " + std::to_string(first.view));
+}
 
-  // ---- Linear stage -----------------------------------------------------------------------
-  const double tol = options.same_orientation_tolerance_deg * kDeg;
-  std::vector<int> group = largest_orientation_group(problem, usable, tol);
+// Each view alone, one focal length for all, then A X = Z B (mask unknown) or the average of
+// eq. 18 (mask taught). Returns the views that gave a linear pose.
+std::vector<int> per_view_linear(const CalibrationProblem& problem, const std::vector<int>& usable,
+                                 CalibrationResult& result) {
+  const bool taught = problem.base_T_mask.has_value();
+  // One focal length for all: the median of the views that observe it (robust to a near
+  // fronto-parallel view whose estimate is poor), and every view again with it.
+  std::vector<double> focal;
+  for (int k : usable) {
+    std::string reason;
+    const auto pose = single_view_pose(problem.views[k], problem.mask, problem.camera, reason);
+    if (pose && pose->focal_observable) focal.push_back(pose->focal_length_px);
+  }
+  CameraModel common = problem.camera;
+  if (!focal.empty()) common.focal_length_px = median(focal);
+  std::vector<Pose> A, B;
+  std::vector<int> kept;
+  for (int k : usable) {
+    std::string reason;
+    const auto pose = single_view_pose(problem.views[k], problem.mask, common, reason, true);
+    if (!pose) {
+      result.views_rejected.push_back({k, reason});
+      continue;
+    }
+    A.push_back(problem.views[k].base_T_flange);
+    B.push_back(pose->mask_T_camera);
+    kept.push_back(k);
+  }
+  if (kept.empty()) {
+    throw CalibrationError(CalibrationErrorKind::kTooFewPoints, "no view gives a linear pose: " + result.views_rejected.back().reason);
+  }
+  result.linear.focal_length_px = common.focal_length_px;
+  if (taught) {
+    std::vector<Pose> X;
+    for (std::size_t i = 0; i < A.size(); ++i) X.push_back(A[i].inverse() * *problem.base_T_mask * B[i]);
+    result.linear.flange_T_camera = average_poses(X);
+    result.linear.base_T_mask = *problem.base_T_mask;
+    result.linear.method = "per_view";
+  } else {
+    if (A.size() < 3) {
+      throw CalibrationError(CalibrationErrorKind::kTooFewViews, "the mask pose is unknown: fewer than 3 views gave a linear pose");
+    }
+    const auto [X, Z] = solve_ax_zb(A, B);
+    result.linear.flange_T_camera = X;
+    result.linear.base_T_mask = Z;
+    result.linear.method = "per_view_axzb";
+  }
+  return kept;
+}
+
+// The paper's linear stage (virtual target or per view). Returns the views it used.
+std::vector<int> linear_stage(const CalibrationProblem& problem, const CalibrationOptions& options,
+                              std::vector<int> usable, CalibrationResult& result) {
+  const bool taught = problem.base_T_mask.has_value();
+  const std::vector<int> group = largest_orientation_group(problem, usable, options.same_orientation_tolerance_deg * kDeg);
   const bool translation_only = group.size() == usable.size();
   if (taught && group.size() >= 3 && !options.force_per_view_linear &&
       (translation_only || group.size() * 2 >= usable.size())) {
     result.linear = virtual_target(problem, group);
-  } else {
-    if (!taught) {
-      if (usable.size() < 3) {
-        throw CalibrationError(CalibrationErrorKind::kTooFewPoints,
-                               "the mask pose is unknown: at least 3 usable views are needed, have " +
-                                   std::to_string(usable.size()));
-      }
-      check_rotations(problem, usable);
-    } else if (translation_only && group.size() >= 2 && !options.force_per_view_linear) {
-      result.linear = virtual_target(problem, group);  // refuses with the reason
-    }
-    // Each view alone; then one focal length for all (the median of the views that observe it,
-    // robust to a near fronto-parallel view whose estimate is poor), and every view again with it.
-    std::vector<double> focal;
-    for (int k : usable) {
-      std::string reason;
-      const auto pose = single_view_pose(problem.views[k], problem.mask, problem.camera, reason);
-      if (pose && pose->focal_observable) focal.push_back(pose->focal_length_px);
-    }
-    CameraModel common = problem.camera;
-    if (!focal.empty()) common.focal_length_px = median(focal);
-    std::vector<Pose> A, B;
-    std::vector<int> kept;
-    for (int k : usable) {
-      std::string reason;
-      const auto pose = single_view_pose(problem.views[k], problem.mask, common, reason, true);
-      if (!pose) {
-        result.views_rejected.push_back({k, reason});
-        continue;
-      }
-      A.push_back(problem.views[k].base_T_flange);
-      B.push_back(pose->mask_T_camera);
-      kept.push_back(k);
-    }
-    usable = kept;
-    if (usable.empty()) {
-      throw CalibrationError(CalibrationErrorKind::kTooFewPoints,
-                             "no view gives a linear pose: " + result.views_rejected.back().reason);
-    }
-    result.linear.focal_length_px = common.focal_length_px;
-    if (taught) {
-      std::vector<Pose> X;
-      for (std::size_t i = 0; i < A.size(); ++i) X.push_back(A[i].inverse() * *problem.base_T_mask * B[i]);
-      result.linear.flange_T_camera = average_poses(X);
-      result.linear.base_T_mask = *problem.base_T_mask;
-      result.linear.method = "per_view";
-    } else {
-      if (A.size() < 3) {
-        throw CalibrationError(CalibrationErrorKind::kTooFewPoints,
-                               "the mask pose is unknown: fewer than 3 views gave a linear pose");
-      }
-      const auto [X, Z] = solve_ax_zb(A, B);
-      result.linear.flange_T_camera = X;
-      result.linear.base_T_mask = Z;
-      result.linear.method = "per_view_axzb";
-    }
+    return usable;
   }
+  if (!taught) {
+    if (usable.size() < 3) {
+      throw CalibrationError(CalibrationErrorKind::kTooFewViews,
+                             "the mask pose is unknown: at least 3 usable views are needed, have " + std::to_string(usable.size()));
+    }
+    check_rotations(problem, usable);
+  } else if (usable.size() < 2) {
+    throw CalibrationError(CalibrationErrorKind::kTooFewViews,
+                           "at least 2 usable views are needed (one view cannot tell flange_T_camera from that "
+                           "view's own robot pose error), have " + std::to_string(usable.size()));
+  } else if (translation_only && group.size() >= 2 && !options.force_per_view_linear) {
+    result.linear = virtual_target(problem, group);  // refuses with the reason
+  }
+  return per_view_linear(problem, usable, result);
+}
 
-  // ---- Refinement -------------------------------------------------------------------------
-  CalibrationProblem used = problem;
-  used.views.clear();
-  for (int k : usable) used.views.push_back(problem.views[k]);
-  std::sort(result.views_rejected.begin(), result.views_rejected.end(),
-            [](const ViewRejection& a, const ViewRejection& b) { return a.view < b.view; });
-
+RefineOptions refine_options(const CalibrationOptions& options, bool taught, const CameraModelSpec& spec) {
   RefineOptions ro;
   ro.estimate_mask_pose = !taught;
-  ro.estimate_focal_length = options.estimate_focal_length;
-  ro.estimate_principal_point = options.estimate_principal_point;
-  ro.estimate_distortion = options.estimate_distortion;
-  ro.estimate_aspect = options.estimate_aspect;
+  ro.intrinsics = spec;
   ro.huber_threshold_px = options.huber_threshold_px;
-  ro.flange_translation_sigma_m = options.flange_translation_sigma_m;
-  ro.flange_rotation_sigma_deg = options.flange_rotation_sigma_deg;
-  ModelParameters start;
-  start.flange_T_camera = result.linear.flange_T_camera;
-  start.base_T_mask = result.linear.base_T_mask;
-  start.camera = problem.camera;
-  if (options.estimate_focal_length) start.camera.focal_length_px = result.linear.focal_length_px;
-  if (options.refine) {
-    result.refinement = refine(used, start, ro);
-    result.refined = true;
-  } else {
-    // Standard deviations of the linear estimate, linearised at it.
-    result.refinement = evaluate(used, start, ro);
-  }
-  const RefineResult& r = result.refinement;
-  result.flange_T_camera = r.parameters.flange_T_camera;
-  result.base_T_mask = r.parameters.base_T_mask;
-  result.camera = r.parameters.camera;
-  result.reprojection_rms_px = r.rms_px;
-  result.view_rms_px = r.view_rms_px;
-  result.views_used = static_cast<int>(usable.size());
-  result.views_used_index = usable;
-  result.points_used = r.points_used;
+  ro.noise = options.noise;
+  return ro;
+}
 
+// The model given by the settings alone (nothing left to choose, or the linear stage only), or
+// the reused one with the settings' forced entries applied.
+std::optional<CameraModelSpec> given_model(const CalibrationOptions& options) {
+  const std::vector<CameraModelSpec> candidates = candidate_models(options.intrinsics);
+  if (!options.reuse_model) {
+    if (candidates.size() == 1 || !options.refine) return candidates.front();
+    return std::nullopt;
+  }
+  CameraModelSpec s = *options.reuse_model;
+  auto force = [](IntrinsicSetting st, bool& field) {
+    if (st == IntrinsicSetting::kEstimate) field = true;
+    if (st == IntrinsicSetting::kHold) field = false;
+  };
+  const IntrinsicSettings& in = options.intrinsics;
+  force(in.focal_length, s.focal_length);
+  force(in.principal_point, s.principal_point);
+  force(in.aspect, s.aspect);
+  force(in.k1, s.k1);
+  force(in.k2, s.k2);
+  return s;
+}
+
+struct ModelSolve {
+  RefineResult fit;
+  CameraModelChoice choice;
+};
+
+// Solves every candidate camera model from `start` and keeps the chosen one (model_choice.hpp).
+ModelSolve solve_choosing_model(const CalibrationProblem& used, const ModelParameters& start,
+                                const CalibrationOptions& options, bool taught) {
+  const std::vector<CameraModelSpec> candidates = candidate_models(options.intrinsics);
+  std::vector<SolvedCandidate> solved;
+  ModelParameters from = start;
+  for (const CameraModelSpec& spec : candidates) {
+    try {
+      solved.push_back({spec, refine(used, from, refine_options(options, taught, spec))});
+    } catch (const CalibrationError&) {
+      if (solved.empty()) throw;  // the simplest model must solve
+      continue;
+    }
+    if (solved.size() == 1) {  // the others start from the simplest model's solution
+      from.flange_T_camera = solved.front().fit.parameters.flange_T_camera;
+      from.base_T_mask = solved.front().fit.parameters.base_T_mask;
+      from.camera.focal_length_px = solved.front().fit.parameters.camera.focal_length_px;
+    }
+  }
+  ModelSolve out;
+  out.choice = choose_camera_model(solved, options.intrinsics, used);
+  for (SolvedCandidate& c : solved) {
+    if (c.spec == out.choice.chosen) out.fit = std::move(c.fit);
+  }
+  return out;
+}
+
+// Pixel-only weighting against the noise model's, by leave-one-view-out prediction at the reported
+// poses: the pixel-only fit is kept when it predicts better by more than one standard error of the
+// paired per-view difference.
+void choose_weighting(const CalibrationProblem& used, const CalibrationOptions& options, bool taught,
+                      CalibrationResult& result) {
+  const RefineResult& gls = result.refinement;
+  const int K = static_cast<int>(used.views.size());
+  if (!options.refine || !options.noise.pose_corrections || !options.noise.choose_weighting || K < 4) return;
+  RefineOptions ro = refine_options(options, taught, result.model.chosen);
+  ro.noise.pose_corrections = false;
+  RefineResult ls = refine(used, gls.parameters, ro);
+  std::vector<double> a, b;
+  double sa = 0, sb = 0;
+  for (int k = 0; k < K; ++k) {
+    const double n = static_cast<double>(used.views[static_cast<std::size_t>(k)].points.size());
+    a.push_back(std::pow(gls.view_loo_rms_px[static_cast<std::size_t>(k)], 2) * n);
+    b.push_back(std::pow(ls.view_loo_rms_px[static_cast<std::size_t>(k)], 2) * n);
+    sa += a.back();
+    sb += b.back();
+  }
+  WeightingChoice& w = result.weighting;
+  w.compared = true;
+  w.loo_rms_noise_model_px = gls.loo_rms_px;
+  w.loo_rms_pixel_only_px = ls.loo_rms_px;
+  if (!std::isfinite(sa) || !std::isfinite(sb)) return;
+  double mean = (sa - sb) / K, ss = 0;
+  for (int k = 0; k < K; ++k) ss += std::pow(a[static_cast<std::size_t>(k)] - b[static_cast<std::size_t>(k)] - mean, 2);
+  const double se = std::sqrt(K * ss / (K - 1));
+  if (sa - sb > se) {
+    w.chosen = PoseWeighting::kPixelOnly;
+    result.refinement = std::move(ls);
+  }
+}
+
+// Standard deviations from the refinement's covariance; refuses a zero or non-finite one.
+void fill_stddevs(CalibrationResult& result, bool taught) {
+  const RefineResult& r = result.refinement;
+  for (std::size_t i = 0; i < r.names.size(); ++i) {
+    const double v = r.covariance(static_cast<int>(i), static_cast<int>(i));
+    if (!(v > 0) || !std::isfinite(v)) {
+      throw CalibrationError(CalibrationErrorKind::kNotDetermined,
+                             "the views cannot determine " + r.names[i] + " (its variance is " + std::to_string(v) +
+                                 "): add views, or hold it at its nominal value");
+    }
+  }
   auto sd = [&](const std::string& name) {
     for (std::size_t i = 0; i < r.names.size(); ++i) {
-      if (r.names[i] == name) return std::sqrt(std::max(0.0, r.covariance(static_cast<int>(i), static_cast<int>(i))));
+      if (r.names[i] == name) return std::sqrt(r.covariance(static_cast<int>(i), static_cast<int>(i)));
     }
     return 0.0;
   };
   auto sd3 = [&](const std::string& prefix, const char* a, const char* b, const char* c) {
     return Eigen::Vector3d(sd(prefix + a), sd(prefix + b), sd(prefix + c));
   };
-  result.stddev.rotation_deg = sd3("flange_T_camera.", "rx", "ry", "rz") / kDeg;
-  result.stddev.translation_m = sd3("flange_T_camera.", "tx", "ty", "tz");
-  result.stddev.focal_length_px = sd("focal_length_px");
+  StandardDeviations& s = result.stddev;
+  s = {};
+  s.rotation_deg = sd3("flange_T_camera.", "rx", "ry", "rz") / kDeg;
+  s.translation_m = sd3("flange_T_camera.", "tx", "ty", "tz");
+  s.focal_length_px = sd("focal_length_px");
   if (!taught) {
-    result.stddev.mask_rotation_deg = sd3("base_T_mask.", "rx", "ry", "rz") / kDeg;
-    result.stddev.mask_translation_m = sd3("base_T_mask.", "tx", "ty", "tz");
+    s.mask_rotation_deg = sd3("base_T_mask.", "rx", "ry", "rz") / kDeg;
+    s.mask_translation_m = sd3("base_T_mask.", "tx", "ty", "tz");
   }
-  if (options.estimate_principal_point) {
-    result.stddev.principal_point_px = Eigen::Vector2d(sd("principal_point_px.x"), sd("principal_point_px.y"));
-  }
-  if (options.estimate_distortion) result.stddev.distortion = Eigen::Vector2d(sd("k1"), sd("k2"));
+  const CameraModelSpec& m = result.model.chosen;
+  if (m.principal_point) s.principal_point_px = Eigen::Vector2d(sd("principal_point_px.x"), sd("principal_point_px.y"));
+  if (m.k1) s.k1 = sd("k1");
+  if (m.k2) s.k2 = sd("k2");
+  if (m.aspect) s.scale_factor_x = sd("scale_factor_x");
+}
 
-
-  // Outlier views: drop and solve again without them.
-  if (options.refine && options.outlier_view_factor > 0 && result.view_rms_px.size() >= 4) {
-    std::vector<double> sorted = result.view_rms_px;
-    std::sort(sorted.begin(), sorted.end());
-    const double limit = std::max(options.outlier_view_factor * sorted[sorted.size() / 2], options.outlier_view_min_px);
-    std::vector<int> keep;
-    std::vector<ViewRejection> dropped;
-    for (std::size_t i = 0; i < result.view_rms_px.size(); ++i) {
-      const int k = result.views_used_index[i];
-      if (result.view_rms_px[i] > limit) {
-        dropped.push_back({k, "outlier view: reprojection RMS " + std::to_string(result.view_rms_px[i]) +
-                                  " px, more than " + std::to_string(limit) + " px (the frame may not belong to its pose)"});
-      } else {
-        keep.push_back(k);
-      }
-    }
-    if (!dropped.empty() && keep.size() >= 3) {
-      CalibrationProblem reduced = problem;
-      reduced.views.clear();
-      for (int k : keep) reduced.views.push_back(problem.views[static_cast<std::size_t>(k)]);
-      CalibrationOptions once = options;
-      once.outlier_view_factor = 0.0;
-      CalibrationResult again = calibrate(reduced, once);
-      for (auto& k : again.views_used_index) k = keep[static_cast<std::size_t>(k)];
-      for (auto& v : again.views_rejected) v.view = keep[static_cast<std::size_t>(v.view)];
-      again.views_rejected.insert(again.views_rejected.end(), result.views_rejected.begin(), result.views_rejected.end());
-      again.views_rejected.insert(again.views_rejected.end(), dropped.begin(), dropped.end());
-      std::sort(again.views_rejected.begin(), again.views_rejected.end(),
-                [](const ViewRejection& a, const ViewRejection& b) { return a.view < b.view; });
-      return again;
+// The outlier-view rule: views far off at their reported pose are dropped and the solve repeated.
+std::optional<CalibrationResult> without_outlier_views(const CalibrationProblem& problem, const CalibrationOptions& options,
+                                                       const CalibrationResult& result) {
+  const std::vector<double>& rms = result.refinement.view_rms_reported_px;
+  if (!options.refine || options.outlier_view_factor <= 0 || rms.size() < 4) return std::nullopt;
+  std::vector<double> sorted = rms;
+  std::sort(sorted.begin(), sorted.end());
+  const double limit = std::max(options.outlier_view_factor * sorted[sorted.size() / 2], options.outlier_view_min_px);
+  std::vector<int> keep;
+  std::vector<ViewRejection> dropped;
+  for (std::size_t i = 0; i < rms.size(); ++i) {
+    const int k = result.views_used_index[i];
+    if (rms[i] > limit) {
+      dropped.push_back({k, "outlier view: reprojection RMS " + std::to_string(rms[i]) + " px at its reported pose, more than " +
+                                std::to_string(limit) + " px (the frame may not belong to its pose)"});
+    } else {
+      keep.push_back(k);
     }
   }
-  if (options.estimate_aspect) result.stddev.scale_factor_x = sd("scale_factor_x");
+  if (dropped.empty() || keep.size() < 3) return std::nullopt;
+  CalibrationProblem reduced = problem;
+  reduced.views.clear();
+  for (int k : keep) reduced.views.push_back(problem.views[static_cast<std::size_t>(k)]);
+  CalibrationOptions once = options;
+  once.outlier_view_factor = 0.0;
+  CalibrationResult again = calibrate(reduced, once);
+  for (auto& k : again.views_used_index) k = keep[static_cast<std::size_t>(k)];
+  for (auto& v : again.views_rejected) v.view = keep[static_cast<std::size_t>(v.view)];
+  again.views_rejected.insert(again.views_rejected.end(), result.views_rejected.begin(), result.views_rejected.end());
+  again.views_rejected.insert(again.views_rejected.end(), dropped.begin(), dropped.end());
+  std::sort(again.views_rejected.begin(), again.views_rejected.end(),
+            [](const ViewRejection& a, const ViewRejection& b) { return a.view < b.view; });
+  return again;
+}
+
+}  // namespace
+
+CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options) {
+  check_problem(problem);
+  CalibrationResult result;
+  const bool taught = problem.base_T_mask.has_value();
+  result.mask_pose_estimated = !taught;
+  const std::vector<int> usable = linear_stage(problem, options, usable_views(problem, options, result), result);
+
+  CalibrationProblem used = problem;
+  used.views.clear();
+  for (int k : usable) used.views.push_back(problem.views[k]);
+  std::sort(result.views_rejected.begin(), result.views_rejected.end(),
+            [](const ViewRejection& a, const ViewRejection& b) { return a.view < b.view; });
+  ModelParameters start;
+  start.flange_T_camera = result.linear.flange_T_camera;
+  start.base_T_mask = result.linear.base_T_mask;
+  start.camera = problem.camera;
+  if (options.intrinsics.focal_length != IntrinsicSetting::kHold) start.camera.focal_length_px = result.linear.focal_length_px;
+
+  if (const std::optional<CameraModelSpec> given = given_model(options)) {
+    result.model = given_camera_model(*given, options.intrinsics, options.reuse_model.has_value());
+    const RefineOptions ro = refine_options(options, taught, *given);
+    result.refinement = options.refine ? refine(used, start, ro) : evaluate(used, start, ro);
+  } else {
+    ModelSolve m = solve_choosing_model(used, start, options, taught);
+    result.model = std::move(m.choice);
+    result.refinement = std::move(m.fit);
+  }
+  choose_weighting(used, options, taught, result);
+  result.refined = options.refine;
+  const RefineResult& r = result.refinement;
+  result.flange_T_camera = r.parameters.flange_T_camera;
+  result.base_T_mask = r.parameters.base_T_mask;
+  result.camera = r.parameters.camera;
+  result.nominal_camera = problem.camera;
+  result.reprojection_rms_px = r.rms_px;
+  result.view_rms_px = r.view_rms_px;
+  result.views_used = static_cast<int>(usable.size());
+  result.views_used_index = usable;
+  result.points_used = r.points_used;
+  result.noise = r.variances;
+  result.loo_prediction_rms_px = r.loo_rms_px;
+  fill_stddevs(result, taught);
+  if (std::optional<CalibrationResult> again = without_outlier_views(problem, options, result)) return std::move(*again);
+  result.budget = error_budget(result, used);
+  result.weakest = weakest_direction(result, used);
+  result.verdict = verdict_of(result.budget);
+  result.notes = operator_notes(result);
   return result;
 }
+
+namespace {
+
+// Jackknife standard errors over the solved folds, and their ratios to the stddevs.
+void jackknife(LeaveOneOut& out, const std::vector<Eigen::Matrix<double, 6, 1>>& folds, const StandardDeviations& sd) {
+  const int n = static_cast<int>(folds.size());
+  out.folds_solved = n;
+  if (n < 3) return;
+  Eigen::Matrix<double, 6, 1> mean = Eigen::Matrix<double, 6, 1>::Zero();
+  for (const auto& f : folds) mean += f;
+  mean /= n;
+  Eigen::Matrix<double, 6, 1> ss = Eigen::Matrix<double, 6, 1>::Zero();
+  for (const auto& f : folds) ss += (f - mean).cwiseAbs2();
+  const Eigen::Matrix<double, 6, 1> se = (ss * (n - 1.0) / n).cwiseSqrt();
+  out.jackknife_rotation_deg = se.head<3>();
+  out.jackknife_translation_m = se.tail<3>();
+  out.jackknife_ratio_rotation = se.head<3>().cwiseQuotient(sd.rotation_deg);
+  out.jackknife_ratio_translation = se.tail<3>().cwiseQuotient(sd.translation_m);
+}
+
+}  // namespace
 
 LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationResult& full, const CalibrationOptions& options) {
   LeaveOneOut out;
   CalibrationOptions once = options;
   once.outlier_view_factor = 0.0;
+  once.reuse_model = full.model.chosen;
+  once.noise.choose_weighting = false;
+  once.noise.pose_corrections = full.weighting.chosen == PoseWeighting::kNoiseModel && options.noise.pose_corrections;
   const Eigen::Matrix3d R = full.flange_T_camera.linear();
+  std::vector<Eigen::Matrix<double, 6, 1>> folds;
   for (const int left_out : full.views_used_index) {
     CalibrationProblem reduced = problem;
     reduced.views.clear();
@@ -618,9 +777,12 @@ LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationRe
       v.rotation_deg = dw.norm();
       v.translation_m = dt.norm();
       for (int a = 0; a < 3; ++a) {
-        if (full.stddev.rotation_deg[a] > 0) v.normalised = std::max(v.normalised, std::abs(dw[a]) / full.stddev.rotation_deg[a]);
-        if (full.stddev.translation_m[a] > 0) v.normalised = std::max(v.normalised, std::abs(dt[a]) / full.stddev.translation_m[a]);
+        v.normalised = std::max(v.normalised, std::abs(dw[a]) / full.stddev.rotation_deg[a]);
+        v.normalised = std::max(v.normalised, std::abs(dt[a]) / full.stddev.translation_m[a]);
       }
+      Eigen::Matrix<double, 6, 1> f;
+      f << dw, dt;
+      folds.push_back(f);
     } catch (const CalibrationError& e) {
       v.normalised = std::numeric_limits<double>::infinity();
       v.refused = e.what();
@@ -633,6 +795,7 @@ LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationRe
     }
     out.views.push_back(v);
   }
+  jackknife(out, folds, full.stddev);
   return out;
 }
 

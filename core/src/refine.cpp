@@ -1,207 +1,195 @@
 #include "handeye/core/refine.hpp"
 
-#include <unsupported/Eigen/LevenbergMarquardt>
-
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <cstdio>
+#include <cstdlib>
 
 #include "handeye/core/rotation.hpp"
+#include "mixed_system.hpp"
+#include "variance_components.hpp"
 
 namespace handeye::core {
 
-ReprojectionModel::ReprojectionModel(const CalibrationProblem& problem,
-                                     const ModelParameters& linearisation_point,
-                                     const RefineOptions& options)
-    : problem_(problem), base_(linearisation_point), options_(options) {
-  names_ = {"flange_T_camera.rx", "flange_T_camera.ry", "flange_T_camera.rz",
-            "flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz"};
-  if (options_.estimate_focal_length) names_.push_back("focal_length_px");
-  if (options_.estimate_mask_pose) {
-    for (const char* n : {"rx", "ry", "rz", "tx", "ty", "tz"}) names_.push_back(std::string("base_T_mask.") + n);
-  }
-  if (options_.estimate_principal_point) {
-    names_.push_back("principal_point_px.x");
-    names_.push_back("principal_point_px.y");
-  }
-  if (options_.estimate_distortion) {
-    names_.push_back("k1");
-    names_.push_back("k2");
-  }
-  if (options_.estimate_aspect) names_.push_back("scale_factor_x");
-  num_params_ = static_cast<int>(names_.size());
-  for (std::size_t k = 0; k < problem_.views.size(); ++k) {
-    for (std::size_t j = 0; j < problem_.views[k].points.size(); ++j) point_view_.push_back(static_cast<int>(k));
-  }
-  num_points_ = static_cast<int>(point_view_.size());
-  weights_.assign(num_points_, 1.0);
+using detail::Matrix6d;
+using detail::Vector6d;
+using detail::ViewGram;
+
+int CameraModelSpec::count() const {
+  return (focal_length ? 1 : 0) + (principal_point ? 2 : 0) + (aspect ? 1 : 0) + (k1 ? 1 : 0) + (k2 ? 1 : 0);
 }
 
-ModelParameters ReprojectionModel::at(const Eigen::VectorXd& x) const {
-  ModelParameters p = base_;
-  int i = 0;
-  p.flange_T_camera = perturb_left(base_.flange_T_camera, x.segment<6>(i));
-  i += 6;
-  if (options_.estimate_focal_length) p.camera.focal_length_px = base_.camera.focal_length_px + x[i++];
-  if (options_.estimate_mask_pose) {
-    p.base_T_mask = perturb_left(base_.base_T_mask, x.segment<6>(i));
-    i += 6;
-  }
-  if (options_.estimate_principal_point) {
-    p.camera.principal_point_px = base_.camera.principal_point_px + x.segment<2>(i);
-    i += 2;
-  }
-  if (options_.estimate_distortion) {
-    p.camera.k1 = base_.camera.k1 + x[i];
-    p.camera.k2 = base_.camera.k2 + x[i + 1];
-    i += 2;
-  }
-  if (options_.estimate_aspect) p.camera.scale_factor_x = base_.camera.scale_factor_x + x[i];
-  return p;
+std::string CameraModelSpec::describe() const {
+  std::string s;
+  auto add = [&](bool on, const char* name) {
+    if (!on) return;
+    if (!s.empty()) s += ", ";
+    s += name;
+  };
+  add(focal_length, "f");
+  add(principal_point, "cx cy");
+  add(aspect, "S_x");
+  add(k1, "k1");
+  add(k2, "k2");
+  return s.empty() ? "none" : s;
 }
 
-void ReprojectionModel::residuals(const Eigen::VectorXd& x, Eigen::VectorXd& r) const {
-  const ModelParameters p = at(x);
-  r.resize(num_residuals());
-  const Pose camera_T_flange = p.flange_T_camera.inverse();
-  int n = 0;
-  for (const View& v : problem_.views) {
-    const Pose camera_T_mask = camera_T_flange * v.base_T_flange.inverse() * p.base_T_mask;
-    for (const PointObservation& o : v.points) {
-      const Eigen::Vector3d pc = camera_T_mask * problem_.mask.point(o.row, o.col);
-      const double sw = std::sqrt(weights_[n]);
-      const Eigen::Vector2d e = pc.z() > 0 ? Eigen::Vector2d(p.camera.project(pc) - o.px)
-                                           : Eigen::Vector2d(1e6, 1e6);  // behind the camera
-      r.segment<2>(2 * n) = sw * e;
-      ++n;
-    }
+std::string to_string(VarianceOrigin origin) {
+  switch (origin) {
+    case VarianceOrigin::kEstimated: return "estimated";
+    case VarianceOrigin::kEstimatedWithPrior: return "estimated_with_prior";
+    case VarianceOrigin::kDeclared: return "declared";
+    case VarianceOrigin::kDefault: return "default";
+    case VarianceOrigin::kFixed: return "fixed";
   }
-}
-
-void ReprojectionModel::numerical_jacobian(const Eigen::VectorXd& x, Eigen::MatrixXd& J) const {
-  J.resize(num_residuals(), num_params_);
-  Eigen::VectorXd rp, rm;
-  for (int j = 0; j < num_params_; ++j) {
-    // Steps: 1e-6 rad / m for poses, relative for the camera parameters.
-    double h = 1e-6;
-    const std::string& name = names_[j];
-    if (name == "focal_length_px") h = 1e-6 * std::max(1.0, base_.camera.focal_length_px);
-    if (name.rfind("principal_point", 0) == 0) h = 1e-4;
-    Eigen::VectorXd xp = x, xm = x;
-    xp[j] += h;
-    xm[j] -= h;
-    residuals(xp, rp);
-    residuals(xm, rm);
-    J.col(j) = (rp - rm) / (2 * h);
-  }
-}
-
-void ReprojectionModel::jacobian(const Eigen::VectorXd& x, Eigen::MatrixXd& J) const {
-  // Analytic, with every pose perturbation taken on the left of the pose at x (exact at x = 0;
-  // elsewhere it differs from d/dx by an invertible factor, which changes neither the stationary
-  // point nor, at x = 0 where the covariance is taken, the covariance).
-  const ModelParameters p = at(x);
-  J.setZero(num_residuals(), num_params_);
-  const Eigen::Matrix3d RXt = p.flange_T_camera.linear().transpose();
-  const Eigen::Vector3d tX = p.flange_T_camera.translation();
-  const CameraModel& cam = p.camera;
-  const double aspect = cam.aspect();
-  int n = 0;
-  for (const View& v : problem_.views) {
-    const Pose flange_T_base = v.base_T_flange.inverse();
-    const Eigen::Matrix3d RXt_RAt = RXt * flange_T_base.linear();
-    for (const PointObservation& o : v.points) {
-      const Eigen::Vector3d P = problem_.mask.point(o.row, o.col);
-      const Eigen::Vector3d RZP = p.base_T_mask.linear() * P;
-      const Eigen::Vector3d b = RZP + p.base_T_mask.translation();  // in the base frame
-      const Eigen::Vector3d q = flange_T_base * b;                     // in the flange frame
-      const Eigen::Vector3d pc = RXt * (q - tX);                       // in the camera frame
-      if (!(pc.z() > 0)) {
-        ++n;
-        continue;  // residual is a constant penalty there
-      }
-      const double iz = 1.0 / pc.z();
-      const double xn = pc.x() * iz, yn = pc.y() * iz;
-      const double r2 = xn * xn + yn * yn;
-      const double d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
-      const double dd_dr2 = cam.k1 + 2.0 * cam.k2 * r2;
-      // d(u, v) / d(xn, yn)
-      Eigen::Matrix2d Dn;
-      Dn << d + xn * dd_dr2 * 2 * xn, xn * dd_dr2 * 2 * yn, yn * dd_dr2 * 2 * xn, d + yn * dd_dr2 * 2 * yn;
-      Dn *= cam.focal_length_px;
-      Dn.row(0) *= aspect;
-      Eigen::Matrix<double, 2, 3> Dp;  // d(xn, yn) / d(pc)
-      Dp << iz, 0, -xn * iz, 0, iz, -yn * iz;
-      const double sw = std::sqrt(weights_[n]);
-      const Eigen::Matrix<double, 2, 3> Dpix = sw * Dn * Dp;  // d(pixel) / d(pc)
-      const int row = 2 * n;
-      int col = 0;
-      // flange_T_camera: pc = R_X^T exp(-w) (q - t_X - dt)
-      J.block<2, 3>(row, col) = Dpix * RXt * skew(q - tX);
-      J.block<2, 3>(row, col + 3) = -Dpix * RXt;
-      col += 6;
-      if (options_.estimate_focal_length) {
-        J(row, col) = sw * aspect * d * xn;
-        J(row + 1, col) = sw * d * yn;
-        ++col;
-      }
-      if (options_.estimate_mask_pose) {
-        // b = exp(w) R_Z P + t_Z + dt
-        J.block<2, 3>(row, col) = -Dpix * RXt_RAt * skew(RZP);
-        J.block<2, 3>(row, col + 3) = Dpix * RXt_RAt;
-        col += 6;
-      }
-      if (options_.estimate_principal_point) {
-        J(row, col) = sw;
-        J(row + 1, col + 1) = sw;
-        col += 2;
-      }
-      if (options_.estimate_distortion) {
-        const double f = cam.focal_length_px;
-        J(row, col) = sw * aspect * f * xn * r2;
-        J(row + 1, col) = sw * f * yn * r2;
-        J(row, col + 1) = sw * aspect * f * xn * r2 * r2;
-        J(row + 1, col + 1) = sw * f * yn * r2 * r2;
-        col += 2;
-      }
-      if (options_.estimate_aspect) {
-        // u = cx + aspect f d xn, aspect = S_x dy / dx: du / dS_x = aspect / S_x * f d xn.
-        J(row, col) = sw * aspect / cam.scale_factor_x * cam.focal_length_px * d * xn;
-      }
-      ++n;
-    }
-  }
-}
-
-std::vector<double> ReprojectionModel::point_errors(const Eigen::VectorXd& x) const {
-  ReprojectionModel unweighted = *this;
-  unweighted.weights_.assign(num_points_, 1.0);
-  Eigen::VectorXd r;
-  unweighted.residuals(x, r);
-  std::vector<double> out(num_points_);
-  for (int n = 0; n < num_points_; ++n) out[n] = r.segment<2>(2 * n).norm();
-  return out;
+  return "unknown";
 }
 
 namespace {
 
-struct Functor : Eigen::DenseFunctor<double> {
-  explicit Functor(const ReprojectionModel& m)
-      : Eigen::DenseFunctor<double>(m.num_parameters(), m.num_residuals()), model(m) {}
-  int operator()(const InputType& x, ValueType& f) const {
-    Eigen::VectorXd r;
-    model.residuals(x, r);
-    f = r;
-    return 0;
+constexpr double kDeg = M_PI / 180.0;
+
+// Left Jacobian of SO(3): exp(w + dw) ~ exp(Jl(w) dw) exp(w).
+Eigen::Matrix3d left_jacobian(const Eigen::Vector3d& w) {
+  const double t = w.norm();
+  const Eigen::Matrix3d K = skew(w);
+  if (t < 1e-8) return Eigen::Matrix3d::Identity() + 0.5 * K;
+  return Eigen::Matrix3d::Identity() + (1 - std::cos(t)) / (t * t) * K + (t - std::sin(t)) / (t * t * t) * K * K;
+}
+
+}  // namespace
+
+ReprojectionModel::ReprojectionModel(const CalibrationProblem& problem, const RefineOptions& options)
+    : problem_(problem), options_(options) {
+  names_ = {"flange_T_camera.rx", "flange_T_camera.ry", "flange_T_camera.rz",
+            "flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz"};
+  auto next = [&] { return static_cast<int>(names_.size()); };
+  const CameraModelSpec& m = options_.intrinsics;
+  if (m.focal_length) {
+    i_f_ = next();
+    names_.push_back("focal_length_px");
   }
-  int df(const InputType& x, JacobianType& J) const {
-    Eigen::MatrixXd Jd;
-    model.jacobian(x, Jd);
-    J = Jd;
-    return 0;
+  if (options_.estimate_mask_pose) {
+    i_mask_ = next();
+    for (const char* n : {"rx", "ry", "rz", "tx", "ty", "tz"}) names_.push_back(std::string("base_T_mask.") + n);
   }
-  const ReprojectionModel& model;
-};
+  if (m.principal_point) {
+    i_pp_ = next();
+    names_.push_back("principal_point_px.x");
+    names_.push_back("principal_point_px.y");
+  }
+  if (m.k1) {
+    i_k1_ = next();
+    names_.push_back("k1");
+  }
+  if (m.k2) {
+    i_k2_ = next();
+    names_.push_back("k2");
+  }
+  if (m.aspect) {
+    i_sx_ = next();
+    names_.push_back("scale_factor_x");
+  }
+}
+
+ModelParameters ReprojectionModel::plus(const ModelParameters& base, const Eigen::VectorXd& x) const {
+  ModelParameters p = base;
+  p.flange_T_camera = perturb_left(base.flange_T_camera, x.segment<6>(0));
+  if (i_f_ >= 0) p.camera.focal_length_px += x[i_f_];
+  if (i_mask_ >= 0) p.base_T_mask = perturb_left(base.base_T_mask, x.segment<6>(i_mask_));
+  if (i_pp_ >= 0) p.camera.principal_point_px += x.segment<2>(i_pp_);
+  if (i_k1_ >= 0) p.camera.k1 += x[i_k1_];
+  if (i_k2_ >= 0) p.camera.k2 += x[i_k2_];
+  if (i_sx_ >= 0) p.camera.scale_factor_x += x[i_sx_];
+  return p;
+}
+
+void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCorrection& delta, const double* w,
+                                  Eigen::MatrixXd& out) const {
+  const View& v = problem_.views[static_cast<std::size_t>(k)];
+  const int np = num_parameters();
+  const int n = static_cast<int>(v.points.size());
+  out.setZero(2 * n, np + 7);
+  const Pose base_T_flange = perturb_left(v.base_T_flange, delta);
+  const Pose flange_T_base = base_T_flange.inverse();
+  const Eigen::Matrix3d RXt = p.flange_T_camera.linear().transpose();
+  const Eigen::Vector3d tX = p.flange_T_camera.translation();
+  const Eigen::Matrix3d RXt_RAt = RXt * flange_T_base.linear();
+  const Eigen::Vector3d tA = base_T_flange.translation();
+  const Eigen::Matrix3d Jl = left_jacobian(delta.head<3>());
+  const CameraModel& cam = p.camera;
+  const double aspect = cam.aspect();
+  const double f = cam.focal_length_px;
+  for (int i = 0; i < n; ++i) {
+    const PointObservation& o = v.points[static_cast<std::size_t>(i)];
+    const Eigen::Vector3d P = problem_.mask.point(o.row, o.col);
+    const Eigen::Vector3d RZP = p.base_T_mask.linear() * P;
+    const Eigen::Vector3d b = RZP + p.base_T_mask.translation();  // in the base frame
+    const Eigen::Vector3d q = flange_T_base * b;                     // in the flange frame
+    const Eigen::Vector3d pc = RXt * (q - tX);                       // in the camera frame
+    const int row = 2 * i;
+    const double sw = w ? std::sqrt(w[i]) : 1.0;
+    if (!(pc.z() > 0)) {
+      out(row, np + 6) = out(row + 1, np + 6) = sw * 1e6;  // behind the camera: a constant penalty
+      continue;
+    }
+    const double iz = 1.0 / pc.z();
+    const double xn = pc.x() * iz, yn = pc.y() * iz;
+    const double r2 = xn * xn + yn * yn;
+    const double d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
+    const double dd_dr2 = cam.k1 + 2.0 * cam.k2 * r2;
+    Eigen::Matrix2d Dn;  // d(u, v) / d(xn, yn)
+    Dn << d + 2 * xn * xn * dd_dr2, 2 * xn * yn * dd_dr2, 2 * xn * yn * dd_dr2, d + 2 * yn * yn * dd_dr2;
+    Dn *= f;
+    Dn.row(0) *= aspect;
+    Eigen::Matrix<double, 2, 3> Dp;  // d(xn, yn) / d(pc)
+    Dp << iz, 0, -xn * iz, 0, iz, -yn * iz;
+    const Eigen::Matrix<double, 2, 3> Dpix = sw * Dn * Dp;
+    const Eigen::Matrix<double, 2, 3> Dq = Dpix * RXt;        // d(pixel) / d(q)
+    const Eigen::Matrix<double, 2, 3> Db = Dpix * RXt_RAt;    // d(pixel) / d(b)
+    out.block<2, 3>(row, 0) = Dq * skew(q - tX);
+    out.block<2, 3>(row, 3) = -Dq;
+    if (i_f_ >= 0) {
+      out(row, i_f_) = sw * aspect * d * xn;
+      out(row + 1, i_f_) = sw * d * yn;
+    }
+    if (i_mask_ >= 0) {
+      out.block<2, 3>(row, i_mask_) = -Db * skew(RZP);
+      out.block<2, 3>(row, i_mask_ + 3) = Db;
+    }
+    if (i_pp_ >= 0) {
+      out(row, i_pp_) = sw;
+      out(row + 1, i_pp_ + 1) = sw;
+    }
+    if (i_k1_ >= 0) {
+      out(row, i_k1_) = sw * aspect * f * xn * r2;
+      out(row + 1, i_k1_) = sw * f * yn * r2;
+    }
+    if (i_k2_ >= 0) {
+      out(row, i_k2_) = sw * aspect * f * xn * r2 * r2;
+      out(row + 1, i_k2_) = sw * f * yn * r2 * r2;
+    }
+    if (i_sx_ >= 0) out(row, i_sx_) = sw * aspect / cam.scale_factor_x * f * d * xn;  // u = cx + aspect f d xn
+    // The view's pose correction: q = R_A^T (b - t_A) with R_A <- exp(Jl dw) R_A, t_A <- t_A + dt.
+    out.block<2, 3>(row, np) = Db * skew(b - tA) * Jl;
+    out.block<2, 3>(row, np + 3) = -Db;
+    out.block<2, 1>(row, np + 6) = sw * (cam.project(pc) - o.px);
+  }
+}
+
+void ReprojectionModel::view(int k, const ModelParameters& p, const PoseCorrection& delta, Eigen::VectorXd& r,
+                             Eigen::MatrixXd* J, Eigen::MatrixXd* B) const {
+  Eigen::MatrixXd out;
+  linearise(k, p, delta, nullptr, out);
+  const int np = num_parameters();
+  r = out.col(np + 6);
+  if (J) *J = out.leftCols(np);
+  if (B) *B = out.middleCols(np, 6);
+}
+
+namespace {
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0.0;
@@ -210,130 +198,374 @@ double median(std::vector<double> v) {
   return *mid;
 }
 
-std::vector<double> huber_weights(const std::vector<double>& err, double threshold) {
-  std::vector<double> w(err.size());
+// The state of a solve: parameters, pose corrections, point weights, variances.
+struct Solve {
+  const CalibrationProblem& problem;
+  const ReprojectionModel& model;
+  ModelParameters p;
+  std::vector<PoseCorrection> delta;
+  std::vector<double> w;         // per point, in view order
+  std::vector<int> first_point;  // per view: index of its first point in w
+  double sigma2 = 1.0;
+  Vector6d s = Vector6d::Zero();  // pose sigmas per component
+
+  Solve(const CalibrationProblem& pr, const ReprojectionModel& m, const ModelParameters& start)
+      : problem(pr), model(m), p(start), delta(pr.views.size(), PoseCorrection::Zero()) {
+    int n = 0;
+    for (const View& v : pr.views) {
+      first_point.push_back(n);
+      n += static_cast<int>(v.points.size());
+    }
+    w.assign(static_cast<std::size_t>(n), 1.0);
+  }
+  [[nodiscard]] const double* weights(int k) const { return w.data() + first_point[static_cast<std::size_t>(k)]; }
+};
+
+// Per-point 2-D residual (predicted - observed) of view k.
+void view_residuals(const CalibrationProblem& problem, int k, const ModelParameters& p, const PoseCorrection& delta,
+                    std::vector<Eigen::Vector2d>& out) {
+  const View& v = problem.views[static_cast<std::size_t>(k)];
+  const Pose camera_T_mask = p.flange_T_camera.inverse() * perturb_left(v.base_T_flange, delta).inverse() * p.base_T_mask;
+  out.resize(v.points.size());
+  for (std::size_t i = 0; i < v.points.size(); ++i) {
+    const Eigen::Vector3d pc = camera_T_mask * problem.mask.point(v.points[i].row, v.points[i].col);
+    out[i] = pc.z() > 0 ? Eigen::Vector2d(p.camera.project(pc) - v.points[i].px) : Eigen::Vector2d(1e6, 1e6);
+  }
+}
+
+double objective(const Solve& st, const ModelParameters& p, const std::vector<PoseCorrection>& delta) {
+  double pix = 0.0, prior = 0.0;
+  std::vector<Eigen::Vector2d> r;
+  for (int k = 0; k < static_cast<int>(st.problem.views.size()); ++k) {
+    view_residuals(st.problem, k, p, delta[static_cast<std::size_t>(k)], r);
+    const double* w = st.weights(k);
+    for (std::size_t i = 0; i < r.size(); ++i) pix += w[i] * r[i].squaredNorm();
+    for (int j = 0; j < 6; ++j) {
+      if (st.s[j] > 0) prior += std::pow(delta[static_cast<std::size_t>(k)][j] / st.s[j], 2);
+    }
+  }
+  return pix / st.sigma2 + prior;
+}
+
+std::vector<ViewGram> grams(const Solve& st, bool weighted) {
+  std::vector<ViewGram> out(st.problem.views.size());
+  Eigen::MatrixXd buf;
+  const int np = st.model.num_parameters();
+  for (int k = 0; k < static_cast<int>(out.size()); ++k) {
+    const PoseCorrection& d = st.delta[static_cast<std::size_t>(k)];
+    st.model.linearise(k, st.p, d, weighted ? st.weights(k) : nullptr, buf);
+    buf.col(np + 6) -= buf.middleCols(np, 6) * d;  // residual extrapolated to the reported pose
+    out[static_cast<std::size_t>(k)] = detail::gram_of(buf, np);
+  }
+  return out;
+}
+
+// Levenberg-Marquardt on the reduced system at fixed weights and variances. Returns iterations.
+int levenberg_marquardt(Solve& st, int max_iterations, bool& converged) {
+  double cost = objective(st, st.p, st.delta);
+  double mu = 1e-4;
+  std::vector<ViewGram> g;
+  bool relinearise = true;
+  converged = false;
+  int it = 0;
+  for (; it < max_iterations; ++it) {
+    if (relinearise) g = grams(st, true);
+    const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, mu, false, &st.delta);
+    if (!sol.ok) {
+      mu = std::max(mu * 10, 1e-6);
+      relinearise = false;
+      if (mu > 1e12) break;
+      continue;
+    }
+    const ModelParameters p = st.model.plus(st.p, sol.d_theta);
+    const double trial = objective(st, p, sol.delta);
+    if (std::getenv("HANDEYE_DEBUG2")) std::fprintf(stderr, "  it %d cost %.12g trial %.12g mu %.3g |dx| %.3g\n", it, cost, trial, mu, sol.d_theta.norm());
+    if (std::isfinite(trial) && trial <= cost) {
+      const double gain = cost - trial;
+      st.p = p;
+      st.delta = sol.delta;
+      cost = trial;
+      mu = std::max(mu / 5, 1e-12);
+      relinearise = true;
+      if (gain <= 1e-10 * cost + 1e-300 || sol.d_theta.norm() < 1e-15) {
+        converged = true;
+        ++it;
+        break;
+      }
+    } else if (std::isfinite(trial) && trial - cost <= 1e-10 * cost) {  // at the minimum within rounding
+      converged = true;
+      ++it;
+      break;
+    } else {
+      mu *= 5;
+      relinearise = false;
+      if (mu > 1e12) break;
+    }
+  }
+  return it;
+}
+
+// Huber weights from the current residuals; returns the threshold used.
+double huber_weights(const Solve& st, double given_threshold, std::vector<double>& w) {
+  std::vector<double> err;
+  err.reserve(st.w.size());
+  std::vector<Eigen::Vector2d> r;
+  for (int k = 0; k < static_cast<int>(st.problem.views.size()); ++k) {
+    view_residuals(st.problem, k, st.p, st.delta[static_cast<std::size_t>(k)], r);
+    for (const auto& e : r) err.push_back(e.norm());
+  }
+  double threshold = given_threshold;
+  if (threshold <= 0) threshold = std::max(3.0 * median(err) / std::sqrt(2.0 * std::log(2.0)), 1e-9);
+  w.resize(err.size());
   for (std::size_t i = 0; i < err.size(); ++i) w[i] = err[i] <= threshold ? 1.0 : threshold / err[i];
-  return w;
+  return threshold;
+}
+
+// Which variances are estimated, their starting values and their origin.
+struct VariancePlan {
+  detail::RemlSettings reml;
+  std::array<double, 3> start{1.0, 0.0, 0.0};
+  VarianceOrigin flange_origin = VarianceOrigin::kEstimated;
+};
+
+VariancePlan plan_variances(const CalibrationProblem& problem, const RefineOptions& o, double sigma2_start) {
+  VariancePlan v;
+  v.start[0] = sigma2_start;
+  const NoiseModelOptions& n = o.noise;
+  v.reml.prior_pseudo_observations = n.prior_pseudo_observations;
+  v.reml.ratio_lever_m = std::getenv("NORATIO") ? 0.0 : n.ratio_lever_m;
+  v.reml.ratio_spread = n.ratio_spread;
+  if (!n.pose_corrections) {
+    v.reml.free = {true, false, false};
+    v.flange_origin = VarianceOrigin::kFixed;
+    return v;
+  }
+  const FlangePoseSigma declared = problem.flange_pose_sigma.value_or(n.default_flange);
+  v.start[1] = std::pow(declared.rotation_deg * kDeg, 2);
+  v.start[2] = std::pow(declared.translation_m, 2);
+  const bool enough = static_cast<int>(problem.views.size()) >= n.min_views_for_flange_estimate;
+  if (!n.estimate || !enough) {
+    v.reml.free = {true, false, false};
+    v.flange_origin = problem.flange_pose_sigma ? VarianceOrigin::kDeclared : VarianceOrigin::kDefault;
+    return v;
+  }
+  if (problem.flange_pose_sigma) {
+    v.reml.prior_variance[1] = v.start[1];
+    v.reml.prior_variance[2] = v.start[2];
+    v.flange_origin = VarianceOrigin::kEstimatedWithPrior;
+  }
+  // Start an undeclared or zero estimate off the bound, where the score can move it.
+  v.start[1] = std::max(v.start[1], std::pow(n.default_flange.rotation_deg * kDeg, 2));
+  v.start[2] = std::max(v.start[2], std::pow(n.default_flange.translation_m, 2));
+  return v;
+}
+
+bool variances_settled(const std::array<double, 3>& a, const std::array<double, 3>& b) {
+  if (std::abs(a[0] - b[0]) > 1e-3 * std::max(a[0], b[0])) return false;
+  for (int g = 1; g < 3; ++g) {
+    if (std::abs(a[g] - b[g]) > 1e-2 * std::max(a[g], b[g]) && std::max(a[g], b[g]) > 1e-300) return false;
+  }
+  return true;
+}
+
+// -2 log predictive density of a view (constants dropped) at the global unknowns moved by dtheta,
+// its pose correction integrated out: r^T V^-1 r + log |V| with V = sigma^2 W^-1 + B S B^T, by
+// Woodbury from the view's Gram blocks.
+double predictive_deviance(const ViewGram& v, const Eigen::VectorXd& dtheta, double sigma2, const Vector6d& s) {
+  const double r2 = (v.c + 2.0 * v.a.dot(dtheta) + dtheta.dot(v.A * dtheta)) / sigma2;
+  const Vector6d beta = s.cwiseProduct(v.b + v.C.transpose() * dtheta) / sigma2;
+  const Matrix6d D = s.asDiagonal() * v.M * s.asDiagonal() / sigma2 + Matrix6d::Identity();
+  const Eigen::LLT<Matrix6d> llt(D);
+  const double log_det = 2.0 * llt.matrixLLT().diagonal().array().log().sum();
+  return r2 - beta.dot(llt.solve(beta)) + log_det + v.residuals * std::log(sigma2);
+}
+
+void fill_variances(RefineResult& r, const Solve& st, const detail::RemlResult& reml, const VariancePlan& plan) {
+  VarianceComponents& v = r.variances;
+  v.pixel_sigma_px = std::sqrt(st.sigma2);
+  v.flange.rotation_deg = st.s[0] / kDeg;
+  v.flange.translation_m = st.s[3];
+  v.pixel_origin = VarianceOrigin::kEstimated;
+  v.flange_origin = plan.flange_origin;
+  v.redundancy_pixel = reml.redundancy[0];
+  v.redundancy_flange_rotation = reml.redundancy[1];
+  v.redundancy_flange_translation = reml.redundancy[2];
+  v.flange_rotation_unresolved = reml.at_lower_bound[1];
+  v.flange_translation_unresolved = reml.at_lower_bound[2];
+  r.sigma_px = v.pixel_sigma_px;
+}
+
+// Residuals with and without the corrections; each view left out (linearised): its prediction
+// at correction 0, its predictive deviance, and the move of the global unknowns (returned).
+std::vector<Eigen::VectorXd> residuals_and_folds(RefineResult& r, const Solve& st, const std::vector<ViewGram>& g,
+                                                 const detail::MixedSolution& sol) {
+  Eigen::VectorXd G = Eigen::VectorXd::Zero(sol.H.rows());
+  for (const auto& gk : sol.view_g) G += gk;
+  const int np = st.model.num_parameters();
+  Eigen::MatrixXd buf;
+  double sum = 0, sum_rep = 0, sum_loo = 0;
+  int n_total = 0;
+  std::vector<Eigen::Vector2d> res;
+  std::vector<Eigen::VectorXd> folds;
+  for (int k = 0; k < static_cast<int>(st.problem.views.size()); ++k) {
+    view_residuals(st.problem, k, st.p, st.delta[static_cast<std::size_t>(k)], res);
+    double s2 = 0;
+    for (const auto& e : res) s2 += e.squaredNorm();
+    r.point_residuals_px.insert(r.point_residuals_px.end(), res.begin(), res.end());
+    st.model.linearise(k, st.p, PoseCorrection::Zero(), nullptr, buf);
+    const Eigen::VectorXd e0 = buf.col(np + 6);
+    const int n = static_cast<int>(res.size());
+    double loo = std::numeric_limits<double>::infinity();
+    double deviance = loo;
+    const Eigen::LLT<Eigen::MatrixXd> llt(sol.H - sol.view_H[static_cast<std::size_t>(k)]);
+    if (llt.info() == Eigen::Success) {
+      const Eigen::VectorXd dtheta = -llt.solve(G - sol.view_g[static_cast<std::size_t>(k)]);
+      loo = (e0 + buf.leftCols(np) * dtheta).squaredNorm();
+      deviance = predictive_deviance(g[static_cast<std::size_t>(k)], dtheta, st.sigma2, st.s);
+      folds.push_back(dtheta);
+    }
+    r.view_loo_deviance.push_back(deviance);
+    r.view_rms_px.push_back(n ? std::sqrt(s2 / n) : 0.0);
+    r.view_rms_reported_px.push_back(n ? std::sqrt(e0.squaredNorm() / n) : 0.0);
+    r.view_loo_rms_px.push_back(n ? std::sqrt(loo / n) : 0.0);
+    sum += s2;
+    sum_rep += e0.squaredNorm();
+    sum_loo += loo;
+    n_total += n;
+  }
+  r.points_used = n_total;
+  r.rms_px = n_total ? std::sqrt(sum / n_total) : 0.0;
+  r.rms_reported_px = n_total ? std::sqrt(sum_rep / n_total) : 0.0;
+  r.loo_rms_px = n_total ? std::sqrt(sum_loo / n_total) : 0.0;
+  return folds;
+}
+
+// The linearised jackknife over the folds, and the ratio of its variance to the noise model's on
+// the six axes of flange_T_camera (mean of the per-axis ratios); 0 with fewer than 3 folds.
+double view_scatter(RefineResult& r, const std::vector<Eigen::VectorXd>& folds) {
+  const int n = static_cast<int>(folds.size());
+  const int p = static_cast<int>(r.covariance.rows());
+  r.jackknife_covariance = Eigen::MatrixXd::Zero(p, p);
+  if (n < 3 || n < static_cast<int>(r.view_loo_rms_px.size())) return 0.0;
+  Eigen::VectorXd mean = Eigen::VectorXd::Zero(p);
+  for (const auto& f : folds) mean += f;
+  mean /= n;
+  for (const auto& f : folds) r.jackknife_covariance += (f - mean) * (f - mean).transpose();
+  r.jackknife_covariance *= (n - 1.0) / n;
+  double ratio = 0.0;
+  for (int i = 0; i < 6; ++i) ratio += r.jackknife_covariance(i, i) / r.covariance(i, i) / 6.0;
+  return ratio;
+}
+
+// Fills the result from the solved state: covariance, variances, residuals, leave-one-out.
+RefineResult finish(const Solve& st, const detail::RemlResult& reml, const VariancePlan& plan, bool scale_to_scatter) {
+  RefineResult r;
+  r.parameters = st.p;
+  r.pose_corrections = st.delta;
+  r.names = st.model.names();
+  const std::vector<ViewGram> g = grams(st, true);
+  const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, 0.0, true);
+  if (!sol.ok) {
+    throw CalibrationError(CalibrationErrorKind::kNotDetermined,
+                           "the data cannot determine every unknown (" + std::to_string(r.names.size()) +
+                               " unknowns: " + r.names.front() + " ...): the reduced information matrix is singular");
+  }
+  r.covariance = sol.covariance;
+  r.covariance_noise_model = sol.covariance;
+  r.covariance_from_pose_error = sol.covariance_pose;
+  fill_variances(r, st, reml, plan);
+  r.view_scatter_ratio = view_scatter(r, residuals_and_folds(r, st, g, sol));
+  if (scale_to_scatter && r.view_scatter_ratio > 1.0) {
+    r.covariance_scale = r.view_scatter_ratio;
+    r.covariance *= r.covariance_scale;
+  }
+  r.point_weights = st.w;
+  return r;
 }
 
 }  // namespace
 
-RefineResult refine(const CalibrationProblem& problem, const ModelParameters& start,
-                    const RefineOptions& options) {
-  ModelParameters current = start;
-  RefineResult result;
-  double threshold = options.huber_threshold_px;
-  std::vector<double> weights;
-  for (int round = 0; round < std::max(1, options.max_reweightings); ++round) {
-    ReprojectionModel model(problem, current, options);
-    const Eigen::VectorXd zero = Eigen::VectorXd::Zero(model.num_parameters());
-    const std::vector<double> err = model.point_errors(zero);
-    if (options.huber_threshold_px <= 0.0) {
-      // Median pixel distance of a 2-D Gaussian is sigma sqrt(2 ln 2).
-      const double sigma = median(err) / std::sqrt(2.0 * std::log(2.0));
-      threshold = std::max(3.0 * sigma, 1e-9);
+RefineResult refine(const CalibrationProblem& problem, const ModelParameters& start, const RefineOptions& options) {
+  const ReprojectionModel model(problem, options);
+  Solve st(problem, model, start);
+  {  // a starting pixel variance from the robust scale of the start's residuals
+    std::vector<double> err;
+    std::vector<Eigen::Vector2d> r;
+    for (int k = 0; k < model.num_views(); ++k) {
+      view_residuals(problem, k, st.p, st.delta[static_cast<std::size_t>(k)], r);
+      for (const auto& e : r) err.push_back(e.norm());
     }
-    const std::vector<double> new_weights = huber_weights(err, threshold);
-    if (round > 0) {
-      double change = 0.0;
-      for (std::size_t i = 0; i < weights.size(); ++i) change = std::max(change, std::abs(new_weights[i] - weights[i]));
-      if (change < 1e-3) break;
-    }
-    weights = new_weights;
-    model.set_weights(weights);
-    Functor functor(model);
-    Eigen::LevenbergMarquardt<Functor> lm(functor);
-    lm.setXtol(1e-15);
-    lm.setFtol(1e-15);
-    lm.setGtol(0.0);
-    lm.setMaxfev(options.max_function_evaluations);
-    Eigen::VectorXd x = zero;
-    const auto status = lm.minimize(x);
-    if (status == Eigen::LevenbergMarquardtSpace::ImproperInputParameters || !x.allFinite()) {
-      throw CalibrationError(CalibrationErrorKind::kNotConverged,
-                             "refinement failed: Levenberg-Marquardt status " + std::to_string(static_cast<int>(status)));
-    }
-    result.iterations += static_cast<int>(lm.iterations());
-    result.converged = status != Eigen::LevenbergMarquardtSpace::TooManyFunctionEvaluation;
-    current = model.at(x);
+    st.sigma2 = std::max(std::pow(median(err) / std::sqrt(2.0 * std::log(2.0)), 2), 1e-12);
   }
-
-  RefineResult evaluated = evaluate(problem, current, options, weights);
-  evaluated.converged = result.converged;
-  evaluated.iterations = result.iterations;
-  evaluated.huber_threshold_px = threshold;
-  return evaluated;
+  const VariancePlan plan = plan_variances(problem, options, st.sigma2);
+  std::array<double, 3> var = plan.start;
+  st.s = detail::pose_sigmas(var[1], var[2]);
+  detail::RemlResult reml;
+  bool converged = false;
+  int iterations = 0;
+  double threshold = 0.0;
+  // Early rounds take a few steps only: the weights and variances they are solved for still move.
+  int cap = std::min(4, options.max_iterations);
+  const int rounds = std::max(1, options.max_reweightings);
+  for (int round = 0; round < rounds; ++round) {
+    iterations += levenberg_marquardt(st, round + 1 == rounds ? options.max_iterations : cap, converged);
+    std::vector<double> w;
+    threshold = huber_weights(st, options.huber_threshold_px, w);
+    double change = 0.0;
+    for (std::size_t i = 0; i < w.size(); ++i) change = std::max(change, std::abs(w[i] - st.w[i]));
+    st.w = w;
+    reml = detail::estimate_variances(grams(st, true), var, plan.reml);
+    const bool settled = reml.ok && variances_settled(var, reml.variance);
+    if (reml.ok) var = reml.variance;
+    st.sigma2 = var[0];
+    st.s = detail::pose_sigmas(var[1], var[2]);
+    if (change < 1e-3 && settled) {
+      if (converged) break;
+      cap = options.max_iterations;
+    }
+  }
+  RefineResult r = finish(st, reml, plan, options.noise.scale_to_view_scatter);
+  r.converged = converged;
+  r.iterations = iterations;
+  r.huber_threshold_px = threshold;
+  return r;
 }
 
-RefineResult evaluate(const CalibrationProblem& problem, const ModelParameters& parameters,
-                      const RefineOptions& options, const std::vector<double>& weights) {
-  RefineResult result;
-  ReprojectionModel model(problem, parameters, options);
-  model.set_weights(weights.empty() ? std::vector<double>(model.num_residuals() / 2, 1.0) : weights);
-  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(model.num_parameters());
-  Eigen::MatrixXd J;
-  Eigen::VectorXd r;
-  model.jacobian(zero, J);
-  model.residuals(zero, r);
-  const int dof = std::max(1, model.num_residuals() - model.num_parameters());
-  result.sigma_px = std::sqrt(r.squaredNorm() / dof);
-  const Eigen::MatrixXd info = J.transpose() * J;
-  const Eigen::MatrixXd info_inv = info.ldlt().solve(Eigen::MatrixXd::Identity(info.rows(), info.cols()));
-  result.covariance = result.sigma_px * result.sigma_px * info_inv;
-  if (options.flange_translation_sigma_m > 0 || options.flange_rotation_sigma_deg > 0) {
-    // d(parameters) = -(J^T J)^-1 J^T B_k d(a_k) for a perturbation a_k of view k's reported
-    // flange pose (left: rotation about base axes, then translation); B_k by central differences.
-    Eigen::Matrix<double, 6, 1> var;
-    const double sr = options.flange_rotation_sigma_deg * M_PI / 180.0, st = options.flange_translation_sigma_m;
-    var << sr * sr, sr * sr, sr * sr, st * st, st * st, st * st;
-    CalibrationProblem perturbed = problem;
-    ReprojectionModel pm(perturbed, parameters, options);
-    pm.set_weights(weights.empty() ? std::vector<double>(model.num_residuals() / 2, 1.0) : weights);
-    Eigen::MatrixXd robot_cov = Eigen::MatrixXd::Zero(info.rows(), info.cols());
-    Eigen::VectorXd rp, rm;
-    for (std::size_t k = 0; k < problem.views.size(); ++k) {
-      Eigen::MatrixXd B(model.num_residuals(), 6);
-      for (int j = 0; j < 6; ++j) {
-        const double h = 1e-6;
-        Eigen::Matrix<double, 6, 1> d = Eigen::Matrix<double, 6, 1>::Zero();
-        d[j] = h;
-        perturbed.views[k].base_T_flange = perturb_left(problem.views[k].base_T_flange, d);
-        pm.residuals(zero, rp);
-        perturbed.views[k].base_T_flange = perturb_left(problem.views[k].base_T_flange, -d);
-        pm.residuals(zero, rm);
-        B.col(j) = (rp - rm) / (2 * h);
-      }
-      perturbed.views[k].base_T_flange = problem.views[k].base_T_flange;
-      const Eigen::MatrixXd G = info_inv * (J.transpose() * B);
-      robot_cov += G * var.asDiagonal() * G.transpose();
-    }
-    result.covariance += robot_cov;
+RefineResult evaluate(const CalibrationProblem& problem, const ModelParameters& parameters, const RefineOptions& options) {
+  const ReprojectionModel model(problem, options);
+  Solve st(problem, model, parameters);
+  std::vector<double> w;
+  const double threshold = huber_weights(st, options.huber_threshold_px, w);
+  st.w = w;
+  const VariancePlan plan = plan_variances(problem, options, 1.0);
+  std::array<double, 3> var = plan.start;
+  const std::vector<ViewGram> g = grams(st, true);
+  // A starting pixel variance from the residuals at the given parameters.
+  double c = 0;
+  int n = 0;
+  for (const auto& v : g) {
+    c += v.c;
+    n += v.residuals;
   }
-  result.parameters = parameters;
-  result.names = model.names();
-  const std::vector<double> err = model.point_errors(zero);
-  result.points_used = static_cast<int>(err.size());
-  std::vector<double> sum(problem.views.size(), 0.0);
-  std::vector<int> count(problem.views.size(), 0);
-  double total = 0.0;
-  for (std::size_t i = 0; i < err.size(); ++i) {
-    total += err[i] * err[i];
-    sum[model.point_view()[i]] += err[i] * err[i];
-    count[model.point_view()[i]]++;
-  }
-  result.rms_px = err.empty() ? 0.0 : std::sqrt(total / static_cast<double>(err.size()));
-  result.view_rms_px.resize(problem.views.size());
-  for (std::size_t k = 0; k < sum.size(); ++k) result.view_rms_px[k] = count[k] ? std::sqrt(sum[k] / count[k]) : 0.0;
-  return result;
+  var[0] = std::max(c / std::max(1, n), 1e-12);
+  const detail::RemlResult reml = detail::estimate_variances(g, var, plan.reml);
+  if (reml.ok) var = reml.variance;
+  st.sigma2 = var[0];
+  st.s = detail::pose_sigmas(var[1], var[2]);
+  RefineResult r = finish(st, reml, plan, options.noise.scale_to_view_scatter);
+  r.huber_threshold_px = threshold;
+  return r;
 }
 
 Eigen::MatrixXd cramer_rao_bound(const CalibrationProblem& problem, const ModelParameters& truth,
-                                 const RefineOptions& options, double sigma_px) {
-  ReprojectionModel model(problem, truth, options);
-  Eigen::MatrixXd J;
-  model.jacobian(Eigen::VectorXd::Zero(model.num_parameters()), J);
-  const Eigen::MatrixXd info = J.transpose() * J;
-  return sigma_px * sigma_px * info.ldlt().solve(Eigen::MatrixXd::Identity(info.rows(), info.cols()));
+                                 const RefineOptions& options, double sigma_px, const FlangePoseSigma& flange) {
+  const ReprojectionModel model(problem, options);
+  Solve st(problem, model, truth);
+  st.sigma2 = sigma_px * sigma_px;
+  st.s = detail::pose_sigmas(std::pow(flange.rotation_deg * kDeg, 2), std::pow(flange.translation_m, 2));
+  const detail::MixedSolution sol = detail::solve_mixed(grams(st, false), st.sigma2, st.s, 0.0, true);
+  if (!sol.ok) return Eigen::MatrixXd::Constant(model.num_parameters(), model.num_parameters(), INFINITY);
+  return sol.covariance;
 }
 
 }  // namespace handeye::core

@@ -52,10 +52,19 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
   s.true_flange_T_camera = o.flange_T_camera;
   s.true_base_T_mask = o.base_T_mask;
   s.true_camera = o.camera;
+  s.true_camera.principal_point_px += o.principal_point_offset_px;
+  s.true_camera.k1 += o.lens_k1;
+  s.true_camera.k2 += o.lens_k2;
+  const CameraModel& camera = s.true_camera;
   s.problem.camera = o.camera;
   s.problem.mask = o.mask;
+  s.problem.image_size_px = Eigen::Vector2i(o.image_width_px, o.image_height_px);
   if (o.mask_pose_taught) s.problem.base_T_mask = o.base_T_mask;
+  if (o.declare_flange_noise) {
+    s.problem.flange_pose_sigma = FlangePoseSigma{o.flange_translation_noise_m, o.flange_rotation_noise_deg};
+  }
   s.exact = s.problem;
+  s.exact.camera = s.true_camera;
 
   const Eigen::Vector3d centre_mask((o.mask.cols - 1) * o.mask.pitch_m / 2, (o.mask.rows - 1) * o.mask.pitch_m / 2, 0);
   const Eigen::Vector3d centre = o.base_T_mask * centre_mask;
@@ -93,7 +102,7 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
       for (int c = 0; c < o.mask.cols; ++c) {
         const Eigen::Vector3d pc = camera_T_mask * o.mask.point(r, c);
         if (pc.z() <= 0) continue;
-        const Eigen::Vector2d px = o.camera.project(pc);
+        const Eigen::Vector2d px = camera.project(pc);
         if (px.x() < 0 || px.y() < 0 || px.x() > o.image_width_px - 1 || px.y() > o.image_height_px - 1) continue;
         exact_view.points.push_back({r, c, px});
         ++visible;

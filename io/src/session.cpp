@@ -285,6 +285,58 @@ std::string session_to_json(const Session& s) {
   return j.dump(1) + "\n";
 }
 
+namespace {
+
+// camera.model, noise, error_budget, weakest_direction, verdict, notes (issue 11).
+void trust_json(const core::CalibrationResult& r, json& j) {
+  json params = json::array();
+  for (const core::IntrinsicChoice& c : r.model.parameters) {
+    json e{{"parameter", core::to_string(c.parameter)}, {"estimated", c.estimated}, {"reason", core::to_string(c.reason)}};
+    if (c.stddev > 0) e["stddev"] = c.stddev;
+    if (c.plausible_range > 0) e["plausible_range"] = c.plausible_range;
+    if (!c.confounded_with.empty()) e["confounded_with"] = c.confounded_with;
+    if (c.loo_rms_other_px > 0) e["leave_one_view_out_rms_px"] = {{"chosen", c.loo_rms_px}, {"other", c.loo_rms_other_px}};
+    params.push_back(e);
+  }
+  json candidates = json::array();
+  for (const core::CandidateScore& c : r.model.candidates) {
+    json e{{"estimates", c.spec.describe()}, {"leave_one_view_out_rms_px", c.loo_rms_px}, {"rms_px", c.rms_px},
+           {"admissible", c.admissible}};
+    if (!c.admissible) e["rejected_because"] = core::to_string(c.rejected_because);
+    candidates.push_back(e);
+  }
+  j["camera"]["model"] = {{"estimates", r.model.chosen.describe()}, {"parameters", params}, {"candidates", candidates}};
+  const core::VarianceComponents& v = r.noise;
+  j["noise"] = {{"pixel_sigma_px", v.pixel_sigma_px},
+                {"flange_translation_sigma_m", v.flange.translation_m},
+                {"flange_rotation_sigma_deg", v.flange.rotation_deg},
+                {"flange_origin", core::to_string(v.flange_origin)},
+                {"flange_translation_unresolved", v.flange_translation_unresolved},
+                {"flange_rotation_unresolved", v.flange_rotation_unresolved},
+                {"redundancy", {{"pixel", v.redundancy_pixel}, {"flange_rotation", v.redundancy_flange_rotation},
+                                {"flange_translation", v.redundancy_flange_translation}}}};
+  const core::ErrorBudget& b = r.budget;
+  j["error_budget"] = {{"detection_noise_px", b.detection_noise_px},
+                       {"model_misfit_px", b.model_misfit_px},
+                       {"robot_pose_translation_m", b.robot_pose_error.translation_m},
+                       {"robot_pose_rotation_deg", b.robot_pose_error.rotation_deg},
+                       {"robot_share_translation", b.robot_share_translation},
+                       {"robot_share_rotation", b.robot_share_rotation},
+                       {"dominant", core::to_string(b.dominant)}};
+  const core::WeakestDirection& w = r.weakest;
+  j["weakest_direction"] = {{"kind", w.kind == core::WeakestDirection::Kind::kRotation ? "rotation" : "translation"},
+                            {"axis_camera", vec_json(w.axis_camera)},
+                            {"nearest_camera_axis", std::string(1, "xyz"[static_cast<int>(w.nearest_camera_axis)])},
+                            {"stddev", w.stddev},
+                            {"effect_m", w.effect_m},
+                            {"working_distance_m", w.working_distance_m},
+                            {"ratio_to_median", w.ratio_to_median}};
+  j["verdict"] = core::to_string(r.verdict);
+  j["notes"] = r.notes;
+}
+
+}  // namespace
+
 std::string result_to_json(const core::CalibrationResult& r, const ResultContext& ctx) {
   auto session_index = [&](int core_index) {
     return ctx.session_index.empty() ? core_index : ctx.session_index.at(static_cast<std::size_t>(core_index));
@@ -305,10 +357,16 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   if (r.stddev.mask_rotation_deg) sd["base_T_mask"]["rotation_deg"] = vec_json(*r.stddev.mask_rotation_deg);
   if (r.stddev.mask_translation_m) sd["base_T_mask"]["translation_m"] = vec_json(*r.stddev.mask_translation_m);
   if (r.stddev.principal_point_px) sd["principal_point_px"] = vec_json(*r.stddev.principal_point_px);
-  if (r.stddev.distortion) sd["radial_distortion_k1_k2"] = vec_json(*r.stddev.distortion);
+  if (r.stddev.k1 || r.stddev.k2) {
+    auto or_null = [](const std::optional<double>& v) { return v ? json(*v) : json(nullptr); };
+    sd["radial_distortion_k1_k2"] = {or_null(r.stddev.k1), or_null(r.stddev.k2)};
+  }
   if (r.stddev.scale_factor_x) sd["scale_factor_x"] = *r.stddev.scale_factor_x;
   j["stddev"] = sd;
   j["reprojection_rms_px"] = r.reprojection_rms_px;
+  j["reprojection_rms_reported_poses_px"] = r.refinement.rms_reported_px;
+  j["leave_one_view_out_rms_px"] = r.loo_prediction_rms_px;
+  trust_json(r, j);
   j["views_used"] = r.views_used;
   j["points_used"] = r.points_used;
   json used = json::array();
@@ -347,6 +405,13 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
                                         {"max_normalised", finite(l.max_normalised)},
                                         {"worst_view", l.worst_view < 0 ? -1 : session_index(l.worst_view)},
                                         {"views", views}};
+    if (l.folds_solved >= 3) {
+      j["validation"]["leave_one_out"]["jackknife"] = {{"folds", l.folds_solved},
+                                                       {"rotation_deg", vec_json(l.jackknife_rotation_deg)},
+                                                       {"translation_m", vec_json(l.jackknife_translation_m)},
+                                                       {"ratio_rotation", vec_json(l.jackknife_ratio_rotation)},
+                                                       {"ratio_translation", vec_json(l.jackknife_ratio_translation)}};
+    }
   }
   return j.dump(2) + "\n";
 }

@@ -113,18 +113,27 @@ TEST(Calibrate, PrincipalPointAndDistortionWhenAsked) {
   s.problem.camera.k1 = s.problem.camera.k2 = 0.0;
   s.problem.camera.principal_point_px = {640.0, 512.0};  // the nominal value, off by 12 px
   CalibrationOptions opt;
-  opt.estimate_principal_point = true;
-  opt.estimate_distortion = true;
+  opt.intrinsics.principal_point = IntrinsicSetting::kEstimate;
+  opt.intrinsics.k1 = opt.intrinsics.k2 = IntrinsicSetting::kEstimate;
   const CalibrationResult r = calibrate(s.problem, opt);
   EXPECT_NEAR(r.camera.k1, -0.12, 1e-6);
   EXPECT_NEAR(r.camera.k2, 0.03, 1e-5);
   EXPECT_LT((r.camera.principal_point_px - Eigen::Vector2d(652.0, 500.0)).norm(), 1e-5);
   EXPECT_LT(r.reprojection_rms_px, 1e-6);
   ASSERT_TRUE(r.stddev.principal_point_px.has_value());
-  // By default the principal point stays fixed at its given value.
-  const CalibrationResult fixed = calibrate(s.problem);
+  // Held when asked (the behaviour of the old default): the principal point stays at its value.
+  CalibrationOptions hold;
+  hold.intrinsics.principal_point = hold.intrinsics.k1 = hold.intrinsics.k2 = IntrinsicSetting::kHold;
+  const CalibrationResult fixed = calibrate(s.problem, hold);
   EXPECT_EQ(fixed.camera.principal_point_px, Eigen::Vector2d(640.0, 512.0));
   EXPECT_GT(fixed.reprojection_rms_px, 0.1);
+  // By default the model is chosen from the data: these views need the principal point and
+  // distortion (issue 11; before, the default held the nominal principal point).
+  const CalibrationResult chosen = calibrate(s.problem);
+  EXPECT_TRUE(chosen.model.chosen.principal_point);
+  EXPECT_TRUE(chosen.model.chosen.k1);
+  EXPECT_LT((chosen.camera.principal_point_px - Eigen::Vector2d(652.0, 500.0)).norm(), 1e-4);
+  EXPECT_LT(chosen.reprojection_rms_px, 1e-3);
 }
 
 TEST(Calibrate, AspectWhenAsked) {
@@ -133,7 +142,7 @@ TEST(Calibrate, AspectWhenAsked) {
   SyntheticScene s = make_synthetic_scene(o);
   s.problem.camera.scale_factor_x = 1.0;
   CalibrationOptions opt;
-  opt.estimate_aspect = true;
+  opt.intrinsics.aspect = IntrinsicSetting::kEstimate;
   const CalibrationResult r = calibrate(s.problem, opt);
   EXPECT_NEAR(r.camera.scale_factor_x, 1.004, 1e-8);
   EXPECT_LT(r.reprojection_rms_px, 1e-6);
@@ -145,7 +154,7 @@ TEST(Calibrate, FocalLengthHeldFixedWhenAsked) {
   SyntheticScene s = make_synthetic_scene(o);
   s.problem.camera.focal_length_px = 1200.0;
   CalibrationOptions opt;
-  opt.estimate_focal_length = false;
+  opt.intrinsics.focal_length = IntrinsicSetting::kHold;
   const CalibrationResult r = calibrate(s.problem, opt);
   EXPECT_DOUBLE_EQ(r.camera.focal_length_px, 1200.0);
   EXPECT_EQ(r.stddev.focal_length_px, 0.0);
@@ -304,44 +313,60 @@ TEST(ReprojectionModel, AnalyticJacobianMatchesCentralDifferences) {
   o.camera.k2 = 0.02;
   const SyntheticScene s = make_synthetic_scene(o);
   RefineOptions ro;
-  ro.estimate_principal_point = true;
-  ro.estimate_distortion = true;
-  ro.estimate_aspect = true;
+  ro.intrinsics = {true, true, true, true, true};
   ModelParameters p{s.true_flange_T_camera, s.true_base_T_mask, s.true_camera};
   p.camera.scale_factor_x = 1.003;
-  ReprojectionModel model(s.problem, p, ro);
-  std::vector<double> w(static_cast<std::size_t>(model.num_residuals() / 2));
-  for (std::size_t i = 0; i < w.size(); ++i) w[i] = 0.5 + static_cast<double>(i % 3) * 0.25;
-  model.set_weights(w);
-  Eigen::MatrixXd Ja, Jn;
-  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(model.num_parameters());
-  model.jacobian(zero, Ja);
-  model.numerical_jacobian(zero, Jn);
-  ASSERT_EQ(Ja.cols(), 18);  // 6 + f + 6 + cx, cy + k1, k2 + S_x
-  for (int j = 0; j < Ja.cols(); ++j) {
-    EXPECT_LT((Ja.col(j) - Jn.col(j)).norm(), 1e-5 * Jn.col(j).norm()) << model.names()[static_cast<std::size_t>(j)];
+  const ReprojectionModel model(s.problem, ro);
+  ASSERT_EQ(model.num_parameters(), 18);  // 6 + f + 6 + cx, cy + k1, k2 + S_x
+  PoseCorrection delta;
+  delta << 2e-3, -1e-3, 3e-3, 1e-3, -2e-3, 5e-4;  // away from 0, where the rotation's Jacobian is not I
+  Eigen::VectorXd r, rp, rm;
+  Eigen::MatrixXd J, B;
+  model.view(3, p, delta, r, &J, &B);
+  for (int j = 0; j < model.num_parameters(); ++j) {
+    const std::string& name = model.names()[static_cast<std::size_t>(j)];
+    const double h = name == "focal_length_px" ? 1e-3 : name.rfind("principal", 0) == 0 ? 1e-4 : 1e-6;
+    Eigen::VectorXd dx = Eigen::VectorXd::Zero(model.num_parameters());
+    dx[j] = h;
+    model.view(3, model.plus(p, dx), delta, rp);
+    model.view(3, model.plus(p, -dx), delta, rm);
+    const Eigen::VectorXd num = (rp - rm) / (2 * h);
+    EXPECT_LT((J.col(j) - num).norm(), 1e-5 * num.norm()) << name;
+  }
+  for (int j = 0; j < 6; ++j) {
+    PoseCorrection d = delta;
+    d[j] += 1e-7;
+    model.view(3, p, d, rp);
+    d[j] -= 2e-7;
+    model.view(3, p, d, rm);
+    const Eigen::VectorXd num = (rp - rm) / 2e-7;
+    EXPECT_LT((B.col(j) - num).norm(), 1e-5 * num.norm()) << "pose correction " << j;
   }
 }
 
 TEST(Calibrate, FlangePoseNoiseEntersTheStandardDeviations) {
-  // Robot pose noise dominates here: with it declared, the normalised squared error averages
-  // near 6 again; with pixel noise only the standard deviations are far too small.
-  double with = 0, without = 0;
+  // Robot pose noise dominates here. Declared or not, it is estimated and weighed: the normalised
+  // squared error averages near 6. With the reported poses taken as exact (pose corrections off),
+  // the standard deviations are far too small (the behaviour before issue 11).
+  double declared = 0, undeclared = 0, exact_poses = 0;
   const int trials = 30;
   for (int seed = 1; seed <= trials; ++seed) {
     auto o = scene_options(Plan::kTranslations, 0.1, static_cast<std::uint64_t>(seed));
     o.flange_translation_noise_m = 5e-5;
     o.flange_rotation_noise_deg = 0.005;
-    const SyntheticScene s = make_synthetic_scene(o);
-    CalibrationOptions opt;
-    opt.flange_translation_sigma_m = 5e-5;
-    opt.flange_rotation_sigma_deg = 0.005;
-    with += normalised_error2(calibrate(s.problem, opt), s.true_flange_T_camera);
-    without += normalised_error2(calibrate(s.problem), s.true_flange_T_camera);
+    SyntheticScene s = make_synthetic_scene(o);
+    undeclared += normalised_error2(calibrate(s.problem), s.true_flange_T_camera);
+    CalibrationOptions pixel_only;
+    pixel_only.noise.pose_corrections = false;
+    exact_poses += normalised_error2(calibrate(s.problem, pixel_only), s.true_flange_T_camera);
+    s.problem.flange_pose_sigma = FlangePoseSigma{5e-5, 0.005};
+    declared += normalised_error2(calibrate(s.problem), s.true_flange_T_camera);
   }
-  EXPECT_GT(with / trials, 6.0 * 0.4);
-  EXPECT_LT(with / trials, 6.0 * 1.8);
-  EXPECT_GT(without / trials, 6.0 * 3.0);
+  EXPECT_GT(declared / trials, 6.0 * 0.6);
+  EXPECT_LT(declared / trials, 6.0 * 1.5);
+  EXPECT_GT(undeclared / trials, 6.0 * 0.6);
+  EXPECT_LT(undeclared / trials, 6.0 * 1.5);
+  EXPECT_GT(exact_poses / trials, 6.0 * 3.0);
 }
 
 TEST(Calibrate, AViewWhoseFrameDoesNotBelongToItsPoseIsDropped) {

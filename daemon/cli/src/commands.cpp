@@ -48,6 +48,21 @@ void print_comparison(const core::CalibrationResult& r, const io::Truth& t, std:
   err << s.str();
 }
 
+// The operator's words (core::operator_notes) and the jackknife beside the stddevs, on stderr.
+void print_notes(const core::CalibrationResult& r, const io::ResultContext& ctx, std::ostream& err) {
+  std::ostringstream s;
+  s << "handeyectl solve: camera model: " << r.model.chosen.describe() << "; verdict: " << core::to_string(r.verdict) << "\n";
+  for (const std::string& n : r.notes) s << "  " << n << "\n";
+  if (ctx.leave_one_out && ctx.leave_one_out->folds_solved >= 3) {
+    const core::LeaveOneOut& l = *ctx.leave_one_out;
+    s << std::fixed << std::setprecision(3) << "  translation stddev (mm) " << r.stddev.translation_m.x() * 1e3 << ", "
+      << r.stddev.translation_m.y() * 1e3 << ", " << r.stddev.translation_m.z() * 1e3 << "; jackknife over "
+      << l.folds_solved << " leave-one-view-out folds " << l.jackknife_translation_m.x() * 1e3 << ", "
+      << l.jackknife_translation_m.y() * 1e3 << ", " << l.jackknife_translation_m.z() * 1e3 << "\n";
+  }
+  err << s.str();
+}
+
 }  // namespace
 
 int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
@@ -63,6 +78,10 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
   problem.camera = session.camera;
   problem.mask = session.mask;
   problem.base_T_mask = session.base_T_mask;
+  problem.image_size_px = Eigen::Vector2i(session.image_width_px, session.image_height_px);
+  if (session.flange_translation_sigma_m > 0 || session.flange_rotation_sigma_deg > 0) {
+    problem.flange_pose_sigma = core::FlangePoseSigma{session.flange_translation_sigma_m, session.flange_rotation_sigma_deg};
+  }
   io::ResultContext ctx;
   for (std::size_t k = 0; k < session.views.size(); ++k) {
     const io::SessionView& v = session.views[k];
@@ -92,15 +111,15 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
     err << "handeyectl solve: " << session.file.string() << ": views: no view has usable points\n";
     return kExitDataError;
   }
+  // Flags force an intrinsic; without them the camera model is chosen from the data.
+  using core::IntrinsicSetting;
   core::CalibrationOptions opt;
-  opt.estimate_focal_length = args.estimate_focal_length;
-  opt.estimate_principal_point = args.estimate_principal_point;
-  opt.estimate_distortion = args.estimate_distortion;
-  opt.estimate_aspect = args.estimate_aspect;
+  opt.intrinsics.focal_length = args.estimate_focal_length ? IntrinsicSetting::kEstimate : IntrinsicSetting::kHold;
+  if (args.estimate_principal_point) opt.intrinsics.principal_point = IntrinsicSetting::kEstimate;
+  if (args.estimate_distortion) opt.intrinsics.k1 = opt.intrinsics.k2 = IntrinsicSetting::kEstimate;
+  if (args.estimate_aspect) opt.intrinsics.aspect = IntrinsicSetting::kEstimate;
   opt.refine = args.refine;
   opt.huber_threshold_px = args.huber_threshold_px;
-  opt.flange_translation_sigma_m = session.flange_translation_sigma_m;
-  opt.flange_rotation_sigma_deg = session.flange_rotation_sigma_deg;
   core::CalibrationResult result;
   try {
     result = core::calibrate(problem, opt);
@@ -108,6 +127,9 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
     err << "handeyectl solve: " << session.file.string() << ": calibration refused: " << e.what() << "\n";
     return kExitDataError;
   }
+  // Leave-one-view-out: stability and the jackknife standard errors beside the stddevs.
+  if (opt.refine && result.views_used >= 4) ctx.leave_one_out = core::leave_one_out(problem, result, opt);
+  print_notes(result, ctx, err);
   const std::string text = io::result_to_json(result, ctx);
   if (args.output) {
     try {

@@ -250,6 +250,13 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     problem.camera = s_.camera;
     problem.mask = geometry(s_.mask);
     problem.base_T_mask = s_.base_T_mask;
+    problem.image_size_px = Eigen::Vector2i(s_.image_width_px, s_.image_height_px);
+    if (s_.flange_translation_sigma_m > 0 || s_.flange_rotation_sigma_deg > 0) {  // a prior, not the truth
+      problem.flange_pose_sigma = core::FlangePoseSigma{s_.flange_translation_sigma_m, s_.flange_rotation_sigma_deg};
+    }
+    // Live estimates choose the camera model every third view and reuse it in between; the final
+    // solve chooses again.
+    std::optional<core::CameraModelSpec> live_model;
     // Checked right before it is commanded (the scene the plan was made for still holds).
     auto checked_target = [&](int k) -> const core::Pose& {
       const core::Pose& target = plan.base_T_flange[static_cast<std::size_t>(k)];
@@ -268,9 +275,9 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         const Stopwatch sw(out.timing.estimate_s);
         try {
           core::CalibrationOptions lopt;
-          lopt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
-          lopt.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
+          if (problem.views.size() % 3 != 0) lopt.reuse_model = live_model;
           const core::CalibrationResult live = core::calibrate(problem, lopt);
+          live_model = live.model.chosen;
           p.flange_T_camera = live.flange_T_camera;
           p.stddev_rotation_deg = live.stddev.rotation_deg;
           p.stddev_translation_m = live.stddev.translation_m;
@@ -342,8 +349,6 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       }
     }
     core::CalibrationOptions copt;
-    copt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
-    copt.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
     const Stopwatch solve_sw(out.timing.solve_s);
     core::CalibrationResult result = core::calibrate(problem, copt);
     if (result.reprojection_rms_px > s_.max_reprojection_rms_px) {

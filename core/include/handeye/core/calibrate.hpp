@@ -12,16 +12,22 @@
 //  - otherwise, each view alone through the reduced line system (planar mask) and eq. 14 gives
 //    mask_T_camera_k; with the mask pose taught they are averaged through eq. 18, with it unknown a
 //    robot-world/hand-eye solution A X = Z B (Kronecker-product form) gives both transforms.
-// Refinement: all unknowns on reprojection error with a Huber loss (refine.hpp).
+// Refinement: all unknowns on reprojection error with a Huber loss, the flange pose error in the
+// estimator and the noise variances estimated (refine.hpp, noise.hpp); the camera model chosen
+// from the data (model_choice.hpp); an error budget, the weakest direction and a verdict
+// (budget.hpp).
 //
 // Degenerate data is refused with CalibrationError naming what is missing; bad views are skipped
-// with their reason.
+// with their reason. A result never carries a zero or non-finite stddev for an estimated unknown:
+// such a solve is refused (kNotDetermined).
 #pragma once
 
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "handeye/core/budget.hpp"
+#include "handeye/core/model_choice.hpp"
 #include "handeye/core/problem.hpp"
 #include "handeye/core/refine.hpp"
 
@@ -29,26 +35,41 @@ namespace handeye::core {
 
 struct CalibrationOptions {
   bool refine = true;
-  bool estimate_focal_length = true;
-  bool estimate_principal_point = false;
-  bool estimate_distortion = false;
-  bool estimate_aspect = false;             ///< the horizontal scale factor S_x (fx != fy)
+  /// Which intrinsics are estimated: chosen from the data by default (model_choice.hpp), or forced.
+  IntrinsicSettings intrinsics;
+  /// Skip the choice and estimate what this names (among the kChoose parameters), e.g. the model an
+  /// earlier solve chose: the daemon's live estimates after every view.
+  std::optional<CameraModelSpec> reuse_model;
   double huber_threshold_px = 0.0;          ///< 0: automatic (refine.hpp)
-  /// Noise of the reported flange poses, per axis, propagated into the standard deviations (0:
-  /// pixel noise only). Set it from the robot's repeatability and its protocol's resolution.
-  double flange_translation_sigma_m = 0.0;
-  double flange_rotation_sigma_deg = 0.0;
+  /// The flange pose error model; the declared value is CalibrationProblem::flange_pose_sigma.
+  NoiseModelOptions noise;
   int min_points_per_view = 6;
   /// Views whose flange orientations differ by less than this count as pure translations.
   double same_orientation_tolerance_deg = 0.05;
   /// Outlier views (a frame that does not belong to its pose, a mislabelled view): after the
-  /// refinement, a view whose reprojection RMS exceeds max(outlier_view_factor x the median view
-  /// RMS, outlier_view_min_px) is dropped, listed in views_rejected, and the solve repeated without
-  /// it. 0 disables.
+  /// refinement, a view whose reprojection RMS at its reported pose exceeds
+  /// max(outlier_view_factor x the median view's, outlier_view_min_px) is dropped, listed in
+  /// views_rejected, and the solve repeated without it. 0 disables.
   double outlier_view_factor = 5.0;
   double outlier_view_min_px = 1.0;
   /// Forces the per-view linear method even where the virtual target applies (for comparison).
   bool force_per_view_linear = false;
+};
+
+/// How the flange pose error entered the estimate's weighting (NoiseModelOptions).
+enum class PoseWeighting {
+  kNoiseModel,  ///< per-view pose corrections with the estimated prior (generalised least squares)
+  kPixelOnly,   ///< the reported poses taken as exact: it predicted the views left out better
+};
+/// "noise_model", "pixel_only".
+std::string to_string(PoseWeighting weighting);
+
+struct WeightingChoice {
+  PoseWeighting chosen = PoseWeighting::kNoiseModel;
+  bool compared = false;  ///< false: not compared (options, too few views, linear stage only)
+  /// Leave-one-view-out prediction RMS (px, at the reported poses) of both.
+  double loo_rms_noise_model_px = 0.0;
+  double loo_rms_pixel_only_px = 0.0;
 };
 
 struct ViewRejection {
@@ -70,7 +91,8 @@ struct StandardDeviations {
   std::optional<Eigen::Vector3d> mask_rotation_deg;         ///< about base x, y, z
   std::optional<Eigen::Vector3d> mask_translation_m;
   std::optional<Eigen::Vector2d> principal_point_px;
-  std::optional<Eigen::Vector2d> distortion;                ///< k1, k2
+  std::optional<double> k1;
+  std::optional<double> k2;
   std::optional<double> scale_factor_x;
 };
 
@@ -79,6 +101,7 @@ struct CalibrationResult {
   Pose base_T_mask = Pose::Identity();
   bool mask_pose_estimated = false;
   CameraModel camera;
+  CameraModel nominal_camera;  ///< the problem's camera (the nominal values the model choice starts from)
   StandardDeviations stddev;
   double reprojection_rms_px = 0.0;
   std::vector<double> view_rms_px;  ///< per used view, in the order of views_used_index
@@ -89,6 +112,19 @@ struct CalibrationResult {
   LinearEstimate linear;
   bool refined = false;
   RefineResult refinement;
+  /// Which intrinsics were estimated and why.
+  CameraModelChoice model;
+  /// Whether the pose error entered the weighting, and the predictions that decided it.
+  WeightingChoice weighting;
+  /// The noise model's variances as estimated (pixel sigma, flange pose sigmas) and their origin.
+  VarianceComponents noise;
+  /// Leave-one-view-out prediction RMS (px) of the solution, linearised (refine.hpp).
+  double loo_prediction_rms_px = 0.0;
+  ErrorBudget budget;
+  WeakestDirection weakest;
+  Verdict verdict = Verdict::kConsistent;
+  /// The budget, the model choice and the weakest direction in words (budget.hpp).
+  std::vector<std::string> notes;
 };
 
 CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options = {});
@@ -109,10 +145,19 @@ struct LeaveOneOut {
   double max_translation_m = 0.0;
   double max_normalised = 0.0;
   int worst_view = -1;                 ///< the view with the largest normalised change
+  /// Jackknife standard errors of flange_T_camera over the folds, per axis (rotation about the
+  /// flange axes, as the stddevs): sqrt((n - 1) / n sum_k (x_k - mean)^2), and their ratio to the
+  /// result's stddevs (1: they agree). Zero when fewer than 3 folds were solved.
+  Eigen::Vector3d jackknife_rotation_deg = Eigen::Vector3d::Zero();
+  Eigen::Vector3d jackknife_translation_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d jackknife_ratio_rotation = Eigen::Vector3d::Zero();
+  Eigen::Vector3d jackknife_ratio_translation = Eigen::Vector3d::Zero();
+  int folds_solved = 0;
 };
-/// Solves once per used view of `full` (with options, outlier rejection off). Removing one of n
-/// comparable views moves the answer by about sigma / sqrt(n - 1) per axis, so a change of several
-/// sigma means the result rests on that view.
+/// Solves once per used view of `full` (with options and the full result's camera model, outlier
+/// rejection off). Removing one of n comparable views moves the answer by about sigma / sqrt(n - 1)
+/// per axis, so a change of several sigma means the result rests on that view; the spread of the
+/// folds gives the jackknife standard errors.
 LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationResult& full,
                           const CalibrationOptions& options = {});
 

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "handeye/core/camera.hpp"
+#include "handeye/core/noise.hpp"
 #include "handeye/core/pose.hpp"
 
 namespace handeye::core {
@@ -39,16 +40,23 @@ struct View {
 };
 
 struct CalibrationProblem {
-  CameraModel camera;                ///< focal_length_px is the initial guess
+  CameraModel camera;                ///< nominal intrinsics; focal_length_px is the initial guess
   MaskGeometry mask;
   std::optional<Pose> base_T_mask;   ///< taught mask pose; absent: estimated
   std::vector<View> views;
+  /// Declared error of the reported flange poses (a datasheet value): a prior for its estimate
+  /// (noise.hpp). Absent: estimated from the data alone.
+  std::optional<FlangePoseSigma> flange_pose_sigma;
+  /// Image size (width, height); absent: twice the nominal principal point. Sets the plausible
+  /// range of the principal point in the camera model choice.
+  std::optional<Eigen::Vector2i> image_size_px;
 };
 
 /// Why a calibration was refused. Degenerate data gets one of these, never a number.
 enum class CalibrationErrorKind {
   kInvalidInput,          ///< malformed numbers (NaN, non-positive pitch, ...)
-  kTooFewPoints,          ///< not enough usable points or views
+  kTooFewPoints,          ///< not enough usable points
+  kTooFewViews,           ///< not enough usable views for what is estimated
   kCollinearPoints,       ///< every usable view has its points on one line
   kParallelTranslations,  ///< translation-only plan whose translations are all parallel
   kPlanarTranslations,    ///< translation-only plan with every translation in the mask plane
@@ -56,6 +64,7 @@ enum class CalibrationErrorKind {
   kSingleRotationAxis,    ///< mask pose unknown and every rotation is about one axis
   kMaskBehindCamera,      ///< no consistent solution with the mask in front of the camera
   kNotConverged,          ///< the refinement did not converge
+  kNotDetermined,         ///< the data cannot determine an estimated parameter (zero or infinite stddev)
 };
 
 class CalibrationError : public std::runtime_error {

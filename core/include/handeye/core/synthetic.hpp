@@ -5,7 +5,11 @@
 //    around the start pose (including along the viewing direction);
 //  - kTiltedViews: views on a sphere cap around the mask centre, tilted up to max_tilt_deg and
 //    looking at the mask, with some spin about the optical axis.
-// Deterministic for a given seed (std::mt19937_64).
+// The solver is given `camera` (the nominal intrinsics); the scene is imaged with the true camera:
+// `camera` with the principal point moved by principal_point_offset_px and lens_k1, lens_k2 added
+// to its distortion. Each reported flange pose is the true one perturbed on the left by a
+// Gaussian 6-vector (noise.hpp): exactly the estimator's model. Deterministic for a given seed
+// (std::mt19937_64).
 #pragma once
 
 #include <cstdint>
@@ -20,7 +24,10 @@ struct SyntheticSceneOptions {
   Plan plan = Plan::kTranslations;
   int num_views = 15;
   MaskGeometry mask{10, 10, 0.02};
-  CameraModel camera = default_camera();
+  CameraModel camera = default_camera();  ///< the nominal camera, given to the solver
+  Eigen::Vector2d principal_point_offset_px = Eigen::Vector2d::Zero();  ///< true - nominal
+  double lens_k1 = 0.0;               ///< true distortion beyond the nominal camera's
+  double lens_k2 = 0.0;
   int image_width_px = 1280;
   int image_height_px = 1024;
   double standoff_m = 0.45;           ///< camera to mask centre at the start pose
@@ -30,6 +37,8 @@ struct SyntheticSceneOptions {
   double pixel_noise_px = 0.3;        ///< Gaussian, per coordinate
   double flange_translation_noise_m = 0.0;  ///< error of the reported flange position, per axis
   double flange_rotation_noise_deg = 0.0;   ///< error of the reported flange orientation
+  /// Whether the problem declares the flange noise above (CalibrationProblem::flange_pose_sigma).
+  bool declare_flange_noise = false;
   int outliers_per_view = 0;          ///< points moved by 5-20 px (stray blobs)
   bool mask_pose_taught = true;       ///< whether problem.base_T_mask is filled in
   double min_visible_fraction = 0.8;  ///< views seeing fewer of the mask's points are redrawn
@@ -46,7 +55,7 @@ struct SyntheticScene {
   CalibrationProblem problem;          ///< what the solver sees (noisy)
   Pose true_flange_T_camera;
   Pose true_base_T_mask;
-  CameraModel true_camera;
+  CameraModel true_camera;            ///< the camera the points were imaged with
   std::vector<Pose> true_base_T_flange;
   CalibrationProblem exact;            ///< the same views without any noise
 };

@@ -1,0 +1,109 @@
+// The camera model chosen from the data: which intrinsics a calibration estimates.
+//
+// Candidates, from the simplest: f; f, k1; f, cx cy; f, cx cy, k1; f, cx cy, k1, k2; and the same
+// three with S_x (fx != fy). A parameter the caller forces (IntrinsicSetting::kEstimate / kHold)
+// is in / out of every candidate. Each candidate is solved with the full noise model (pose
+// corrections, estimated variances) and scored by its leave-one-view-out prediction: each view
+// predicted from the others with its pose correction at 0 (linearised at the candidate's
+// solution). A candidate is admissible when every intrinsic it adds is observable: its posterior
+// stddev under a third of its plausible range (principal point: 5 % of the image diagonal; S_x:
+// 0.02; k1, k2: 0.5) and no view indispensable. The choice is the simplest admissible candidate
+// whose summed prediction error is within one standard error of the best's (the paired
+// difference over views): the one-standard-error rule, which keeps a parameter only when the
+// views agree that it predicts better, not when one view happens to.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "handeye/core/refine.hpp"
+
+namespace handeye::core {
+
+enum class Intrinsic { kFocalLength, kPrincipalPoint, kAspect, kK1, kK2 };
+/// "focal_length", "principal_point", "scale_factor_x", "k1", "k2".
+std::string to_string(Intrinsic parameter);
+
+/// What the caller says about one intrinsic.
+enum class IntrinsicSetting {
+  kChoose,    ///< decided from the data
+  kEstimate,  ///< always estimated (a flag such as --free-principal-point)
+  kHold,      ///< held at the nominal value (--fix-focal-length)
+};
+
+struct IntrinsicSettings {
+  IntrinsicSetting focal_length = IntrinsicSetting::kEstimate;
+  IntrinsicSetting principal_point = IntrinsicSetting::kChoose;
+  IntrinsicSetting aspect = IntrinsicSetting::kChoose;
+  IntrinsicSetting k1 = IntrinsicSetting::kChoose;
+  IntrinsicSetting k2 = IntrinsicSetting::kChoose;
+  [[nodiscard]] IntrinsicSetting of(Intrinsic parameter) const;
+};
+
+/// Why an intrinsic is estimated or held.
+enum class ChoiceReason {
+  kForcedEstimate,      ///< the caller asked for it
+  kForcedHold,          ///< the caller asked to hold it
+  kReused,              ///< the model was given (a live estimate), not chosen here
+  kPredictsBetter,      ///< estimated: the views are predicted better with it
+  kNoBetterPrediction,  ///< held: estimating it does not predict the views better
+  kNotDetermined,       ///< held: its stddev is not small against its plausible range
+  kConfounded,          ///< held: the views cannot tell it from another unknown
+  kTooFewViews,         ///< held: without any one view the rest cannot determine it
+};
+/// "forced_estimate", "forced_hold", "reused", "predicts_better", "no_better_prediction",
+/// "not_determined", "confounded", "too_few_views".
+std::string to_string(ChoiceReason reason);
+
+struct IntrinsicChoice {
+  Intrinsic parameter = Intrinsic::kFocalLength;
+  bool estimated = false;
+  ChoiceReason reason = ChoiceReason::kNoBetterPrediction;
+  /// Its stddev in the smallest candidate that estimates it (0 when none was solved), and the
+  /// plausible range the observability check compares it with (same units: px, or unitless).
+  double stddev = 0.0;
+  double plausible_range = 0.0;
+  std::string confounded_with;  ///< for kConfounded: the unknown it trades against
+  /// Leave-one-view-out RMS (px) of the chosen model and of the best candidate that differs in this
+  /// parameter only (0 when there is none).
+  double loo_rms_px = 0.0;
+  double loo_rms_other_px = 0.0;
+};
+
+struct CandidateScore {
+  CameraModelSpec spec;
+  double loo_rms_px = 0.0;     ///< leave-one-view-out prediction RMS
+  double rms_px = 0.0;         ///< reprojection RMS, poses corrected
+  bool admissible = false;
+  ChoiceReason rejected_because = ChoiceReason::kNoBetterPrediction;  ///< when not admissible
+};
+
+struct CameraModelChoice {
+  CameraModelSpec chosen;
+  std::vector<IntrinsicChoice> parameters;  ///< one per Intrinsic, in enum order
+  std::vector<CandidateScore> candidates;   ///< what was compared (empty: not chosen here)
+  double margin = 0.0;  ///< the margin on the summed predictive deviance the choice allowed
+};
+
+/// The candidates the settings allow, simplest first.
+std::vector<CameraModelSpec> candidate_models(const IntrinsicSettings& settings);
+
+/// A solved candidate, as the choice needs it.
+struct SolvedCandidate {
+  CameraModelSpec spec;
+  RefineResult fit;
+};
+
+/// Plausible range of an intrinsic (the observability check's yardstick): principal point 5 % of
+/// the image diagonal (px), S_x 0.02, k1 and k2 0.5, f 20 % of the nominal value.
+double plausible_range(Intrinsic parameter, const CalibrationProblem& problem);
+
+/// Chooses among solved candidates (each `fit` solved on the same views with its spec): the
+/// admissibility check and the one-standard-error rule above.
+CameraModelChoice choose_camera_model(const std::vector<SolvedCandidate>& solved, const IntrinsicSettings& settings,
+                                      const CalibrationProblem& problem, double margin_standard_errors = 1.0);
+
+/// The record of a model that was given, not chosen (every parameter's reason: forced or reused).
+CameraModelChoice given_camera_model(const CameraModelSpec& spec, const IntrinsicSettings& settings, bool reused);
+
+}  // namespace handeye::core
