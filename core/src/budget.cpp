@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include "handeye/core/calibrate.hpp"
@@ -31,8 +32,10 @@ namespace {
 
 constexpr double kDeg = M_PI / 180.0;
 
-// Per coordinate: the variance of the inlier residuals and half the variance of the differences
-// of grid neighbours (right and below) within each view.
+// Per coordinate: the variance of the inlier residuals, and the independent part from second
+// differences along the grid's rows and columns within each view: e(c-1) - 2 e(c) + e(c+1) has 6
+// times the variance of independent noise, while a smooth error (one the camera model or the
+// mask leaves, linear over three neighbours) cancels in it.
 struct ResidualSplit {
   double total = 0.0;
   double independent = 0.0;
@@ -47,13 +50,17 @@ ResidualSplit split_residuals(const RefineResult& r, const CalibrationProblem& u
     for (std::size_t i = 0; i < v.points.size(); ++i) {
       if (first + i < r.point_weights.size() && r.point_weights[first + i] >= 1.0) at[{v.points[i].row, v.points[i].col}] = first + i;
     }
+    auto find = [&](int row, int col) {
+      const auto it = at.find({row, col});
+      return it == at.end() ? std::optional<std::size_t>() : std::optional<std::size_t>(it->second);
+    };
     for (const auto& [rc, i] : at) {
       sum_e += r.point_residuals_px[i].squaredNorm();
       ++n_e;
-      for (const auto& nb : {std::pair{rc.first, rc.second + 1}, std::pair{rc.first + 1, rc.second}}) {
-        const auto it = at.find(nb);
-        if (it == at.end()) continue;
-        sum_d += (r.point_residuals_px[i] - r.point_residuals_px[it->second]).squaredNorm();
+      for (const auto& step : {std::pair{0, 1}, std::pair{1, 0}}) {
+        const auto a = find(rc.first - step.first, rc.second - step.second), b = find(rc.first + step.first, rc.second + step.second);
+        if (!a || !b) continue;
+        sum_d += (r.point_residuals_px[*a] - 2.0 * r.point_residuals_px[i] + r.point_residuals_px[*b]).squaredNorm();
         ++n_d;
       }
     }
@@ -65,7 +72,7 @@ ResidualSplit split_residuals(const RefineResult& r, const CalibrationProblem& u
   const double N = 2.0 * static_cast<double>(r.point_residuals_px.size());
   const double shrink = r.variances.redundancy_pixel > 0 ? N / r.variances.redundancy_pixel : 1.0;
   s.total = shrink * sum_e / (2.0 * static_cast<double>(n_e));
-  s.independent = n_d ? shrink * sum_d / (4.0 * static_cast<double>(n_d)) : s.total;
+  s.independent = n_d ? shrink * sum_d / (12.0 * static_cast<double>(n_d)) : s.total;
   return s;
 }
 

@@ -551,21 +551,17 @@ struct ModelSolve {
 ModelSolve solve_choosing_model(const CalibrationProblem& used, const ModelParameters& start,
                                 const CalibrationOptions& options, bool taught) {
   const std::vector<CameraModelSpec> candidates = candidate_models(options.intrinsics);
+  // Each candidate from the linear start: one that fails or diverges is left out of the choice.
   std::vector<SolvedCandidate> solved;
-  ModelParameters from = start;
+  std::optional<CalibrationError> first_failure;
   for (const CameraModelSpec& spec : candidates) {
     try {
-      solved.push_back({spec, refine(used, from, refine_options(options, taught, spec))});
-    } catch (const CalibrationError&) {
-      if (solved.empty()) throw;  // the simplest model must solve
-      continue;
-    }
-    if (solved.size() == 1) {  // the others start from the simplest model's solution
-      from.flange_T_camera = solved.front().fit.parameters.flange_T_camera;
-      from.base_T_mask = solved.front().fit.parameters.base_T_mask;
-      from.camera.focal_length_px = solved.front().fit.parameters.camera.focal_length_px;
+      solved.push_back({spec, refine(used, start, refine_options(options, taught, spec))});
+    } catch (const CalibrationError& e) {
+      if (!first_failure) first_failure = e;
     }
   }
+  if (solved.empty()) throw *first_failure;
   ModelSolve out;
   out.choice = choose_camera_model(solved, options.intrinsics, used);
   for (SolvedCandidate& c : solved) {
@@ -575,8 +571,9 @@ ModelSolve solve_choosing_model(const CalibrationProblem& used, const ModelParam
 }
 
 // Pixel-only weighting against the noise model's, by leave-one-view-out prediction at the reported
-// poses: the pixel-only fit is kept when it predicts better by more than one standard error of the
-// paired per-view difference.
+// poses: the pixel-only fit is kept only when it predicts clearly better, by 10 % of the RMS and by
+// more than two standard errors of the paired per-view difference (the noise model is the
+// default: with independent pose errors it is the efficient estimator).
 void choose_weighting(const CalibrationProblem& used, const CalibrationOptions& options, bool taught,
                       CalibrationResult& result) {
   const RefineResult& gls = result.refinement;
@@ -602,7 +599,7 @@ void choose_weighting(const CalibrationProblem& used, const CalibrationOptions& 
   double mean = (sa - sb) / K, ss = 0;
   for (int k = 0; k < K; ++k) ss += std::pow(a[static_cast<std::size_t>(k)] - b[static_cast<std::size_t>(k)] - mean, 2);
   const double se = std::sqrt(K * ss / (K - 1));
-  if (sa - sb > se) {
+  if (sa - sb > 2.0 * se && sb < 0.81 * sa) {
     w.chosen = PoseWeighting::kPixelOnly;
     result.refinement = std::move(ls);
   }

@@ -282,21 +282,18 @@ CameraModelChoice choose_camera_model(const std::vector<SolvedCandidate>& solved
   }
   out.chosen = solved[static_cast<std::size_t>(chosen)].spec;
   for (const Scored& s : sc) out.candidates.push_back(s.score);
-  auto find = [&](const CameraModelSpec& spec) {
-    for (int i = 0; i < static_cast<int>(sc.size()); ++i) {
-      if (sc[i].score.spec == spec) return i;
-    }
-    return -1;
-  };
   for (Intrinsic p : kAll) {
     IntrinsicChoice c;
     c.parameter = p;
     c.estimated = has(out.chosen, p);
     c.plausible_range = plausible_range(p, problem);
     c.loo_rms_px = sc[static_cast<std::size_t>(chosen)].score.loo_rms_px;
-    CameraModelSpec other = out.chosen;
-    set(other, p, !c.estimated);
-    if (const int o = find(other); o >= 0) c.loo_rms_other_px = sc[static_cast<std::size_t>(o)].score.loo_rms_px;
+    // The best admissible candidate that differs from the choice in this parameter.
+    double best_other = INFINITY;
+    for (const Scored& s : sc) {
+      if (has(s.score.spec, p) != c.estimated && s.score.admissible) best_other = std::min(best_other, s.score.loo_rms_px);
+    }
+    if (std::isfinite(best_other)) c.loo_rms_other_px = best_other;
     held_reason(sc, p, c);
     if (st.of(p) == IntrinsicSetting::kEstimate) c.reason = ChoiceReason::kForcedEstimate;
     else if (st.of(p) == IntrinsicSetting::kHold) c.reason = ChoiceReason::kForcedHold;

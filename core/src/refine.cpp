@@ -4,8 +4,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <cstdio>
-#include <cstdlib>
 
 #include "handeye/core/rotation.hpp"
 #include "mixed_system.hpp"
@@ -279,7 +277,6 @@ int levenberg_marquardt(Solve& st, int max_iterations, bool& converged) {
     }
     const ModelParameters p = st.model.plus(st.p, sol.d_theta);
     const double trial = objective(st, p, sol.delta);
-    if (std::getenv("HANDEYE_DEBUG2")) std::fprintf(stderr, "  it %d cost %.12g trial %.12g mu %.3g |dx| %.3g\n", it, cost, trial, mu, sol.d_theta.norm());
     if (std::isfinite(trial) && trial <= cost) {
       const double gain = cost - trial;
       st.p = p;
@@ -321,6 +318,22 @@ double huber_weights(const Solve& st, double given_threshold, std::vector<double
   return threshold;
 }
 
+// A solution whose camera left every plausible value diverged (a model the views cannot carry).
+void check_not_diverged(const CalibrationProblem& problem, const ModelParameters& p) {
+  const CameraModel& c = p.camera;
+  const CameraModel& n = problem.camera;
+  const Eigen::Vector2d size = problem.image_size_px ? problem.image_size_px->cast<double>() : Eigen::Vector2d(2.0 * n.principal_point_px);
+  const bool f_ok = std::isfinite(c.focal_length_px) && c.focal_length_px > 0.5 * n.focal_length_px &&
+                    c.focal_length_px < 2.0 * n.focal_length_px;
+  const bool pp_ok = c.principal_point_px.allFinite() && (c.principal_point_px - n.principal_point_px).cwiseAbs().maxCoeff() < 0.25 * size.maxCoeff();
+  const bool rest_ok = std::abs(c.k1) < 5 && std::abs(c.k2) < 50 && std::abs(c.scale_factor_x - 1.0) < 0.2 && p.flange_T_camera.matrix().allFinite();
+  if (f_ok && pp_ok && rest_ok) return;
+  throw CalibrationError(CalibrationErrorKind::kNotConverged,
+                         "the refinement diverged: focal length " + std::to_string(c.focal_length_px) + " px, principal point (" +
+                             std::to_string(c.principal_point_px.x()) + ", " + std::to_string(c.principal_point_px.y()) + ") px, k1 " +
+                             std::to_string(c.k1) + " (nominal focal length " + std::to_string(n.focal_length_px) + " px)");
+}
+
 // Which variances are estimated, their starting values and their origin.
 struct VariancePlan {
   detail::RemlSettings reml;
@@ -333,7 +346,9 @@ VariancePlan plan_variances(const CalibrationProblem& problem, const RefineOptio
   v.start[0] = sigma2_start;
   const NoiseModelOptions& n = o.noise;
   v.reml.prior_pseudo_observations = n.prior_pseudo_observations;
-  v.reml.ratio_lever_m = std::getenv("NORATIO") ? 0.0 : n.ratio_lever_m;
+  v.reml.ratio_lever_m = n.ratio_lever_m;
+  v.reml.max_variance[1] = std::pow(n.max_flange.rotation_deg * kDeg, 2);
+  v.reml.max_variance[2] = std::pow(n.max_flange.translation_m, 2);
   v.reml.ratio_spread = n.ratio_spread;
   if (!n.pose_corrections) {
     v.reml.free = {true, false, false};
@@ -392,6 +407,8 @@ void fill_variances(RefineResult& r, const Solve& st, const detail::RemlResult& 
   v.redundancy_flange_translation = reml.redundancy[2];
   v.flange_rotation_unresolved = reml.at_lower_bound[1];
   v.flange_translation_unresolved = reml.at_lower_bound[2];
+  v.flange_rotation_at_bound = reml.at_upper_bound[1];
+  v.flange_translation_at_bound = reml.at_upper_bound[2];
   r.sigma_px = v.pixel_sigma_px;
 }
 
@@ -475,7 +492,10 @@ RefineResult finish(const Solve& st, const detail::RemlResult& reml, const Varia
   r.covariance_from_pose_error = sol.covariance_pose;
   fill_variances(r, st, reml, plan);
   r.view_scatter_ratio = view_scatter(r, residuals_and_folds(r, st, g, sol));
-  if (scale_to_scatter && r.view_scatter_ratio > 1.0) {
+  // Scaled only when the scatter exceeds what sampling alone gives: a jackknife variance over n
+  // folds has a relative stddev of about sqrt(2 / (n - 1)); two of those above 1.
+  const double n = static_cast<double>(st.problem.views.size());
+  if (scale_to_scatter && n > 2 && r.view_scatter_ratio > 1.0 + 2.0 * std::sqrt(2.0 / (n - 1.0))) {
     r.covariance_scale = r.view_scatter_ratio;
     r.covariance *= r.covariance_scale;
   }
@@ -524,6 +544,7 @@ RefineResult refine(const CalibrationProblem& problem, const ModelParameters& st
       cap = options.max_iterations;
     }
   }
+  check_not_diverged(problem, st.p);
   RefineResult r = finish(st, reml, plan, options.noise.scale_to_view_scatter);
   r.converged = converged;
   r.iterations = iterations;

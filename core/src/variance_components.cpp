@@ -19,7 +19,6 @@ constexpr double kMinPixelVariance = 1e-12;  // sigma_px 1e-6 px: exact data sta
 // A pose variance whose effect on a view's pixels (s^2 |B|^2) is below this fraction of the pixel
 // variance is unresolved.
 constexpr double kUnresolvedFraction = 1e-6;
-constexpr double kMaxVariance[3] = {1e6, 0.09, 0.01};  // 1000 px, 0.3 rad, 0.1 m
 
 struct Evaluation {
   bool ok = false;
@@ -45,8 +44,10 @@ class Reml {
     return m > 0 ? std::log(kUnresolvedFraction * std::exp(eta[0]) / m) : std::log(1e-30);
   }
 
+  [[nodiscard]] double upper(int g) const { return std::log(settings_.max_variance[static_cast<std::size_t>(g)]); }
+
   [[nodiscard]] Eigen::Vector3d clamp(Eigen::Vector3d eta) const {
-    for (int g = 0; g < 3; ++g) eta[g] = std::clamp(eta[g], lower(g, eta), std::log(kMaxVariance[g]));
+    for (int g = 0; g < 3; ++g) eta[g] = std::clamp(eta[g], lower(g, eta), upper(g));
     return eta;
   }
 
@@ -187,6 +188,7 @@ RemlResult estimate_variances(const std::vector<ViewGram>& views, std::array<dou
     const bool prior = g > 0 && settings.prior_variance[g] && settings.prior_pseudo_observations > 0;
     out.redundancy[g] = e.redundancy[g] - (prior ? settings.prior_pseudo_observations : 0.0);
     out.at_lower_bound[g] = settings.free[g] && eta[g] <= reml.lower(g, eta) + 1e-6;
+    out.at_upper_bound[g] = settings.free[g] && eta[g] >= reml.upper(g) - 1e-6;
   }
   out.ok = true;
   return out;

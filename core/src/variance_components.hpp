@@ -33,6 +33,8 @@ struct RemlSettings {
   /// log(s_t / (lever s_r)) ~ N(0, log(spread)^2). 0 disables.
   double ratio_lever_m = 0.0;
   double ratio_spread = 4.0;
+  /// Upper bounds of the variances: sigma^2 (px^2), s_r^2 (rad^2), s_t^2 (m^2).
+  std::array<double, 3> max_variance{1e6, 0.09, 0.01};
   int max_iterations = 40;
 };
 
@@ -40,6 +42,7 @@ struct RemlResult {
   std::array<double, 3> variance{};  ///< sigma^2 (px^2), s_r^2 (rad^2), s_t^2 (m^2)
   std::array<double, 3> redundancy{};
   std::array<bool, 3> at_lower_bound{false, false, false};
+  std::array<bool, 3> at_upper_bound{false, false, false};
   int iterations = 0;
   bool ok = false;
 };

@@ -346,27 +346,35 @@ TEST(ReprojectionModel, AnalyticJacobianMatchesCentralDifferences) {
 
 TEST(Calibrate, FlangePoseNoiseEntersTheStandardDeviations) {
   // Robot pose noise dominates here. Declared or not, it is estimated and weighed: the normalised
-  // squared error averages near 6. With the reported poses taken as exact (pose corrections off),
-  // the standard deviations are far too small (the behaviour before issue 11).
-  double declared = 0, undeclared = 0, exact_poses = 0;
-  const int trials = 30;
+  // squared error averages near 6. With the reported poses taken as exact (pose corrections off)
+  // and the covariance not scaled to the views' scatter, the standard deviations are far too small
+  // (the behaviour before issue 11); the scaling alone makes them honest again.
+  // The mean of 60 chi^2(6) draws has a stddev of 0.45; estimated variances add about 10 %.
+  double declared = 0, undeclared = 0, exact_poses = 0, scaled = 0;
+  const int trials = 60;
+  CalibrationOptions opt;
+  opt.reuse_model = CameraModelSpec{};  // the nominal camera is exact here: this is about the poses
   for (int seed = 1; seed <= trials; ++seed) {
     auto o = scene_options(Plan::kTranslations, 0.1, static_cast<std::uint64_t>(seed));
     o.flange_translation_noise_m = 5e-5;
     o.flange_rotation_noise_deg = 0.005;
     SyntheticScene s = make_synthetic_scene(o);
-    undeclared += normalised_error2(calibrate(s.problem), s.true_flange_T_camera);
-    CalibrationOptions pixel_only;
+    undeclared += normalised_error2(calibrate(s.problem, opt), s.true_flange_T_camera);
+    CalibrationOptions pixel_only = opt;
     pixel_only.noise.pose_corrections = false;
+    scaled += normalised_error2(calibrate(s.problem, pixel_only), s.true_flange_T_camera);
+    pixel_only.noise.scale_to_view_scatter = false;
     exact_poses += normalised_error2(calibrate(s.problem, pixel_only), s.true_flange_T_camera);
     s.problem.flange_pose_sigma = FlangePoseSigma{5e-5, 0.005};
-    declared += normalised_error2(calibrate(s.problem), s.true_flange_T_camera);
+    declared += normalised_error2(calibrate(s.problem, opt), s.true_flange_T_camera);
   }
-  EXPECT_GT(declared / trials, 6.0 * 0.6);
-  EXPECT_LT(declared / trials, 6.0 * 1.5);
-  EXPECT_GT(undeclared / trials, 6.0 * 0.6);
-  EXPECT_LT(undeclared / trials, 6.0 * 1.5);
+  EXPECT_GT(declared / trials, 6.0 * 0.75);
+  EXPECT_LT(declared / trials, 6.0 * 1.4);
+  EXPECT_GT(undeclared / trials, 6.0 * 0.75);
+  EXPECT_LT(undeclared / trials, 6.0 * 1.4);
   EXPECT_GT(exact_poses / trials, 6.0 * 3.0);
+  EXPECT_GT(scaled / trials, 6.0 * 0.6);
+  EXPECT_LT(scaled / trials, 6.0 * 1.6);
 }
 
 TEST(Calibrate, AViewWhoseFrameDoesNotBelongToItsPoseIsDropped) {
@@ -407,20 +415,40 @@ TEST(LeaveOneOut, CleanDataIsStableAndTheChangesHaveTheExpectedSize) {
   }
 }
 
-TEST(LeaveOneOut, FindsTheViewTheResultRestsOn) {
-  // One flange pose reported 0.25 mm off: too little for the outlier-view rule (under 1 px), but
-  // leaving that view out moves the answer by many sigma.
+TEST(LeaveOneOut, ABadFlangePoseIsWeighedAsRobotPoseError) {
+  // One flange pose reported 0.25 mm off, the others exact. With the reported poses taken as exact
+  // and the pixel noise's covariance (the model before issue 11) the result rests on that view:
+  // leaving it out moves the answer by many stddevs. With the pose error estimated, the view's error is weighed
+  // as robot pose error: the result stays within its uncertainty of the truth and the worst view
+  // of leave-one-out is still the bad one.
   SyntheticScene s = make_synthetic_scene(scene_options(Plan::kTranslations, 0.1, 7));
   const int bad = 3;
   s.problem.views[bad].base_T_flange.translation() += Eigen::Vector3d(0.00025, -0.00015, 0.0);
+  CalibrationOptions pixel_only;
+  pixel_only.reuse_model = CameraModelSpec{};
+  pixel_only.noise.pose_corrections = false;
+  pixel_only.noise.scale_to_view_scatter = false;
+  const CalibrationResult old = calibrate(s.problem, pixel_only);
+  ASSERT_EQ(old.views_used, static_cast<int>(s.problem.views.size())) << "the outlier rule took it already";
+  const LeaveOneOut old_loo = leave_one_out(s.problem, old, pixel_only);
+  EXPECT_EQ(old_loo.worst_view, bad);
+  EXPECT_GT(old_loo.max_normalised, 3.0);
+
   const CalibrationResult r = calibrate(s.problem);
-  ASSERT_EQ(r.views_used, static_cast<int>(s.problem.views.size())) << "the outlier rule took it already";
+  ASSERT_EQ(r.views_used, static_cast<int>(s.problem.views.size()));
+  EXPECT_GT(r.noise.flange.translation_m, 1e-5);
   const LeaveOneOut loo = leave_one_out(s.problem, r);
   EXPECT_EQ(loo.worst_view, bad);
-  EXPECT_GT(loo.max_normalised, 3.0);
-  // Every other view's removal changes the answer by much less.
-  for (const auto& v : loo.views) {
-    if (v.view == bad) continue;
-    EXPECT_LT(v.normalised, 0.5 * loo.max_normalised) << "view " << v.view;
+  EXPECT_LT(loo.max_normalised, 3.0);
+  EXPECT_LT(normalised_error2(r, s.true_flange_T_camera), 20.0);  // chi^2(6) beyond 20 has probability 0.3 %
+  double largest = 0;
+  int largest_view = -1;
+  for (std::size_t k = 0; k < r.refinement.pose_corrections.size(); ++k) {
+    const double d = r.refinement.pose_corrections[k].tail<3>().norm();
+    if (d > largest) {
+      largest = d;
+      largest_view = static_cast<int>(k);
+    }
   }
+  EXPECT_EQ(largest_view, bad);
 }

@@ -2,8 +2,9 @@
 // words an operator reads, generated from them.
 //
 // - Detection noise: the independent part of the within-view pixel residuals (poses corrected),
-//   from the differences of neighbouring points' residuals in the mask grid: a smooth error
-//   cancels in a difference, independent noise doubles its variance in one.
+//   from second differences of neighbouring points' residuals along the mask grid's rows and
+//   columns: an error that is smooth over three neighbours cancels in e(c-1) - 2 e(c) + e(c+1),
+//   independent noise gives it 6 times its variance.
 // - Model misfit: the spatially smooth rest (what the camera model or the mask's geometry leaves).
 // - Robot pose error: the estimated flange sigmas (noise.hpp), and the share of flange_T_camera's
 //   variance they cause (the covariance splits exactly into a pixel part and a pose part).

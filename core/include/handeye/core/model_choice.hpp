@@ -64,8 +64,8 @@ struct IntrinsicChoice {
   double stddev = 0.0;
   double plausible_range = 0.0;
   std::string confounded_with;  ///< for kConfounded: the unknown it trades against
-  /// Leave-one-view-out RMS (px) of the chosen model and of the best candidate that differs in this
-  /// parameter only (0 when there is none).
+  /// Leave-one-view-out RMS (px) of the chosen model and of the best admissible candidate that
+  /// differs from it in this parameter (0 when there is none).
   double loo_rms_px = 0.0;
   double loo_rms_other_px = 0.0;
 };

@@ -51,6 +51,9 @@ struct VarianceComponents {
   /// these views resolve (reported as 0).
   bool flange_rotation_unresolved = false;
   bool flange_translation_unresolved = false;
+  /// True when an estimate sits at its upper bound (NoiseModelOptions::max_flange).
+  bool flange_rotation_at_bound = false;
+  bool flange_translation_at_bound = false;
 };
 
 /// How the flange pose error enters a solve.
@@ -74,10 +77,16 @@ struct NoiseModelOptions {
   /// Used below the minimum of views when nothing is declared: a good industrial arm's
   /// repeatability as seen in its reported poses.
   FlangePoseSigma default_flange{1e-4, 0.01};
+  /// Upper bounds of an estimate. Independent per-view errors beyond these are not what an
+  /// industrial arm's reported poses show: data that ask for more have a model misfit or a
+  /// systematic error, and the estimate stops here (VarianceComponents says so; the views' scatter
+  /// then shows in the stddevs through scale_to_view_scatter).
+  FlangePoseSigma max_flange{2e-3, 0.2};
   /// The views' own scatter: when the linearised jackknife over leave-one-view-out folds says
   /// flange_T_camera varies more than the noise model's covariance (on average over its six axes),
-  /// the covariance is scaled up by that ratio. Errors the model does not describe (systematic robot
-  /// error, a camera model that does not fit) then still show in the stddevs.
+  /// by more than sampling explains (1 + 2 sqrt(2 / (views - 1))), the covariance is scaled up by
+  /// that ratio. Errors the model does not describe (systematic robot error, a camera model that
+  /// does not fit) then still show in the stddevs.
   bool scale_to_view_scatter = true;
   /// One view's rotation and translation errors look much alike in its image (a small tilt and a
   /// small shift move the points the same way), so the data split them poorly. Without a declared
