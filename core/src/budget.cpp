@@ -16,6 +16,7 @@ std::string to_string(ErrorSource source) {
     case ErrorSource::kDetectionNoise: return "detection_noise";
     case ErrorSource::kRobotPoseError: return "robot_pose_error";
     case ErrorSource::kModelMisfit: return "model_misfit";
+    case ErrorSource::kSystematicError: return "systematic_error";
   }
   return "unknown";
 }
@@ -24,6 +25,7 @@ std::string to_string(Verdict verdict) {
   switch (verdict) {
     case Verdict::kConsistent: return "consistent";
     case Verdict::kModelMisfit: return "model_misfit";
+    case Verdict::kInconsistentViews: return "inconsistent_views";
   }
   return "unknown";
 }
@@ -86,7 +88,8 @@ double block_share(const Eigen::MatrixXd& part, const Eigen::MatrixXd& total, in
 ErrorBudget error_budget(const CalibrationResult& result, const CalibrationProblem& used) {
   ErrorBudget b;
   const RefineResult& r = result.refinement;
-  const ResidualSplit s = split_residuals(r, used);
+  const RefineResult& model_fit = result.weighting.noise_model_fit ? *result.weighting.noise_model_fit : r;
+  const ResidualSplit s = split_residuals(model_fit, used);
   b.detection_noise_px = std::sqrt(std::min(s.independent, s.total));
   b.model_misfit_px = std::sqrt(std::max(0.0, s.total - s.independent));
   b.pixel_sigma_px = result.noise.pixel_sigma_px;
@@ -96,7 +99,10 @@ ErrorBudget error_budget(const CalibrationResult& result, const CalibrationProbl
     b.robot_share_rotation = block_share(r.covariance_from_pose_error, r.covariance, 0);
     b.robot_share_translation = block_share(r.covariance_from_pose_error, r.covariance, 3);
   }
-  if (0.5 * (b.robot_share_rotation + b.robot_share_translation) > 0.5) {
+  b.systematic_variance_factor = r.covariance_scale;
+  if (r.covariance_scale > 1.0) {
+    b.dominant = ErrorSource::kSystematicError;
+  } else if (0.5 * (b.robot_share_rotation + b.robot_share_translation) > 0.5) {
     b.dominant = ErrorSource::kRobotPoseError;
   } else if (b.model_misfit_px > b.detection_noise_px) {
     b.dominant = ErrorSource::kModelMisfit;
@@ -107,6 +113,7 @@ ErrorBudget error_budget(const CalibrationResult& result, const CalibrationProbl
 }
 
 Verdict verdict_of(const ErrorBudget& b) {
+  if (b.systematic_variance_factor > 1.0) return Verdict::kInconsistentViews;
   return b.model_misfit_px > b.detection_noise_px && b.model_misfit_px > 0.1 ? Verdict::kModelMisfit : Verdict::kConsistent;
 }
 
@@ -169,6 +176,11 @@ std::string dominant_note(const ErrorBudget& b) {
              fmt(b.detection_noise_px, 2) +
              " px of detection noise; the camera model does not explain the images (lens distortion, the principal "
              "point, a mask that is not flat or not of the declared pitch)";
+    case ErrorSource::kSystematicError:
+      return "a systematic error dominates: the views scatter " + fmt(std::sqrt(b.systematic_variance_factor), 1) +
+             " x more (in stddev) than the fit's noise model explains, and the standard deviations are scaled to that "
+             "scatter; a robot (kinematic) calibration or a better tool centre point "
+             "helps more than more views";
     case ErrorSource::kDetectionNoise:
       break;
   }
@@ -221,6 +233,14 @@ std::string intrinsic_note(const IntrinsicChoice& c, const CalibrationResult& r,
   return {};
 }
 
+std::string weighting_note(const WeightingChoice& w) {
+  if (w.chosen != PoseWeighting::kPixelOnly) return {};
+  return "the reported flange poses predict the views better taken as exact: leave-one-view-out " +
+         fmt(w.loo_rms_pixel_only_px, 2) + " px against " + fmt(w.loo_rms_noise_model_px, 2) +
+         " px with independent per-view pose errors; the robot's errors are correlated between views (systematic), "
+         "so the pixel-only fit is kept";
+}
+
 std::string variance_note(const VarianceComponents& v) {
   const std::string value = fmt(v.flange.translation_m * 1e3, 3) + " mm, " + fmt(v.flange.rotation_deg, 4) + " deg";
   switch (v.flange_origin) {
@@ -233,6 +253,10 @@ std::string variance_note(const VarianceComponents& v) {
   }
   if (v.flange_translation_unresolved && v.flange_rotation_unresolved) {
     return "robot pose error below what these views resolve (reported as 0)";
+  }
+  if (v.flange_translation_at_bound || v.flange_rotation_at_bound) {
+    return "the views ask for more robot pose error than the bound of " + value +
+           " per axis: what they show is not independent per-view robot error alone";
   }
   return {};
 }
@@ -249,6 +273,7 @@ std::vector<std::string> operator_notes(const CalibrationResult& r) {
     add("the residuals are not noise alone: " + fmt(r.budget.model_misfit_px, 2) +
         " px of spatially smooth misfit; the standard deviations may be too small");
   }
+  add(weighting_note(r.weighting));
   add(variance_note(r.noise));
   for (const IntrinsicChoice& c : r.model.parameters) add(intrinsic_note(c, r, r.nominal_camera));
   add(weakest_note(r.weakest));

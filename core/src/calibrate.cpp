@@ -601,6 +601,7 @@ void choose_weighting(const CalibrationProblem& used, const CalibrationOptions& 
   const double se = std::sqrt(K * ss / (K - 1));
   if (sa - sb > 2.0 * se && sb < 0.81 * sa) {
     w.chosen = PoseWeighting::kPixelOnly;
+    w.noise_model_fit = std::move(result.refinement);
     result.refinement = std::move(ls);
   }
 }
@@ -717,7 +718,7 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
   result.views_used = static_cast<int>(usable.size());
   result.views_used_index = usable;
   result.points_used = r.points_used;
-  result.noise = r.variances;
+  result.noise = result.weighting.noise_model_fit ? result.weighting.noise_model_fit->variances : r.variances;
   result.loo_prediction_rms_px = r.loo_rms_px;
   fill_stddevs(result, taught);
   if (std::optional<CalibrationResult> again = without_outlier_views(problem, options, result)) return std::move(*again);

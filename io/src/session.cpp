@@ -313,6 +313,8 @@ void trust_json(const core::CalibrationResult& r, json& j) {
                 {"flange_origin", core::to_string(v.flange_origin)},
                 {"flange_translation_unresolved", v.flange_translation_unresolved},
                 {"flange_rotation_unresolved", v.flange_rotation_unresolved},
+                {"flange_translation_at_bound", v.flange_translation_at_bound},
+                {"flange_rotation_at_bound", v.flange_rotation_at_bound},
                 {"redundancy", {{"pixel", v.redundancy_pixel}, {"flange_rotation", v.redundancy_flange_rotation},
                                 {"flange_translation", v.redundancy_flange_translation}}}};
   const core::ErrorBudget& b = r.budget;
@@ -322,7 +324,14 @@ void trust_json(const core::CalibrationResult& r, json& j) {
                        {"robot_pose_rotation_deg", b.robot_pose_error.rotation_deg},
                        {"robot_share_translation", b.robot_share_translation},
                        {"robot_share_rotation", b.robot_share_rotation},
+                       {"systematic_variance_factor", b.systematic_variance_factor},
                        {"dominant", core::to_string(b.dominant)}};
+  j["weighting"] = {{"chosen", core::to_string(r.weighting.chosen)}, {"compared", r.weighting.compared}};
+  if (r.weighting.compared) {
+    j["weighting"]["leave_one_view_out_rms_px"] = {{"noise_model", r.weighting.loo_rms_noise_model_px},
+                                                   {"pixel_only", r.weighting.loo_rms_pixel_only_px}};
+  }
+  j["stddev_scatter"] = {{"view_scatter_ratio", r.refinement.view_scatter_ratio}, {"covariance_scale", r.refinement.covariance_scale}};
   const core::WeakestDirection& w = r.weakest;
   j["weakest_direction"] = {{"kind", w.kind == core::WeakestDirection::Kind::kRotation ? "rotation" : "translation"},
                             {"axis_camera", vec_json(w.axis_camera)},

@@ -254,9 +254,11 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     if (s_.flange_translation_sigma_m > 0 || s_.flange_rotation_sigma_deg > 0) {  // a prior, not the truth
       problem.flange_pose_sigma = core::FlangePoseSigma{s_.flange_translation_sigma_m, s_.flange_rotation_sigma_deg};
     }
-    // Live estimates choose the camera model every third view and reuse it in between; the final
-    // solve chooses again.
+    // Live estimates choose the camera model and the weighting at 3 views and then each time the
+    // views have grown by half, and reuse them in between; the final solve chooses again.
     std::optional<core::CameraModelSpec> live_model;
+    core::PoseWeighting live_weighting = core::PoseWeighting::kNoiseModel;
+    std::size_t next_choice = 0;
     // Checked right before it is commanded (the scene the plan was made for still holds).
     auto checked_target = [&](int k) -> const core::Pose& {
       const core::Pose& target = plan.base_T_flange[static_cast<std::size_t>(k)];
@@ -275,9 +277,18 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         const Stopwatch sw(out.timing.estimate_s);
         try {
           core::CalibrationOptions lopt;
-          if (problem.views.size() % 3 != 0) lopt.reuse_model = live_model;
+          const bool choose = !live_model || problem.views.size() >= next_choice;
+          if (!choose) {
+            lopt.reuse_model = live_model;
+            lopt.noise.choose_weighting = false;
+            lopt.noise.pose_corrections = live_weighting == core::PoseWeighting::kNoiseModel;
+          }
           const core::CalibrationResult live = core::calibrate(problem, lopt);
-          live_model = live.model.chosen;
+          if (choose) {
+            live_model = live.model.chosen;
+            live_weighting = live.weighting.chosen;
+            next_choice = problem.views.size() * 3 / 2;
+          }
           p.flange_T_camera = live.flange_T_camera;
           p.stddev_rotation_deg = live.stddev.rotation_deg;
           p.stddev_translation_m = live.stddev.translation_m;

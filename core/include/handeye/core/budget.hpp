@@ -8,6 +8,10 @@
 // - Model misfit: the spatially smooth rest (what the camera model or the mask's geometry leaves).
 // - Robot pose error: the estimated flange sigmas (noise.hpp), and the share of flange_T_camera's
 //   variance they cause (the covariance splits exactly into a pixel part and a pose part).
+// - Systematic error: the views' own scatter (the jackknife over leave-one-view-out folds) beyond
+//   the noise model's covariance, when the stddevs were scaled to it (refine.hpp).
+// The within-view terms and the robot's come from the noise model's fit even when the pixel-only
+// weighting was kept (calibrate.hpp).
 // - Weakest direction: the principal axis of flange_T_camera's rotation or translation covariance
 //   with the largest stddev, in camera axes, rotations compared with translations by their effect
 //   at the working distance (angle x mean camera-to-mask distance).
@@ -22,8 +26,13 @@
 
 namespace handeye::core {
 
-enum class ErrorSource { kDetectionNoise, kRobotPoseError, kModelMisfit };
-/// "detection_noise", "robot_pose_error", "model_misfit".
+enum class ErrorSource {
+  kDetectionNoise,
+  kRobotPoseError,    ///< independent per-view flange pose error
+  kModelMisfit,
+  kSystematicError,   ///< the views scatter more than independent errors explain (the stddevs were scaled)
+};
+/// "detection_noise", "robot_pose_error", "model_misfit", "systematic_error".
 std::string to_string(ErrorSource source);
 
 struct ErrorBudget {
@@ -36,6 +45,8 @@ struct ErrorBudget {
   /// pose error; the rest is the pixel noise's.
   double robot_share_translation = 0.0;
   double robot_share_rotation = 0.0;
+  /// The factor the covariance was scaled by to the views' scatter (1: not scaled).
+  double systematic_variance_factor = 1.0;
   ErrorSource dominant = ErrorSource::kDetectionNoise;
 };
 
@@ -53,10 +64,11 @@ struct WeakestDirection {
 };
 
 enum class Verdict {
-  kConsistent,   ///< the residuals are what detection noise and robot pose error explain
-  kModelMisfit,  ///< a smooth residual above the detection noise: the model does not fit the images
+  kConsistent,        ///< the residuals are what detection noise and robot pose error explain
+  kModelMisfit,       ///< a smooth residual above the detection noise: the model does not fit the images
+  kInconsistentViews, ///< the views scatter more than the noise model says: the stddevs were scaled to it
 };
-/// "consistent", "model_misfit".
+/// "consistent", "model_misfit", "inconsistent_views".
 std::string to_string(Verdict verdict);
 
 struct CalibrationResult;
@@ -66,7 +78,8 @@ struct CalibrationProblem;
 ErrorBudget error_budget(const CalibrationResult& result, const CalibrationProblem& used_views);
 /// The weakest direction of flange_T_camera (mean camera-to-mask distance of the used views).
 WeakestDirection weakest_direction(const CalibrationResult& result, const CalibrationProblem& used_views);
-/// kModelMisfit when the smooth residual exceeds the detection noise and 0.1 px.
+/// kInconsistentViews when the stddevs were scaled to the views' scatter; else kModelMisfit when the
+/// smooth residual exceeds the detection noise and 0.1 px; else kConsistent.
 Verdict verdict_of(const ErrorBudget& budget);
 
 /// Sentences for the operator, most important first, each from the typed fields: what dominates

@@ -70,6 +70,9 @@ struct WeightingChoice {
   /// Leave-one-view-out prediction RMS (px, at the reported poses) of both.
   double loo_rms_noise_model_px = 0.0;
   double loo_rms_pixel_only_px = 0.0;
+  /// With kPixelOnly: the noise model's fit that was not kept (its within-view residuals and its
+  /// flange pose error estimates still describe the data: the budget uses them).
+  std::optional<RefineResult> noise_model_fit;
 };
 
 struct ViewRejection {
@@ -116,7 +119,8 @@ struct CalibrationResult {
   CameraModelChoice model;
   /// Whether the pose error entered the weighting, and the predictions that decided it.
   WeightingChoice weighting;
-  /// The noise model's variances as estimated (pixel sigma, flange pose sigmas) and their origin.
+  /// The noise model's variances as estimated (pixel sigma, flange pose sigmas) and their origin;
+  /// with the pixel-only weighting, the noise model fit's (what the data say of the robot).
   VarianceComponents noise;
   /// Leave-one-view-out prediction RMS (px) of the solution, linearised (refine.hpp).
   double loo_prediction_rms_px = 0.0;
