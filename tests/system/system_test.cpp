@@ -294,7 +294,8 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   fs::path session_dir;
   for (const auto& e : fs::directory_iterator(dir / "state" / "sessions", ec)) session_dir = e.path();
   ASSERT_FALSE(session_dir.empty());
-  const CmdRun replay = run(std::string(HANDEYECTL_PATH) + " solve " + session_dir.string() + " 2>/dev/null");
+  // stdout only: solve prints its notes on stderr (run() folds stderr into the output).
+  const CmdRun replay = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + session_dir.string() + " 2>/dev/null'");
   ASSERT_EQ(replay.status, 0) << replay.out;
   const json replayed = json::parse(replay.out);
   const core::Pose Xr = pose_of(replayed["flange_T_camera"]);
