@@ -1,7 +1,11 @@
 // Accuracy of the calibration on synthetic scenes, against the Cramer-Rao bound and OpenCV's
 // hand-eye methods. Prints Markdown tables (docs/benchmarks.md quotes them).
 //
-//   accuracy_report [trials=200]
+//   accuracy_report [trials=200] [pose_error_trials=100]
+//
+// The last table is issue 11's: flange pose error per view, declared or not, principal point off
+// nominal and lens distortion in every scene, the camera model chosen by calibrate(), errors
+// against the Cramer-Rao bound of the model with pose error, and the stddevs' coverage.
 //
 // OpenCV appears only here, as the reference the project is measured against.
 #include <opencv2/calib3d.hpp>
@@ -116,6 +120,116 @@ struct SceneSpec {
   double spin_deg;
 };
 
+// ---- Issue 11: flange pose error, the camera model chosen from the data ---------------------------
+
+struct PoseLevel {
+  double t_m, r_deg;
+};
+
+// Errors against the bound of the model with pose error and against the reported stddevs.
+struct TrustRow {
+  double e2r = 0, e2t = 0, br = 0, bt = 0, pix_br = 0, pix_bt = 0;
+  Eigen::Matrix<double, 6, 1> z2 = Eigen::Matrix<double, 6, 1>::Zero();
+  int n = 0, within3 = 0, noise_model = 0, refused = 0;
+  std::map<std::string, int> models;
+  double old_e2t = 0, old_z2 = 0;  // the estimator before issue 11 (pixel-only, covariance unscaled)
+};
+
+SyntheticSceneOptions trust_scene(Plan plan, const PoseLevel& lv, bool declared, int seed) {
+  SyntheticSceneOptions o;
+  o.plan = plan;
+  o.mask_pose_taught = plan == Plan::kTranslations;
+  o.pixel_noise_px = 0.3;
+  o.seed = static_cast<std::uint64_t>(seed);
+  o.flange_translation_noise_m = lv.t_m;
+  o.flange_rotation_noise_deg = lv.r_deg;
+  o.declare_flange_noise = declared;
+  o.principal_point_offset_px = {16.0, -12.0};
+  o.lens_k1 = -0.08;
+  o.lens_k2 = 0.04;
+  return o;
+}
+
+void trust_trial(TrustRow& row, Plan plan, const PoseLevel& lv, bool declared, int seed) {
+  const SyntheticScene s = make_synthetic_scene(trust_scene(plan, lv, declared, seed));
+  CalibrationResult r;
+  try {
+    r = calibrate(s.problem);
+  } catch (const CalibrationError&) {
+    ++row.refused;
+    return;
+  }
+  const Eigen::Vector3d w = matrix_to_rotation_vector(r.flange_T_camera.linear() * s.true_flange_T_camera.linear().transpose());
+  const Eigen::Vector3d dt = r.flange_T_camera.translation() - s.true_flange_T_camera.translation();
+  row.e2r += w.squaredNorm();
+  row.e2t += dt.squaredNorm();
+  for (int i = 0; i < 3; ++i) {
+    const double a = w[i] / (r.stddev.rotation_deg[i] * M_PI / 180), b = dt[i] / r.stddev.translation_m[i];
+    row.z2[i] += a * a;
+    row.z2[i + 3] += b * b;
+    row.within3 += (std::abs(a) <= 3) + (std::abs(b) <= 3);
+  }
+  RefineOptions ro;  // the model that generated the data
+  ro.estimate_mask_pose = plan == Plan::kTiltedViews;
+  ro.intrinsics.principal_point = ro.intrinsics.k1 = ro.intrinsics.k2 = true;
+  const ModelParameters truth{s.true_flange_T_camera, s.true_base_T_mask, s.true_camera};
+  const Eigen::MatrixXd C = cramer_rao_bound(s.exact, truth, ro, 0.3, {lv.t_m, lv.r_deg});
+  const Eigen::MatrixXd P = cramer_rao_bound(s.exact, truth, ro, 0.3);
+  row.br += C.topLeftCorner<3, 3>().trace();
+  row.bt += C.block<3, 3>(3, 3).trace();
+  row.pix_br += P.topLeftCorner<3, 3>().trace();
+  row.pix_bt += P.block<3, 3>(3, 3).trace();
+  row.noise_model += r.weighting.chosen == PoseWeighting::kNoiseModel;
+  row.models[r.model.chosen.describe()]++;
+  ++row.n;
+  if (lv.t_m > 0) {  // before issue 11: the pose error in the covariance only, through the declared value
+    CalibrationOptions old;
+    old.reuse_model = r.model.chosen;
+    old.noise.pose_corrections = false;
+    old.noise.scale_to_view_scatter = false;
+    const CalibrationResult o = calibrate(s.problem, old);
+    const Eigen::Vector3d odt = o.flange_T_camera.translation() - s.true_flange_T_camera.translation();
+    row.old_e2t += odt.squaredNorm();
+    for (int i = 0; i < 3; ++i) row.old_z2 += std::pow(odt[i] / o.stddev.translation_m[i], 2) / 3.0;
+  }
+}
+
+void trust_table(int trials) {
+  std::printf("\nFlange pose error (issue 11): 0.3 px pixel noise, per-view flange pose error as given (per axis), "
+              "declared to the solver or not; the true principal point 20 px off the nominal one given to the solver "
+              "and radial distortion k1 = -0.08, k2 = 0.04 in every scene; the camera model chosen by calibrate(); "
+              "%d trials per row (seeds 1..%d). \"x bound\": RMS error over the RMS Cramer-Rao bound of the model "
+              "with pose error (f, principal point, k1, k2, the mask pose when unknown, the pose error); at zero pose "
+              "error that is the pixel-only bound. \"z RMS\": error / reported stddev, RMS per axis (rx ry rz tx "
+              "ty tz). \"before\": the estimator before issue 11 on the same scenes and model (reported poses "
+              "taken as exact), its translation error over the bound and its z RMS.\n\n", trials, trials);
+  std::printf("| scene | pose error per view | declared | rotation (deg) | x bound | translation (mm) | x bound | z RMS rx ry rz tx ty tz | within 3 sigma | weighting: noise model | models chosen | before: x bound, z RMS |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  const PoseLevel levels[] = {{0, 0}, {5e-5, 0.005}, {1e-4, 0.01}, {3e-4, 0.03}};
+  for (Plan plan : {Plan::kTranslations, Plan::kTiltedViews}) {
+    for (const PoseLevel& lv : levels) {
+      for (bool declared : {false, true}) {
+        if (lv.t_m == 0 && declared) continue;
+        TrustRow row;
+        for (int t = 1; t <= trials; ++t) trust_trial(row, plan, lv, declared, t);
+        const int n = std::max(row.n, 1);
+        std::string models;
+        for (const auto& [m, c] : row.models) models += (models.empty() ? "" : "; ") + m + ": " + std::to_string(c);
+        std::printf("| %s | %.2f mm, %.3f deg | %s | %.5f | %.2f | %.4f | %.2f |", plan == Plan::kTranslations ? "taught mask, translations" : "unknown mask, tilted",
+                    lv.t_m * 1e3, lv.r_deg, lv.t_m == 0 ? "-" : declared ? "yes" : "no", std::sqrt(row.e2r / n) * 180 / M_PI,
+                    std::sqrt(row.e2r / row.br), std::sqrt(row.e2t / n) * 1e3, std::sqrt(row.e2t / row.bt));
+        for (int i = 0; i < 6; ++i) std::printf(" %.2f", std::sqrt(row.z2[i] / n));
+        std::printf(" | %.1f %% | %d of %d | %s |", 100.0 * row.within3 / (6.0 * n), row.noise_model, row.n, models.c_str());
+        if (lv.t_m > 0) std::printf(" %.2f, %.2f |", std::sqrt(row.old_e2t / row.bt), std::sqrt(row.old_z2 / n));
+        else std::printf(" |");
+        if (row.refused) std::printf(" (%d refused)", row.refused);
+        std::printf("\n");
+        std::fflush(stdout);
+      }
+    }
+  }
+}
+
 double rms_bound(const std::vector<double>& traces) {
   double s = 0;
   for (double t : traces) s += t;
@@ -126,6 +240,11 @@ double rms_bound(const std::vector<double>& traces) {
 
 int main(int argc, char** argv) {
   const int trials = argc > 1 ? std::atoi(argv[1]) : 200;
+  const int pose_error_trials = argc > 2 ? std::atoi(argv[2]) : 100;
+  if (trials <= 0) {  // the pose error table only
+    trust_table(pose_error_trials);
+    return 0;
+  }
   const auto t_start = std::chrono::steady_clock::now();
   const std::vector<SceneSpec> scenes = {{"taught mask, translation plan", Plan::kTranslations, 0.0},
                                          {"taught mask, translation plan, camera spun 90 deg (r22 ~ 0)", Plan::kTranslations, 90.0},
@@ -253,6 +372,7 @@ int main(int argc, char** argv) {
     std::printf("| %d | %.5f | %.4f | %.5f | %.4f |%s\n", n, lin.rot(), lin.tr(), ref.rot(), ref.tr(),
                 lin.n < std::max(20, trials / 4) ? " (some trials refused)" : "");
   }
+  trust_table(pose_error_trials);
   std::printf("\nReport generated in %.0f s.\n",
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
   return 0;

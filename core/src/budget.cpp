@@ -269,7 +269,8 @@ std::vector<std::string> operator_notes(const CalibrationResult& r) {
     if (!s.empty()) out.push_back(std::move(s));
   };
   add(dominant_note(r.budget));
-  if (r.verdict == Verdict::kModelMisfit && r.budget.dominant != ErrorSource::kModelMisfit) {
+  const bool misfit = r.budget.model_misfit_px > r.budget.detection_noise_px && r.budget.model_misfit_px > 0.1;
+  if (misfit && r.budget.dominant != ErrorSource::kModelMisfit) {
     add("the residuals are not noise alone: " + fmt(r.budget.model_misfit_px, 2) +
         " px of spatially smooth misfit; the standard deviations may be too small");
   }

@@ -547,23 +547,52 @@ struct ModelSolve {
   CameraModelChoice choice;
 };
 
-// Solves every candidate camera model from `start` and keeps the chosen one (model_choice.hpp).
-ModelSolve solve_choosing_model(const CalibrationProblem& used, const ModelParameters& start,
-                                const CalibrationOptions& options, bool taught) {
-  const std::vector<CameraModelSpec> candidates = candidate_models(options.intrinsics);
-  // Each candidate from the linear start: one that fails or diverges is left out of the choice.
-  std::vector<SolvedCandidate> solved;
+// Solves the candidates from `start`, each from the simplest candidate's solution when that
+// solved (the linear start otherwise); one that fails or diverges is left out.
+void solve_candidates(const CalibrationProblem& used, const ModelParameters& start, const CalibrationOptions& options,
+                      bool taught, const std::vector<CameraModelSpec>& specs, std::vector<SolvedCandidate>& solved) {
   std::optional<CalibrationError> first_failure;
-  for (const CameraModelSpec& spec : candidates) {
+  for (const CameraModelSpec& spec : specs) {
+    ModelParameters from = start;
+    if (!solved.empty()) {
+      from.flange_T_camera = solved.front().fit.parameters.flange_T_camera;
+      from.base_T_mask = solved.front().fit.parameters.base_T_mask;
+      from.camera.focal_length_px = solved.front().fit.parameters.camera.focal_length_px;
+    }
     try {
-      solved.push_back({spec, refine(used, start, refine_options(options, taught, spec))});
+      solved.push_back({spec, refine(used, from, refine_options(options, taught, spec))});
     } catch (const CalibrationError& e) {
       if (!first_failure) first_failure = e;
     }
   }
   if (solved.empty()) throw *first_failure;
+}
+
+// The camera model chosen (model_choice.hpp). S_x is rarely needed: when it is the caller's to
+// choose, the candidates without it are compared first, then the choice with S_x added joins them.
+ModelSolve solve_choosing_model(const CalibrationProblem& used, const ModelParameters& start,
+                                const CalibrationOptions& options, bool taught) {
+  const std::vector<CameraModelSpec> all = candidate_models(options.intrinsics);
+  const bool stage_aspect = options.intrinsics.aspect == IntrinsicSetting::kChoose;
+  std::vector<CameraModelSpec> first;
+  for (const CameraModelSpec& c : all) {
+    if (!stage_aspect || !c.aspect) first.push_back(c);
+  }
+  std::vector<SolvedCandidate> solved;
+  solve_candidates(used, start, options, taught, first, solved);
   ModelSolve out;
   out.choice = choose_camera_model(solved, options.intrinsics, used);
+  if (stage_aspect) {
+    CameraModelSpec with = out.choice.chosen;
+    with.aspect = true;
+    if (std::find(all.begin(), all.end(), with) != all.end()) {
+      std::vector<SolvedCandidate> extra;
+      extra.push_back(solved.front());  // its solution is the start, as for the others
+      solve_candidates(used, start, options, taught, {with}, extra);
+      if (extra.size() > 1) solved.push_back(std::move(extra.back()));
+      out.choice = choose_camera_model(solved, options.intrinsics, used);
+    }
+  }
   for (SolvedCandidate& c : solved) {
     if (c.spec == out.choice.chosen) out.fit = std::move(c.fit);
   }
@@ -579,6 +608,12 @@ void choose_weighting(const CalibrationProblem& used, const CalibrationOptions& 
   const RefineResult& gls = result.refinement;
   const int K = static_cast<int>(used.views.size());
   if (!options.refine || !options.noise.pose_corrections || !options.noise.choose_weighting || K < 4) return;
+  // Only when the noise model looks wrong: its variances at their bound, or the views scattering
+  // beyond its covariance. Otherwise it describes the views, and it is the efficient estimator.
+  const VarianceComponents& v = gls.variances;
+  const bool suspicious = v.flange_rotation_at_bound || v.flange_translation_at_bound ||
+                          gls.view_scatter_ratio > 1.0 + 2.0 * std::sqrt(2.0 / (K - 1.0));
+  if (!suspicious) return;
   RefineOptions ro = refine_options(options, taught, result.model.chosen);
   ro.noise.pose_corrections = false;
   RefineResult ls = refine(used, gls.parameters, ro);
@@ -697,7 +732,8 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
   start.camera = problem.camera;
   if (options.intrinsics.focal_length != IntrinsicSetting::kHold) start.camera.focal_length_px = result.linear.focal_length_px;
 
-  if (const std::optional<CameraModelSpec> given = given_model(options)) {
+  const std::optional<CameraModelSpec> given = given_model(options);
+  if (given) {
     result.model = given_camera_model(*given, options.intrinsics, options.reuse_model.has_value());
     const RefineOptions ro = refine_options(options, taught, *given);
     result.refinement = options.refine ? refine(used, start, ro) : evaluate(used, start, ro);
@@ -706,6 +742,8 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
     result.model = std::move(m.choice);
     result.refinement = std::move(m.fit);
   }
+  // The camera model stays the one the noise model chose: its score weighs each view's pose-like
+  // error by its variance, so it judges the intrinsics on what the views show within themselves.
   choose_weighting(used, options, taught, result);
   result.refined = options.refine;
   const RefineResult& r = result.refinement;

@@ -43,7 +43,7 @@ ScaledView scaled(const ViewGram& v, double sigma2, const Vector6d& s) {
 }  // namespace
 
 MixedSolution solve_mixed(const std::vector<ViewGram>& views, double sigma2, const Vector6d& s, double mu,
-                          bool statistics, const std::vector<Vector6d>* current) {
+                          Statistics statistics, const std::vector<Vector6d>* current) {
   MixedSolution out;
   if (views.empty()) return out;
   const int p = static_cast<int>(views.front().A.rows());
@@ -96,24 +96,28 @@ MixedSolution solve_mixed(const std::vector<ViewGram>& views, double sigma2, con
   }
   g_dot_x += a_sum.dot(out.d_theta);
   out.penalised = c_scaled + g_dot_x;  // exact minimum when mu = 0
-  if (!statistics) return out;
+  if (statistics == Statistics::kNone) return out;
 
-  out.H = H;
-  out.covariance = Hllt.solve(Eigen::MatrixXd::Identity(p, p));
   out.log_det_H = 2.0 * Hllt.matrixLLT().diagonal().array().log().sum();
-  Eigen::MatrixXd pose_info = Eigen::MatrixXd::Zero(p, p);
-  out.view_H.resize(views.size());
-  out.view_g.resize(views.size());
+  const bool full = statistics == Statistics::kFull;
+  if (full) {
+    out.H = H;
+    out.covariance = Hllt.solve(Eigen::MatrixXd::Identity(p, p));
+    out.view_H.resize(views.size());
+    out.view_g.resize(views.size());
+  }
+  Eigen::MatrixXd pose_info = full ? Eigen::MatrixXd::Zero(p, p) : Eigen::MatrixXd();
   for (std::size_t k = 0; k < views.size(); ++k) {
     out.log_det_D += 2.0 * Dinv[k].matrixLLT().diagonal().array().log().sum();
     const Matrix6d Di = Dinv[k].solve(Matrix6d::Identity());
-    pose_info.noalias() += F[k] * F[k].transpose();  // C D^-2 C^T
-    const Eigen::Matrix<double, Eigen::Dynamic, 6> Y = out.covariance * F[k];
+    const Eigen::Matrix<double, Eigen::Dynamic, 6> Y = Hllt.solve(F[k]);  // H^-1 C D^-1
     for (int j = 0; j < 6; ++j) out.trace_cov_u[j < 3 ? 0 : 1] += Di(j, j) + F[k].col(j).dot(Y.col(j));
+    if (!full) continue;
+    pose_info.noalias() += F[k] * F[k].transpose();  // C D^-2 C^T
     out.view_H[k] = sv[k].A - F[k] * sv[k].C.transpose();
     out.view_g[k] = sv[k].a - F[k] * sv[k].b;
   }
-  out.covariance_pose = out.covariance * pose_info * out.covariance;
+  if (full) out.covariance_pose = out.covariance * pose_info * out.covariance;
   return out;
 }
 

@@ -59,11 +59,14 @@ struct MixedSolution {
   std::vector<Eigen::VectorXd> view_g;   ///< each view's reduced gradient a_k - C_k D_k^-1 b_k
 };
 
+/// What a solve computes beyond the step: nothing, what the likelihood needs (log-determinants,
+/// traces), or everything (also the covariance, its pose part and the per-view blocks).
+enum class Statistics { kNone, kLikelihood, kFull };
+
 /// Solves the reduced system for pixel variance sigma2 and per-component pose sigmas s (rotation
 /// rad x3, translation m x3), Levenberg-Marquardt damping mu (0: none) of the steps from the
-/// current corrections `current` (one per view; null: zero). Statistics (covariance,
-/// log-determinants, traces, per-view blocks) only when `statistics`.
+/// current corrections `current` (one per view; null: zero).
 MixedSolution solve_mixed(const std::vector<ViewGram>& views, double sigma2, const Vector6d& s, double mu,
-                          bool statistics, const std::vector<Vector6d>* current = nullptr);
+                          Statistics statistics, const std::vector<Vector6d>* current = nullptr);
 
 }  // namespace handeye::core::detail

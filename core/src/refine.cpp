@@ -268,7 +268,7 @@ int levenberg_marquardt(Solve& st, int max_iterations, bool& converged) {
   int it = 0;
   for (; it < max_iterations; ++it) {
     if (relinearise) g = grams(st, true);
-    const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, mu, false, &st.delta);
+    const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, mu, detail::Statistics::kNone, &st.delta);
     if (!sol.ok) {
       mu = std::max(mu * 10, 1e-6);
       relinearise = false;
@@ -481,7 +481,7 @@ RefineResult finish(const Solve& st, const detail::RemlResult& reml, const Varia
   r.pose_corrections = st.delta;
   r.names = st.model.names();
   const std::vector<ViewGram> g = grams(st, true);
-  const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, 0.0, true);
+  const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, 0.0, detail::Statistics::kFull);
   if (!sol.ok) {
     throw CalibrationError(CalibrationErrorKind::kNotDetermined,
                            "the data cannot determine every unknown (" + std::to_string(r.names.size()) +
@@ -584,7 +584,7 @@ Eigen::MatrixXd cramer_rao_bound(const CalibrationProblem& problem, const ModelP
   Solve st(problem, model, truth);
   st.sigma2 = sigma_px * sigma_px;
   st.s = detail::pose_sigmas(std::pow(flange.rotation_deg * kDeg, 2), std::pow(flange.translation_m, 2));
-  const detail::MixedSolution sol = detail::solve_mixed(grams(st, false), st.sigma2, st.s, 0.0, true);
+  const detail::MixedSolution sol = detail::solve_mixed(grams(st, false), st.sigma2, st.s, 0.0, detail::Statistics::kFull);
   if (!sol.ok) return Eigen::MatrixXd::Constant(model.num_parameters(), model.num_parameters(), INFINITY);
   return sol.covariance;
 }

@@ -54,7 +54,7 @@ class Reml {
   [[nodiscard]] Evaluation evaluate(const Eigen::Vector3d& eta) const {
     Evaluation e;
     const double s2 = std::exp(eta[0]);
-    const MixedSolution sol = solve_mixed(views_, s2, pose_sigmas(std::exp(eta[1]), std::exp(eta[2])), 0.0, true);
+    const MixedSolution sol = solve_mixed(views_, s2, pose_sigmas(std::exp(eta[1]), std::exp(eta[2])), 0.0, Statistics::kLikelihood);
     if (!sol.ok) return e;
     const double K3 = 3.0 * static_cast<double>(views_.size());
     e.redundancy[1] = K3 - sol.trace_cov_u[0];
@@ -165,7 +165,7 @@ RemlResult estimate_variances(const std::vector<ViewGram>& views, std::array<dou
     const std::vector<int> act = reml.active(eta, e);
     double worst = 0.0;
     for (int g : act) worst = std::max(worst, std::abs(e.score[g]));
-    if (act.empty() || worst < 1e-6) break;
+    if (act.empty() || worst < 1e-4) break;  // the score counts pseudo-observations: 1e-4 is nothing
     bool moved = false;
     for (const Eigen::Vector3d& step : {reml.newton_step(eta, e, act), Reml::foerstner_step(e, act)}) {
       Eigen::Vector3d trial = reml.clamp(eta + step);
