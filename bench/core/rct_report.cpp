@@ -56,22 +56,31 @@ int main(int argc, char** argv) {
   std::printf("Real data: %zu of %zu views detected and labelled.\n\n", p.views.size(), s.views.size());
   struct Variant {
     const char* name;
-    bool pp, aspect, dist;
+    bool defaults, pp, aspect, dist;
   };
-  const Variant variants[] = {{"f free, principal point fixed at (320, 240) (the default)", false, false, false},
-                              {"f and principal point free", true, false, false},
-                              {"f, principal point and aspect free (fx, fy, cx, cy, as OpenCV's fit)", true, true, false},
-                              {"f, principal point, aspect and k1, k2 free", true, true, true}};
-  std::printf("| unknowns besides flange_T_camera and base_T_mask | reprojection RMS (px) | fx, fy (px) | cx, cy (px) | flange_T_camera t (mm) | mask spread (mm RMS) | leave-one-out RMS (px) |\n");
-  std::printf("|---|---|---|---|---|---|---|\n");
+  const Variant variants[] = {{"f free, principal point fixed at (320, 240) (the default before issue 11)", false, false, false, false},
+                              {"f and principal point free", false, true, false, false},
+                              {"f, principal point and aspect free (fx, fy, cx, cy, as OpenCV's fit)", false, true, true, false},
+                              {"f, principal point, aspect and k1, k2 free", false, true, true, true},
+                              {"the defaults (issue 11): model and weighting chosen, Huber loss", true, false, false, false}};
+  std::printf("The first four rows: plain least squares (the reported poses taken as exact, no Huber loss), as the "
+              "quoted reference fits; the last: calibrate() with every default, as `handeyectl solve` runs it "
+              "(leave-one-out folds with the defaults as well). Reprojection RMS at the reported poses. Stddevs: "
+              "the result's; jackknife: over the 15 refitted folds.\n\n");
+  std::printf("| unknowns besides flange_T_camera and base_T_mask | reprojection RMS (px) | fx, fy (px) | cx, cy (px) | flange_T_camera t (mm) | mask spread (mm RMS) | leave-one-out RMS (px) | t stddev (mm) | t jackknife (mm) |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|\n");
   for (const Variant& v : variants) {
     core::CalibrationOptions o;
-    core::CameraModelSpec spec;
-    spec.principal_point = v.pp;
-    spec.aspect = v.aspect;
-    spec.k1 = spec.k2 = v.dist;
-    o.reuse_model = spec;
-    o.huber_threshold_px = 1e9;  // plain least squares, as the quoted reference fits
+    if (!v.defaults) {
+      core::CameraModelSpec spec;
+      spec.principal_point = v.pp;
+      spec.aspect = v.aspect;
+      spec.k1 = spec.k2 = v.dist;
+      o.reuse_model = spec;
+      o.huber_threshold_px = 1e9;  // plain least squares, as the quoted reference fits
+      o.noise.pose_corrections = false;
+      o.noise.scale_to_view_scatter = false;
+    }
     const core::CalibrationResult r = core::calibrate(p, o);
     // Mask position implied by each view alone (with the joint X and intrinsics).
     std::vector<Eigen::Vector3d> pos;
@@ -85,24 +94,34 @@ int main(int argc, char** argv) {
     double spread = 0;
     for (const auto& q : pos) spread += (q - mean).squaredNorm();
     spread = std::sqrt(spread / static_cast<double>(pos.size()));
-    // Leave one view out: solve without it, predict its dots.
+    // Leave one view out: solve without it, predict its dots; the jackknife over the same folds.
     double sum = 0;
     int n = 0;
+    std::vector<Eigen::Vector3d> folds;
     for (std::size_t k = 0; k < p.views.size(); ++k) {
       core::CalibrationProblem q = p;
       q.views.erase(q.views.begin() + static_cast<std::ptrdiff_t>(k));
       const core::CalibrationResult rk = core::calibrate(q, o);
+      folds.push_back(rk.flange_T_camera.translation());
       const core::Pose cam_T_mask = (p.views[k].base_T_flange * rk.flange_T_camera).inverse() * rk.base_T_mask;
       for (const auto& pt : p.views[k].points) {
         sum += (rk.camera.project(cam_T_mask * p.mask.point(pt.row, pt.col)) - pt.px).squaredNorm();
         ++n;
       }
     }
+    Eigen::Vector3d fm = Eigen::Vector3d::Zero(), jack = Eigen::Vector3d::Zero();
+    for (const auto& f : folds) fm += f / static_cast<double>(folds.size());
+    for (const auto& f : folds) jack += (f - fm).cwiseAbs2();
+    const double nf = static_cast<double>(folds.size());
+    jack = (jack * (nf - 1.0) / nf).cwiseSqrt();
     const double fx = r.camera.focal_length_px * r.camera.aspect();
-    std::printf("| %s | %.3f | %.1f, %.1f | %.1f, %.1f | %.1f, %.1f, %.1f | %.1f | %.2f |\n", v.name, r.reprojection_rms_px, fx,
-                r.camera.focal_length_px, r.camera.principal_point_px.x(), r.camera.principal_point_px.y(),
+    const Eigen::Vector3d sd = r.stddev.translation_m * 1e3;
+    std::printf("| %s%s | %.3f | %.1f, %.1f | %.1f, %.1f | %.1f, %.1f, %.1f | %.1f | %.2f | %.1f, %.1f, %.1f | %.1f, %.1f, %.1f |\n", v.name,
+                v.defaults ? (" [" + r.model.chosen.describe() + "; " + core::to_string(r.weighting.chosen) + "]").c_str() : "",
+                r.refinement.rms_reported_px, fx, r.camera.focal_length_px, r.camera.principal_point_px.x(), r.camera.principal_point_px.y(),
                 1e3 * r.flange_T_camera.translation().x(), 1e3 * r.flange_T_camera.translation().y(),
-                1e3 * r.flange_T_camera.translation().z(), 1e3 * spread, std::sqrt(sum / n));
+                1e3 * r.flange_T_camera.translation().z(), 1e3 * spread, std::sqrt(sum / n), sd.x(), sd.y(), sd.z(), 1e3 * jack.x(),
+                1e3 * jack.y(), 1e3 * jack.z());
   }
   return 0;
 }

@@ -75,6 +75,52 @@ TEST(SolveCommand, SimulatedSessionSolvesWithinItsUncertainty) {
   }
 }
 
+TEST(SolveCommand, ResultCarriesTheModelChoiceTheNoiseAndTheBudget) {
+  // Issue 11's fields, typed values as docs/formats.md lists them.
+  const auto dir = fresh_dir("solve_trust");
+  cli::SimulateArgs sim;
+  sim.directory = dir;
+  sim.plan = "tilted";
+  sim.pixel_noise_px = 0.3;
+  sim.seed = 5;
+  std::ostringstream out, err;
+  ASSERT_EQ(cli::run_simulate(sim, out, err), 0) << err.str();
+  cli::SolveArgs args;
+  args.session = dir;
+  args.estimate_distortion = true;  // a flag forces k1, k2 in
+  std::ostringstream rout, rerr;
+  ASSERT_EQ(cli::run_solve(args, rout, rerr), 0) << rerr.str();
+  const json r = json::parse(rout.str());
+  const json& model = r["camera"]["model"];
+  ASSERT_EQ(model["parameters"].size(), 5u);
+  for (const json& p : model["parameters"]) {
+    const std::string name = p["parameter"];
+    if (name == "k1" || name == "k2") {
+      EXPECT_TRUE(p["estimated"].get<bool>()) << name;
+      EXPECT_EQ(p["reason"], "forced_estimate") << name;
+    }
+    if (name == "focal_length") {
+      EXPECT_EQ(p["reason"], "forced_estimate");
+    }
+  }
+  EXPECT_GE(model["candidates"].size(), 2u);
+  EXPECT_NE(model["estimates"].get<std::string>().find("k1, k2"), std::string::npos);
+  EXPECT_EQ(r["stddev"]["radial_distortion_k1_k2"].size(), 2u);
+  EXPECT_GT(r["stddev"]["radial_distortion_k1_k2"][0].get<double>(), 0.0);
+  EXPECT_NEAR(r["noise"]["pixel_sigma_px"].get<double>(), 0.3, 0.03);
+  EXPECT_EQ(r["noise"]["flange_origin"], "estimated");
+  EXPECT_EQ(r["weighting"]["chosen"], "noise_model");
+  EXPECT_EQ(r["error_budget"]["dominant"], "detection_noise");
+  EXPECT_EQ(r["verdict"], "consistent");
+  EXPECT_EQ(r["weakest_direction"]["axis_camera"].size(), 3u);
+  EXPECT_FALSE(r["notes"].empty());
+  // The jackknife beside the stddevs, and the words on stderr.
+  EXPECT_EQ(r["validation"]["leave_one_out"]["jackknife"]["folds"], r["views_used"]);
+  EXPECT_NE(rerr.str().find("camera model: f, k1, k2"), std::string::npos) << rerr.str();
+  EXPECT_NE(rerr.str().find("jackknife"), std::string::npos) << rerr.str();
+  std::filesystem::remove_all(dir);
+}
+
 TEST(SolveCommand, FailedSolveLeavesThePreviousResultIntact) {
   const auto dir = fresh_dir("keep");
   cli::SimulateArgs sim;
