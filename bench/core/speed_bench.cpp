@@ -45,7 +45,7 @@ static void BM_RlsUpdateAndSolve(benchmark::State& state) {
 }
 BENCHMARK(BM_RlsUpdateAndSolve)->Arg(4)->Arg(9);
 
-static void solve_bench(benchmark::State& state, SyntheticSceneOptions::Plan plan, bool refine) {
+static void solve_bench(benchmark::State& state, SyntheticSceneOptions::Plan plan, bool refine, bool reuse_model = false) {
   SyntheticSceneOptions o;
   o.plan = plan;
   o.mask_pose_taught = plan == SyntheticSceneOptions::Plan::kTranslations;
@@ -55,12 +55,15 @@ static void solve_bench(benchmark::State& state, SyntheticSceneOptions::Plan pla
   const SyntheticScene s = make_synthetic_scene(o);
   CalibrationOptions opt;
   opt.refine = refine;
+  if (reuse_model) opt.reuse_model = CameraModelSpec{};  // the live estimates' case: the model given
   for (auto _ : state) benchmark::DoNotOptimize(calibrate(s.problem, opt).flange_T_camera);
   state.counters["points"] = static_cast<double>(s.problem.views.size() * 100);
 }
 BENCHMARK_CAPTURE(solve_bench, translations_taught_full, SyntheticSceneOptions::Plan::kTranslations, true)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(solve_bench, translations_taught_model_given, SyntheticSceneOptions::Plan::kTranslations, true, true)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(solve_bench, translations_taught_linear_only, SyntheticSceneOptions::Plan::kTranslations, false)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(solve_bench, tilted_unknown_mask_full, SyntheticSceneOptions::Plan::kTiltedViews, true)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(solve_bench, tilted_unknown_mask_model_given, SyntheticSceneOptions::Plan::kTiltedViews, true, true)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(solve_bench, tilted_unknown_mask_linear_only, SyntheticSceneOptions::Plan::kTiltedViews, false)->Unit(benchmark::kMillisecond);
 
 // Issue 11's target: 30 views x 500 points (a 20 x 25 grid), mask pose unknown, tilted views, flange
