@@ -585,6 +585,7 @@ ModelSolve solve_choosing_model(const CalibrationProblem& used, const ModelParam
   if (stage_aspect) {
     CameraModelSpec with = out.choice.chosen;
     with.aspect = true;
+    if (std::find(all.begin(), all.end(), with) == all.end()) with.principal_point = true;  // S_x comes with it
     if (std::find(all.begin(), all.end(), with) != all.end()) {
       std::vector<SolvedCandidate> extra;
       extra.push_back(solved.front());  // its solution is the start, as for the others

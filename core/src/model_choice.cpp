@@ -104,7 +104,7 @@ Observability observability(const RefineResult& fit, Intrinsic p, double range) 
     if (i < 0) continue;
     const double sd = std::sqrt(std::max(0.0, C(i, i)));
     if (!(sd <= o.stddev)) o.stddev = sd;  // NaN propagates as "not determined"
-    if (std::isfinite(sd) && sd <= range / 3.0) continue;
+    if (std::isfinite(sd) && sd <= range / 5.0) continue;
     o.ok = false;
     // Confounded: the stddev comes mostly from correlation (its variance with every other unknown
     // known would be much smaller): the variance inflation factor C_ii * H_ii, H = C^-1.
@@ -295,6 +295,7 @@ CameraModelChoice choose_camera_model(const std::vector<SolvedCandidate>& solved
     }
     if (std::isfinite(best_other)) c.loo_rms_other_px = best_other;
     held_reason(sc, p, c);
+    if (c.estimated) c.stddev = observability(solved[static_cast<std::size_t>(chosen)].fit, p, c.plausible_range).stddev;
     if (st.of(p) == IntrinsicSetting::kEstimate) c.reason = ChoiceReason::kForcedEstimate;
     else if (st.of(p) == IntrinsicSetting::kHold) c.reason = ChoiceReason::kForcedHold;
     else if (c.estimated) c.reason = ChoiceReason::kPredictsBetter;

@@ -356,6 +356,24 @@ TEST(ModelChoice, ANominalCameraKeepsTheSimpleModel) {
   EXPECT_GE(simple, trials - 2);
 }
 
+TEST(ModelChoice, AParameterTheViewsCannotTellApartIsHeldWithTheReason) {
+  // Six views translated in a 3 mm box: over so small a part of the image k2 trades against k1.
+  SyntheticSceneOptions o;
+  o.plan = Plan::kTranslations;
+  o.num_views = 6;
+  o.translation_range_m = 0.003;
+  o.seed = 1;
+  const CalibrationResult r = calibrate(make_synthetic_scene(o).problem);
+  const IntrinsicChoice& k2 = r.model.parameters[static_cast<int>(Intrinsic::kK2)];
+  EXPECT_FALSE(k2.estimated);
+  EXPECT_EQ(k2.reason, ChoiceReason::kConfounded) << to_string(k2.reason);
+  EXPECT_EQ(k2.confounded_with, "k1");
+  EXPECT_GT(k2.stddev, k2.plausible_range / 5);
+  bool said = false;
+  for (const auto& n : r.notes) said |= n.find("k2 held at its nominal value: these views cannot tell it from k1") != std::string::npos;
+  EXPECT_TRUE(said);
+}
+
 TEST(ModelChoice, FlagsOverrideTheChoice) {
   const SyntheticScene s = make_synthetic_scene(realistic(Plan::kTiltedViews, 1e-4, 0.01, false, 2));
   CalibrationOptions opt;

@@ -6,7 +6,7 @@
 // corrections, estimated variances) and scored by its leave-one-view-out prediction: each view
 // predicted from the others with its pose correction at 0 (linearised at the candidate's
 // solution). A candidate is admissible when every intrinsic it adds is observable: its posterior
-// stddev under a third of its plausible range (principal point: 5 % of the image diagonal; S_x:
+// stddev under a fifth of its plausible range (principal point: 5 % of the image diagonal; S_x:
 // 0.02; k1, k2: 0.5) and no view indispensable. The choice is the simplest admissible candidate
 // whose summed prediction error is within one standard error of the best's (the paired
 // difference over views): the one-standard-error rule, which keeps a parameter only when the
