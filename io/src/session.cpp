@@ -470,6 +470,67 @@ std::string session_to_json(const Session& s) {
   return j.dump(1) + "\n";
 }
 
+namespace {
+
+// camera.model, noise, error_budget, weakest_direction, verdict, notes (issue 11).
+void trust_json(const core::CalibrationResult& r, json& j) {
+  json params = json::array();
+  for (const core::IntrinsicChoice& c : r.model.parameters) {
+    json e{{"parameter", core::to_string(c.parameter)}, {"estimated", c.estimated}, {"reason", core::to_string(c.reason)}};
+    if (c.stddev > 0) e["stddev"] = c.stddev;
+    if (c.plausible_range > 0) e["plausible_range"] = c.plausible_range;
+    if (!c.confounded_with.empty()) e["confounded_with"] = c.confounded_with;
+    if (c.loo_rms_other_px > 0) e["leave_one_view_out_rms_px"] = {{"chosen", c.loo_rms_px}, {"other", c.loo_rms_other_px}};
+    params.push_back(e);
+  }
+  json candidates = json::array();
+  for (const core::CandidateScore& c : r.model.candidates) {
+    json e{{"estimates", c.spec.describe()}, {"leave_one_view_out_rms_px", c.loo_rms_px}, {"rms_px", c.rms_px},
+           {"admissible", c.admissible}};
+    if (!c.admissible) e["rejected_because"] = core::to_string(c.rejected_because);
+    candidates.push_back(e);
+  }
+  j["camera"]["model"] = {{"estimates", r.model.chosen.describe()}, {"parameters", params}, {"candidates", candidates}};
+  const core::VarianceComponents& v = r.noise;
+  j["noise"] = {{"pixel_sigma_px", v.pixel_sigma_px},
+                {"flange_translation_sigma_m", v.flange.translation_m},
+                {"flange_rotation_sigma_deg", v.flange.rotation_deg},
+                {"flange_origin", core::to_string(v.flange_origin)},
+                {"flange_translation_unresolved", v.flange_translation_unresolved},
+                {"flange_rotation_unresolved", v.flange_rotation_unresolved},
+                {"flange_translation_at_bound", v.flange_translation_at_bound},
+                {"flange_rotation_at_bound", v.flange_rotation_at_bound},
+                {"redundancy", {{"pixel", v.redundancy_pixel}, {"flange_rotation", v.redundancy_flange_rotation},
+                                {"flange_translation", v.redundancy_flange_translation}}}};
+  const core::ErrorBudget& b = r.budget;
+  j["error_budget"] = {{"detection_noise_px", b.detection_noise_px},
+                       {"model_misfit_px", b.model_misfit_px},
+                       {"robot_pose_translation_m", b.robot_pose_error.translation_m},
+                       {"robot_pose_rotation_deg", b.robot_pose_error.rotation_deg},
+                       {"robot_share_translation", b.robot_share_translation},
+                       {"robot_share_rotation", b.robot_share_rotation},
+                       {"systematic_variance_factor", b.systematic_variance_factor},
+                       {"dominant", core::to_string(b.dominant)}};
+  j["weighting"] = {{"chosen", core::to_string(r.weighting.chosen)}, {"compared", r.weighting.compared}};
+  if (r.weighting.compared) {
+    j["weighting"]["leave_one_view_out_rms_px"] = {{"noise_model", r.weighting.loo_rms_noise_model_px},
+                                                   {"pixel_only", r.weighting.loo_rms_pixel_only_px}};
+  }
+  j["stddev_scatter"] = {{"view_scatter_ratio", r.refinement.view_scatter_ratio}, {"covariance_scale", r.refinement.covariance_scale}};
+  const core::WeakestDirection& w = r.weakest;
+  j["weakest_direction"] = {{"kind", w.kind == core::WeakestDirection::Kind::kRotation ? "rotation" : "translation"},
+                            {"axis_camera", vec_json(w.axis_camera)},
+                            {"nearest_camera_axis", std::string(1, "xyz"[static_cast<int>(w.nearest_camera_axis)])},
+                            {"stddev", w.stddev},
+                            {"effect_m", w.effect_m},
+                            {"working_distance_m", w.working_distance_m},
+                            {"ratio_to_median", w.ratio_to_median}};
+  j["verdict"] = core::to_string(r.verdict);
+  j["notes"] = r.notes;
+}
+
+}  // namespace
+
 std::string result_to_json(const core::CalibrationResult& r, const ResultContext& ctx) {
   auto session_index = [&](int core_index) {
     return ctx.session_index.empty() ? core_index : ctx.session_index.at(static_cast<std::size_t>(core_index));
@@ -492,11 +553,17 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   if (r.stddev.mask_rotation_deg) sd["base_T_mask"]["rotation_deg"] = vec_json(*r.stddev.mask_rotation_deg);
   if (r.stddev.mask_translation_m) sd["base_T_mask"]["translation_m"] = vec_json(*r.stddev.mask_translation_m);
   if (r.stddev.principal_point_px) sd["principal_point_px"] = vec_json(*r.stddev.principal_point_px);
-  if (r.stddev.distortion) sd["radial_distortion_k1_k2"] = vec_json(*r.stddev.distortion);
+  if (r.stddev.k1 || r.stddev.k2) {
+    auto or_null = [](const std::optional<double>& v) { return v ? json(*v) : json(nullptr); };
+    sd["radial_distortion_k1_k2"] = {or_null(r.stddev.k1), or_null(r.stddev.k2)};
+  }
   if (r.stddev.scale_factor_x) sd["scale_factor_x"] = *r.stddev.scale_factor_x;
   j["stddev"] = sd;
   if (auto cov = flange_T_camera_covariance(r.refinement)) j["covariance"]["flange_T_camera"] = vec_json(*cov);
   j["reprojection_rms_px"] = r.reprojection_rms_px;
+  j["reprojection_rms_reported_poses_px"] = r.refinement.rms_reported_px;
+  j["leave_one_view_out_rms_px"] = r.loo_prediction_rms_px;
+  trust_json(r, j);
   j["views_used"] = r.views_used;
   j["points_used"] = r.points_used;
   json used = json::array();
@@ -535,6 +602,13 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
                                         {"max_normalised", finite(l.max_normalised)},
                                         {"worst_view", l.worst_view < 0 ? -1 : session_index(l.worst_view)},
                                         {"views", views}};
+    if (l.folds_solved >= 3) {
+      j["validation"]["leave_one_out"]["jackknife"] = {{"folds", l.folds_solved},
+                                                       {"rotation_deg", vec_json(l.jackknife_rotation_deg)},
+                                                       {"translation_m", vec_json(l.jackknife_translation_m)},
+                                                       {"ratio_rotation", vec_json(l.jackknife_ratio_rotation)},
+                                                       {"ratio_translation", vec_json(l.jackknife_ratio_translation)}};
+    }
   }
   return j.dump(2) + "\n";
 }
@@ -544,6 +618,10 @@ SessionProblem session_problem(const Session& session, const ViewDetector& detec
   sp.problem.camera = session.camera;
   sp.problem.mask = session.mask;
   sp.problem.base_T_mask = session.base_T_mask;
+  sp.problem.image_size_px = Eigen::Vector2i(session.image_width_px, session.image_height_px);
+  if (session.flange_translation_sigma_m > 0 || session.flange_rotation_sigma_deg > 0) {
+    sp.problem.flange_pose_sigma = core::FlangePoseSigma{session.flange_translation_sigma_m, session.flange_rotation_sigma_deg};
+  }
   sp.context.image_width_px = session.image_width_px;
   sp.context.image_height_px = session.image_height_px;
   for (std::size_t k = 0; k < session.views.size(); ++k) {
@@ -615,12 +693,11 @@ void read_stddev(const Node& sd, core::StandardDeviations& s) {
     if (m.has("translation_m")) s.mask_translation_m = m["translation_m"].vec<3>();
   }
   if (sd.has("principal_point_px")) s.principal_point_px = sd["principal_point_px"].vec<2>();
-  if (sd.has("radial_distortion_k1_k2")) {  // an entry may be null: that coefficient was held (read as 0)
+  if (sd.has("radial_distortion_k1_k2")) {  
     const Node k = sd["radial_distortion_k1_k2"];
     if (!k.is_array() || k.size() != 2) k.fail("expected an array of 2 numbers or nulls");
-    Eigen::Vector2d v = Eigen::Vector2d::Zero();
-    for (std::size_t i = 0; i < 2; ++i) v[static_cast<int>(i)] = k.at(i).is_null() ? 0.0 : k.at(i).number();
-    s.distortion = v;
+    if (!k.at(0).is_null()) s.k1 = k.at(0).number();  // null: that coefficient was held
+    if (!k.at(1).is_null()) s.k2 = k.at(1).number();
   }
   if (sd.has("scale_factor_x")) s.scale_factor_x = sd["scale_factor_x"].number();
 }

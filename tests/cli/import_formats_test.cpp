@@ -94,11 +94,11 @@ core::CalibrationResult direct_solve(const core::SyntheticScene& s, const core::
                                      double flange_sigma_m = 0.0, double flange_sigma_deg = 0.0) {
   core::CalibrationProblem p = s.problem;
   p.camera = nominal;
-  core::CalibrationOptions o;
-  o.estimate_principal_point = free_intrinsics;
-  o.estimate_distortion = free_intrinsics;
-  o.flange_translation_sigma_m = flange_sigma_m;
-  o.flange_rotation_sigma_deg = flange_sigma_deg;
+  if (flange_sigma_m > 0 || flange_sigma_deg > 0) p.flange_pose_sigma = core::FlangePoseSigma{flange_sigma_m, flange_sigma_deg};
+  core::CalibrationOptions o;  // as handeyectl solve: the flags force, the rest is chosen from the data
+  if (free_intrinsics) {
+    o.intrinsics.principal_point = o.intrinsics.k1 = o.intrinsics.k2 = core::IntrinsicSetting::kEstimate;
+  }
   return core::calibrate(p, o);
 }
 

@@ -33,8 +33,8 @@ std::string solved_result_json() {
   o.camera.pixel_size_m = Eigen::Vector2d(5.0e-6, 5.3e-6);
   const core::SyntheticScene s = core::make_synthetic_scene(o);
   core::CalibrationOptions opt;
-  opt.estimate_principal_point = true;
-  opt.estimate_distortion = true;
+  opt.intrinsics.principal_point = core::IntrinsicSetting::kEstimate;
+  opt.intrinsics.k1 = opt.intrinsics.k2 = core::IntrinsicSetting::kEstimate;
   const core::CalibrationResult r = core::calibrate(s.problem, opt);
   io::ResultContext ctx;
   ctx.image_width_px = o.image_width_px;

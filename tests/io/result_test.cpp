@@ -26,7 +26,8 @@ Solved solve_unknown_mask() {
   o.seed = 11;
   const core::SyntheticScene s = core::make_synthetic_scene(o);
   core::CalibrationOptions opt;
-  opt.estimate_principal_point = true;
+  opt.intrinsics.principal_point = core::IntrinsicSetting::kEstimate;
+  opt.intrinsics.k1 = opt.intrinsics.k2 = opt.intrinsics.aspect = core::IntrinsicSetting::kHold;
   Solved out;
   out.result = core::calibrate(s.problem, opt);
   io::ResultContext ctx;
@@ -64,7 +65,8 @@ TEST(ResultReader, ReadsBackWhatTheWriterWrote) {
   ASSERT_TRUE(r.stddev.principal_point_px.has_value());
   EXPECT_EQ(*r.stddev.principal_point_px, *s.result.stddev.principal_point_px);
   ASSERT_TRUE(r.stddev.mask_translation_m.has_value());
-  EXPECT_FALSE(r.stddev.distortion.has_value());
+  EXPECT_FALSE(r.stddev.k1.has_value());
+  EXPECT_FALSE(r.stddev.k2.has_value());
   EXPECT_EQ(r.views_used, s.result.views_used);
   ASSERT_EQ(r.views.size(), s.result.view_rms_px.size());
   EXPECT_DOUBLE_EQ(r.views[2].rms_px, s.result.view_rms_px[2]);
@@ -116,8 +118,9 @@ TEST(ResultReader, SectionsOfNewerSolversAreKeptAsRowsInFileOrder) {
   ASSERT_TRUE(r.jackknife.has_value());
   EXPECT_EQ(r.jackknife->key, "validation.leave_one_out.jackknife");
   EXPECT_EQ(r.jackknife->rows[1], (std::pair<std::string, std::string>{"translation_m", "[0.001,0.002,0.003]"}));
-  ASSERT_TRUE(r.stddev.distortion.has_value());
-  EXPECT_EQ(*r.stddev.distortion, Eigen::Vector2d(0.0, 0.004));
+  EXPECT_FALSE(r.stddev.k1.has_value()) << "a null k1 stddev: k1 was held";
+  ASSERT_TRUE(r.stddev.k2.has_value());
+  EXPECT_EQ(*r.stddev.k2, 0.004);
   ASSERT_EQ(r.other_sections.size(), 1u);
   EXPECT_EQ(r.other_sections[0].key, "convergence_hint");
   EXPECT_EQ(r.other_sections[0].rows[0].second, "[1,2,3]");

@@ -152,19 +152,24 @@ TEST(ReportData, OptionsOfReproduceTheModelTheResultWasSolvedWith) {
   const core::SyntheticScene scene = core::make_synthetic_scene(o);
   io::Session s = session_of(scene, o, "DIR");
   s.flange_translation_sigma_m = 2e-5;
+  using core::IntrinsicSetting;
+  const auto setting = [](bool on) { return on ? IntrinsicSetting::kEstimate : IntrinsicSetting::kHold; };
   for (int variant = 0; variant < 3; ++variant) {
     core::CalibrationOptions opt;
-    opt.estimate_principal_point = variant >= 1;
-    opt.estimate_distortion = variant >= 2;
-    opt.estimate_focal_length = variant != 1;
+    opt.intrinsics.principal_point = setting(variant >= 1);
+    opt.intrinsics.k1 = opt.intrinsics.k2 = setting(variant >= 2);
+    opt.intrinsics.focal_length = setting(variant != 1);
+    opt.intrinsics.aspect = IntrinsicSetting::kHold;
     const io::StoredResult r = io::parse_result(solve_to_json(s, opt), "r.json");
     const core::CalibrationOptions back = report::options_of(r, s);
-    EXPECT_EQ(back.estimate_principal_point, opt.estimate_principal_point) << variant;
-    EXPECT_EQ(back.estimate_distortion, opt.estimate_distortion) << variant;
-    EXPECT_EQ(back.estimate_focal_length, opt.estimate_focal_length) << variant;
-    EXPECT_FALSE(back.estimate_aspect);
+    EXPECT_EQ(back.intrinsics.principal_point, opt.intrinsics.principal_point) << variant;
+    EXPECT_EQ(back.intrinsics.k1, opt.intrinsics.k1) << variant;
+    EXPECT_EQ(back.intrinsics.k2, opt.intrinsics.k2) << variant;
+    EXPECT_EQ(back.intrinsics.focal_length, opt.intrinsics.focal_length) << variant;
+    EXPECT_EQ(back.intrinsics.aspect, IntrinsicSetting::kHold);
     EXPECT_TRUE(back.refine);
-    EXPECT_DOUBLE_EQ(back.flange_translation_sigma_m, 2e-5);
+    ASSERT_TRUE(io::session_problem(s, {}).problem.flange_pose_sigma.has_value());  // the declared sigma reaches the solve
+    EXPECT_DOUBLE_EQ(io::session_problem(s, {}).problem.flange_pose_sigma->translation_m, 2e-5);
     EXPECT_TRUE(report::camera_of(r, s).pixel_size_m.has_value());
   }
 }

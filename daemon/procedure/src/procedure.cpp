@@ -274,6 +274,15 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     problem.camera = s_.camera;
     problem.mask = geometry(s_.mask);
     problem.base_T_mask = s_.base_T_mask;
+    problem.image_size_px = Eigen::Vector2i(s_.image_width_px, s_.image_height_px);
+    if (s_.flange_translation_sigma_m > 0 || s_.flange_rotation_sigma_deg > 0) {  // a prior, not the truth
+      problem.flange_pose_sigma = core::FlangePoseSigma{s_.flange_translation_sigma_m, s_.flange_rotation_sigma_deg};
+    }
+    // Live estimates choose the camera model and the weighting at 3 views and then each time the
+    // views have grown by half, and reuse them in between; the final solve chooses again.
+    std::optional<core::CameraModelSpec> live_model;
+    core::PoseWeighting live_weighting = core::PoseWeighting::kNoiseModel;
+    std::size_t next_choice = 0;
     // Checked right before it is commanded (the scene the plan was made for still holds).
     auto checked_target = [&](int k) -> const core::Pose& {
       const core::Pose& target = plan.base_T_flange[static_cast<std::size_t>(k)];
@@ -292,9 +301,18 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         const Stopwatch sw(out.timing.estimate_s);
         try {
           core::CalibrationOptions lopt;
-          lopt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
-          lopt.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
+          const bool choose = !live_model || problem.views.size() >= next_choice;
+          if (!choose) {
+            lopt.reuse_model = live_model;
+            lopt.noise.choose_weighting = false;
+            lopt.noise.pose_corrections = live_weighting == core::PoseWeighting::kNoiseModel;
+          }
           const core::CalibrationResult live = core::calibrate(problem, lopt);
+          if (choose) {
+            live_model = live.model.chosen;
+            live_weighting = live.weighting.chosen;
+            next_choice = problem.views.size() * 3 / 2;
+          }
           p.flange_T_camera = live.flange_T_camera;
           p.stddev_rotation_deg = live.stddev.rotation_deg;
           p.stddev_translation_m = live.stddev.translation_m;
@@ -367,8 +385,6 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       }
     }
     core::CalibrationOptions copt;
-    copt.flange_translation_sigma_m = s_.flange_translation_sigma_m;
-    copt.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
     const Stopwatch solve_sw(out.timing.solve_s);
     core::CalibrationResult result = core::calibrate(problem, copt);
     if (result.reprojection_rms_px > s_.max_reprojection_rms_px) {

@@ -4,16 +4,17 @@
 
 namespace handeye::report {
 
-core::CalibrationOptions options_of(const io::StoredResult& r, const io::Session& session) {
+core::CalibrationOptions options_of(const io::StoredResult& r, const io::Session& /*session*/) {
+  using core::IntrinsicSetting;
+  const auto setting = [](bool estimated) { return estimated ? IntrinsicSetting::kEstimate : IntrinsicSetting::kHold; };
   core::CalibrationOptions o;
-  o.estimate_focal_length = r.stddev.focal_length_px > 0;
-  o.estimate_principal_point = r.stddev.principal_point_px.has_value();
-  o.estimate_distortion = r.stddev.distortion.has_value();
-  o.estimate_aspect = r.stddev.scale_factor_x.has_value();
+  o.intrinsics.focal_length = setting(r.stddev.focal_length_px > 0);
+  o.intrinsics.principal_point = setting(r.stddev.principal_point_px.has_value());
+  o.intrinsics.k1 = setting(r.stddev.k1.has_value());
+  o.intrinsics.k2 = setting(r.stddev.k2.has_value());
+  o.intrinsics.aspect = setting(r.stddev.scale_factor_x.has_value());
   o.refine = r.refined || !r.linear;  // a result without stages was refined (older files)
-  o.flange_translation_sigma_m = session.flange_translation_sigma_m;
-  o.flange_rotation_sigma_deg = session.flange_rotation_sigma_deg;
-  return o;
+  return o;  // the declared flange pose sigma comes with the problem (io::session_problem)
 }
 
 core::CameraModel camera_of(const io::StoredResult& r, const io::Session& session) {

@@ -63,9 +63,7 @@ std::string camera_table(const Page& p) {
   const auto pp = sd.principal_point_px;
   s += row({"principal point c<sub>x</sub>, c<sub>y</sub> (px)", est(r.camera.principal_point_px.x(), pp ? std::optional(pp->x()) : std::nullopt, 3),
             est(r.camera.principal_point_px.y(), pp ? std::optional(pp->y()) : std::nullopt, 3)});
-  const auto k = sd.distortion;
-  s += row({"radial distortion k1, k2", est(r.camera.k1, k ? std::optional(k->x()) : std::nullopt, 6),
-            est(r.camera.k2, k ? std::optional(k->y()) : std::nullopt, 6)});
+  s += row({"radial distortion k1, k2", est(r.camera.k1, sd.k1, 6), est(r.camera.k2, sd.k2, 6)});
   s += row({"horizontal scale factor S<sub>x</sub>", est(r.camera.scale_factor_x, sd.scale_factor_x, 6)});
   return s + "</table>";
 }
@@ -147,7 +145,8 @@ std::string model_section(const Page& p) {
     auto add = [](std::string& to, const char* what) { to += (to.empty() ? "" : ", ") + std::string(what); };
     add(sd.focal_length_px > 0 ? est : held, "focal length");
     add(sd.principal_point_px ? est : held, "principal point");
-    add(sd.distortion ? est : held, "radial distortion k1 k2");
+    add(sd.k1 ? est : held, "radial distortion k1");
+    add(sd.k2 ? est : held, "radial distortion k2");
     add(sd.scale_factor_x ? est : held, "aspect (S_x)");
     s += "<p>From the result's standard deviations: estimated: " + esc(est.empty() ? "none" : est) + "; held: " +
          esc(held.empty() ? "none" : held) + ".</p>";

@@ -10,10 +10,11 @@ namespace {
 
 std::string estimated_parameters(const core::CalibrationOptions& o) {
   std::string s = "flange_T_camera";
-  if (o.estimate_focal_length) s += ", focal length";
-  if (o.estimate_principal_point) s += ", principal point";
-  if (o.estimate_distortion) s += ", k1 k2";
-  if (o.estimate_aspect) s += ", S_x";
+  if (o.intrinsics.focal_length == core::IntrinsicSetting::kEstimate) s += ", focal length";
+  if (o.intrinsics.principal_point == core::IntrinsicSetting::kEstimate) s += ", principal point";
+  if (o.intrinsics.k1 == core::IntrinsicSetting::kEstimate) s += ", k1";
+  if (o.intrinsics.k2 == core::IntrinsicSetting::kEstimate) s += ", k2";
+  if (o.intrinsics.aspect == core::IntrinsicSetting::kEstimate) s += ", S_x";
   return s;
 }
 
