@@ -8,6 +8,18 @@ option(HANDEYE_WERROR "Treat warnings as errors" OFF)
 option(HANDEYE_FUZZ "Build the libFuzzer targets (clang; see scripts/fuzz.sh)" OFF)
 set(HANDEYE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined")
 
+# Compiler cache: the release, fuzzing and sanitizer builds of one machine compile the same sources
+# again and again (CI clones afresh each time). With ccache installed (scripts/install-deps.sh) every
+# build goes through it, paths taken relative to the clone so that another clone hits the same cache.
+option(HANDEYE_CCACHE "Compile through ccache when it is installed" ON)
+if(HANDEYE_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  find_program(HANDEYE_CCACHE_PROGRAM ccache)
+  if(HANDEYE_CCACHE_PROGRAM)
+    set(CMAKE_CXX_COMPILER_LAUNCHER "${CMAKE_COMMAND}" -E env "CCACHE_BASEDIR=${CMAKE_SOURCE_DIR}" CCACHE_NOHASHDIR=1
+                                    CCACHE_SLOPPINESS=time_macros "${HANDEYE_CCACHE_PROGRAM}")
+  endif()
+endif()
+
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type (Release or Debug)" FORCE)
 endif()

@@ -15,6 +15,7 @@ packages=(
   mbpoll can-utils iproute2
   chromium
   stress-ng  # scripts/test.sh --under-load
+  ccache  # every build compiles through it (CMakeLists.txt, HANDEYE_CCACHE)
   systemd libsystemd-dev
   python3
 )

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 #include <spawn.h>
 #include <sys/file.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -55,7 +56,9 @@ hs::RenderSettings scene(std::uint64_t seed) {
 class LoopbackLock {
  public:
   LoopbackLock() {
-    const auto path = std::filesystem::temp_directory_path() / "handeye-gige-loopback-tests.lock";
+    struct stat ns {};  // per network namespace (tests/support/private_network.cpp)
+    const std::string net = ::stat("/proc/self/ns/net", &ns) == 0 ? "-net" + std::to_string(ns.st_ino) : std::string();
+    const auto path = std::filesystem::temp_directory_path() / ("handeye-gige-loopback-tests" + net + ".lock");
     fd_ = ::open(path.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0666);
     const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(60);
     while (fd_ >= 0 && ::flock(fd_, LOCK_EX | LOCK_NB) != 0) {

@@ -480,12 +480,13 @@ TEST(ImportFormats, EyeToHandSamplesAreRefusedByTheirProportions) {
   EXPECT_TRUE(contains(f.out, "warning: this reading puts the camera")) << f.out;
 }
 
-// What the docs say of reconstructed views: a solve's standard deviations are about sqrt(3) too
-// small (9 exact projections of one recorded pose carry 6 numbers, not 18). Over 20 seeded
-// scenes (tracker poses from 0.3 px of pixel noise, no robot error) the errors in units of
-// sqrt(3) sigma have an RMS near 1 and cover 2 sigma at about the rate a normal law gives; in
-// units of the reported sigma they do not.
-TEST(ImportFormats, ReconstructedViewsStandardDeviationsAreSqrt3TooSmall) {
+// What the docs say of reconstructed views: 9 exact projections of one recorded pose carry 6
+// numbers, not 18, so a solve taking their coordinates as independent would report stddevs about
+// sqrt(3) too small; the solver's per-view flange pose corrections take up exactly such a per-view
+// disagreement (its variance estimated from the data), and its stddevs then cover the error. Over
+// 20 seeded scenes (tracker poses from 0.3 px of pixel noise, no robot error) the errors in units
+// of the reported sigma have an RMS near 1 and cover 2 sigma at about the rate a normal law gives.
+TEST(ImportFormats, ReconstructedViewsStandardDeviationsCoverTheError) {
   double z2 = 0.0;
   int within = 0, n = 0;
   for (std::uint64_t seed = 200; seed < 220; ++seed) {
@@ -506,7 +507,7 @@ TEST(ImportFormats, ReconstructedViewsStandardDeviationsAreSqrt3TooSmall) {
     const Eigen::Vector3d dr = core::matrix_to_rotation_vector(s.flange_T_camera.linear() *
                                                                scene.true_flange_T_camera.linear().transpose()) * 180.0 / M_PI;
     for (int i = 0; i < 3; ++i) {
-      for (const double z : {dt[i] / (std::sqrt(3.0) * s.sd_translation_m[i]), dr[i] / (std::sqrt(3.0) * s.sd_rotation_deg[i])}) {
+      for (const double z : {dt[i] / s.sd_translation_m[i], dr[i] / s.sd_rotation_deg[i]}) {
         z2 += z * z;
         within += std::abs(z) < 2.0;
         ++n;
@@ -514,11 +515,10 @@ TEST(ImportFormats, ReconstructedViewsStandardDeviationsAreSqrt3TooSmall) {
     }
   }
   const double rms = std::sqrt(z2 / n);
-  std::cout << "reconstructed views: RMS error / (sqrt 3 sigma) " << rms << ", within 2 of them " << within << " of " << n << "\n";
+  std::cout << "reconstructed views: RMS error / sigma " << rms << ", within 2 sigma " << within << " of " << n << "\n";
   EXPECT_GT(rms, 0.75);
-  EXPECT_LT(rms, 1.3);
+  EXPECT_LT(rms, 1.35);
   EXPECT_GE(within, static_cast<int>(0.88 * n));
-  EXPECT_GT(rms * std::sqrt(3.0), 1.3);  // the reported sigma alone is too small
 }
 
 // Every rotation form through a file: OpenCV JSON lists written in each (rotation vector and the

@@ -1,9 +1,13 @@
 // The typed result reader (parse_result) against what result_to_json writes, the sections a newer
 // solver adds, and the optional plan record of a session.
+#include <algorithm>
+#include <set>
+
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
 
+#include "handeye/core/budget.hpp"
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "handeye/io/session.hpp"
@@ -85,9 +89,14 @@ TEST(ResultReader, ReadsBackWhatTheWriterWrote) {
                 1e-9 * r.stddev.rotation_deg[a]);
   }
   EXPECT_LT((*r.flange_T_camera_covariance - r.flange_T_camera_covariance->transpose()).cwiseAbs().maxCoeff(), 1e-20);
-  // Nothing a newer solver adds is in this one.
-  EXPECT_FALSE(r.error_budget || r.verdict || r.camera_model || r.noise || r.jackknife);
-  EXPECT_TRUE(r.other_sections.empty());
+  // The budget, the verdict, the camera model, the noise model and the jackknife are read as sections.
+  EXPECT_TRUE(r.error_budget && r.verdict && r.camera_model && r.noise && r.jackknife && r.weakest_direction && r.notes);
+  ASSERT_TRUE(r.verdict.has_value());
+  EXPECT_NE(r.verdict->rows.at(0).second.find(core::to_string(s.result.verdict)), std::string::npos);
+  // What the reader has no place for is kept as rows, in file order (the report shows them).
+  std::set<std::string> other;
+  for (const auto& sec : r.other_sections) other.insert(sec.key);
+  EXPECT_EQ(other, (std::set<std::string>{"weighting", "stddev_scatter", "reprojection_rms_reported_poses_px", "leave_one_view_out_rms_px"}));
 }
 
 TEST(ResultReader, SectionsOfNewerSolversAreKeptAsRowsInFileOrder) {
@@ -121,9 +130,10 @@ TEST(ResultReader, SectionsOfNewerSolversAreKeptAsRowsInFileOrder) {
   EXPECT_FALSE(r.stddev.k1.has_value()) << "a null k1 stddev: k1 was held";
   ASSERT_TRUE(r.stddev.k2.has_value());
   EXPECT_EQ(*r.stddev.k2, 0.004);
-  ASSERT_EQ(r.other_sections.size(), 1u);
-  EXPECT_EQ(r.other_sections[0].key, "convergence_hint");
-  EXPECT_EQ(r.other_sections[0].rows[0].second, "[1,2,3]");
+  const auto hint = std::find_if(r.other_sections.begin(), r.other_sections.end(), [](const io::ResultSection& sec) { return sec.key == "convergence_hint"; });
+  ASSERT_NE(hint, r.other_sections.end());
+  EXPECT_EQ(hint->rows[0].second, "[1,2,3]");
+  EXPECT_EQ(hint, r.other_sections.end() - 1) << "kept in file order: the hint was added last";
 }
 
 TEST(ResultReader, BadInputNamesTheFileTheJsonPathAndTheRule) {

@@ -8,6 +8,7 @@
 // Skipped, saying so, only where no chromium is installed (scripts/install-deps.sh installs it).
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -141,7 +142,9 @@ class Chromium {
   static void collect_console(const fs::path& err, std::vector<std::string>& console) {
     std::istringstream in(io::read_file(err));
     for (std::string line; std::getline(in, line);) {
-      if (line.find(":CONSOLE") != std::string::npos) console.push_back(line);
+      // Chromium's own pages (chrome://, e.g. its "slow network" notice where the test's network
+      // namespace has nothing but a loopback) are not the report's.
+      if (line.find(":CONSOLE") != std::string::npos && line.find("source: chrome://") == std::string::npos) console.push_back(line);
     }
   }
 
@@ -199,6 +202,7 @@ class Process {
   Process(const std::vector<std::string>& argv, const fs::path& log) {
     pid_ = ::fork();
     if (pid_ == 0) {
+      ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // a test killed outright leaves nothing running (a daemon would hold the camera)
       const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       ::dup2(fd, 1);
       ::dup2(fd, 2);

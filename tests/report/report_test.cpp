@@ -197,11 +197,12 @@ TEST(ReportData, ConvergenceSolvesEachPrefixAndEndsAtTheFullSolve) {
   const report::ConvergenceStep& step = steps[static_cast<std::size_t>(k - report::kConvergenceMinViews)];
   ASSERT_TRUE(step.solved) << step.refused;
   EXPECT_LT(core::translation_error_m(step.flange_T_camera, direct.flange_T_camera), 1e-12);
-  // With twice the views, the translation uncertainty shrinks by about sqrt(2) (views alike):
-  // between 1.1 and 2.5 times on the largest axis.
+  // With twice the views, the translation uncertainty shrinks by about sqrt(2) (views alike), more
+  // where the few views' own scatter scaled their stddevs up (core::NoiseModelOptions): between 1.1
+  // and 4 times on the largest axis.
   const double ratio = step.stddev.translation_m.maxCoeff() / steps.back().stddev.translation_m.maxCoeff();
   EXPECT_GT(ratio, 1.1);
-  EXPECT_LT(ratio, 2.5);
+  EXPECT_LT(ratio, 4.0);
   // Fewer views than the minimum: no steps; a refused prefix keeps its reason.
   core::CalibrationProblem two = sp.problem;
   two.views.resize(2);
@@ -242,8 +243,11 @@ TEST(ReportPage, IsSelfContainedAndCarriesEverySectionAndItsFigures) {
   for (const char* plot : {"conv-t", "conv-r", "sd-t", "sd-r", "rms", "pose-xy", "pose-xz"}) {
     EXPECT_NE(html.find(std::string("id=\"") + plot + "\""), std::string::npos) << plot;
   }
-  // Verdict, error budget, camera.model, noise, jackknife: not in a result of this solver.
-  EXPECT_EQ(count(html, "not in this result"), 6u);  // the five, and the leave-one-out validation
+  // Verdict, error budget, camera.model, noise: this solver writes them; the jackknife and the
+  // leave-one-out validation come from core::leave_one_out, which solve_to_json does not run.
+  EXPECT_EQ(count(html, "not in this result"), 2u);
+  EXPECT_NE(html.find("detection_noise_px"), std::string::npos);
+  EXPECT_NE(html.find("pixel_sigma_px"), std::string::npos);
   // The exports, with the frame names given.
   EXPECT_NE(html.find("robot_effector_frame: tool0"), std::string::npos);
   EXPECT_NE(html.find("&lt;joint name=&quot;tool0_to_camera&quot; type=&quot;fixed&quot;&gt;"), std::string::npos);

@@ -309,7 +309,7 @@ TEST(CanDriver, RealSocketCanOnVcan0) {
 // meanwhile is lost). The move fails at once; once the arm is heard from again the first command it
 // receives is the quick stop, and it does not reach the old target.
 TEST(CanDriver, AfterTheLinkIsLostDuringAMoveTheFirstCommandTheArmGetsIsAStop) {
-  auto c = make_can_cell();
+  auto c = make_can_cell({}, 250ms);  // lost after 1 s (the larger of lost_after and stale_after): shorter than the cut
   const core::Pose target = shifted({0.30, 0, 0});
   auto h = start_move(*c->robot, req(target, 0.05, 20000ms));  // 6 s of travel
   ASSERT_TRUE(eventually([&] { return c->sim->moving(); }, 1000ms));

@@ -6,6 +6,7 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -54,6 +55,7 @@ class Process {
   Process(const std::vector<std::string>& argv, const fs::path& log, const std::vector<std::string>& env = {}) {
     pid_ = ::fork();
     if (pid_ == 0) {
+      ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // a test killed outright leaves nothing running (a daemon would hold the camera)
       const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       ::dup2(fd, 1);
       ::dup2(fd, 2);
@@ -633,15 +635,19 @@ TEST(Soak, CalibrationsBackToBackLeakNothing) {
     std::fflush(stdout);
     EXPECT_LE(fds.back(), fds.front()) << "run " << i << ": descriptors grew";
   }
-  const std::size_t w = std::min<std::size_t>(10, static_cast<std::size_t>(runs - 1) / 2);
-  const long early = *std::min_element(rss.begin() + 1, rss.begin() + 1 + static_cast<long>(w));
+  // A leak grows with every run; the heap's warm-up is a step in the first runs (run 3 of 5 once
+  // took 1.3 MB more than run 2, then stayed flat to the KiB). So the early window starts after the
+  // first two runs (or the first third of a long soak) and ends where the late one begins.
+  const std::size_t a = std::max<std::size_t>(2, static_cast<std::size_t>(runs) / 3);
+  const std::size_t w = std::max<std::size_t>(1, std::min<std::size_t>(10, (static_cast<std::size_t>(runs) - a) / 2));
+  const long early = *std::min_element(rss.begin() + static_cast<long>(a), rss.begin() + static_cast<long>(a + w));
   const long late = *std::min_element(rss.end() - static_cast<long>(w), rss.end());
   const double p = 1.0 - std::pow(1.0 - 0.0027, 6);
   const int allowed = static_cast<int>(std::ceil(runs * p + 3.5 * std::sqrt(runs * p)));
-  std::printf("soak: %d runs, descriptors %d -> %d, resident memory after the first run %ld KiB, lowest of runs 2-%zu %ld KiB, "
+  std::printf("soak: %d runs, descriptors %d -> %d, resident memory after the first run %ld KiB, lowest of runs %zu-%zu %ld KiB, "
               "lowest of the last %zu %ld KiB (%+ld KiB), %d of %d with an axis outside 3 sigma (allowed %d; worst %.2f sigma, "
               "mean squared largest %.2f, 3.03 if exact)\n",
-              runs, fds.front(), fds.back(), rss.front(), w + 1, early, w, late, late - early, outside, runs, allowed, worst_sigma,
+              runs, fds.front(), fds.back(), rss.front(), a + 1, a + w, early, w, late, late - early, outside, runs, allowed, worst_sigma,
               sum_max2 / runs);
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
   // Sanitized, handeyed's resident memory is the sanitizer's: ASan keeps freed blocks in its

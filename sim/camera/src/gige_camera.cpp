@@ -3,6 +3,7 @@
 #include <arv.h>
 #include <fcntl.h>
 #include <sys/file.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -138,8 +139,11 @@ SimGigECamera::SimGigECamera(int width_px, int height_px, const std::string& ser
   impl_->frame = vision::make_mono_image(width_px, height_px);
   // Aravis binds the GVCP port with address reuse, so a second fake camera on the same address
   // would start and share the port silently. A lock file per address makes that an error.
+  // Per network namespace: a test in a namespace of its own has a loopback of its own.
+  struct stat ns {};
+  const std::string net = ::stat("/proc/self/ns/net", &ns) == 0 ? "net" + std::to_string(ns.st_ino) + "-" : std::string();
   const std::filesystem::path lock =
-      std::filesystem::temp_directory_path() / ("handeye-sim-gige-" + address + ".lock");
+      std::filesystem::temp_directory_path() / ("handeye-sim-gige-" + net + address + ".lock");
   impl_->lock_fd = ::open(lock.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0666);
   if (impl_->lock_fd < 0 || ::flock(impl_->lock_fd, LOCK_EX | LOCK_NB) != 0) {
     if (impl_->lock_fd >= 0) ::close(impl_->lock_fd);

@@ -109,9 +109,9 @@ double estimate_focal(const std::vector<ViewResult>& views, const core::MaskGeom
 // Points of the mask, laid in the recorded target frame (point (0, 0) at its origin), projected
 // through the pinhole without distortion: what the other tool's pose says the camera saw. Only a
 // 3 x 3 subgrid (corners, edge middles, centre): the points are exact projections of one pose, so
-// a view carries 6 numbers whatever their count, and a solve that takes its 2N coordinates as
-// independent reports standard deviations sqrt(N / 3) too small: sqrt(3) with 9 points (the
-// fewest the line-based linear stage takes), rather than 5.8 with a 10 x 10 grid.
+// a view carries 6 numbers whatever their count: taken as independent, its 2N coordinates would
+// make the stddevs sqrt(N / 3) too small (sqrt(3) with 9 points, the fewest the line-based linear
+// stage takes; 5.8 with a 10 x 10 grid). The solver's per-view pose corrections absorb that.
 void reconstruct(const core::Pose& camera_T_target, const core::MaskGeometry& mask, const CameraSetup& c, ViewResult& r) {
   std::vector<core::PointObservation> pts;
   core::CameraModel pinhole = c.camera;
