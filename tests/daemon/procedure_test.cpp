@@ -89,8 +89,9 @@ procedure::ProcedureSettings settings_for(const Cell& cell, bool taught) {
   s.plan.tilt_deg = 18;
   s.speed_m_s = 0.25;
   s.settle = std::chrono::milliseconds(30);
-  // Generous: a pose read ends when its reply comes; a loaded machine only delays it.
-  s.read_timeout = std::chrono::milliseconds(10000);
+  // Generous: a pose read ends when its reply comes; a loaded machine only delays it (reads wait
+  // four response timeouts: 10 s).
+  s.wait.response_timeout = std::chrono::milliseconds(2500);
   return s;
 }
 
@@ -279,7 +280,7 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
   auto s = settings_for(rig.cell, true);
   rig.sim->set_speed_factor(0.001);
-  s.move_timeout = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
+  s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
   std::atomic<bool> abort{false};
   // Sets abort once the simulated robot is moving (bounded wait).
   std::thread trigger([&] {
@@ -318,6 +319,7 @@ TEST(Procedure, TheRobotReturnsWhileTheSolveRunsAndAnAbortThenStopsIt) {
   // centimetres apart.
   const core::Pose start = rig.cell.start_flange();
   const auto is_start = [&](const core::Pose& p) { return core::translation_error_m(p, start) < 1e-5; };
+  s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the slowed return: the abort ends it
   RecordingRobot robot(*rig.robot);
   robot.before_move = [&](const core::Pose& target) {
     if (is_start(target)) rig.sim->set_speed_factor(0.01);

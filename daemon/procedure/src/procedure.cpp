@@ -3,7 +3,6 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
-#include <future>
 #include <sstream>
 #include <thread>
 
@@ -17,17 +16,6 @@ namespace handeye::procedure {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-// Waits for a future, polling the abort flag; nullopt on timeout or abort.
-template <typename T>
-std::optional<T> wait_for(std::future<T>& f, std::chrono::milliseconds timeout, const std::atomic<bool>& abort) {
-  const auto deadline = Clock::now() + timeout;
-  while (Clock::now() < deadline) {
-    if (f.wait_for(std::chrono::milliseconds(10)) == std::future_status::ready) return f.get();
-    if (abort.load()) return std::nullopt;
-  }
-  return std::nullopt;
-}
 
 io::MaskType to_io(vision::MaskType t) {
   switch (t) {
@@ -84,39 +72,32 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     if (on_progress_) on_progress_(p);
   };
 
+  robot::BlockingRobot arm(robot_, s_.wait, &abort);
   auto read_pose = [&]() -> robot::FlangeSample {
-    auto pr = std::make_shared<std::promise<robot::PoseResult>>();  // outlives a timed-out wait
-    auto f = pr->get_future();
-    robot_.async_read_pose([pr](const robot::PoseResult& r) { pr->set_value(r); });
-    const auto r = wait_for(f, s_.read_timeout + std::chrono::milliseconds(500), abort);
-    if (!r) throw Aborted{abort.load() ? "aborted" : "no flange pose within the read timeout"};
-    if (!r->ok()) throw Aborted{"cannot read the flange pose: " + r->error.message};
-    return *r->sample;
+    const robot::PoseResult r = arm.read_pose();
+    if (r.error.code == robot::ErrorCode::kAborted && abort.load()) throw Aborted{"aborted"};
+    if (r.error.code == robot::ErrorCode::kTimeout) throw Aborted{r.error.message};
+    if (!r.ok()) throw Aborted{"cannot read the flange pose: " + r.error.message};
+    return *r.sample;
   };
-  auto stop_robot = [&]() {
-    auto pr = std::make_shared<std::promise<robot::Error>>();  // outlives a timed-out wait
-    auto f = pr->get_future();
-    robot_.async_stop([pr](const robot::Error& e) { pr->set_value(e); });
-    std::atomic<bool> never{false};
-    (void)wait_for(f, s_.read_timeout + std::chrono::milliseconds(500), never);
-  };
+  auto stop_robot = [&]() { (void)arm.stop(); };
+  // Where the robot may be: between the last two poses it was sent to (the start pose until it
+  // moves). A move's bound is the larger of the bounds from either.
+  core::Pose was_at = core::Pose::Identity(), sent_to = core::Pose::Identity();
   // A commanded move, waited for later (the frame of the previous view is processed meanwhile).
   struct PendingMove {
-    std::shared_ptr<std::promise<robot::MoveResult>> promise;  // outlives a timed-out wait
-    std::future<robot::MoveResult> done;
+    robot::BlockingRobot::Pending pending;
     Clock::time_point commanded;
   };
   auto start_move = [&](const core::Pose& target) {
-    robot::MoveRequest req;
-    req.base_T_flange = target;
-    req.speed_m_s = s_.speed_m_s;
-    req.timeout = s_.move_timeout;
-    PendingMove m;
-    m.promise = std::make_shared<std::promise<robot::MoveResult>>();
-    m.done = m.promise->get_future();
-    m.commanded = Clock::now();
+    robot::MoveRequest req = s_.wait.request(sent_to, target, s_.speed_m_s);
+    req.timeout = std::max(req.timeout, s_.wait.move_bound(was_at, target, s_.speed_m_s));
+    was_at = sent_to;
+    sent_to = target;
     ++out.moves_commanded;
-    robot_.async_move(req, [pr = m.promise](const robot::MoveResult& r) { pr->set_value(r); });
+    PendingMove m;
+    m.commanded = Clock::now();
+    m.pending = arm.start_move(req);
     return m;
   };
   std::optional<PendingMove> moving;  // a move in flight while a frame is processed
@@ -128,17 +109,17 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const auto st = robot_.status();
     return st.state == robot::LinkState::kReady || st.state == robot::LinkState::kMoving;
   };
-  // Waits for the move in flight; a failure stops the robot (once) and throws.
+  // Waits for the move in flight (a timeout or an abort stops the robot there); a failure throws.
   auto finish_move = [&]() {
     PendingMove m = std::move(*moving);
     moving.reset();
-    const auto r = wait_for(m.done, s_.move_timeout + std::chrono::milliseconds(1000), abort);
+    const robot::MoveResult r = arm.finish(m.pending);
     out.timing.move_s += std::chrono::duration<double>(Clock::now() - m.commanded).count();
-    if (!r) {
-      stop_robot();
-      throw Aborted{abort.load() ? "aborted during a move (robot stopped)" : "move not completed in time (robot stopped)"};
+    if (r.ok()) return;
+    if (r.error.code == robot::ErrorCode::kTimeout || (r.error.code == robot::ErrorCode::kAborted && abort.load())) {
+      throw Aborted{r.error.message};
     }
-    if (!r->ok()) throw Aborted{std::string("move failed: ") + std::string(robot::to_string(r->error.code)) + ": " + r->error.message};
+    throw Aborted{std::string("move failed: ") + std::string(robot::to_string(r.error.code)) + ": " + r.error.message};
   };
   auto move_to = [&](const core::Pose& target) {
     moving = start_move(target);
@@ -229,6 +210,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       throw Aborted{std::string("robot is in ") + std::string(robot::to_string(st.state)) + ": " + st.reason};
     }
     start = wait_still().base_T_flange;
+    was_at = sent_to = start;
     progress({"start", 0, 0, 0, "start pose read", std::nullopt, {}, {}});
 
     // The start view: the mask must be seen whole before anything moves.
@@ -433,10 +415,10 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
   }
   if (returning) {
-    const auto r = wait_for(returning->done, s_.move_timeout + std::chrono::milliseconds(1000), abort);
+    const robot::MoveResult r = arm.finish(returning->pending);  // stopped if aborted or not done in time
     out.timing.move_s += std::chrono::duration<double>(Clock::now() - returning->commanded).count();
-    if (!r) stop_robot();  // aborted or not done in time
-    progress({"returned", 0, 0, 0, r && r->ok() ? "back at the start pose" : "could not return to the start pose", std::nullopt, {}, {}});
+    progress({"returned", 0, 0, 0, r.ok() ? "back at the start pose" : "could not return to the start pose: " + r.error.message,
+              std::nullopt, {}, {}});
     returning.reset();
   }
   out.timing.total_s = std::chrono::duration<double>(Clock::now() - started).count();

@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <ctime>
-#include <future>
 #include <map>
 #include <set>
 
@@ -105,12 +104,6 @@ bool safe_name(const std::string& s) {
   return true;
 }
 
-template <typename T>
-std::optional<T> wait(std::future<T>& f, std::chrono::milliseconds timeout) {
-  if (f.wait_for(timeout) != std::future_status::ready) return std::nullopt;
-  return f.get();
-}
-
 }  // namespace
 
 Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique_ptr<camera::Camera> camera,
@@ -165,10 +158,7 @@ void Service::shutdown() {
   cv_.notify_all();
   if (worker_.joinable()) worker_.join();
   if (robot_) {
-    auto pr = std::make_shared<std::promise<robot::Error>>();  // outlives a timed-out wait
-    auto f = pr->get_future();
-    robot_->async_stop([pr](const robot::Error& e) { pr->set_value(e); });
-    (void)wait(f, std::chrono::milliseconds(1500));
+    (void)robot::BlockingRobot(*robot_, wait_rule()).stop();
     robot_->shutdown();
   }
 }
@@ -617,14 +607,25 @@ void Service::write_export(const std::string& source, const std::string& name, c
   mine.insert(name);
 }
 
+robot::WaitRule Service::wait_rule() const {
+  robot::WaitRule w;
+  // A pose read waits behind the driver's transaction in progress and takes one or two of its own,
+  // each bounded by robot.response_timeout_ms: four of them.
+  w.response_timeout = config_.robot.response_timeout;
+  w.read_factor = 4;
+  w.settle = config_.procedure.settle;
+  w.max_move = config_.procedure.move_timeout;
+  return w;
+}
+
 void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const std::string& frame, const Eigen::Vector3d& dt,
                       const Eigen::Vector3d& dr, double speed) {
-  auto pr = std::make_shared<std::promise<robot::PoseResult>>();  // outlives a timed-out wait
-  auto f = pr->get_future();
-  robot_->async_read_pose([pr](const robot::PoseResult& r) { pr->set_value(r); });
-  const auto r = wait(f, std::chrono::milliseconds(2000));
-  if (!r || !r->ok()) return respond(error_line("jog: cannot read the flange pose" + (r ? ": " + r->error.message : "")), true);
-  core::Pose target = r->sample->base_T_flange;
+  const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);
+  robot::BlockingRobot arm(*gated, wait_rule());
+  const robot::PoseResult r = arm.read_pose();
+  if (!r.ok()) return respond(error_line("jog: cannot read the flange pose: " + r.error.message), true);
+  const core::Pose from = r.sample->base_T_flange;
+  core::Pose target = from;
   const Eigen::Matrix3d dR = core::rotation_vector_to_matrix(dr * M_PI / 180.0);
   if (frame == "base") {
     target.translation() += dt;
@@ -641,19 +642,9 @@ void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const
                      true);
     }
   }
-  auto pm = std::make_shared<std::promise<robot::MoveResult>>();  // outlives a timed-out wait
-  auto fm = pm->get_future();
-  gate_.move(ticket, {target, speed, config_.procedure.move_timeout}, [pm](const robot::MoveResult& m) { pm->set_value(m); });
-  const auto m = wait(fm, config_.procedure.move_timeout + std::chrono::milliseconds(1000));
-  if (!m) {
-    auto ps = std::make_shared<std::promise<robot::Error>>();  // outlives a timed-out wait
-    auto fs = ps->get_future();
-    gate_.stop("a jog was not completed in time", [ps](const robot::Error& e) { ps->set_value(e); });
-    (void)wait(fs, std::chrono::milliseconds(1500));
-    return respond(error_line("jog: move not completed in time (robot stopped)"), true);
-  }
-  if (m->error.code == robot::ErrorCode::kAborted) return respond(error_line("jog: stopped: " + m->error.message), true);
-  if (!m->ok()) return respond(error_line("jog: " + m->error.message), true);
+  const robot::MoveResult m = arm.move(arm.rule().request(from, target, speed));  // stopped if not done in time
+  if (m.error.code == robot::ErrorCode::kAborted) return respond(error_line("jog: stopped: " + m.error.message), true);
+  if (!m.ok()) return respond(error_line("jog: " + m.error.message), true);
   respond(encode(json{{"ok", true}, {"base_T_flange", pose_json(target)}}), true);
 }
 
@@ -692,10 +683,7 @@ void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticke
   s.force_plan_kind = config_.procedure.force_plan_kind;
   s.limits = config_.limits.plan;
   s.speed_m_s = config_.procedure.speed_m_s;
-  s.move_timeout = config_.procedure.move_timeout;
-  // A pose read waits behind the driver's transaction in progress and takes one or two of its own,
-  // each bounded by robot.response_timeout_ms: the procedure gives it no less than four of them.
-  s.read_timeout = std::max(s.read_timeout, 4 * config_.robot.response_timeout);
+  s.wait = wait_rule();
   s.settle = config_.procedure.settle;
   s.grab_timeout = config_.camera.grab_timeout;
   // A software-triggered frame is exposed after its trigger: no frame from the move can slip in.

@@ -24,6 +24,7 @@
 #include "handeye/core/plan.hpp"
 #include "handeye/io/files.hpp"
 #include "handeye/io/session.hpp"
+#include "handeye/robot/blocking.hpp"
 #include "handeye/robot/robot.hpp"
 #include "handeye/vision/image.hpp"
 #include "handeye/vision/mask.hpp"
@@ -41,8 +42,11 @@ struct ProcedureSettings {
   bool force_plan_kind = false;
   core::PlanLimits limits;
   double speed_m_s = 0.05;
-  std::chrono::milliseconds move_timeout{20000};
-  std::chrono::milliseconds read_timeout{1000};
+  /// How long pose reads, moves and stops are waited for (robot/blocking.hpp states the rule):
+  /// reads and stops read_factor x response_timeout, a move its travel + settle + margin, at most
+  /// max_move. The service fills it from robot.response_timeout_ms, procedure.settle_ms and
+  /// procedure.move_timeout_ms.
+  robot::WaitRule wait;
   /// The pose must stay within still_m / still_deg over this long before a frame is taken.
   std::chrono::milliseconds settle{150};
   double still_m = 5e-5;

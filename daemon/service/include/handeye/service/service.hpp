@@ -32,6 +32,7 @@
 
 #include "handeye/camera/camera.hpp"
 #include "handeye/procedure/procedure.hpp"
+#include "handeye/robot/blocking.hpp"
 #include "handeye/robot/robot.hpp"
 #include "handeye/service/config.hpp"
 #include "handeye/service/log_limiter.hpp"
@@ -134,6 +135,10 @@ class Service {
   /// comes once the stop was sent to the robot.
   void halt(const std::string& cmd, const Peer& peer, const Responder& respond);
   void start_calibration(const Request& request, const Peer& peer, const Responder& respond);
+  /// The daemon's values of the blocking-call rule (robot/blocking.hpp): reads and stops wait four
+  /// robot.response_timeout_ms, a move its travel + procedure.settle_ms + 2 s, at most
+  /// procedure.move_timeout_ms.
+  [[nodiscard]] robot::WaitRule wait_rule() const;
   void run_jog(MotionGate::Ticket ticket, const Responder& respond, const std::string& frame, const Eigen::Vector3d& dt,
                const Eigen::Vector3d& dr, double speed);
   void run_grab(const std::string& source, const Responder& respond, const std::string& overlay);
