@@ -5,6 +5,8 @@ handeye_add_test(robot_map_test SOURCES register_map_test.cpp LIBS handeye::modb
 handeye_add_test(robot_interface_test SOURCES robot_interface_test.cpp LIBS handeye::robot LABELS unit)
 handeye_add_test(robot_modbus_driver_test SOURCES modbus_driver_test.cpp
                  LIBS handeye::modbus handeye::sim_robot LABELS integration)
+handeye_add_test(robot_blocking_test SOURCES blocking_test.cpp
+                 LIBS handeye::robot handeye::modbus handeye::sim_robot LABELS integration)
 handeye_add_test(robot_mbpoll_test SOURCES mbpoll_test.cpp LIBS handeye::sim_robot LABELS integration)
 target_compile_definitions(robot_mbpoll_test PRIVATE
                            HANDEYE_SIM_ROBOT_EXE="$<TARGET_FILE:handeye-sim-robot>")

@@ -38,7 +38,7 @@ milliseconds WaitRule::move_bound(const core::Pose& from, const core::Pose& to, 
   if (angle_rad > 0) travel_s = std::max(travel_s, angular_speed_rad_s > 0 ? angle_rad / angular_speed_rad_s : INFINITY);
   const double bound_ms = travel_s * 1e3 + static_cast<double>((settle + margin).count());
   if (!(bound_ms < static_cast<double>(max_move.count()))) return max_move;
-  return milliseconds(static_cast<milliseconds::rep>(std::ceil(bound_ms)));
+  return milliseconds(static_cast<milliseconds::rep>(std::ceil(bound_ms - 1e-6)));  // 200.00000000000003 ms is 200
 }
 
 MoveRequest WaitRule::request(const core::Pose& from, const core::Pose& to, double speed_m_s) const {
