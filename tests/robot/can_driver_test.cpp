@@ -63,7 +63,7 @@ std::unique_ptr<CanCell> make_can_cell(const std::function<void(sim::SimCanConfi
   c->robot = std::make_unique<can::CanRobot>(cfg, can::CanBus::adopt_fd(a, "seam0"));
   c->sim->start();
   c->robot->start();
-  EXPECT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r && r->ok(); }));
+  EXPECT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r.ok(); }));
   return c;
 }
 
@@ -90,13 +90,13 @@ const double kRotBoundRad = 3 * 0.5e-3 * M_PI / 180.0 + 1e-12;
 TEST(CanDriver, PoseMatchesTruthWithinQuantisation) {
   auto c = make_can_cell();
   auto r = read_pose(*c->robot);
-  ASSERT_TRUE(r && r->ok()) << (r ? r->error.message : "no reply");
+  ASSERT_TRUE(r.ok()) << r.error.message;
   const core::Pose truth = c->sim->true_base_T_flange();
-  EXPECT_LE(core::translation_error_m(r->sample->base_T_flange, truth), kTransBound);
-  EXPECT_LE(core::rotation_error_deg(r->sample->base_T_flange, truth) * M_PI / 180.0, kRotBoundRad);
-  EXPECT_TRUE(r->sample->heartbeat_available);
-  EXPECT_GT(r->sample->heartbeat, 0u);  // complete cycles seen
-  EXPECT_LE(r->sample->heartbeat_age_ms, static_cast<double>(c->stale_after.count()));  // fresh: the driver's bound
+  EXPECT_LE(core::translation_error_m(r.sample->base_T_flange, truth), kTransBound);
+  EXPECT_LE(core::rotation_error_deg(r.sample->base_T_flange, truth) * M_PI / 180.0, kRotBoundRad);
+  EXPECT_TRUE(r.sample->heartbeat_available);
+  EXPECT_GT(r.sample->heartbeat, 0u);  // complete cycles seen
+  EXPECT_LE(r.sample->heartbeat_age_ms, static_cast<double>(c->stale_after.count()));  // fresh: the driver's bound
   EXPECT_EQ(c->robot->status().state, LinkState::kReady);
 }
 
@@ -104,8 +104,7 @@ TEST(CanDriver, MoveCompletesAndTheArmWasToldExactlyThat) {
   auto c = make_can_cell();
   const core::Pose target = shifted({0.04, -0.02, 0.03});
   auto m = move(*c->robot, req(target, 0.1));
-  ASSERT_TRUE(m.has_value());
-  ASSERT_TRUE(m->ok()) << m->error.message;
+  ASSERT_TRUE(m.ok()) << m.error.message;
   EXPECT_LE(core::translation_error_m(c->sim->true_base_T_flange(), target), c->sim_cfg.in_position_m + kTransBound);
   const auto cmds = c->sim->commands();
   ASSERT_EQ(cmds.size(), 1u);
@@ -124,15 +123,13 @@ TEST(CanDriver, StopStopsAndTheNextMoveResumes) {
   auto h = start_move(*c->robot, req(shifted({0.15, 0, 0}), 0.05));
   ASSERT_TRUE(eventually([&] { return (c->sim->true_base_T_flange().translation() - start.translation()).norm() > 0.001; }));
   auto s = stop(*c->robot);
-  ASSERT_TRUE(s && s->ok());
-  auto r = wait_for(h.future, kEventually);
-  ASSERT_TRUE(r.has_value());
-  EXPECT_EQ(r->error.code, ErrorCode::kAborted);
+  ASSERT_TRUE(s.ok());
+  auto r = finish(h);
+  EXPECT_EQ(r.error.code, ErrorCode::kAborted);
   ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }));
   c->sim->set_speed_factor(1.0);
   auto next = move(*c->robot, req(shifted({0.0, 0.02, 0}), 0.1));
-  ASSERT_TRUE(next.has_value());
-  EXPECT_TRUE(next->ok()) << next->error.message;
+  EXPECT_TRUE(next.ok()) << next.error.message;
   const auto cmds = c->sim->commands();
   ASSERT_GE(cmds.size(), 4u);
   EXPECT_EQ(cmds[1].kind, sim::CommandRecord::Kind::kStop);
@@ -144,14 +141,12 @@ TEST(CanDriver, ArmFaultDuringMoveCarriesTheReason) {
   auto c = make_can_cell();
   c->sim->fault_during_next_move(0x07, 0.3);
   auto m = move(*c->robot, req(shifted({0.05, 0, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_EQ(m->error.code, ErrorCode::kFault);
-  EXPECT_NE(m->error.message.find("arm status 0x7: collision"), std::string::npos) << m->error.message;
+  EXPECT_EQ(m.error.code, ErrorCode::kFault);
+  EXPECT_NE(m.error.message.find("arm status 0x7: collision"), std::string::npos) << m.error.message;
   EXPECT_EQ(c->robot->status().state, LinkState::kFault);
   // A faulted arm is not commanded.
   auto again = move(*c->robot, req(shifted({0.01, 0, 0})));
-  ASSERT_TRUE(again.has_value());
-  EXPECT_EQ(again->error.code, ErrorCode::kRefused);
+  EXPECT_EQ(again.error.code, ErrorCode::kRefused);
   EXPECT_EQ(c->sim->commands().size(), 1u);
 }
 
@@ -159,21 +154,20 @@ TEST(CanDriver, EmergencyStopOnTheArm) {
   auto c = make_can_cell();
   c->sim->fault_during_next_move(0x01, 0.3);
   auto m = move(*c->robot, req(shifted({0.0, 0.05, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_EQ(m->error.code, ErrorCode::kEmergencyStop);
-  EXPECT_NE(m->error.message.find("emergency stop"), std::string::npos);
+  EXPECT_EQ(m.error.code, ErrorCode::kEmergencyStop);
+  EXPECT_NE(m.error.message.find("emergency stop"), std::string::npos);
   EXPECT_EQ(c->robot->status().state, LinkState::kEmergencyStop);
 }
 
 TEST(CanDriver, MissingFramesMakeThePoseStaleAndAreNamed) {
   auto c = make_can_cell({}, 250ms);
   c->sim->drop_frames(0x2A3, 1000000);
-  std::optional<robot::PoseResult> r;
-  ASSERT_TRUE(eventually([&] { r = read_pose(*c->robot); return r && r->error.code == ErrorCode::kStale; }));
-  EXPECT_NE(r->error.message.find("no 0x2A3 before it"), std::string::npos) << r->error.message;
+  robot::PoseResult r;
+  ASSERT_TRUE(eventually([&] { r = read_pose(*c->robot); return r.error.code == ErrorCode::kStale; }));
+  EXPECT_NE(r.error.message.find("no 0x2A3 before it"), std::string::npos) << r.error.message;
   EXPECT_GT(c->robot->counters().discarded_cycles, 0u);
   c->sim->drop_frames(0x2A3, 0);
-  EXPECT_TRUE(eventually([&] { auto p = read_pose(*c->robot); return p && p->ok(); }));
+  EXPECT_TRUE(eventually([&] { auto p = read_pose(*c->robot); return p.ok(); }));
 }
 
 // The simulated arm sends one 0x2A4 8 ms after the rest of its cycle, outside the cycle's window.
@@ -198,8 +192,7 @@ TEST(CanDriver, SilentArmIsReported) {
   EXPECT_NE(c->robot->status().reason.find("no feedback"), std::string::npos) << c->robot->status().reason;
   EXPECT_NE(c->robot->status().reason.find("for more than 250 ms"), std::string::npos) << c->robot->status().reason;
   auto r = read_pose(*c->robot);
-  ASSERT_TRUE(r.has_value());
-  EXPECT_EQ(r->error.code, ErrorCode::kStale);
+  EXPECT_EQ(r.error.code, ErrorCode::kStale);
   c->sim->stop_feedback(false);
   EXPECT_TRUE(eventually([&] { return c->robot->status().state == LinkState::kReady; }));
 }
@@ -211,28 +204,24 @@ TEST(CanDriver, BusOffErrorFrameIsReported) {
   auto h = start_move(*c->robot, req(shifted({0.1, 0, 0}), 0.05));
   ASSERT_TRUE(eventually([&] { return c->sim->moving(); }));
   c->sim->send_error_frame(can::kErrBusOff);
-  auto m = wait_for(h.future, kEventually);
-  ASSERT_TRUE(m.has_value());
-  EXPECT_EQ(m->error.code, ErrorCode::kNotConnected);
-  EXPECT_NE(m->error.message.find("bus-off"), std::string::npos) << m->error.message;
+  auto m = finish(h);
+  EXPECT_EQ(m.error.code, ErrorCode::kNotConnected);
+  EXPECT_NE(m.error.message.find("bus-off"), std::string::npos) << m.error.message;
   EXPECT_GE(c->robot->counters().error_frames, 1u);
-  ASSERT_TRUE(stop(*c->robot).has_value());
+  ASSERT_TRUE(stop(*c->robot).ok());
 }
 
 TEST(CanDriver, LimitsAndTimeout) {
   auto c = make_can_cell();
   auto far = move(*c->robot, req(shifted({0.0, 0.0, 0.5})));  // z 0.9 > 0.8
-  ASSERT_TRUE(far.has_value());
-  EXPECT_EQ(far->error.code, ErrorCode::kOutOfLimits);
+  EXPECT_EQ(far.error.code, ErrorCode::kOutOfLimits);
   auto fast = move(*c->robot, req(shifted({0.01, 0, 0}), 0.3));
-  ASSERT_TRUE(fast.has_value());
-  EXPECT_EQ(fast->error.code, ErrorCode::kOutOfLimits);
+  EXPECT_EQ(fast.error.code, ErrorCode::kOutOfLimits);
   EXPECT_TRUE(c->sim->commands().empty());
   c->sim->set_speed_factor(0.01);  // 50 s for the move: its 500 ms timeout ends it
   auto slow = move(*c->robot, req(shifted({0.05, 0, 0}), 0.1, 500ms));
-  ASSERT_TRUE(slow.has_value());
-  EXPECT_EQ(slow->error.code, ErrorCode::kTimeout);
-  EXPECT_NE(slow->error.message.find("did not complete within 500 ms"), std::string::npos);
+  EXPECT_EQ(slow.error.code, ErrorCode::kTimeout);
+  EXPECT_NE(slow.error.message.find("did not complete within 500 ms"), std::string::npos);
   ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }));
   EXPECT_EQ(c->sim->commands().back().kind, sim::CommandRecord::Kind::kStop);
 }
@@ -245,7 +234,7 @@ TEST(CanDriver, RecordedTrafficReplaysToTheSamePoses) {
     return c->log.size() > 100;
   }));
   auto last = read_pose(*c->robot);
-  ASSERT_TRUE(last && last->ok());
+  ASSERT_TRUE(last.ok());
   std::vector<std::string> lines;
   {
     std::lock_guard lk(c->log_mu);
@@ -266,7 +255,7 @@ TEST(CanDriver, RecordedTrafficReplaysToTheSamePoses) {
   }
   ASSERT_GT(replayed.size(), 5u);
   bool found = false;
-  for (const auto& p : replayed) found = found || core::translation_error_m(p, last->sample->base_T_flange) < 1e-12;
+  for (const auto& p : replayed) found = found || core::translation_error_m(p, last.sample->base_T_flange) < 1e-12;
   EXPECT_TRUE(found) << "the pose the driver read is not in the replayed log";
 }
 
@@ -299,10 +288,9 @@ TEST(CanDriver, RealSocketCanOnVcan0) {
   can::CanRobot robot(cfg, std::move(bus));
   simr.start();
   robot.start();
-  ASSERT_TRUE(eventually([&] { auto r = read_pose(robot); return r && r->ok(); }));
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(robot); return r.ok(); }));
   auto m = move(robot, req(shifted({0.02, 0, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_TRUE(m->ok()) << m->error.message;
+  EXPECT_TRUE(m.ok()) << m.error.message;
 }
 
 // Issue 12, class 7 over CAN: the cable is pulled during a move (no feedback, and what is sent
@@ -315,15 +303,13 @@ TEST(CanDriver, AfterTheLinkIsLostDuringAMoveTheFirstCommandTheArmGetsIsAStop) {
   ASSERT_TRUE(eventually([&] { return c->sim->moving(); }, 1000ms));
   std::this_thread::sleep_for(200ms);
   c->sim->cut_link(1500ms);  // longer than lost_after
-  auto failed = wait_for(h.future, 2000ms);
-  ASSERT_TRUE(failed.has_value()) << "the move did not fail when the link was lost";
-  EXPECT_EQ(failed->error.code, ErrorCode::kNotConnected) << failed->error.message;
-  EXPECT_NE(failed->error.message.find("sent again first"), std::string::npos) << failed->error.message;
+  auto failed = finish(h);
+  EXPECT_EQ(failed.error.code, ErrorCode::kNotConnected) << failed.error.message;
+  EXPECT_NE(failed.error.message.find("sent again first"), std::string::npos) << failed.error.message;
   // While the arm is unheard no move is sent.
   auto refused = move(*c->robot, req(shifted({0.01, 0, 0})));
-  ASSERT_TRUE(refused.has_value());
-  EXPECT_FALSE(refused->ok());
-  ASSERT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r && r->ok(); }, 3000ms));
+  EXPECT_FALSE(refused.ok());
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(*c->robot); return r.ok(); }, 3000ms));
   ASSERT_TRUE(eventually([&] { return !c->sim->moving(); }, 1000ms)) << "the arm is still finishing the failed move";
   const auto cmds = c->sim->commands();
   ASSERT_EQ(cmds.size(), 2u);
@@ -335,8 +321,7 @@ TEST(CanDriver, AfterTheLinkIsLostDuringAMoveTheFirstCommandTheArmGetsIsAStop) {
   EXPECT_GT(short_by, 0.1);
   // The next move resumes first, then moves.
   auto m = move(*c->robot, req(shifted({0.01, 0, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_TRUE(m->ok()) << m->error.message;
+  EXPECT_TRUE(m.ok()) << m.error.message;
   const auto after = c->sim->commands();
   ASSERT_EQ(after.size(), 4u);
   EXPECT_EQ(after[2].raw_command, 0x02);  // resume
@@ -350,8 +335,7 @@ TEST(CanDriver, SpeedBelowOnePercentIsRefusedAndNothingIsSent) {
   EXPECT_NEAR(res.step_m_s, 0.002, 1e-12);
   EXPECT_NE(res.source.find("0x151"), std::string::npos) << res.source;
   auto m = move(*c->robot, req(shifted({0.01, 0, 0}), 0.001));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_EQ(m->error.code, ErrorCode::kOutOfLimits);
-  EXPECT_NE(m->error.message.find("0.002 m/s"), std::string::npos) << m->error.message;
+  EXPECT_EQ(m.error.code, ErrorCode::kOutOfLimits);
+  EXPECT_NE(m.error.message.find("0.002 m/s"), std::string::npos) << m.error.message;
   EXPECT_TRUE(c->sim->commands().empty()) << "a move below 1 % reached the arm";
 }

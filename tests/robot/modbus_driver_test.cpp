@@ -43,17 +43,16 @@ TEST(ModbusDriver, GenericPoseMatchesTruthWithinQuantisation) {
   const double qt = cell->drv_cfg.map.pose[0].quantum_si();  // 1 um
   const double qr = cell->drv_cfg.map.pose[3].quantum_si();  // 1 urad
   auto res = read_pose(*cell->robot);
-  ASSERT_TRUE(res.has_value());
-  ASSERT_TRUE(res->ok()) << res->error.message;
+  ASSERT_TRUE(res.ok()) << res.error.message;
   const core::Pose truth = cell->sim->true_base_T_flange();
-  EXPECT_LE(core::translation_error_m(res->sample->base_T_flange, truth), quant_bound(qt));
-  EXPECT_LE(core::rotation_error_deg(res->sample->base_T_flange, truth) * M_PI / 180.0, quant_bound(qr));
-  EXPECT_TRUE(res->sample->heartbeat_available);
-  EXPECT_LE(res->sample->heartbeat_age_ms, cell->drv_cfg.map.heartbeat_stale_ms);
+  EXPECT_LE(core::translation_error_m(res.sample->base_T_flange, truth), quant_bound(qt));
+  EXPECT_LE(core::rotation_error_deg(res.sample->base_T_flange, truth) * M_PI / 180.0, quant_bound(qr));
+  EXPECT_TRUE(res.sample->heartbeat_available);
+  EXPECT_LE(res.sample->heartbeat_age_ms, cell->drv_cfg.map.heartbeat_stale_ms);
   auto res2 = read_pose(*cell->robot);
-  ASSERT_TRUE(res2 && res2->ok());
-  EXPECT_EQ(res2->sample->sequence, res->sample->sequence + 1);
-  EXPECT_GE(res2->sample->stamp, res->sample->stamp);
+  ASSERT_TRUE(res2.ok());
+  EXPECT_EQ(res2.sample->sequence, res.sample->sequence + 1);
+  EXPECT_GE(res2.sample->stamp, res.sample->stamp);
 }
 
 TEST(ModbusDriver, InjectedNoiseAndBiasAreWhatTheDriverSees) {
@@ -68,8 +67,8 @@ TEST(ModbusDriver, InjectedNoiseAndBiasAreWhatTheDriverSees) {
   double sum = 0, sum2 = 0;
   for (int i = 0; i < n; ++i) {
     auto r = read_pose(*cell->robot);
-    ASSERT_TRUE(r && r->ok());
-    const double e = r->sample->base_T_flange.translation().x() - truth.x();
+    ASSERT_TRUE(r.ok());
+    const double e = r.sample->base_T_flange.translation().x() - truth.x();
     sum += e;
     sum2 += e * e;
   }
@@ -87,10 +86,9 @@ TEST(ModbusDriver, MoveCompletesAndTheRobotWasToldExactlyThat) {
   const core::Pose target = offset(home_pose(), {0.05, -0.03, 0.02}, {0.0, 0.05, 0.02});
   const double speed = 0.2;
   auto res = move(*cell->robot, request_to(target, speed));
-  ASSERT_TRUE(res.has_value()) << "move callback never came";
-  ASSERT_TRUE(res->ok()) << res->error.message;
+  ASSERT_TRUE(res.ok()) << res.error.message;
   const double dist = (target.translation() - home_pose().translation()).norm();
-  EXPECT_GE(res->duration.count(), static_cast<long>(1000.0 * dist / speed) - 5);
+  EXPECT_GE(res.duration.count(), static_cast<long>(1000.0 * dist / speed) - 5);
   const core::Pose truth = cell->sim->true_base_T_flange();
   EXPECT_LE(core::translation_error_m(truth, target), cell->sim_cfg.in_position_m + quant_bound(1e-6));
   EXPECT_LE(core::rotation_error_deg(truth, target) * M_PI / 180.0, cell->sim_cfg.in_position_rad + quant_bound(1e-6));
@@ -103,8 +101,8 @@ TEST(ModbusDriver, MoveCompletesAndTheRobotWasToldExactlyThat) {
   EXPECT_EQ(cell->robot->status().state, LinkState::kReady);
   // The pose the driver reads afterwards is the settled one.
   auto p = read_pose(*cell->robot);
-  ASSERT_TRUE(p && p->ok());
-  EXPECT_LE(core::translation_error_m(p->sample->base_T_flange, target), cell->sim_cfg.in_position_m + 2 * quant_bound(1e-6));
+  ASSERT_TRUE(p.ok());
+  EXPECT_LE(core::translation_error_m(p.sample->base_T_flange, target), cell->sim_cfg.in_position_m + 2 * quant_bound(1e-6));
 }
 
 // Over the driver: a move of d at speed v is done no sooner than its trapezoidal profile
@@ -119,10 +117,10 @@ TEST(SimulatedMotion, HonoursSpeedAccelerationAndSettling) {
   const double v = 0.1, a = cell->sim_cfg.max_accel_m_s2, d = 0.1;
   const core::Pose target = offset(home_pose(), {d, 0, 0});
   auto res = move(*cell->robot, request_to(target, v));
-  ASSERT_TRUE(res && res->ok()) << (res ? res->error.message : "no result");
+  ASSERT_TRUE(res.ok()) << res.error.message;
   const double t_profile_ms = 1000.0 * (d / v + v / a);
   const double settle_ms = static_cast<double>(cell->sim_cfg.settle.count());
-  EXPECT_GE(static_cast<double>(res->duration.count()), t_profile_ms + settle_ms - 5.0);  // whole ms on the driver's clock
+  EXPECT_GE(static_cast<double>(res.duration.count()), t_profile_ms + settle_ms - 5.0);  // whole ms on the driver's clock
   const sim::MotionTotals totals = cell->sim->completed_motion();
   EXPECT_EQ(totals.moves, 1u);
   EXPECT_GE(totals.seconds * 1000.0, t_profile_ms + settle_ms);
@@ -166,11 +164,9 @@ TEST(ModbusDriver, StopStopsAMoveInProgress) {
     return (cell->sim->true_base_T_flange().translation() - start.translation()).norm() > 0.001;
   }));
   auto s = stop(*cell->robot);
-  ASSERT_TRUE(s.has_value());
-  EXPECT_TRUE(s->ok()) << s->message;
-  auto res = wait_for(h.future, kEventually);
-  ASSERT_TRUE(res.has_value());
-  EXPECT_EQ(res->error.code, ErrorCode::kAborted) << res->error.message;
+  EXPECT_TRUE(s.ok()) << s.message;
+  auto res = finish(h);
+  EXPECT_EQ(res.error.code, ErrorCode::kAborted) << res.error.message;
   EXPECT_FALSE(cell->sim->moving());
   const core::Pose stopped = cell->sim->true_base_T_flange();
   std::this_thread::sleep_for(100ms);
@@ -185,10 +181,9 @@ TEST(ModbusDriver, FaultDuringMoveCarriesTheControllersReason) {
   auto cell = make_cell("generic");
   cell->sim->fault_during_next_move(2, 0.3);
   auto res = move(*cell->robot, request_to(offset(home_pose(), {0.06, 0, 0})));
-  ASSERT_TRUE(res.has_value());
-  EXPECT_EQ(res->error.code, ErrorCode::kFault);
-  EXPECT_EQ(res->error.reason_code, 2);
-  EXPECT_NE(res->error.message.find("joint limit"), std::string::npos) << res->error.message;
+  EXPECT_EQ(res.error.code, ErrorCode::kFault);
+  EXPECT_EQ(res.error.reason_code, 2);
+  EXPECT_NE(res.error.message.find("joint limit"), std::string::npos) << res.error.message;
   const auto st = cell->robot->status();
   EXPECT_EQ(st.state, LinkState::kFault);
   EXPECT_NE(st.reason.find("joint limit"), std::string::npos) << st.reason;
@@ -200,9 +195,8 @@ TEST(ModbusDriver, EmergencyStopDuringMoveCarriesTheReason) {
   auto cell = make_cell("generic");
   cell->sim->estop_during_next_move(4, 0.3);
   auto res = move(*cell->robot, request_to(offset(home_pose(), {0.0, 0.06, 0})));
-  ASSERT_TRUE(res.has_value());
-  EXPECT_EQ(res->error.code, ErrorCode::kEmergencyStop);
-  EXPECT_NE(res->error.message.find("emergency stop pressed"), std::string::npos) << res->error.message;
+  EXPECT_EQ(res.error.code, ErrorCode::kEmergencyStop);
+  EXPECT_NE(res.error.message.find("emergency stop pressed"), std::string::npos) << res.error.message;
   EXPECT_EQ(cell->robot->status().state, LinkState::kEmergencyStop);
   EXPECT_FALSE(cell->sim->moving());
 }
@@ -211,9 +205,8 @@ TEST(ModbusDriver, RefusedMoveCarriesTheReason) {
   auto cell = make_cell("generic");
   cell->sim->refuse_next_move(7);
   auto res = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
-  ASSERT_TRUE(res.has_value());
-  EXPECT_EQ(res->error.code, ErrorCode::kRefused);
-  EXPECT_NE(res->error.message.find("not in remote mode"), std::string::npos) << res->error.message;
+  EXPECT_EQ(res.error.code, ErrorCode::kRefused);
+  EXPECT_NE(res.error.message.find("not in remote mode"), std::string::npos) << res.error.message;
   EXPECT_FALSE(cell->sim->moving());
 }
 
@@ -223,25 +216,24 @@ TEST(ModbusDriver, RefusedMoveCarriesTheReason) {
 // timing figure (bench/robot: BM_ModbusStaleHeartbeatDetected).
 TEST(ModbusDriver, FrozenHeartbeatMakesReadsStale) {
   auto cell = make_cell("generic", {}, [](modbus::ModbusRobotConfig& c) { c.map.heartbeat_stale_ms = 500; });
-  ASSERT_TRUE(read_pose(*cell->robot)->ok());
+  ASSERT_TRUE(read_pose(*cell->robot).ok());
   cell->sim->freeze_heartbeat(true);
-  std::optional<robot::PoseResult> last;
+  robot::PoseResult last;
   ASSERT_TRUE(eventually([&] {
     last = read_pose(*cell->robot);
-    return last && last->error.code == ErrorCode::kStale;
+    return last.error.code == ErrorCode::kStale;
   }));
-  EXPECT_NE(last->error.message.find("heartbeat (input register 0"), std::string::npos) << last->error.message;
+  EXPECT_NE(last.error.message.find("heartbeat (input register 0"), std::string::npos) << last.error.message;
   std::smatch m;
-  ASSERT_TRUE(std::regex_search(last->error.message, m, std::regex(R"(unchanged at [0-9.]+ for ([0-9.]+) ms \(bound 500 ms\))")))
-      << last->error.message;
-  EXPECT_GT(std::stod(m[1].str()), 500.0) << last->error.message;
+  ASSERT_TRUE(std::regex_search(last.error.message, m, std::regex(R"(unchanged at [0-9.]+ for ([0-9.]+) ms \(bound 500 ms\))")))
+      << last.error.message;
+  EXPECT_GT(std::stod(m[1].str()), 500.0) << last.error.message;
   // A move is not sent on stale data.
   auto mv = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
-  ASSERT_TRUE(mv.has_value());
-  EXPECT_EQ(mv->error.code, ErrorCode::kStale);
+  EXPECT_EQ(mv.error.code, ErrorCode::kStale);
   EXPECT_TRUE(cell->sim->commands().empty());
   cell->sim->freeze_heartbeat(false);
-  EXPECT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r && r->ok(); }));
+  EXPECT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r.ok(); }));
 }
 
 // At a hundredth of its speed the move would take 50 s; its 800 ms timeout ends it: not before
@@ -252,11 +244,10 @@ TEST(ModbusDriver, SlowMoveTimesOutAndIsStopped) {
   cell->sim->set_speed_factor(0.01);
   const auto timeout = 800ms;
   auto res = move(*cell->robot, request_to(offset(home_pose(), {0.05, 0, 0}), 0.1, timeout));
-  ASSERT_TRUE(res.has_value());
-  EXPECT_EQ(res->error.code, ErrorCode::kTimeout);
-  EXPECT_NE(res->error.message.find("did not complete within 800 ms"), std::string::npos) << res->error.message;
-  EXPECT_GE(res->duration, timeout);
-  EXPECT_LT(res->duration, 10 * timeout);
+  EXPECT_EQ(res.error.code, ErrorCode::kTimeout);
+  EXPECT_NE(res.error.message.find("did not complete within 800 ms"), std::string::npos) << res.error.message;
+  EXPECT_GE(res.duration, timeout);
+  EXPECT_LT(res.duration, 10 * timeout);
   const auto cmds = cell->sim->commands();
   ASSERT_EQ(cmds.size(), 2u);
   EXPECT_EQ(cmds.back().kind, sim::CommandRecord::Kind::kStop);
@@ -266,15 +257,13 @@ TEST(ModbusDriver, SlowMoveTimesOutAndIsStopped) {
 TEST(ModbusDriver, TargetsOutsideTheLimitsAreNeverSent) {
   auto cell = make_cell("generic");
   auto far = move(*cell->robot, request_to(offset(home_pose(), {0.5, 0, 0})));  // x = 0.95 > 0.8
-  ASSERT_TRUE(far.has_value());
-  EXPECT_EQ(far->error.code, ErrorCode::kOutOfLimits);
-  EXPECT_NE(far->error.message.find("target x = 0.95 m outside the workspace box"), std::string::npos) << far->error.message;
+  EXPECT_EQ(far.error.code, ErrorCode::kOutOfLimits);
+  EXPECT_NE(far.error.message.find("target x = 0.95 m outside the workspace box"), std::string::npos) << far.error.message;
   auto fast = move(*cell->robot, request_to(offset(home_pose(), {0.01, 0, 0}), 0.6));
-  ASSERT_TRUE(fast.has_value());
-  EXPECT_EQ(fast->error.code, ErrorCode::kOutOfLimits);
+  EXPECT_EQ(fast.error.code, ErrorCode::kOutOfLimits);
   // The driver serves requests in order: once a later read is answered, anything the refused
   // moves had sent would have reached the simulator.
-  ASSERT_TRUE(read_pose(*cell->robot)->ok());
+  ASSERT_TRUE(read_pose(*cell->robot).ok());
   EXPECT_TRUE(cell->sim->commands().empty());
 }
 
@@ -285,12 +274,10 @@ TEST(ModbusDriver, SecondMoveWhileMovingIsBusy) {
   auto h = start_move(*cell->robot, request_to(offset(home_pose(), {0.1, 0, 0}), 0.05));
   ASSERT_TRUE(eventually([&] { return cell->sim->moving(); }));
   auto second = move(*cell->robot, request_to(offset(home_pose(), {0.0, 0.1, 0})));
-  ASSERT_TRUE(second.has_value());
-  EXPECT_EQ(second->error.code, ErrorCode::kBusy);
-  ASSERT_TRUE(stop(*cell->robot).has_value());
-  auto first = wait_for(h.future, kEventually);
-  ASSERT_TRUE(first.has_value());
-  EXPECT_EQ(first->error.code, ErrorCode::kAborted);
+  EXPECT_EQ(second.error.code, ErrorCode::kBusy);
+  ASSERT_TRUE(stop(*cell->robot).ok());
+  auto first = finish(h);
+  EXPECT_EQ(first.error.code, ErrorCode::kAborted);
 }
 
 // The link stays down until the test ends the drop (drop_link(0)), so that the failed reads are
@@ -300,18 +287,17 @@ TEST(ModbusDriver, ReconnectsAfterALinkDrop) {
     c.backoff_initial = 50ms;
     c.backoff_max = 400ms;
   });
-  ASSERT_TRUE(read_pose(*cell->robot)->ok());
+  ASSERT_TRUE(read_pose(*cell->robot).ok());
   cell->sim->drop_link(std::chrono::hours(1));
-  std::optional<robot::PoseResult> r;
-  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r && !r->ok(); }));
-  EXPECT_TRUE(r->error.code == ErrorCode::kNotConnected || r->error.code == ErrorCode::kTimeout) << r->error.message;
-  EXPECT_FALSE(r->error.message.empty());
+  robot::PoseResult r;
+  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return !r.ok(); }));
+  EXPECT_TRUE(r.error.code == ErrorCode::kNotConnected || r.error.code == ErrorCode::kTimeout) << r.error.message;
+  EXPECT_FALSE(r.error.message.empty());
   cell->sim->drop_link(0ms);
-  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r && r->ok(); })) << cell->robot->status().reason;
+  ASSERT_TRUE(eventually([&] { r = read_pose(*cell->robot); return r.ok(); })) << cell->robot->status().reason;
   EXPECT_GE(cell->robot->status().reconnects, 1u);
   auto m = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_TRUE(m->ok()) << m->error.message;
+  EXPECT_TRUE(m.ok()) << m.error.message;
 }
 
 // While the link is down every connection is accepted and closed at once, so each attempt fails
@@ -324,7 +310,7 @@ TEST(ModbusDriver, ReconnectBacksOffExponentially) {
     c.backoff_initial = 50ms;
     c.backoff_max = 400ms;
   });
-  ASSERT_TRUE(read_pose(*cell->robot)->ok());
+  ASSERT_TRUE(read_pose(*cell->robot).ok());
   const auto before = cell->sim->connections_accepted();
   const auto dropped_at = std::chrono::steady_clock::now();
   cell->sim->drop_link(std::chrono::hours(1));
@@ -337,7 +323,7 @@ TEST(ModbusDriver, ReconnectBacksOffExponentially) {
   std::printf("fourth reconnection attempt seen %.0f ms after the drop\n", std::chrono::duration<double, std::milli>(fourth_after).count());
   EXPECT_GE(fourth_after, 750ms);
   cell->sim->drop_link(0ms);
-  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r && r->ok(); }));
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r.ok(); }));
   EXPECT_EQ(cell->robot->status().reconnects, 1u);
 }
 
@@ -363,13 +349,11 @@ TEST(ModbusDriver, NothingListeningFailsFastWithTheReason) {
   robot.start();
   ASSERT_TRUE(eventually([&] { return !robot.status().reason.empty(); }));
   auto r = read_pose(robot);
-  ASSERT_TRUE(r.has_value()) << "the read waited for the link";
-  EXPECT_EQ(r->error.code, ErrorCode::kNotConnected);
-  EXPECT_NE(r->error.message.find("Connection refused"), std::string::npos) << r->error.message;
+  EXPECT_EQ(r.error.code, ErrorCode::kNotConnected);
+  EXPECT_NE(r.error.message.find("Connection refused"), std::string::npos) << r.error.message;
   robot.shutdown();
   auto after = read_pose(robot);
-  ASSERT_TRUE(after.has_value());
-  EXPECT_EQ(after->error.code, ErrorCode::kShutdown);
+  EXPECT_EQ(after.error.code, ErrorCode::kShutdown);
 }
 
 TEST(ModbusDriver, UrPresetWithTcpOffset) {
@@ -379,14 +363,13 @@ TEST(ModbusDriver, UrPresetWithTcpOffset) {
   const double rot_bound = quant_bound(qr);
   const double trans_bound = quant_bound(qt) + rot_bound * flange_T_tcp.translation().norm();
   auto p = read_pose(*cell->robot);
-  ASSERT_TRUE(p && p->ok()) << (p ? p->error.message : "no reply");
+  ASSERT_TRUE(p.ok()) << p.error.message;
   const core::Pose truth = cell->sim->true_base_T_flange();
-  EXPECT_LE(core::translation_error_m(p->sample->base_T_flange, truth), trans_bound);
-  EXPECT_LE(core::rotation_error_deg(p->sample->base_T_flange, truth) * M_PI / 180.0, rot_bound);
+  EXPECT_LE(core::translation_error_m(p.sample->base_T_flange, truth), trans_bound);
+  EXPECT_LE(core::rotation_error_deg(p.sample->base_T_flange, truth) * M_PI / 180.0, rot_bound);
   const core::Pose target = offset(home_pose(), {-0.04, 0.03, 0.05}, {0.05, 0, 0});
   auto m = move(*cell->robot, request_to(target, 0.25));
-  ASSERT_TRUE(m.has_value());
-  ASSERT_TRUE(m->ok()) << m->error.message;
+  ASSERT_TRUE(m.ok()) << m.error.message;
   const auto cmds = cell->sim->commands();
   ASSERT_EQ(cmds.size(), 1u);
   EXPECT_LE(core::translation_error_m(cmds[0].base_T_flange, target), trans_bound);
@@ -399,18 +382,16 @@ TEST(ModbusDriver, KinovaPresetMovesAndReportsFaultFlags) {
     c.flange_T_tcp = core::pose_from_translation_rotvec({0, 0, 0.13}, {0, 0, 0});
   });
   auto p = read_pose(*cell->robot);
-  ASSERT_TRUE(p && p->ok()) << (p ? p->error.message : "no reply");
-  EXPECT_FALSE(p->sample->heartbeat_available);
+  ASSERT_TRUE(p.ok()) << p.error.message;
+  EXPECT_FALSE(p.sample->heartbeat_available);
   // float32: about 1e-7 relative, i.e. well under a micrometre / microradian here.
-  EXPECT_LE(core::translation_error_m(p->sample->base_T_flange, cell->sim->true_base_T_flange()), 2e-6);
+  EXPECT_LE(core::translation_error_m(p.sample->base_T_flange, cell->sim->true_base_T_flange()), 2e-6);
   auto m = move(*cell->robot, request_to(offset(home_pose(), {0.03, 0.0, -0.02})));
-  ASSERT_TRUE(m.has_value());
-  ASSERT_TRUE(m->ok()) << m->error.message;
+  ASSERT_TRUE(m.ok()) << m.error.message;
   cell->sim->estop_during_next_move(0, 0.3);
   auto e = move(*cell->robot, request_to(home_pose()));
-  ASSERT_TRUE(e.has_value());
-  EXPECT_EQ(e->error.code, ErrorCode::kEmergencyStop);
-  EXPECT_NE(e->error.message.find("emergency stop activated"), std::string::npos) << e->error.message;
+  EXPECT_EQ(e.error.code, ErrorCode::kEmergencyStop);
+  EXPECT_NE(e.error.message.find("emergency stop activated"), std::string::npos) << e.error.message;
 }
 
 // Issue 12, class 7: after the link drops during a move, the first command on the new connection
@@ -426,12 +407,11 @@ TEST(ModbusDriver, AfterALinkDropDuringAMoveTheFirstCommandOnReconnectIsAStop) {
   ASSERT_TRUE(eventually([&] { return cell->sim->moving(); }, 2000ms));
   std::this_thread::sleep_for(200ms);
   cell->sim->drop_link(400ms);
-  auto failed = wait_for(h.future, 3000ms);
-  ASSERT_TRUE(failed.has_value()) << "the move did not fail when the link dropped";
-  EXPECT_EQ(failed->error.code, ErrorCode::kNotConnected) << failed->error.message;
-  EXPECT_NE(failed->error.message.find("stop is sent first"), std::string::npos) << failed->error.message;
+  auto failed = finish(h);
+  EXPECT_EQ(failed.error.code, ErrorCode::kNotConnected) << failed.error.message;
+  EXPECT_NE(failed.error.message.find("stop is sent first"), std::string::npos) << failed.error.message;
   // The link comes back; the stop reaches the controller before anything else.
-  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot, 500ms); return r && r->ok(); }, 5000ms))
+  ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot, 500ms); return r.ok(); }, 5000ms))
       << cell->robot->status().reason;
   ASSERT_TRUE(eventually([&] { return !cell->sim->moving(); }, 2000ms)) << "the arm is still finishing the failed move";
   const auto cmds = cell->sim->commands();
@@ -447,8 +427,7 @@ TEST(ModbusDriver, AfterALinkDropDuringAMoveTheFirstCommandOnReconnectIsAStop) {
   EXPECT_NEAR(core::translation_error_m(cell->sim->true_base_T_flange(), target), short_by, 1e-4);
   // A new move goes out after the stop, and completes.
   auto m = move(*cell->robot, request_to(offset(home_pose(), {0.02, 0, 0})));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_TRUE(m->ok()) << m->error.message;
+  EXPECT_TRUE(m.ok()) << m.error.message;
   const auto after = cell->sim->commands();
   ASSERT_EQ(after.size(), 3u);
   EXPECT_EQ(after[2].kind, sim::CommandRecord::Kind::kMove);
@@ -463,9 +442,8 @@ TEST(ModbusDriver, AStopAskedForWhileTheLinkIsDownIsSentOnReconnect) {
   cell->sim->drop_link(600ms);
   ASSERT_TRUE(eventually([&] { return cell->robot->status().state == LinkState::kDisconnected; }, 2000ms));
   auto e = stop(*cell->robot);
-  ASSERT_TRUE(e.has_value());
-  EXPECT_EQ(e->code, ErrorCode::kNotConnected);
-  EXPECT_NE(e->message.find("sent first when the link is back"), std::string::npos) << e->message;
+  EXPECT_EQ(e.code, ErrorCode::kNotConnected);
+  EXPECT_NE(e.message.find("sent first when the link is back"), std::string::npos) << e.message;
   ASSERT_TRUE(eventually([&] { return !cell->sim->commands().empty(); }, 5000ms)) << cell->robot->status().reason;
   EXPECT_EQ(cell->sim->commands().front().kind, sim::CommandRecord::Kind::kStop);
 }
@@ -480,15 +458,13 @@ TEST(ModbusDriver, SpeedBelowTheRegisterResolutionIsRefusedAndNothingIsSent) {
   EXPECT_NE(res.source.find("target.speed"), std::string::npos) << res.source;
   const core::Pose target = offset(home_pose(), {0.002, 0, 0});
   auto m = move(*cell->robot, request_to(target, 0.0005));
-  ASSERT_TRUE(m.has_value());
-  EXPECT_EQ(m->error.code, ErrorCode::kOutOfLimits);
-  EXPECT_NE(m->error.message.find("0.001 m/s"), std::string::npos) << m->error.message;
-  EXPECT_NE(m->error.message.find("holding register 136"), std::string::npos) << m->error.message;
+  EXPECT_EQ(m.error.code, ErrorCode::kOutOfLimits);
+  EXPECT_NE(m.error.message.find("0.001 m/s"), std::string::npos) << m.error.message;
+  EXPECT_NE(m.error.message.find("holding register 136"), std::string::npos) << m.error.message;
   EXPECT_TRUE(cell->sim->commands().empty()) << "a move below the resolution reached the controller";
   // 1.5 counts goes out as one count: rounded down, never above the request, never 0.
-  auto slow = move(*cell->robot, request_to(target, 0.0015, 10000ms), 10000ms);
-  ASSERT_TRUE(slow.has_value());
-  ASSERT_TRUE(slow->ok()) << slow->error.message;
+  auto slow = move(*cell->robot, request_to(target, 0.0015, 10000ms));
+  ASSERT_TRUE(slow.ok()) << slow.error.message;
   const auto cmds = cell->sim->commands();
   ASSERT_EQ(cmds.size(), 1u);
   EXPECT_NEAR(cmds[0].speed_m_s, 0.001, 1e-9);

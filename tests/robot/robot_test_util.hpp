@@ -1,5 +1,5 @@
 // Test helpers: the in-process simulated cell (SimRobot + ModbusRobot over 127.0.0.1) and
-// bounded waits on the driver's callbacks.
+// bounded waits on the driver's callbacks (robot::BlockingRobot with a generous rule).
 //
 // A test's verdict must not depend on how loaded the machine is. The waits here end as soon as
 // what they wait for happens, so their bounds are generous (a failure only when it never
@@ -12,13 +12,13 @@
 
 #include <chrono>
 #include <functional>
-#include <future>
 #include <memory>
 #include <optional>
 #include <thread>
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/modbus/modbus_robot.hpp"
+#include "handeye/robot/blocking.hpp"
 #include "handeye/sim/sim_robot.hpp"
 
 namespace handeye::test {
@@ -37,41 +37,40 @@ inline core::Pose home_pose() {
   return core::pose_from_translation_rotvec({0.45, 0.05, 0.40}, {M_PI * 0.9, 0.1, 0.05});
 }
 
-template <class T>
-std::optional<T> wait_for(std::future<T>& f, std::chrono::milliseconds bound) {
-  if (f.wait_for(bound) != std::future_status::ready) return std::nullopt;
-  return f.get();
+/// The wait rule of these helpers: a read or a stop is waited for `bound`, a move for its request's
+/// timeout + `bound` (robot/blocking.hpp). A wait that runs out reports kTimeout.
+inline robot::WaitRule waiting(std::chrono::milliseconds bound = kEventually) {
+  robot::WaitRule rule;
+  rule.response_timeout = bound;
+  rule.read_factor = 1;
+  return rule;
 }
 
-inline std::optional<robot::PoseResult> read_pose(robot::Robot& r, std::chrono::milliseconds bound = kEventually) {
-  auto p = std::make_shared<std::promise<robot::PoseResult>>();
-  auto f = p->get_future();
-  r.async_read_pose([p](const robot::PoseResult& res) { p->set_value(res); });
-  return wait_for(f, bound);
+inline robot::PoseResult read_pose(robot::Robot& r, std::chrono::milliseconds bound = kEventually) {
+  return robot::BlockingRobot(r, waiting(bound)).read_pose();
 }
 
+/// A move commanded and waited for later with finish().
 struct MoveHandle {
-  std::shared_ptr<std::promise<robot::MoveResult>> promise = std::make_shared<std::promise<robot::MoveResult>>();
-  std::future<robot::MoveResult> future = promise->get_future();
+  robot::BlockingRobot arm;
+  robot::BlockingRobot::Pending pending;
 };
 
 inline MoveHandle start_move(robot::Robot& r, const robot::MoveRequest& req) {
-  MoveHandle h;
-  r.async_move(req, [p = h.promise](const robot::MoveResult& res) { p->set_value(res); });
+  MoveHandle h{robot::BlockingRobot(r, waiting()), {}};
+  h.pending = h.arm.start_move(req);
   return h;
 }
 
-inline std::optional<robot::MoveResult> move(robot::Robot& r, const robot::MoveRequest& req,
-                                            std::chrono::milliseconds bound = 2 * kEventually) {
-  auto h = start_move(r, req);
-  return wait_for(h.future, bound);
+/// Waits for the move (its request's timeout + kEventually); one that never ends is stopped.
+inline robot::MoveResult finish(MoveHandle& h) { return h.arm.finish(h.pending); }
+
+inline robot::MoveResult move(robot::Robot& r, const robot::MoveRequest& req) {
+  return robot::BlockingRobot(r, waiting()).move(req);
 }
 
-inline std::optional<robot::Error> stop(robot::Robot& r, std::chrono::milliseconds bound = kEventually) {
-  auto p = std::make_shared<std::promise<robot::Error>>();
-  auto f = p->get_future();
-  r.async_stop([p](const robot::Error& e) { p->set_value(e); });
-  return wait_for(f, bound);
+inline robot::Error stop(robot::Robot& r, std::chrono::milliseconds bound = kEventually) {
+  return robot::BlockingRobot(r, waiting(bound)).stop();
 }
 
 /// Polls pred every 5 ms until it holds or the bound expires.
