@@ -381,6 +381,16 @@ TEST(ReportCommand, FindsTheSessionOfAStoredResultAndKeepsThePreviousPageOnFailu
   bad.output = state / "no" / "such" / "dir" / "page.html";
   EXPECT_EQ(cli::run_report(bad, o3, e3), cli::kExitCantCreate);
   EXPECT_EQ(io::read_file(state / "page.html"), before);
+  // A session that cannot be read is 66 by the error's kind, not by its text: here its session.json
+  // is a directory (before: 65, the message did not say "cannot be opened").
+  cli::ReportArgs unreadable;
+  unreadable.input = state / "result.json";
+  fs::create_directories(alone / "dir_session" / "session.json");
+  unreadable.session = alone / "dir_session";
+  unreadable.output = alone / "unreadable.html";
+  std::ostringstream o4, e4;
+  EXPECT_EQ(cli::run_report(unreadable, o4, e4), cli::kExitNoInput) << e4.str();
+  EXPECT_NE(e4.str().find("not a regular file"), std::string::npos) << e4.str();
   fs::remove_all(state);
   fs::remove_all(alone);
 }

@@ -46,8 +46,10 @@ std::optional<fs::path> find_session(const fs::path& result, const std::string& 
   return std::nullopt;
 }
 
+// From the error's kind, as `handeyectl solve` does: a session (or an image it names) that cannot be
+// read is 66, one that breaks the format 65.
 int input_error_status(const io::InputError& e) {
-  return e.json_path().empty() && std::string(e.what()).find("cannot be opened") != std::string::npos ? kExitNoInput : kExitDataError;
+  return e.kind() == io::InputError::Kind::kUnreadable ? kExitNoInput : kExitDataError;
 }
 
 // The result to report and where its session is: a session (solved first unless a result.json
