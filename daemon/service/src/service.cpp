@@ -614,6 +614,9 @@ robot::WaitRule Service::wait_rule() const {
   w.response_timeout = config_.robot.response_timeout;
   w.read_factor = 4;
   w.settle = config_.procedure.settle;
+  // A link configured slow (a loaded cell PC, a slow controller) gets a move margin to match: at
+  // least 2 s, and twice the read bound (2 s at the default 250 ms response timeout).
+  w.margin = std::max(w.margin, 2 * w.read_bound());
   w.max_move = config_.procedure.move_timeout;
   return w;
 }
