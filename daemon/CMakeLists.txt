@@ -35,7 +35,7 @@ endif()
 # files: YAML with yaml-cpp, OpenCV FileStorage with OpenCV's core, JSON with nlohmann (all PRIVATE).
 find_package(yaml-cpp REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core)
-add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/image_detector.cpp cli/src/report_command.cpp
+add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/progress.cpp cli/src/image_detector.cpp cli/src/report_command.cpp
                         cli/src/import/document.cpp cli/src/import/conventions.cpp cli/src/import/consistency.cpp
                         cli/src/import/reader_util.cpp cli/src/import/readers_lists.cpp
                         cli/src/import/readers_tools.cpp cli/src/import/import_observe.cpp

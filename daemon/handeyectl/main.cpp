@@ -2,10 +2,14 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <unistd.h>
+
+#include <chrono>
 #include <iostream>
 
 #include "handeye/cli/client.hpp"
 #include "handeye/cli/commands.hpp"
+#include "handeye/cli/progress.hpp"
 #include "handeye/core/pose.hpp"
 #include "handeye/core/rotation.hpp"
 #include "import_command.hpp"
@@ -199,6 +203,15 @@ int main(int argc, char** argv) {
     client.until_accepted = name == "calibrate" && detach;
     if (name == "calibrate") client.timeout = std::chrono::milliseconds(120000);
     if (name == "watch") client.timeout = std::chrono::milliseconds(24L * 3600 * 1000);
+    // On a terminal, calibrate draws its progress bar in place; elsewhere, or with --json, lines.
+    if (name == "calibrate" && !detach && !raw_json && ::isatty(STDOUT_FILENO) == 1) {
+      using Clock = std::chrono::steady_clock;
+      handeye::cli::TerminalProgress display(
+          std::cout, [] { return handeye::cli::terminal_columns(STDOUT_FILENO); },
+          [] { return std::chrono::duration<double>(Clock::now().time_since_epoch()).count(); });
+      std::ostream& err = display.messages(std::cerr);
+      return handeye::cli::request(client, req.dump(), [&](const std::string& line) { display.on_line(line); }, err);
+    }
     return handeye::cli::request(client, req.dump(), [&](const std::string& line) {
       std::cout << (raw_json ? line : handeye::cli::describe_line(line)) << std::endl;
     }, std::cerr);

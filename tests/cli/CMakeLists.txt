@@ -14,3 +14,12 @@ if(TARGET handeye_sim_camera)
   add_dependencies(import_tests handeyectl)
   target_compile_definitions(import_tests PRIVATE HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>")
 endif()
+
+# handeyectl calibrate's progress display: the bar's text, the terminal writer, and handeyectl
+# itself against a scripted daemon on a pseudo-terminal (forkpty, from libutil) and on a pipe.
+handeye_add_test(progress_tests
+  SOURCES progress_test.cpp
+  LIBS handeye::cli nlohmann_json::nlohmann_json util
+  LABELS unit)
+add_dependencies(progress_tests handeyectl)
+target_compile_definitions(progress_tests PRIVATE HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>")

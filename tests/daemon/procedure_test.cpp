@@ -233,6 +233,10 @@ TEST(Procedure, TaughtMaskTranslationPlanRecoversTheTruth) {
   for (const auto& e : events) {
     planned |= e.stage == "planned";
     estimate |= e.stage == "estimate" && e.flange_T_camera.has_value();
+    // The view is said by the typed fields (the client prints them), not again in the message.
+    if (e.view > 0) {
+      EXPECT_EQ(e.message.find(" of " + std::to_string(e.views_planned)), std::string::npos) << e.stage << ": " << e.message;
+    }
   }
   EXPECT_TRUE(planned);
   EXPECT_TRUE(estimate);

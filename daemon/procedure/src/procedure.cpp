@@ -296,7 +296,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       problem.views.push_back({still.base_T_flange, pts});
       out.session.views.push_back({still.base_T_flange, std::move(pts), std::nullopt});
       out.images.push_back(std::move(image));
-      Progress p{"view", k + 1, planned, static_cast<int>(problem.views.size()), "view " + std::to_string(k + 1) + " of " + std::to_string(planned), std::nullopt, {}, {}};
+      Progress p{"view", k + 1, planned, static_cast<int>(problem.views.size()), std::to_string(problem.views.back().points.size()) + " mask points detected", std::nullopt, {}, {}};
       if (static_cast<int>(problem.views.size()) >= 3) {
         const Stopwatch sw(out.timing.estimate_s);
         try {
