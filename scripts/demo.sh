@@ -9,8 +9,9 @@
 # Installs what is missing and builds (Release). Then starts handeye-sim (a robot controller on
 # Modbus/TCP 127.0.0.1, or with --can on a CAN seam socket, and a GigE Vision camera on
 # 127.0.0.1, one process), handeyed (the service,
-# configured for that cell) and runs `handeyectl calibrate`, printing progress, then the stored
-# result next to the simulator's ground truth. Everything it starts stops when it ends.
+# configured for that cell) and runs `handeyectl calibrate` (a progress bar on a terminal, lines
+# otherwise), then prints the stored result next to the simulator's ground truth and the path of
+# the calibration report (report.html). Everything it starts stops when it ends.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -21,14 +22,31 @@ for arg in "$@"; do
     --tilted) mode=tilted ;;
     --can) link=can ;;
     --offline) mode=offline ;;
-    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     *) echo "demo.sh: unknown argument $arg (see --help)" >&2; exit 64 ;;
   esac
 done
-bash scripts/install-deps.sh >/dev/null
 build=${HANDEYE_BUILD_DIR:-build}
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release >/dev/null
-cmake --build "$build" -j "$(nproc)" --target handeyectl handeyed handeye-sim >/dev/null
+mkdir -p "$build"
+# Each step says what it does and how long it usually takes; its output goes to a log, whose end
+# is printed if the step fails.
+step() {
+  local what=$1 log=$2 started=$SECONDS
+  shift 2
+  echo "demo.sh: $what..."
+  if ! "$@" >"$log" 2>&1; then
+    echo "demo.sh: failed: $*; the end of $log:" >&2
+    tail -n 40 "$log" >&2
+    exit 1
+  fi
+  echo "demo.sh:   done in $((SECONDS - started)) s"
+}
+step "installing the Debian packages that are missing (the first time: a few minutes; seconds after)" \
+  "$build/demo-install.log" bash scripts/install-deps.sh
+step "configuring the build (CMake, Release)" "$build/demo-configure.log" \
+  cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release
+step "building handeyectl, handeyed and handeye-sim (about 5 minutes on 2 cores the first time, seconds after)" \
+  "$build/demo-build.log" cmake --build "$build" -j "$(nproc)" --target handeyectl handeyed handeye-sim
 ctl="$build/daemon/handeyectl"
 
 if [ "$mode" = offline ]; then
@@ -62,8 +80,16 @@ pids+=($!)
 for _ in $(seq 100); do [ -S "$out/control.sock" ] && "$ctl" --socket "$out/control.sock" status >/dev/null 2>&1 && break; sleep 0.1; done
 echo "simulated cell: $(head -n 1 "$out/sim.log" | sed 's/^handeye-sim: //')"
 echo "handeyed: $("$ctl" --socket "$out/control.sock" --json status)"
+echo "demo.sh: calibrating: the robot visits the planned views (about a minute)..."
 "$ctl" --socket "$out/control.sock" calibrate
 echo
 echo "stored result next to the simulator's ground truth:"
 "$ctl" compare "$out/state/result.json" "$out/truth.json"
 echo "result: $out/state/result.json; recorded session: $(ls -d "$out"/state/sessions/* | head -n 1)"
+# The calibration report handeyed writes beside every result it stores (docs/formats.md).
+if [ -s "$out/state/report.html" ]; then
+  echo "report: $out/state/report.html (open it in a browser: the result, its uncertainty, the convergence and the residuals)"
+else
+  echo "demo.sh: no calibration report at $out/state/report.html (see $out/handeyed.log)" >&2
+  exit 1
+fi

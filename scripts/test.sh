@@ -40,11 +40,19 @@ if ! [[ "$runs" =~ ^[1-9][0-9]*$ ]]; then
   exit 2
 fi
 
+# Each step says what it does and how long it usually takes (on stderr; the tools' own output
+# follows it unchanged, so CI logs keep every compiler message).
+say() { echo "test.sh: $*" >&2; }
+say "installing the Debian packages that are missing (the first time: a few minutes; seconds after)..."
 bash scripts/install-deps.sh
 build=${HANDEYE_BUILD_DIR:-build}
 jobs=${HANDEYE_JOBS:-$(nproc)}
+say "configuring the build (CMake, Release, warnings as errors)..."
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DHANDEYE_WERROR=ON
+say "building everything with $jobs jobs (about 5 minutes on 2 idle cores the first time, seconds after)..."
+built_at=$SECONDS
 cmake --build "$build" -j "$jobs"
+say "built in $((SECONDS - built_at)) s"
 
 runner=()
 if [ "$isolated" -eq 1 ]; then
@@ -85,8 +93,11 @@ if [ "$under_load" -eq 1 ]; then
   echo "test.sh: load started: stress-ng --cpu $workers (pid $load_pid, stops by itself after ${bound_s} s)"
 fi
 
+# How many tests the arguments select (ctest -N lists them without running any).
+count=$(ctest --test-dir "$build" -N "${ctest_args[@]}" | sed -n 's/^Total Tests: //p')
 for ((run = 1; run <= runs; run++)); do
   if [ "$runs" -gt 1 ]; then echo "test.sh: run $run of $runs"; fi
+  say "running ${count:-the} tests with $jobs jobs (the whole suite: about 10 minutes on 2 cores; ctest prints each as it ends)..."
   started=$SECONDS
   status=0
   "${runner[@]}" ctest --test-dir "$build" --output-on-failure -j "$jobs" "${ctest_args[@]}" || status=$?
