@@ -54,7 +54,9 @@ if [ "$mode" = offline ]; then
   rm -rf "$out"
   "$ctl" simulate "$out" --plan translations --noise 0.3
   "$ctl" solve "$out" --output "$out/result.json" --truth "$out/truth.json" >/dev/null
+  "$ctl" report "$out/result.json" --output "$out/report.html" >/dev/null
   echo "result (handeye-result/1) written to $out/result.json"
+  echo "report: $out/report.html (open it in a browser)"
   exit 0
 fi
 
