@@ -56,7 +56,7 @@ if [ "$mode" = offline ]; then
   "$ctl" solve "$out" --output "$out/result.json" --truth "$out/truth.json" >/dev/null
   "$ctl" report "$out/result.json" --output "$out/report.html" >/dev/null
   echo "result (handeye-result/1) written to $out/result.json"
-  echo "report: $out/report.html (open it in a browser)"
+  echo "report: $(realpath "$out/report.html") (open it in a browser)"
   exit 0
 fi
 
@@ -82,7 +82,7 @@ pids+=($!)
 for _ in $(seq 100); do [ -S "$out/control.sock" ] && "$ctl" --socket "$out/control.sock" status >/dev/null 2>&1 && break; sleep 0.1; done
 echo "simulated cell: $(head -n 1 "$out/sim.log" | sed 's/^handeye-sim: //')"
 echo "handeyed: $("$ctl" --socket "$out/control.sock" --json status)"
-echo "demo.sh: calibrating: the robot visits the planned views (about a minute)..."
+echo "demo.sh: calibrating: the robot visits the planned views (on the simulated cell: under a minute)..."
 "$ctl" --socket "$out/control.sock" calibrate
 echo
 echo "stored result next to the simulator's ground truth:"
@@ -90,7 +90,7 @@ echo "stored result next to the simulator's ground truth:"
 echo "result: $out/state/result.json; recorded session: $(ls -d "$out"/state/sessions/* | head -n 1)"
 # The calibration report handeyed writes beside every result it stores (docs/formats.md).
 if [ -s "$out/state/report.html" ]; then
-  echo "report: $out/state/report.html (open it in a browser: the result, its uncertainty, the convergence and the residuals)"
+  echo "report: $(realpath "$out/state/report.html") (open it in a browser: the result, its uncertainty, the convergence and the residuals)"
 else
   echo "demo.sh: no calibration report at $out/state/report.html (see $out/handeyed.log)" >&2
   exit 1
