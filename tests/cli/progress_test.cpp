@@ -216,6 +216,22 @@ TEST(Progress, TerminalWriterScrollsNoticesAndRedrawsTheBarInPlace) {
   EXPECT_EQ(screen_lines(out.str()), expected) << out.str();
 }
 
+TEST(Progress, TerminalWriterStaysInsideATerminalThatNarrows) {
+  std::ostringstream out;
+  int width = 100;
+  handeye::cli::TerminalProgress display(out, [&] { return width; }, [] { return 0.0; });
+  display.on_line(progress("planned", 0, 3, 0, "3 views planned"));
+  display.on_line(progress("view", 1, 3, 1, "x"));
+  width = 40;
+  const std::size_t from = out.str().size();
+  display.on_line(progress("view", 2, 3, 2, "x"));
+  const std::string drawn = out.str().substr(from);
+  ASSERT_EQ(drawn.front(), '\r');
+  EXPECT_EQ(drawn.find_first_of("\r\n", 1), std::string::npos) << "one drawing, no new line";
+  EXPECT_LE(drawn.size() - 1, 39u) << drawn;
+  EXPECT_EQ(drawn.rfind("\rview 2/3  t +--- mm  r +--- deg", 0), 0u) << drawn;
+}
+
 TEST(Progress, MessagesBreakTheBarsLine) {
   std::ostringstream out, err;
   handeye::cli::TerminalProgress display(out, [] { return 80; }, [] { return 0.0; });

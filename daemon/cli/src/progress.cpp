@@ -160,9 +160,11 @@ std::ostream& TerminalProgress::messages(std::ostream& err) {
 }
 
 void TerminalProgress::draw() {
-  const std::string text = render_progress_bar(progress_, width_());
-  // Spaces over what is left of a longer line drawn before (no terminal control sequences).
-  const int pad = std::max(0, drawn_columns_ - static_cast<int>(text.size()));
+  const int width = width_();
+  const std::string text = render_progress_bar(progress_, width);
+  // Spaces over what is left of a longer line drawn before (no terminal control sequences), never
+  // into the last column of a terminal that has narrowed since.
+  const int pad = std::max(0, std::min(drawn_columns_, width - 1) - static_cast<int>(text.size()));
   out_ << '\r' << text << std::string(static_cast<std::size_t>(pad), ' ') << std::flush;
   drawn_columns_ = std::max(1, static_cast<int>(text.size()));
 }
