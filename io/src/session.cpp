@@ -257,7 +257,7 @@ void parse_camera(const Node& cam, Session& s) {
 }
 
 void parse_mask(const Node& mask, Session& s) {
-  mask.only_keys({"type", "rows", "cols", "pitch_m", "base_T_mask"});
+  mask.only_keys({"type", "rows", "cols", "pitch_m", "dot_diameter_m", "origin_dot_diameter_m", "base_T_mask"});
   const std::string type = mask["type"].string();
   if (type == "dot_grid") {
     s.mask_type = MaskType::kDotGrid;
@@ -271,6 +271,11 @@ void parse_mask(const Node& mask, Session& s) {
   s.mask.rows = mask["rows"].integer(2, kMaxMaskSide);
   s.mask.cols = mask["cols"].integer(2, kMaxMaskSide);
   s.mask.pitch_m = mask["pitch_m"].in_range(kMinPitchM, kMaxPitchM, "m");
+  // A dot fits between its neighbours; the origin dot of a modified circle grid is larger.
+  if (mask.has("dot_diameter_m")) s.dot_diameter_m = mask["dot_diameter_m"].in_range(0.0, s.mask.pitch_m, "m");
+  if (mask.has("origin_dot_diameter_m")) {
+    s.origin_dot_diameter_m = mask["origin_dot_diameter_m"].in_range(0.0, 2.0 * s.mask.pitch_m, "m");
+  }
   if (mask.has("base_T_mask")) s.base_T_mask = mask["base_T_mask"].pose();
 }
 
@@ -446,6 +451,8 @@ std::string session_to_json(const Session& s) {
   j["mask"]["rows"] = s.mask.rows;
   j["mask"]["cols"] = s.mask.cols;
   j["mask"]["pitch_m"] = s.mask.pitch_m;
+  if (s.dot_diameter_m > 0) j["mask"]["dot_diameter_m"] = s.dot_diameter_m;
+  if (s.origin_dot_diameter_m > 0) j["mask"]["origin_dot_diameter_m"] = s.origin_dot_diameter_m;
   if (s.base_T_mask) j["mask"]["base_T_mask"] = pose_json(*s.base_T_mask, false);
   if (s.flange_translation_sigma_m > 0 || s.flange_rotation_sigma_deg > 0) {
     j["flange_pose_sigma"] = {{"translation_m", s.flange_translation_sigma_m}, {"rotation_deg", s.flange_rotation_sigma_deg}};

@@ -330,6 +330,21 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   EXPECT_LT(core::translation_error_m(Xr, X), 1e-9);
   EXPECT_LT(core::rotation_error_deg(Xr, X), 1e-7);
   EXPECT_EQ(replayed["views_used"], result["views_used"]);
+  // From its images alone (the points dropped) it replays to the same answer too: offline
+  // detection is the daemon's, perspective bias correction included (the session records the dot
+  // diameters it needs).
+  json images_only = json::parse(io::read_file(session_dir / "session.json"));
+  ASSERT_TRUE(images_only["mask"].contains("dot_diameter_m")) << images_only["mask"].dump();
+  for (auto& v : images_only["views"]) {
+    ASSERT_TRUE(v.contains("image")) << v.dump();
+    v.erase("points");
+  }
+  io::write_file_atomic(session_dir / "images_only.json", images_only.dump(2));
+  const CmdRun from_images = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + (session_dir / "images_only.json").string() + " 2>/dev/null'");
+  ASSERT_EQ(from_images.status, 0) << from_images.out;
+  const core::Pose Xi = pose_of(json::parse(from_images.out)["flange_T_camera"]);
+  EXPECT_LT(core::translation_error_m(Xi, X), 1e-9);
+  EXPECT_LT(core::rotation_error_deg(Xi, X), 1e-7);
 
   // The result survives a daemon restart.
   if (restart_check) {

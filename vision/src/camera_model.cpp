@@ -157,4 +157,32 @@ MaskPoseFit correct_perspective_bias(Detection& detection, const PinholeIntrinsi
   return fit;
 }
 
+PinholeIntrinsics intrinsics_of(const core::CameraModel& camera) {
+  return {camera.focal_length_px * camera.aspect(), camera.focal_length_px, camera.principal_point_px.x(),
+          camera.principal_point_px.y(), camera.k1, camera.k2};
+}
+
+std::vector<core::PointObservation> to_observations(const Detection& detection) {
+  std::vector<core::PointObservation> out;
+  out.reserve(detection.points.size());
+  for (const auto& p : detection.points) out.push_back({p.row, p.col, {p.u_px, p.v_px}});
+  return out;
+}
+
+CorrectedDetection detect_corrected(const Image& image, const MaskSpec& mask, const PinholeIntrinsics& intrinsics,
+                                    const DetectorOptions& options) {
+  CorrectedDetection out;
+  out.detection = detect(image, mask, options);
+  if (!out.detection.ok() || mask.type == MaskType::kChessboard || !(mask.dot_diameter_m > 0)) return out;
+  try {
+    Detection d = out.detection;  // the points as detected stay if the correction fails half-way
+    (void)correct_perspective_bias(d, intrinsics);
+    out.detection = std::move(d);
+    out.corrected = true;
+  } catch (const std::exception& e) {
+    out.correction_note = std::string("perspective bias not corrected: ") + e.what();
+  }
+  return out;
+}
+
 }  // namespace handeye::vision

@@ -5,6 +5,7 @@
 #include <ostream>
 
 #ifdef HANDEYE_HAVE_VISION
+#include "handeye/vision/camera_model.hpp"
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/image.hpp"
 #include "handeye/vision/overlay.hpp"
@@ -30,16 +31,17 @@ ImageDetector default_image_detector() {
     spec.rows = session.mask.rows;
     spec.cols = session.mask.cols;
     spec.pitch_m = session.mask.pitch_m;
+    spec.dot_diameter_m = session.dot_diameter_m;  // recorded by the daemon: the same correction as online
+    spec.origin_dot_diameter_m = session.origin_dot_diameter_m;
     vision::DetectorOptions opt;
     opt.image_name = image.filename().string();
-    const vision::Detection d = vision::detect(img, spec, opt);
+    const vision::CorrectedDetection c = vision::detect_corrected(img, spec, vision::intrinsics_of(session.camera), opt);
+    const vision::Detection& d = c.detection;
     if (!d.ok()) {
       reason = "mask not detected in " + image.string() + ": " + std::string(vision::to_string(d.status)) + ": " + d.reason;
       return std::nullopt;
     }
-    std::vector<core::PointObservation> pts;
-    for (const auto& p : d.points) pts.push_back({p.row, p.col, {p.u_px, p.v_px}});
-    return pts;
+    return vision::to_observations(d);
   };
 #else
   return {};

@@ -65,6 +65,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   out.session.camera = s_.camera;
   out.session.mask_type = to_io(s_.mask.type);
   out.session.mask = geometry(s_.mask);
+  out.session.dot_diameter_m = s_.mask.dot_diameter_m;  // what a replay's bias correction needs
+  out.session.origin_dot_diameter_m = s_.mask.origin_dot_diameter_m;
   out.session.base_T_mask = s_.base_T_mask;
   out.session.flange_translation_sigma_m = s_.flange_translation_sigma_m;
   out.session.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
@@ -428,24 +430,14 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
 Detector vision_detector(const core::CameraModel& camera) {
   return [camera](const vision::Image& image, const vision::MaskSpec& mask, std::string& reason)
              -> std::optional<std::vector<core::PointObservation>> {
-    vision::Detection d = vision::detect(image, mask);
+    const vision::CorrectedDetection c = vision::detect_corrected(image, mask, vision::intrinsics_of(camera));
+    const vision::Detection& d = c.detection;
     if (!d.ok()) {
       reason = std::string(vision::to_string(d.status)) + ": " + d.reason;
       return std::nullopt;
     }
-    if (mask.type != vision::MaskType::kChessboard && mask.dot_diameter_m > 0) {
-      const vision::PinholeIntrinsics in{camera.focal_length_px * camera.aspect(), camera.focal_length_px,
-                                         camera.principal_point_px.x(), camera.principal_point_px.y(), camera.k1, camera.k2};
-      try {
-        (void)vision::correct_perspective_bias(d, in);
-      } catch (const std::exception& e) {
-        spdlog::warn("perspective bias not corrected: {}", e.what());
-      }
-    }
-    std::vector<core::PointObservation> out;
-    out.reserve(d.points.size());
-    for (const auto& p : d.points) out.push_back({p.row, p.col, {p.u_px, p.v_px}});
-    return out;
+    if (!c.correction_note.empty()) spdlog::warn("{}", c.correction_note);
+    return vision::to_observations(d);
   };
 }
 

@@ -59,6 +59,10 @@ struct Session {
   core::CameraModel camera;              ///< focal_length_px is the initial guess
   MaskType mask_type = MaskType::kDotGrid;
   core::MaskGeometry mask;
+  /// Dot diameters of a dot mask (keys mask.dot_diameter_m, mask.origin_dot_diameter_m; 0: not
+  /// recorded): what the perspective bias correction of a replay's detection needs.
+  double dot_diameter_m = 0.0;
+  double origin_dot_diameter_m = 0.0;
   std::optional<core::Pose> base_T_mask;
   /// Noise of the reported flange poses (optional key flange_pose_sigma), per axis.
   double flange_translation_sigma_m = 0.0;

@@ -11,9 +11,12 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <string>
 #include <vector>
 
+#include "handeye/core/camera.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/core/problem.hpp"
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/mask.hpp"
 
@@ -62,5 +65,22 @@ Eigen::Vector2d ellipse_centre_offset_px(const PinholeIntrinsics& intrinsics,
 /// missing.
 MaskPoseFit correct_perspective_bias(Detection& detection, const PinholeIntrinsics& intrinsics,
                                      int iterations = 2);
+
+/// The one detector of the project, online (the daemon's procedure) and offline (`handeyectl
+/// solve` on a session's images): detect(), then, for an ok dot-grid detection whose mask gives
+/// the dot diameter, correct_perspective_bias() with `intrinsics`. A correction that cannot be made
+/// leaves the points as detected and says why in `correction_note`.
+/// The pinhole and radial distortion of a core camera model (fx = f x aspect, fy = f).
+PinholeIntrinsics intrinsics_of(const core::CameraModel& camera);
+/// An ok detection's points as the solver's observations.
+std::vector<core::PointObservation> to_observations(const Detection& detection);
+
+struct CorrectedDetection {
+  Detection detection;
+  bool corrected = false;
+  std::string correction_note;  ///< empty when corrected, or when there is nothing to correct
+};
+CorrectedDetection detect_corrected(const Image& image, const MaskSpec& mask, const PinholeIntrinsics& intrinsics,
+                                    const DetectorOptions& options = {});
 
 }  // namespace handeye::vision
