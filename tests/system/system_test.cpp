@@ -2029,7 +2029,13 @@ TEST(System, AClientThatNeverReadsIsDisconnected) {
   }
   const long after = rss_kib(cell.daemon->pid());
   std::printf("handeyed resident memory: %ld KiB before, %ld KiB after (%+ld KiB)\n", before, after, after - before);
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  // Sanitized, resident memory is the sanitizer's: ASan keeps the freed answers in its quarantine
+  // (up to 256 MB; +197 MB seen here), so the bound is asserted in the release build only.
+  std::printf("resident memory not checked in a sanitizer build (the release build checks it)\n");
+#else
   EXPECT_LT(after - before, 64 * 1024) << "resident memory grew by 64 MiB or more";
+#endif
   EXPECT_EQ(run(ctl(cell.dir) + " status").status, 0);
   const std::string log = cell.log();
   const auto first = log.find("bytes of answers not read");
