@@ -12,21 +12,18 @@ using namespace handeye;
 
 namespace {
 
+// The session's problem exactly as `handeyectl solve` makes it: io::session_problem with the
+// offline detector (perspective bias correction included).
 core::CalibrationProblem detect_all(const io::Session& s) {
   const cli::ImageDetector detect = cli::default_image_detector();
-  core::CalibrationProblem p;
-  p.camera = s.camera;
-  p.mask = s.mask;
-  for (std::size_t k = 0; k < s.views.size(); ++k) {
-    std::string reason;
-    auto pts = detect ? detect(*s.views[k].image, s, reason) : std::nullopt;
-    if (!pts) {
-      std::printf("view %zu not detected: %s\n", k, reason.c_str());
-      continue;
-    }
-    p.views.push_back({s.views[k].base_T_flange, *pts});
-  }
-  return p;
+  const io::ViewDetector view_detector =
+      detect ? io::ViewDetector([&](const io::SessionView& v, const io::Session& session, std::string& reason) {
+        return detect(*v.image, session, reason);
+      })
+             : io::ViewDetector();
+  const io::SessionProblem sp = io::session_problem(s, view_detector);
+  for (const auto& rej : sp.context.views_rejected_before_solve) std::printf("view %d not detected: %s\n", rej.view, rej.reason.c_str());
+  return sp.problem;
 }
 
 // camera_T_mask of one view with the intrinsics fixed: the refinement with A = I and Z = I.
