@@ -8,6 +8,9 @@ find_package(Threads REQUIRED)
 add_library(handeye_modbus
   src/codec.cpp
   src/register_map.cpp
+  src/transport.cpp
+  src/register_image.cpp
+  src/handshake.cpp
   src/modbus_robot.cpp
 )
 add_library(handeye::modbus ALIAS handeye_modbus)

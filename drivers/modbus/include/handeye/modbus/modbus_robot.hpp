@@ -9,6 +9,10 @@
 // asked for while it was down) leaves a stop owed: the first command on the new connection is that
 // stop, so the controller does not finish a move the caller was told had failed; until it is sent
 // no move is.
+//
+// Inside (drivers/modbus/src): the transport (connection, framing, timeouts, reconnect), the
+// register image (what the map's registers mean) and the handshake (command, acknowledge, the
+// motion protocol), each with its contract in its header; modbus_robot.cpp is the queue and thread.
 #pragma once
 
 #include <chrono>
