@@ -1,5 +1,6 @@
 # handeye::core: the calibration numerics. Eigen only; no I/O, no third-party types in headers.
 add_library(handeye_core
+  src/mask.cpp
   src/rotation.cpp
   src/pose.cpp
   src/camera.cpp

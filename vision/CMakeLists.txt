@@ -4,7 +4,6 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs features2d cali
 
 add_library(handeye_vision
   src/image.cpp
-  src/mask.cpp
   src/detection.cpp
   src/detection/common.cpp
   src/detection/blobs.cpp

@@ -69,7 +69,7 @@ std::vector<Pose> pnp_poses(const SyntheticScene& s) {
     std::vector<cv::Point3d> obj;
     std::vector<cv::Point2d> img;
     for (const auto& p : v.points) {
-      const Eigen::Vector3d P = s.problem.mask.point(p.row, p.col);
+      const Eigen::Vector3d P = s.problem.mask.point_m(p.row, p.col);
       obj.emplace_back(P.x(), P.y(), P.z());
       img.emplace_back(p.px.x(), p.px.y());
     }

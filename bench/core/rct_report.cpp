@@ -102,7 +102,7 @@ int main(int argc, char** argv) {
       folds.push_back(rk.flange_T_camera.translation());
       const core::Pose cam_T_mask = (p.views[k].base_T_flange * rk.flange_T_camera).inverse() * rk.base_T_mask;
       for (const auto& pt : p.views[k].points) {
-        sum += (rk.camera.project(cam_T_mask * p.mask.point(pt.row, pt.col)) - pt.px).squaredNorm();
+        sum += (rk.camera.project(cam_T_mask * p.mask.point_m(pt.row, pt.col)) - pt.px).squaredNorm();
         ++n;
       }
     }

@@ -77,7 +77,7 @@ static SyntheticScene large_scene() {
   o.plan = SyntheticSceneOptions::Plan::kTiltedViews;
   o.mask_pose_taught = false;
   o.num_views = 30;
-  o.mask = {20, 25, 0.008};
+  o.mask = {MaskType::kDotGrid, 20, 25, 0.008};
   o.min_visible_fraction = 1.0;
   o.pixel_noise_px = 0.3;
   o.flange_translation_noise_m = 1e-4;

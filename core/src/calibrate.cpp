@@ -129,7 +129,7 @@ TranslationSystem::Estimate solve_translation(const Eigen::Matrix3d& world_R_cam
 std::string view_name(int k) { return "view " + std::to_string(k); }
 
 // Checks one view's points; returns an empty string when usable.
-std::string check_view(const View& v, const MaskGeometry& mask, int min_points) {
+std::string check_view(const View& v, const MaskSpec& mask, int min_points) {
   std::set<std::pair<int, int>> seen;
   for (std::size_t i = 0; i < v.points.size(); ++i) {
     const auto& p = v.points[i];
@@ -257,7 +257,7 @@ LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int
       lines.push_back(std::move(g));
     }
     for (const auto& o : v.points) {
-      points.push_back({base_T_mask * p.mask.point(o.row, o.col) - d[gi], p.camera.centred(o.px)});
+      points.push_back({base_T_mask * p.mask.point_m(o.row, o.col) - d[gi], p.camera.centred(o.px)});
     }
   }
   // Lines through the same dot in two views: direction d_a - d_b.
@@ -337,7 +337,7 @@ void check_rotations(const CalibrationProblem& p, const std::vector<int>& usable
 
 }  // namespace
 
-std::optional<SingleViewPose> single_view_pose(const View& view, const MaskGeometry& mask,
+std::optional<SingleViewPose> single_view_pose(const View& view, const MaskSpec& mask,
                                                const CameraModel& camera, std::string& reason,
                                                bool fix_focal) {
   const std::vector<LineGroup> lines = view_lines(view, camera);
@@ -354,7 +354,7 @@ std::optional<SingleViewPose> single_view_pose(const View& view, const MaskGeome
     return std::nullopt;
   }
   std::vector<WorldPoint> pts;
-  for (const auto& o : view.points) pts.push_back({mask.point(o.row, o.col), camera.centred(o.px)});
+  for (const auto& o : view.points) pts.push_back({mask.point_m(o.row, o.col), camera.centred(o.px)});
   for (const Eigen::Matrix3d& R : {e.world_R_camera, e.alternative}) {
     const auto t = solve_translation(R, e.focal_length_px, pts);
     if (t.well_posed && t.min_depth_m > 0) {

@@ -49,7 +49,7 @@ PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, con
   const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
   for (int r = 0; r < scene.mask.rows; ++r) {
     for (int col = 0; col < scene.mask.cols; ++col) {
-      const Eigen::Vector3d p = camera_T_mask * scene.mask.point(r, col);
+      const Eigen::Vector3d p = camera_T_mask * scene.mask.point_m(r, col);
       if (!(p.z() > 0)) {
         c.reason = "mask point (" + std::to_string(r) + ", " + std::to_string(col) + ") would be behind the camera";
         return c;

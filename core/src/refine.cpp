@@ -122,7 +122,7 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
   const double f = cam.focal_length_px;
   for (int i = 0; i < n; ++i) {
     const PointObservation& o = v.points[static_cast<std::size_t>(i)];
-    const Eigen::Vector3d P = problem_.mask.point(o.row, o.col);
+    const Eigen::Vector3d P = problem_.mask.point_m(o.row, o.col);
     const Eigen::Vector3d RZP = p.base_T_mask.linear() * P;
     const Eigen::Vector3d b = RZP + p.base_T_mask.translation();  // in the base frame
     const Eigen::Vector3d q = flange_T_base * b;                     // in the flange frame
@@ -226,7 +226,7 @@ void view_residuals(const CalibrationProblem& problem, int k, const ModelParamet
   const Pose camera_T_mask = p.flange_T_camera.inverse() * perturb_left(v.base_T_flange, delta).inverse() * p.base_T_mask;
   out.resize(v.points.size());
   for (std::size_t i = 0; i < v.points.size(); ++i) {
-    const Eigen::Vector3d pc = camera_T_mask * problem.mask.point(v.points[i].row, v.points[i].col);
+    const Eigen::Vector3d pc = camera_T_mask * problem.mask.point_m(v.points[i].row, v.points[i].col);
     out[i] = pc.z() > 0 ? Eigen::Vector2d(p.camera.project(pc) - v.points[i].px) : Eigen::Vector2d(1e6, 1e6);
   }
 }

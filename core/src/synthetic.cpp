@@ -100,7 +100,7 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
     int visible = 0;
     for (int r = 0; r < o.mask.rows; ++r) {
       for (int c = 0; c < o.mask.cols; ++c) {
-        const Eigen::Vector3d pc = camera_T_mask * o.mask.point(r, c);
+        const Eigen::Vector3d pc = camera_T_mask * o.mask.point_m(r, c);
         if (pc.z() <= 0) continue;
         const Eigen::Vector2d px = camera.project(pc);
         if (px.x() < 0 || px.y() < 0 || px.x() > o.image_width_px - 1 || px.y() > o.image_height_px - 1) continue;

@@ -27,15 +27,6 @@ InputError::InputError(std::string file, std::string json_path, const std::strin
       json_path_(std::move(json_path)),
       kind_(kind) {}
 
-std::string to_string(MaskType type) {
-  switch (type) {
-    case MaskType::kDotGrid: return "dot_grid";
-    case MaskType::kModifiedCircleGrid: return "modified_circle_grid";
-    case MaskType::kChessboard: return "chessboard";
-  }
-  return "?";
-}
-
 namespace {
 
 // The ranges the reader holds every number of a session to (docs/formats.md): wide enough for any
@@ -259,22 +250,18 @@ void parse_camera(const Node& cam, Session& s) {
 void parse_mask(const Node& mask, Session& s) {
   mask.only_keys({"type", "rows", "cols", "pitch_m", "dot_diameter_m", "origin_dot_diameter_m", "base_T_mask"});
   const std::string type = mask["type"].string();
-  if (type == "dot_grid") {
-    s.mask_type = MaskType::kDotGrid;
-  } else if (type == "modified_circle_grid") {
-    s.mask_type = MaskType::kModifiedCircleGrid;
-  } else if (type == "chessboard") {
-    s.mask_type = MaskType::kChessboard;
-  } else {
+  try {
+    s.mask.type = core::parse_mask_type(type);
+  } catch (const std::invalid_argument&) {
     mask["type"].fail("unknown mask type \"" + type + "\" (dot_grid, modified_circle_grid or chessboard)");
   }
   s.mask.rows = mask["rows"].integer(2, kMaxMaskSide);
   s.mask.cols = mask["cols"].integer(2, kMaxMaskSide);
   s.mask.pitch_m = mask["pitch_m"].in_range(kMinPitchM, kMaxPitchM, "m");
   // A dot fits between its neighbours; the origin dot of a modified circle grid is larger.
-  if (mask.has("dot_diameter_m")) s.dot_diameter_m = mask["dot_diameter_m"].in_range(0.0, s.mask.pitch_m, "m");
+  if (mask.has("dot_diameter_m")) s.mask.dot_diameter_m = mask["dot_diameter_m"].in_range(0.0, s.mask.pitch_m, "m");
   if (mask.has("origin_dot_diameter_m")) {
-    s.origin_dot_diameter_m = mask["origin_dot_diameter_m"].in_range(0.0, 2.0 * s.mask.pitch_m, "m");
+    s.mask.origin_dot_diameter_m = mask["origin_dot_diameter_m"].in_range(0.0, 2.0 * s.mask.pitch_m, "m");
   }
   if (mask.has("base_T_mask")) s.base_T_mask = mask["base_T_mask"].pose();
 }
@@ -447,12 +434,12 @@ std::string session_to_json(const Session& s) {
   j["camera"]["focal_length_px"] = s.camera.focal_length_px;
   if (s.camera.pixel_size_m) j["camera"]["pixel_size_m"] = vec_json(*s.camera.pixel_size_m);
   if (s.camera.scale_factor_x != 1.0) j["camera"]["scale_factor_x"] = s.camera.scale_factor_x;
-  j["mask"]["type"] = to_string(s.mask_type);
+  j["mask"]["type"] = std::string(core::to_string(s.mask.type));
   j["mask"]["rows"] = s.mask.rows;
   j["mask"]["cols"] = s.mask.cols;
   j["mask"]["pitch_m"] = s.mask.pitch_m;
-  if (s.dot_diameter_m > 0) j["mask"]["dot_diameter_m"] = s.dot_diameter_m;
-  if (s.origin_dot_diameter_m > 0) j["mask"]["origin_dot_diameter_m"] = s.origin_dot_diameter_m;
+  if (s.mask.dot_diameter_m > 0) j["mask"]["dot_diameter_m"] = s.mask.dot_diameter_m;
+  if (s.mask.origin_dot_diameter_m > 0) j["mask"]["origin_dot_diameter_m"] = s.mask.origin_dot_diameter_m;
   if (s.base_T_mask) j["mask"]["base_T_mask"] = pose_json(*s.base_T_mask, false);
   if (s.flange_translation_sigma_m > 0 || s.flange_rotation_sigma_deg > 0) {
     j["flange_pose_sigma"] = {{"translation_m", s.flange_translation_sigma_m}, {"rotation_deg", s.flange_rotation_sigma_deg}};

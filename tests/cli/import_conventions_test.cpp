@@ -30,9 +30,9 @@ SceneData scene_data(Plan plan, int views, std::uint64_t seed) {
   for (std::size_t k = 0; k < d.scene.problem.views.size(); ++k) {
     d.mask_T_camera.push_back(fixtures::estimated_camera_T_mask(d.scene, k).inverse());
   }
-  const core::MaskGeometry& m = d.scene.problem.mask;
-  d.probe = {m.point(0, 0), m.point(0, m.cols - 1), m.point(m.rows - 1, 0), m.point(m.rows - 1, m.cols - 1),
-             0.5 * (m.point(0, 0) + m.point(m.rows - 1, m.cols - 1))};
+  const core::MaskSpec& m = d.scene.problem.mask;
+  d.probe = {m.point_m(0, 0), m.point_m(0, m.cols - 1), m.point_m(m.rows - 1, 0), m.point_m(m.rows - 1, m.cols - 1),
+             0.5 * (m.point_m(0, 0) + m.point_m(m.rows - 1, m.cols - 1))};
   return d;
 }
 

@@ -256,7 +256,7 @@ core::SyntheticSceneOptions image_scene_options(int views, std::uint64_t seed) {
   o.plan = core::SyntheticSceneOptions::Plan::kTiltedViews;
   o.num_views = views;
   o.seed = seed;
-  o.mask = {7, 9, 0.02};
+  o.mask = {core::MaskType::kDotGrid, 7, 9, 0.02};
   o.image_width_px = 800;
   o.image_height_px = 600;
   o.camera.focal_length_px = 900.0;

@@ -25,7 +25,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-cli::ImportArgs args_for(cli::SampleFormat format, const fs::path& src, const fs::path& dir, const core::MaskGeometry& m,
+cli::ImportArgs args_for(cli::SampleFormat format, const fs::path& src, const fs::path& dir, const core::MaskSpec& m,
                          const std::string& mask_type = "dot_grid") {
   cli::ImportArgs a;
   a.format = format;
@@ -441,7 +441,7 @@ TEST(ImportFormats, EyeToHandSamplesAreRefusedByTheirProportions) {
   const core::Pose base_T_camera = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI), Eigen::Vector3d(0.5, 0.0, 0.9));
   const core::Pose flange_T_mask = core::make_pose(core::axis_rotation(core::Axis::kZ, 0.2), Eigen::Vector3d(0.02, -0.01, 0.03));
   core::SyntheticScene scene;
-  scene.problem.mask = {10, 10, 0.02};
+  scene.problem.mask = {core::MaskType::kDotGrid, 10, 10, 0.02};
   scene.problem.camera = core::SyntheticSceneOptions::default_camera();
   std::mt19937_64 rng(45);
   std::uniform_real_distribution<double> uni(-1.0, 1.0);
@@ -456,7 +456,7 @@ TEST(ImportFormats, EyeToHandSamplesAreRefusedByTheirProportions) {
     v.base_T_flange = base_T_camera * camera_T_mask * flange_T_mask.inverse();
     for (int row = 0; row < 10; ++row) {
       for (int col = 0; col < 10; ++col) {
-        const Eigen::Vector2d px = scene.problem.camera.project(camera_T_mask * scene.problem.mask.point(row, col));
+        const Eigen::Vector2d px = scene.problem.camera.project(camera_T_mask * scene.problem.mask.point_m(row, col));
         v.points.push_back({row, col, px + Eigen::Vector2d(gauss(rng), gauss(rng))});
       }
     }

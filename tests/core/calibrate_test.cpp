@@ -206,7 +206,7 @@ TEST(CalibrateRefuses, ParallelTranslations) {
     p.views[k].points.clear();
     for (int r = 0; r < o.mask.rows; ++r)
       for (int c = 0; c < o.mask.cols; ++c)
-        p.views[k].points.push_back({r, c, o.camera.project(camera_T_mask * o.mask.point(r, c))});
+        p.views[k].points.push_back({r, c, o.camera.project(camera_T_mask * o.mask.point_m(r, c))});
   }
   EXPECT_EQ(refusal(p), CalibrationErrorKind::kParallelTranslations);
 }
@@ -224,7 +224,7 @@ TEST(CalibrateRefuses, TranslationsInTheMaskPlane) {
     p.views[k].points.clear();
     for (int r = 0; r < o.mask.rows; ++r)
       for (int c = 0; c < o.mask.cols; ++c)
-        p.views[k].points.push_back({r, c, o.camera.project(camera_T_mask * o.mask.point(r, c))});
+        p.views[k].points.push_back({r, c, o.camera.project(camera_T_mask * o.mask.point_m(r, c))});
   }
   EXPECT_EQ(refusal(p), CalibrationErrorKind::kPlanarTranslations);
 }
@@ -250,7 +250,7 @@ TEST(CalibrateRefuses, RotationsAboutOneAxisOnly) {
     p.views[k].points.clear();
     for (int r = 0; r < o.mask.rows; ++r)
       for (int c = 0; c < o.mask.cols; ++c)
-        p.views[k].points.push_back({r, c, o.camera.project(camera_T_mask * o.mask.point(r, c))});
+        p.views[k].points.push_back({r, c, o.camera.project(camera_T_mask * o.mask.point_m(r, c))});
   }
   EXPECT_EQ(refusal(p), CalibrationErrorKind::kSingleRotationAxis);
 }

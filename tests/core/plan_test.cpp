@@ -150,7 +150,7 @@ TEST(Plan, PlannedViewsCalibrateToTheTruth) {
       const Pose cam_T_mask = (f * o.flange_T_camera).inverse() * o.base_T_mask;
       for (int r = 0; r < o.mask.rows; ++r)
         for (int c = 0; c < o.mask.cols; ++c)
-          v.points.push_back({r, c, o.camera.project(cam_T_mask * o.mask.point(r, c)) + Eigen::Vector2d(n(rng), n(rng))});
+          v.points.push_back({r, c, o.camera.project(cam_T_mask * o.mask.point_m(r, c)) + Eigen::Vector2d(n(rng), n(rng))});
       p.views.push_back(v);
     }
     const CalibrationResult r = calibrate(p);

@@ -133,7 +133,7 @@ TEST(Refine, PoseCorrectionsRecoverWhatTheImagesShowOfThePoseErrors) {
     const Pose cor =
         (perturb_left(s.problem.views[k].base_T_flange, r.refinement.pose_corrections[k]) * r.flange_T_camera).inverse() * r.base_T_mask;
     for (const auto& p : s.problem.views[k].points) {
-      const Eigen::Vector3d P = s.problem.mask.point(p.row, p.col);
+      const Eigen::Vector3d P = s.problem.mask.point_m(p.row, p.col);
       const Eigen::Vector2d t = s.true_camera.project(truth * P);
       reported += (r.camera.project(rep * P) - t).squaredNorm();
       corrected += (r.camera.project(cor * P) - t).squaredNorm();
@@ -302,7 +302,7 @@ TEST(LinearisedLeaveOneOut, MatchesRefits) {
     const Pose camera_T_mask = (s.problem.views[k].base_T_flange * rk.flange_T_camera).inverse() * rk.base_T_mask;
     double sum = 0;
     for (const auto& p : s.problem.views[k].points) {
-      sum += (rk.camera.project(camera_T_mask * s.problem.mask.point(p.row, p.col)) - p.px).squaredNorm();
+      sum += (rk.camera.project(camera_T_mask * s.problem.mask.point_m(p.row, p.col)) - p.px).squaredNorm();
     }
     const double exact = std::sqrt(sum / static_cast<double>(s.problem.views[k].points.size()));
     EXPECT_NEAR(r.refinement.view_loo_rms_px[k], exact, 0.05 * exact + 0.01) << "view " << k;
@@ -330,7 +330,7 @@ TEST(ModelChoice, EstimatesThePrincipalPointAndDistortionTheViewsShow) {
 TEST(ModelChoice, StrongBarrelDistortionIsEstimated) {
   // A wide lens with 40 px of barrel distortion at the corners of the mask's image.
   auto o = realistic(Plan::kTiltedViews, 1e-4, 0.01, false, 4);
-  o.mask = {14, 20, 0.02};
+  o.mask = {MaskType::kDotGrid, 14, 20, 0.02};
   o.lens_k1 = -0.25;
   o.lens_k2 = 0.06;
   o.num_views = 20;

@@ -83,7 +83,7 @@ TEST(RealDataDefaults, PredictsEachViewFromTheOthers) {
     const core::CalibrationResult r = core::calibrate(q);
     const core::Pose camera_T_mask = (p.views[k].base_T_flange * r.flange_T_camera).inverse() * r.base_T_mask;
     for (const auto& pt : p.views[k].points) {
-      sum += (r.camera.project(camera_T_mask * p.mask.point(pt.row, pt.col)) - pt.px).squaredNorm();
+      sum += (r.camera.project(camera_T_mask * p.mask.point_m(pt.row, pt.col)) - pt.px).squaredNorm();
       ++n;
     }
   }

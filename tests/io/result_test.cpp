@@ -167,7 +167,7 @@ TEST(SessionPlan, IsOptionalAndRoundTrips) {
   s.image_height_px = 480;
   s.camera.focal_length_px = 550;
   s.camera.principal_point_px = {320, 240};
-  s.mask = {4, 5, 0.02};
+  s.mask = {core::MaskType::kDotGrid, 4, 5, 0.02};
   s.views.push_back({core::make_pose(Eigen::Matrix3d::Identity(), {0.1, 0.2, 0.3}), std::vector<core::PointObservation>{{0, 0, {1, 2}}},
                      std::nullopt});
   const io::Session without = io::parse_session(io::session_to_json(s), s.file);
@@ -201,7 +201,7 @@ TEST(SessionProblem, ViewsWithoutPointsAreDetectedOrRejectedWithTheReason) {
   io::Session s;
   s.file = "DIR/session.json";
   s.camera.focal_length_px = 550;
-  s.mask = {3, 3, 0.02};
+  s.mask = {core::MaskType::kDotGrid, 3, 3, 0.02};
   s.image_width_px = 640;
   s.image_height_px = 480;
   s.views.push_back({core::Pose::Identity(), std::vector<core::PointObservation>{{0, 0, {1, 2}}}, std::nullopt});

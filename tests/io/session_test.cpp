@@ -59,7 +59,7 @@ TEST(Session, ParsesTheMinimalSession) {
 TEST(Session, ReadsTheRealDataSet) {
   const io::Session s = io::load_session(std::string(HANDEYE_TESTDATA_DIR) + "/rct_10x10");
   EXPECT_EQ(s.views.size(), 15u);
-  EXPECT_EQ(s.mask_type, io::MaskType::kModifiedCircleGrid);
+  EXPECT_EQ(s.mask.type, core::MaskType::kModifiedCircleGrid);
   EXPECT_DOUBLE_EQ(s.mask.pitch_m, 0.0254);
   for (const auto& v : s.views) {
     EXPECT_FALSE(v.points.has_value());

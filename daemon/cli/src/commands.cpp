@@ -154,8 +154,8 @@ int run_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err)
   s.image_width_px = o.image_width_px;
   s.image_height_px = o.image_height_px;
   s.camera = scene.problem.camera;
-  s.mask_type = io::MaskType::kDotGrid;
   s.mask = o.mask;
+  s.mask.type = core::MaskType::kDotGrid;
   s.base_T_mask = scene.problem.base_T_mask;
   for (const core::View& v : scene.problem.views) s.views.push_back({v.base_T_flange, v.points, std::nullopt});
   io::Truth t{scene.true_flange_T_camera, scene.true_base_T_mask, scene.true_camera, o.pixel_noise_px};

@@ -24,15 +24,8 @@ ImageDetector default_image_detector() {
       reason = e.what();
       return std::nullopt;
     }
-    vision::MaskSpec spec;
-    spec.type = session.mask_type == io::MaskType::kChessboard         ? vision::MaskType::kChessboard
-                : session.mask_type == io::MaskType::kModifiedCircleGrid ? vision::MaskType::kModifiedCircleGrid
-                                                                         : vision::MaskType::kDotGrid;
-    spec.rows = session.mask.rows;
-    spec.cols = session.mask.cols;
-    spec.pitch_m = session.mask.pitch_m;
-    spec.dot_diameter_m = session.dot_diameter_m;  // recorded by the daemon: the same correction as online
-    spec.origin_dot_diameter_m = session.origin_dot_diameter_m;
+    // The session's mask with the dot diameters the daemon recorded: the same correction as online.
+    const vision::MaskSpec& spec = session.mask;
     vision::DetectorOptions opt;
     opt.image_name = image.filename().string();
     const vision::CorrectedDetection c = vision::detect_corrected(img, spec, vision::intrinsics_of(session.camera), opt);

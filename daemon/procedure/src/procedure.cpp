@@ -17,17 +17,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-io::MaskType to_io(vision::MaskType t) {
-  switch (t) {
-    case vision::MaskType::kDotGrid: return io::MaskType::kDotGrid;
-    case vision::MaskType::kModifiedCircleGrid: return io::MaskType::kModifiedCircleGrid;
-    case vision::MaskType::kChessboard: return io::MaskType::kChessboard;
-  }
-  return io::MaskType::kDotGrid;
-}
-
-core::MaskGeometry geometry(const vision::MaskSpec& m) { return {m.rows, m.cols, m.pitch_m}; }
-
 struct Aborted {
   std::string why;
 };
@@ -63,10 +52,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   out.session.image_width_px = s_.image_width_px;
   out.session.image_height_px = s_.image_height_px;
   out.session.camera = s_.camera;
-  out.session.mask_type = to_io(s_.mask.type);
-  out.session.mask = geometry(s_.mask);
-  out.session.dot_diameter_m = s_.mask.dot_diameter_m;  // what a replay's bias correction needs
-  out.session.origin_dot_diameter_m = s_.mask.origin_dot_diameter_m;
+  out.session.mask = s_.mask;  // with the dot diameters: what a replay's bias correction needs
   out.session.base_T_mask = s_.base_T_mask;
   out.session.flange_translation_sigma_m = s_.flange_translation_sigma_m;
   out.session.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
@@ -221,7 +207,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const auto first_pts = grab_and_detect(first, reason, -1);
     if (!first_pts) throw Aborted{"mask not found at the start pose: " + reason};
     core::View v0{start, *first_pts};
-    const auto single = core::single_view_pose(v0, geometry(s_.mask), s_.camera, reason);
+    const auto single = core::single_view_pose(v0, s_.mask, s_.camera, reason);
     if (!single) throw Aborted{"start view gives no pose: " + reason};
 
     core::PlanScene scene;
@@ -230,7 +216,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     scene.camera.focal_length_px = single->focal_length_px;
     scene.image_width_px = s_.image_width_px;
     scene.image_height_px = s_.image_height_px;
-    scene.mask = geometry(s_.mask);
+    scene.mask = s_.mask;
     core::PlanOptions plan_options = s_.plan;
     if (s_.base_T_mask) {
       scene.base_T_mask = *s_.base_T_mask;
@@ -256,7 +242,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
 
     core::CalibrationProblem problem;
     problem.camera = s_.camera;
-    problem.mask = geometry(s_.mask);
+    problem.mask = s_.mask;
     problem.base_T_mask = s_.base_T_mask;
     problem.image_size_px = Eigen::Vector2i(s_.image_width_px, s_.image_height_px);
     if (s_.flange_translation_sigma_m > 0 || s_.flange_rotation_sigma_deg > 0) {  // a prior, not the truth

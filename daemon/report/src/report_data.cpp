@@ -43,13 +43,13 @@ std::vector<ConvergenceStep> convergence(const core::CalibrationProblem& problem
   return steps;
 }
 
-ViewResiduals view_residuals(const core::View& view, const core::MaskGeometry& mask, const core::Pose& flange_T_camera,
+ViewResiduals view_residuals(const core::View& view, const core::MaskSpec& mask, const core::Pose& flange_T_camera,
                              const core::Pose& base_T_mask, const core::CameraModel& camera) {
   const core::Pose camera_T_mask = (view.base_T_flange * flange_T_camera).inverse() * base_T_mask;
   ViewResiduals out;
   double sum = 0.0;
   for (const core::PointObservation& p : view.points) {
-    const Eigen::Vector3d pc = camera_T_mask * mask.point(p.row, p.col);
+    const Eigen::Vector3d pc = camera_T_mask * mask.point_m(p.row, p.col);
     if (!(pc.z() > 0)) {
       ++out.behind_camera;
       continue;

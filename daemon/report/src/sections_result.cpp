@@ -16,7 +16,7 @@ std::string header_html(const Page& p) {
   if (p.in->session) {
     const io::Session& se = *p.in->session;
     s += "<p class=\"meta\">Session: <code>" + esc(se.file.string()) + "</code>: " + std::to_string(se.views.size()) +
-         " views, mask " + esc(io::to_string(se.mask_type)) + " " + std::to_string(se.mask.rows) + " x " +
+         " views, mask " + esc(std::string(core::to_string(se.mask.type))) + " " + std::to_string(se.mask.rows) + " x " +
          std::to_string(se.mask.cols) + " at " + fixed(se.mask.pitch_m * 1e3, 2) + " mm, mask pose " +
          (se.base_T_mask ? "taught" : "estimated") + "</p>";
   } else {

@@ -173,7 +173,7 @@ struct SingleViewPose {
   double focal_length_px = 0.0;
   bool focal_observable = false;
 };
-std::optional<SingleViewPose> single_view_pose(const View& view, const MaskGeometry& mask,
+std::optional<SingleViewPose> single_view_pose(const View& view, const MaskSpec& mask,
                                                const CameraModel& camera, std::string& reason,
                                                bool fix_focal = false);
 

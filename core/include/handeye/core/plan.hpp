@@ -36,7 +36,7 @@ struct PlanScene {
   CameraModel camera;
   int image_width_px = 0;
   int image_height_px = 0;
-  MaskGeometry mask;
+  MaskSpec mask;
 };
 
 struct PlanOptions {

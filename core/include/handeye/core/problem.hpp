@@ -8,23 +8,11 @@
 #include <vector>
 
 #include "handeye/core/camera.hpp"
+#include "handeye/core/mask.hpp"
 #include "handeye/core/noise.hpp"
 #include "handeye/core/pose.hpp"
 
 namespace handeye::core {
-
-/// A planar calibration mask: rows x cols points, pitch_m apart. Mask frame: origin at point
-/// (row 0, col 0), +x along increasing col, +y along increasing row, z = x cross y; point (r, c)
-/// sits at (c pitch, r pitch, 0).
-struct MaskGeometry {
-  int rows = 0;
-  int cols = 0;
-  double pitch_m = 0.0;
-
-  [[nodiscard]] Eigen::Vector3d point(int row, int col) const {
-    return {col * pitch_m, row * pitch_m, 0.0};
-  }
-};
 
 /// One detected mask point: its label and its pixel position (OpenCV convention).
 struct PointObservation {
@@ -41,7 +29,7 @@ struct View {
 
 struct CalibrationProblem {
   CameraModel camera;                ///< nominal intrinsics; focal_length_px is the initial guess
-  MaskGeometry mask;
+  MaskSpec mask;                     ///< the solver uses its grid (rows, cols, pitch_m)
   std::optional<Pose> base_T_mask;   ///< taught mask pose; absent: estimated
   std::vector<View> views;
   /// Declared error of the reported flange poses (a datasheet value): a prior for its estimate

@@ -23,7 +23,7 @@ struct SyntheticSceneOptions {
   enum class Plan { kTranslations, kTiltedViews };
   Plan plan = Plan::kTranslations;
   int num_views = 15;
-  MaskGeometry mask{10, 10, 0.02};
+  MaskSpec mask{MaskType::kDotGrid, 10, 10, 0.02};
   CameraModel camera = default_camera();  ///< the nominal camera, given to the solver
   Eigen::Vector2d principal_point_offset_px = Eigen::Vector2d::Zero();  ///< true - nominal
   double lens_k1 = 0.0;               ///< true distortion beyond the nominal camera's

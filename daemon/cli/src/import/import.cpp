@@ -54,10 +54,9 @@ std::string flags_between(const importer::Convention& a, const importer::Convent
 }
 
 bool mask_from_args(const ImportArgs& a, io::Session& s, std::ostream& err) {
-  if (a.mask_type == "dot_grid") s.mask_type = io::MaskType::kDotGrid;
-  else if (a.mask_type == "modified_circle_grid") s.mask_type = io::MaskType::kModifiedCircleGrid;
-  else if (a.mask_type == "chessboard") s.mask_type = io::MaskType::kChessboard;
-  else {
+  try {
+    s.mask.type = core::parse_mask_type(a.mask_type);
+  } catch (const std::invalid_argument&) {
     err << "handeyectl import: --mask: unknown mask type \"" << a.mask_type << "\" (dot_grid, modified_circle_grid or chessboard)\n";
     return false;
   }
@@ -65,7 +64,9 @@ bool mask_from_args(const ImportArgs& a, io::Session& s, std::ostream& err) {
     err << "handeyectl import: --rows and --cols must be >= 2 and --pitch > 0 (the mask's geometry is needed)\n";
     return false;
   }
-  s.mask = {a.rows, a.cols, a.pitch_m};
+  s.mask.rows = a.rows;
+  s.mask.cols = a.cols;
+  s.mask.pitch_m = a.pitch_m;
   return true;
 }
 

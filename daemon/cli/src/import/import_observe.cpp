@@ -85,7 +85,7 @@ core::View as_view(const std::vector<core::PointObservation>& pts) {
 }
 
 // The focal length from the views that observe it (tilted): their median.
-double estimate_focal(const std::vector<ViewResult>& views, const core::MaskGeometry& mask, CameraSetup& c) {
+double estimate_focal(const std::vector<ViewResult>& views, const core::MaskSpec& mask, CameraSetup& c) {
   std::vector<double> f;
   core::CameraModel guess = c.camera;
   guess.focal_length_px = std::max(c.width_px, c.height_px);
@@ -112,7 +112,7 @@ double estimate_focal(const std::vector<ViewResult>& views, const core::MaskGeom
 // a view carries 6 numbers whatever their count: taken as independent, its 2N coordinates would
 // make the stddevs sqrt(N / 3) too small (sqrt(3) with 9 points, the fewest the line-based linear
 // stage takes; 5.8 with a 10 x 10 grid). The solver's per-view pose corrections absorb that.
-void reconstruct(const core::Pose& camera_T_target, const core::MaskGeometry& mask, const CameraSetup& c, ViewResult& r) {
+void reconstruct(const core::Pose& camera_T_target, const core::MaskSpec& mask, const CameraSetup& c, ViewResult& r) {
   std::vector<core::PointObservation> pts;
   core::CameraModel pinhole = c.camera;
   pinhole.k1 = pinhole.k2 = 0.0;
@@ -120,7 +120,7 @@ void reconstruct(const core::Pose& camera_T_target, const core::MaskGeometry& ma
   int outside = 0;
   for (int row : rows) {
     for (int col : cols) {
-      const Eigen::Vector3d p = camera_T_target * mask.point(row, col);
+      const Eigen::Vector3d p = camera_T_target * mask.point_m(row, col);
       const Eigen::Vector2d px = p.z() > 0 ? pinhole.project(p) : Eigen::Vector2d(-1, -1);
       if (px.x() < 0 || px.y() < 0 || px.x() > c.width_px - 1 || px.y() > c.height_px - 1) {
         ++outside;
@@ -190,9 +190,9 @@ std::vector<ViewResult> observe_views(const ImportArgs& a, const Samples& s, con
   return out;
 }
 
-std::vector<Eigen::Vector3d> mask_probe_points(const core::MaskGeometry& m) {
-  return {m.point(0, 0), m.point(0, m.cols - 1), m.point(m.rows - 1, 0), m.point(m.rows - 1, m.cols - 1),
-          0.5 * (m.point(0, 0) + m.point(m.rows - 1, m.cols - 1))};
+std::vector<Eigen::Vector3d> mask_probe_points(const core::MaskSpec& m) {
+  return {m.point_m(0, 0), m.point_m(0, m.cols - 1), m.point_m(m.rows - 1, 0), m.point_m(m.rows - 1, m.cols - 1),
+          0.5 * (m.point_m(0, 0) + m.point_m(m.rows - 1, m.cols - 1))};
 }
 
 }  // namespace handeye::cli::importer

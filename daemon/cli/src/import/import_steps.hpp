@@ -40,7 +40,7 @@ std::vector<ViewResult> observe_views(const ImportArgs& args, const Samples& sam
                                       CameraSetup& setup);
 
 /// The mask's corners and centre (mask frame), where the consistency is measured.
-std::vector<Eigen::Vector3d> mask_probe_points(const core::MaskGeometry& mask);
+std::vector<Eigen::Vector3d> mask_probe_points(const core::MaskSpec& mask);
 
 /// Writes DIR/session.json (and the copied images) or nothing; returns the session file. Throws
 /// std::runtime_error naming what could not be written.

@@ -121,7 +121,7 @@ core::Pose camera_pose_from_matrix(const DocNode& node) {
   return apply_convention(p, c);
 }
 
-std::vector<core::PointObservation> points_from_node(const DocNode& node, const core::MaskGeometry& mask) {
+std::vector<core::PointObservation> points_from_node(const DocNode& node, const core::MaskSpec& mask) {
   std::vector<core::PointObservation> out;
   if (node.is_sequence() && !node.items.empty() && node.items.front().is_map()) {
     for (const DocNode& item : node.items) {

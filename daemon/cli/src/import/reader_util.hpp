@@ -30,7 +30,7 @@ core::Pose camera_pose_from_matrix(const DocNode& node);
 
 /// Points of one view: a list of {row, col, px: [u, v]}, or rows x cols pixel pairs in grid order
 /// (row by row from point (0, 0): OpenCV's corner order), as nested or flat numbers.
-std::vector<core::PointObservation> points_from_node(const DocNode& node, const core::MaskGeometry& mask);
+std::vector<core::PointObservation> points_from_node(const DocNode& node, const core::MaskSpec& mask);
 
 /// An image path (relative to `base_dir` unless absolute) that must exist.
 std::filesystem::path image_path(const DocNode& node, const std::filesystem::path& base_dir);

@@ -49,7 +49,7 @@ struct Samples {
 };
 
 struct ReaderOptions {
-  core::MaskGeometry mask;                           ///< labels points given in grid order
+  core::MaskSpec mask;                           ///< labels points given in grid order
   std::optional<std::filesystem::path> images_dir;   ///< csv without an image column
 };
 

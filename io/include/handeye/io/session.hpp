@@ -36,9 +36,6 @@ class InputError : public std::runtime_error {
   Kind kind_;
 };
 
-enum class MaskType { kDotGrid, kModifiedCircleGrid, kChessboard };
-std::string to_string(MaskType type);
-
 struct SessionView {
   core::Pose base_T_flange = core::Pose::Identity();
   std::optional<std::vector<core::PointObservation>> points;  ///< absent: detect in `image`
@@ -57,12 +54,10 @@ struct Session {
   int image_width_px = 0;
   int image_height_px = 0;
   core::CameraModel camera;              ///< focal_length_px is the initial guess
-  MaskType mask_type = MaskType::kDotGrid;
-  core::MaskGeometry mask;
-  /// Dot diameters of a dot mask (keys mask.dot_diameter_m, mask.origin_dot_diameter_m; 0: not
-  /// recorded): what the perspective bias correction of a replay's detection needs.
-  double dot_diameter_m = 0.0;
-  double origin_dot_diameter_m = 0.0;
+  /// The mask (keys mask.type, rows, cols, pitch_m, and the dot diameters dot_diameter_m,
+  /// origin_dot_diameter_m: 0 when not recorded, what the perspective bias correction of a
+  /// replay's detection needs). The polarity is not recorded (kAuto).
+  core::MaskSpec mask;
   std::optional<core::Pose> base_T_mask;
   /// Noise of the reported flange poses (optional key flange_pose_sigma), per axis.
   double flange_translation_sigma_m = 0.0;

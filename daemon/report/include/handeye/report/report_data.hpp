@@ -52,7 +52,7 @@ struct ViewResiduals {
   int behind_camera = 0;              ///< points the result puts behind the camera (not in `points`)
 };
 
-ViewResiduals view_residuals(const core::View& view, const core::MaskGeometry& mask, const core::Pose& flange_T_camera,
+ViewResiduals view_residuals(const core::View& view, const core::MaskSpec& mask, const core::Pose& flange_T_camera,
                              const core::Pose& base_T_mask, const core::CameraModel& camera);
 
 }  // namespace handeye::report

@@ -1,10 +1,10 @@
-#include "handeye/vision/mask.hpp"
+#include "handeye/core/mask.hpp"
 
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
 
-namespace handeye::vision {
+namespace handeye::core {
 
 std::string_view to_string(MaskType type) {
   switch (type) {
@@ -44,4 +44,4 @@ void MaskSpec::validate() const {
   }
 }
 
-}  // namespace handeye::vision
+}  // namespace handeye::core
