@@ -44,7 +44,7 @@ add_library(handeye::cli ALIAS handeye_cli)
 target_include_directories(handeye_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cli/include)
 target_include_directories(handeye_cli SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(handeye_cli PUBLIC handeye::core handeye::io
-                                  PRIVATE nlohmann_json::nlohmann_json yaml-cpp opencv_core)
+                                  PRIVATE handeye::io_json nlohmann_json::nlohmann_json yaml-cpp opencv_core)
 handeye_set_warnings(handeye_cli)
 if(TARGET handeye_vision)
   target_link_libraries(handeye_cli PRIVATE handeye_vision handeye::report)
@@ -52,7 +52,7 @@ if(TARGET handeye_vision)
 endif()
 
 add_executable(handeyectl handeyectl/main.cpp handeyectl/import_command.cpp)
-target_link_libraries(handeyectl PRIVATE handeye::cli CLI11::CLI11)
+target_link_libraries(handeyectl PRIVATE handeye::cli handeye::io_json CLI11::CLI11)
 handeye_set_warnings(handeyectl)
 install(TARGETS handeyectl RUNTIME DESTINATION bin)
 
@@ -76,8 +76,8 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
   add_library(handeye::service ALIAS handeye_service)
   target_include_directories(handeye_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service/include)
   target_link_libraries(handeye_service PUBLIC handeye::procedure
-                        PRIVATE handeye::report tomlplusplus::tomlplusplus Boost::boost PkgConfig::LIBSYSTEMD
-                                nlohmann_json::nlohmann_json spdlog::spdlog)
+                        PRIVATE handeye::report handeye::io_json tomlplusplus::tomlplusplus Boost::boost
+                                PkgConfig::LIBSYSTEMD nlohmann_json::nlohmann_json spdlog::spdlog)
   handeye_set_warnings(handeye_service)
 
   add_executable(handeyed handeyed/main.cpp)

@@ -12,6 +12,7 @@
 #include "handeye/cli/progress.hpp"
 #include "handeye/core/pose.hpp"
 #include "handeye/core/rotation.hpp"
+#include "handeye/io/pose_json.hpp"
 #include "import_command.hpp"
 
 namespace {
@@ -174,11 +175,7 @@ int main(int argc, char** argv) {
     }
     if (*teach) {
       const handeye::core::Pose T = handeye::core::frame_from_three_points(parse_point(p0), parse_point(px), parse_point(pxy));
-      const Eigen::Vector4d q = handeye::core::matrix_to_quaternion_xyzw(T.linear());
-      std::cout << json{{"base_T_mask", {{"translation_m", {T.translation().x(), T.translation().y(), T.translation().z()}},
-                                         {"quaternion_xyzw", {q[0], q[1], q[2], q[3]}}}}}
-                       .dump(2)
-                << "\n";
+      std::cout << json{{"base_T_mask", handeye::io::pose_to_json(T)}}.dump(2) << "\n";
       return 0;
     }
     json req;

@@ -19,6 +19,7 @@
 #include <string_view>
 
 #include "handeye/core/rotation.hpp"
+#include "handeye/io/pose_json.hpp"
 #include "handeye/io/session.hpp"
 
 namespace handeye::io {
@@ -324,14 +325,9 @@ std::string read_file(const std::filesystem::path& path) {
 
 std::string truth_to_json(const Truth& t) {
   nlohmann::ordered_json j;
-  auto pose = [](const core::Pose& p) {
-    const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(p.linear());
-    return nlohmann::ordered_json{{"translation_m", {p.translation().x(), p.translation().y(), p.translation().z()}},
-                          {"quaternion_xyzw", {q[0], q[1], q[2], q[3]}}};
-  };
   j["format"] = "handeye-truth/1";
-  j["flange_T_camera"] = pose(t.flange_T_camera);
-  j["base_T_mask"] = pose(t.base_T_mask);
+  j["flange_T_camera"] = pose_to_json(t.flange_T_camera);
+  j["base_T_mask"] = pose_to_json(t.base_T_mask);
   j["camera"]["focal_length_px"] = t.camera.focal_length_px;
   j["camera"]["principal_point_px"] = {t.camera.principal_point_px.x(), t.camera.principal_point_px.y()};
   j["pixel_noise_px"] = t.pixel_noise_px;
@@ -343,14 +339,15 @@ Truth parse_truth(const std::string& text, const std::filesystem::path& file) {
   try {
     const auto j = nlohmann::ordered_json::parse(text);
     if (j.at("format") != "handeye-truth/1") throw InputError(file.string(), "format", "expected \"handeye-truth/1\"");
-    auto pose = [&](const nlohmann::ordered_json& p) {
-      const auto tr = p.at("translation_m").get<std::vector<double>>();
-      const auto q = p.at("quaternion_xyzw").get<std::vector<double>>();
-      if (tr.size() != 3 || q.size() != 4) throw InputError(file.string(), "", "malformed pose");
-      return core::pose_from_translation_quaternion({tr[0], tr[1], tr[2]}, {q[0], q[1], q[2], q[3]});
+    auto pose = [&](const char* key) {
+      try {
+        return pose_from_json(j.at(key));
+      } catch (const PoseJsonError& e) {
+        throw InputError(file.string(), e.key().empty() ? std::string(key) : std::string(key) + "." + e.key(), e.problem());
+      }
     };
-    t.flange_T_camera = pose(j.at("flange_T_camera"));
-    t.base_T_mask = pose(j.at("base_T_mask"));
+    t.flange_T_camera = pose("flange_T_camera");
+    t.base_T_mask = pose("base_T_mask");
     t.camera.focal_length_px = j.at("camera").at("focal_length_px").get<double>();
     const auto pp = j.at("camera").at("principal_point_px").get<std::vector<double>>();
     if (pp.size() != 2) throw InputError(file.string(), "camera.principal_point_px", "expected 2 numbers");

@@ -16,6 +16,7 @@
 #include <sstream>
 
 #include "handeye/core/rotation.hpp"
+#include "handeye/io/pose_json.hpp"
 
 namespace handeye::io {
 
@@ -144,12 +145,12 @@ class Node {
       tn.fail("is " + num(t.stableNorm()) + " m from the origin: more than " + num(kMaxTranslationM) +
               " m is no robot cell (translations are in metres)");
     }
-    const Node qn = (*this)["quaternion_xyzw"];
-    const Eigen::Vector4d q = qn.vec<4>();
-    if (std::abs(q.norm() - 1.0) > 1e-3) {
-      qn.fail("quaternion must have unit norm (got norm " + std::to_string(q.norm()) + ")");
+    (void)(*this)["quaternion_xyzw"].vec<4>();  // its shape, named by its path
+    try {
+      return pose_from_json(j_);
+    } catch (const PoseJsonError& e) {
+      (*this)[e.key().c_str()].fail(e.problem());
     }
-    return core::pose_from_translation_quaternion(t, q);
   }
 
   const std::string& path() const { return path_; }
@@ -169,20 +170,6 @@ class Node {
   std::string path_;
   const std::string& file_;
 };
-
-json pose_json(const core::Pose& p, bool with_matrix) {
-  const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(p.linear());
-  json j;
-  j["translation_m"] = {p.translation().x(), p.translation().y(), p.translation().z()};
-  j["quaternion_xyzw"] = {q[0], q[1], q[2], q[3]};
-  if (with_matrix) {
-    json m = json::array();
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) m.push_back(p.matrix()(r, c));
-    j["matrix"] = m;
-  }
-  return j;
-}
 
 json vec_json(const Eigen::VectorXd& v) {
   json a = json::array();
@@ -440,7 +427,7 @@ std::string session_to_json(const Session& s) {
   j["mask"]["pitch_m"] = s.mask.pitch_m;
   if (s.mask.dot_diameter_m > 0) j["mask"]["dot_diameter_m"] = s.mask.dot_diameter_m;
   if (s.mask.origin_dot_diameter_m > 0) j["mask"]["origin_dot_diameter_m"] = s.mask.origin_dot_diameter_m;
-  if (s.base_T_mask) j["mask"]["base_T_mask"] = pose_json(*s.base_T_mask, false);
+  if (s.base_T_mask) j["mask"]["base_T_mask"] = pose_to_json(*s.base_T_mask, false);
   if (s.flange_translation_sigma_m > 0 || s.flange_rotation_sigma_deg > 0) {
     j["flange_pose_sigma"] = {{"translation_m", s.flange_translation_sigma_m}, {"rotation_deg", s.flange_rotation_sigma_deg}};
   }
@@ -448,7 +435,7 @@ std::string session_to_json(const Session& s) {
   const std::filesystem::path dir = s.file.parent_path();
   for (const auto& v : s.views) {
     json jv;
-    jv["base_T_flange"] = pose_json(v.base_T_flange, false);
+    jv["base_T_flange"] = pose_to_json(v.base_T_flange, false);
     if (v.points) {
       jv["points"] = json::array();
       for (const auto& p : *v.points) jv["points"].push_back({{"row", p.row}, {"col", p.col}, {"px", {p.px.x(), p.px.y()}}});
@@ -459,7 +446,7 @@ std::string session_to_json(const Session& s) {
   if (s.plan) {
     j["plan"]["kind"] = s.plan->kind;
     j["plan"]["base_T_flange"] = json::array();
-    for (const auto& p : s.plan->base_T_flange) j["plan"]["base_T_flange"].push_back(pose_json(p, false));
+    for (const auto& p : s.plan->base_T_flange) j["plan"]["base_T_flange"].push_back(pose_to_json(p, false));
   }
   return j.dump(1) + "\n";
 }
@@ -531,8 +518,8 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   };
   json j;
   j["format"] = kResultFormat;
-  j["flange_T_camera"] = pose_json(r.flange_T_camera, true);
-  j["base_T_mask"] = pose_json(r.base_T_mask, false);
+  j["flange_T_camera"] = pose_to_json(r.flange_T_camera, true);
+  j["base_T_mask"] = pose_to_json(r.base_T_mask, false);
   j["base_T_mask"]["estimated"] = r.mask_pose_estimated;
   j["camera"]["focal_length_px"] = r.camera.focal_length_px;
   j["camera"]["principal_point_px"] = vec_json(r.camera.principal_point_px);
@@ -572,8 +559,8 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) { return a.view < b.view; });
   for (const auto& v : all) rejected.push_back({{"view", v.view}, {"reason", v.reason}});
   j["views_rejected"] = rejected;
-  j["stages"]["linear"]["flange_T_camera"] = pose_json(r.linear.flange_T_camera, true);
-  j["stages"]["linear"]["base_T_mask"] = pose_json(r.linear.base_T_mask, false);
+  j["stages"]["linear"]["flange_T_camera"] = pose_to_json(r.linear.flange_T_camera, true);
+  j["stages"]["linear"]["base_T_mask"] = pose_to_json(r.linear.base_T_mask, false);
   j["stages"]["linear"]["focal_length_px"] = r.linear.focal_length_px;
   j["stages"]["linear"]["method"] = r.linear.method;
   j["stages"]["refined"] = r.refined;

@@ -14,7 +14,7 @@ target_include_directories(handeye_sim_camera PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
 target_include_directories(handeye_sim_camera SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(handeye_sim_camera
   PUBLIC handeye_vision handeye::core
-  PRIVATE opencv_core opencv_imgproc nlohmann_json::nlohmann_json PkgConfig::ARAVIS)
+  PRIVATE handeye::io_json opencv_core opencv_imgproc nlohmann_json::nlohmann_json PkgConfig::ARAVIS)
 target_compile_features(handeye_sim_camera PUBLIC cxx_std_20)
 handeye_set_warnings(handeye_sim_camera)
 if(HANDEYE_SANITIZE MATCHES "thread")

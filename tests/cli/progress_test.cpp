@@ -50,7 +50,7 @@ std::string estimate(int view, int planned, const std::vector<double>& sd_mm, co
 
 const std::string kDone = json{{"event", "done"},
                                {"ok", true},
-                               {"result", {{"flange_T_camera", {{"translation_m", {0.01, -0.02, 0.1}}}},
+                               {"result", {{"flange_T_camera", {{"translation_m", {0.01, -0.02, 0.1}}, {"quaternion_xyzw", {0, 0, 0, 1}}}},
                                            {"reprojection_rms_px", 0.21},
                                            {"views_used", 3}}}}
                               .dump();

@@ -22,3 +22,6 @@ handeye_add_test(export_tests
   LIBS handeye::io opencv_core opencv_calib3d yaml-cpp tinyxml2::tinyxml2 nlohmann_json::nlohmann_json
   LABELS unit)
 target_include_directories(export_tests SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
+# The pose JSON codec (io/pose_json.hpp).
+handeye_add_test(io_pose_json_tests SOURCES pose_json_test.cpp LIBS handeye::io_json LABELS unit)

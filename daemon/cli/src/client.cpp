@@ -20,6 +20,7 @@
 #include "handeye/cli/commands.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
+#include "handeye/io/pose_json.hpp"
 #include "handeye/io/session.hpp"
 
 namespace handeye::cli {
@@ -264,12 +265,11 @@ std::string describe_line(const std::string& line) {
     if (j.value("views_planned", 0) > 0 && j.value("view", 0) > 0) s << "view " << j.value("view", 0) << " of " << j.value("views_planned", 0) << ": ";
     s << j.value("message", std::string());
     if (j.contains("flange_T_camera")) {
-      const auto& t = j["flange_T_camera"]["translation_m"];
+      const Eigen::Vector3d t = io::pose_from_json(j["flange_T_camera"]).translation();
       const auto& st = j["stddev"]["translation_m"];
       const auto& sr = j["stddev"]["rotation_deg"];
-      s << std::setprecision(2) << " | t = (" << t[0].get<double>() * 1e3 << ", " << t[1].get<double>() * 1e3 << ", "
-        << t[2].get<double>() * 1e3 << ") mm +- (" << st[0].get<double>() * 1e3 << ", " << st[1].get<double>() * 1e3 << ", "
-        << st[2].get<double>() * 1e3 << ") mm, rotation +- " << std::setprecision(4)
+      s << std::setprecision(2) << " | t = (" << t[0] * 1e3 << ", " << t[1] * 1e3 << ", " << t[2] * 1e3 << ") mm +- ("
+        << st[0].get<double>() * 1e3 << ", " << st[1].get<double>() * 1e3 << ", " << st[2].get<double>() * 1e3 << ") mm, rotation +- " << std::setprecision(4)
         << std::max({sr[0].get<double>(), sr[1].get<double>(), sr[2].get<double>()}) << " deg";
     }
     return s.str();
@@ -277,9 +277,9 @@ std::string describe_line(const std::string& line) {
   if (ev == "done") {
     if (!j.value("ok", false)) return "calibration failed: " + j.value("error", std::string("?"));
     const auto& r = j["result"];
-    const auto& t = r["flange_T_camera"]["translation_m"];
-    s << std::setprecision(3) << "calibration stored: flange_T_camera t = (" << t[0].get<double>() * 1e3 << ", "
-      << t[1].get<double>() * 1e3 << ", " << t[2].get<double>() * 1e3 << ") mm, reprojection RMS "
+    const Eigen::Vector3d t = io::pose_from_json(r["flange_T_camera"]).translation();
+    s << std::setprecision(3) << "calibration stored: flange_T_camera t = (" << t[0] * 1e3 << ", " << t[1] * 1e3 << ", "
+      << t[2] * 1e3 << ") mm, reprojection RMS "
       << r["reprojection_rms_px"].get<double>() << " px, " << r["views_used"].get<int>() << " views";
     return s.str();
   }

@@ -11,6 +11,7 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/export.hpp"
 #include "handeye/io/files.hpp"
+#include "handeye/io/pose_json.hpp"
 #include "handeye/io/session.hpp"
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/image.hpp"
@@ -77,12 +78,6 @@ constexpr std::size_t kMaxWatchers = 256;
 // Every line a client or watcher receives is encoded here: bytes that are not UTF-8 (from a file,
 // a controller's reason, a peer's request) are replaced, never a reason to throw.
 std::string encode(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
-
-json pose_json(const core::Pose& p) {
-  const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(p.linear());
-  return {{"translation_m", {p.translation().x(), p.translation().y(), p.translation().z()}},
-          {"quaternion_xyzw", {q[0], q[1], q[2], q[3]}}};
-}
 
 std::string error_line(const std::string& message) { return encode(json{{"ok", false}, {"error", message}}); }
 
@@ -380,7 +375,7 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
     robot_->async_read_pose([respond, answered](const robot::PoseResult& r) {
       if (answered->exchange(true)) return;
       if (!r.ok()) return respond(error_line("pose: " + r.error.message), true);
-      respond(encode(json{{"ok", true}, {"base_T_flange", pose_json(r.sample->base_T_flange)}, {"sequence", r.sample->sequence},
+      respond(encode(json{{"ok", true}, {"base_T_flange", io::pose_to_json(r.sample->base_T_flange)}, {"sequence", r.sample->sequence},
                           {"heartbeat", r.sample->heartbeat}}),
               true);
     });
@@ -648,7 +643,7 @@ void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const
   const robot::MoveResult m = arm.move(arm.rule().request(from, target, speed));  // stopped if not done in time
   if (m.error.code == robot::ErrorCode::kAborted) return respond(error_line("jog: stopped: " + m.error.message), true);
   if (!m.ok()) return respond(error_line("jog: " + m.error.message), true);
-  respond(encode(json{{"ok", true}, {"base_T_flange", pose_json(target)}}), true);
+  respond(encode(json{{"ok", true}, {"base_T_flange", io::pose_to_json(target)}}), true);
 }
 
 void Service::run_grab(const std::string& source, const Responder& respond, const std::string& overlay) {
@@ -705,7 +700,7 @@ void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticke
     json e{{"event", "progress"}, {"stage", p.stage}, {"view", p.view}, {"views_planned", p.views_planned},
            {"views_used", p.views_used}, {"message", p.message}};
     if (p.flange_T_camera) {
-      e["flange_T_camera"] = pose_json(*p.flange_T_camera);
+      e["flange_T_camera"] = io::pose_to_json(*p.flange_T_camera);
       e["stddev"] = {{"rotation_deg", {p.stddev_rotation_deg.x(), p.stddev_rotation_deg.y(), p.stddev_rotation_deg.z()}},
                      {"translation_m", {p.stddev_translation_m.x(), p.stddev_translation_m.y(), p.stddev_translation_m.z()}}};
     }

@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "handeye/core/rotation.hpp"
+#include "handeye/io/pose_json.hpp"
 
 namespace handeye::sim {
 
@@ -371,10 +372,7 @@ void write_ground_truth(const RenderResult& result, const RenderSettings& s,
                {"pitch_m", s.mask.pitch_m},
                {"dot_diameter_m", s.mask.dot_diameter_m},
                {"origin_dot_diameter_m", s.mask.origin_dot_diameter_m}};
-  const Eigen::Vector3d t = camera_T_mask.translation();
-  const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(camera_T_mask.linear());
-  j["camera_T_mask"] = {{"translation_m", {t.x(), t.y(), t.z()}},
-                        {"quaternion_xyzw", {q[0], q[1], q[2], q[3]}}};
+  j["camera_T_mask"] = io::pose_to_json(camera_T_mask);
   j["render"] = {{"inverted", s.inverted},
                  {"blur_sigma_px", s.blur_sigma_px},
                  {"noise_sigma_grey", s.noise_sigma_grey},
