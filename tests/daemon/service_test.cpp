@@ -718,6 +718,8 @@ TEST(ControlConfig, PathsAndThePrincipalPointAreChecked) {
       {camera + "principal_point_px = [0, 0]\n" + rest, ""},  // a corner, given: kept, not replaced by the centre
       {camera + rest + "[control]\nidle_timeout_ms = 10\n", "control.idle_timeout_ms = 10: must be 0 (never) or at least 1000"},
       {camera + rest + "[storage]\nexport_max_files_per_peer = 0\n", "storage.export_max_files_per_peer = 0: must be in [1, 100000]"},
+      {camera + rest + "[control]\nlog_lines_per_source = 0\n", "control.log_lines_per_source = 0: must be in [1, 100000]"},
+      {camera + rest + "[control]\nlog_lines_per_source = 20\nlog_lines_total = 200\n", ""},
   };
   for (const auto& c : cases) {
     try {
@@ -725,6 +727,10 @@ TEST(ControlConfig, PathsAndThePrincipalPointAreChecked) {
       EXPECT_TRUE(c.expected.empty()) << c.text << "was accepted; expected: " << c.expected;
       if (c.text.find("[0, 0]") != std::string::npos) {
         EXPECT_TRUE(cfg.camera.principal_point_px.isZero());
+      }
+      if (c.text.find("log_lines_total = 200") != std::string::npos) {
+        EXPECT_EQ(cfg.control.log_lines_per_source, 20);
+        EXPECT_EQ(cfg.control.log_lines_total, 200);
       }
     } catch (const service::ConfigError& e) {
       EXPECT_FALSE(c.expected.empty()) << c.text << "was refused: " << e.what();

@@ -905,7 +905,10 @@ TEST(System, TcpControlRequiresTheToken) {
   for (int attempt = 0; attempt < 3; ++attempt) {
     port = free_tcp_port();
     ASSERT_GT(port, 0);
-    io::write_file_atomic(dir / "handeyed.toml", generated + "tcp_port = " + std::to_string(port) + "\ntoken_file = \"token\"\n");
+    // The log lines this test looks for come after many refusals from 127.0.0.1: with the default
+    // limit (5 per 10 s) whether they are written or counted would depend on the test's pace.
+    io::write_file_atomic(dir / "handeyed.toml", generated + "tcp_port = " + std::to_string(port) +
+                                                     "\ntoken_file = \"token\"\nlog_lines_per_source = 1000\nlog_lines_total = 1000\n");
     daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                        dir / "handeyed.log");
     if (wait_for_daemon(dir)) break;

@@ -349,6 +349,8 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
     control.fail("idle_timeout_ms", std::to_string(c.control.idle_timeout.count()), "must be 0 (never) or at least 1000");
   }
   control.millis("auth_timeout_ms", c.control.auth_timeout, 100, 600000);
+  control.integer("log_lines_per_source", c.control.log_lines_per_source, 1, 100000);
+  control.integer("log_lines_total", c.control.log_lines_total, 1, 1000000);
   std::int64_t max_out = static_cast<std::int64_t>(c.control.max_output_bytes);
   control.integer64("max_output_bytes", max_out, 65536, 1ll << 30);
   c.control.max_output_bytes = static_cast<std::size_t>(max_out);

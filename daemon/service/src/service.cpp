@@ -109,7 +109,8 @@ Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique
       detector_(std::move(detector)),
       dirs_(StateDirs::open(config_.state_dir)),
       exports_(std::make_unique<Exports>()),
-      gate_(*robot_) {
+      gate_(*robot_),
+      peer_log_(LogLimits{config_.control.log_lines_per_source, config_.control.log_lines_total}) {
   remove_stale_temporaries();
   worker_ = std::thread([this] { worker_loop(); });
 }

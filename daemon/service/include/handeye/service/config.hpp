@@ -100,6 +100,9 @@ struct ControlConfig {
   std::chrono::milliseconds auth_timeout{10000};
   std::size_t max_output_bytes = 4u << 20;  ///< answers queued unread for one client: past it, it is disconnected
   int max_queued_requests = 16;              ///< one client's requests waiting for the worker
+  /// Log lines a peer can cause, per 10 s window: per source (a uid, a TCP address) and in all.
+  int log_lines_per_source = 5;
+  int log_lines_total = 50;
   /// The optional TCP listener: 0 = none (the default). Its peers authenticate with the token.
   int tcp_port = 0;
   std::string tcp_address = "127.0.0.1";  ///< a numeric IPv4 or IPv6 address
