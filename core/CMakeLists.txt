@@ -1,4 +1,5 @@
-# handeye::core: the calibration numerics. Eigen only; no I/O, no third-party types in headers.
+# handeye::core: the calibration numerics. Eigen in its interface (Boost.Math's chi-square inside
+# src/verify.cpp only); no I/O, no third-party types in headers.
 add_library(handeye_core
   src/rotation.cpp
   src/pose.cpp
@@ -13,9 +14,11 @@ add_library(handeye_core
   src/calibrate.cpp
   src/synthetic.cpp
   src/plan.cpp
+  src/verify.cpp
 )
 add_library(handeye::core ALIAS handeye_core)
 target_include_directories(handeye_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(handeye_core PUBLIC Eigen3::Eigen)
+find_package(Boost 1.74 REQUIRED)
+target_link_libraries(handeye_core PUBLIC Eigen3::Eigen PRIVATE Boost::headers)
 target_compile_features(handeye_core PUBLIC cxx_std_20)
 handeye_set_warnings(handeye_core)
