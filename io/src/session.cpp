@@ -567,6 +567,15 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   if (r.stddev.scale_factor_x) sd["scale_factor_x"] = *r.stddev.scale_factor_x;
   j["stddev"] = sd;
   if (auto cov = flange_T_camera_covariance(r.refinement)) j["covariance"]["flange_T_camera"] = vec_json(*cov);
+  // Every global unknown's covariance, named in the solver's order: what a check of the stored
+  // result propagates to its predictions (core/verify.hpp).
+  const auto nu = static_cast<Eigen::Index>(r.refinement.names.size());
+  if (nu >= 6 && r.refinement.covariance.rows() == nu && r.refinement.covariance.cols() == nu && r.refinement.covariance.allFinite()) {
+    json m = json::array();
+    for (Eigen::Index a = 0; a < nu; ++a)
+      for (Eigen::Index b = 0; b < nu; ++b) m.push_back(r.refinement.covariance(a, b));
+    j["covariance"]["unknowns"] = {{"names", r.refinement.names}, {"matrix", m}};
+  }
   j["reprojection_rms_px"] = r.reprojection_rms_px;
   j["reprojection_rms_reported_poses_px"] = r.refinement.rms_reported_px;
   j["leave_one_view_out_rms_px"] = r.loo_prediction_rms_px;
@@ -854,6 +863,18 @@ StoredResult parse_result(const std::string& text, const std::string& file) {
     for (int i = 0; i < 36; ++i) m(i / 6, i % 6) = c.at(static_cast<std::size_t>(i)).number();
     r.flange_T_camera_covariance = m;
   }
+  if (doc.contains("covariance") && doc["covariance"].is_object() && doc["covariance"].contains("unknowns")) {
+    const Node u = root["covariance"]["unknowns"];
+    const Node names = u["names"], matrix = u["matrix"];
+    if (!names.is_array() || names.size() < 6 || names.size() > 32) names.fail("expected an array of 6 to 32 names");
+    const std::size_t n = names.size();
+    if (!matrix.is_array() || matrix.size() != n * n) matrix.fail("expected an array of " + std::to_string(n * n) + " numbers (" + std::to_string(n) + " x " + std::to_string(n) + ", row-major)");
+    UnknownsCovariance c;
+    for (std::size_t i = 0; i < n; ++i) c.names.push_back(names.at(i).string());
+    c.matrix.resize(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(n));
+    for (std::size_t i = 0; i < n * n; ++i) c.matrix(static_cast<Eigen::Index>(i / n), static_cast<Eigen::Index>(i % n)) = matrix.at(i).number();
+    r.unknowns_covariance = std::move(c);
+  }
   if (root.has("reprojection_rms_px")) r.reprojection_rms_px = root["reprojection_rms_px"].number();
   if (root.has("views_used")) r.views_used = root["views_used"].integer(0);
   if (root.has("points_used")) r.points_used = root["points_used"].integer(0);
@@ -861,6 +882,38 @@ StoredResult parse_result(const std::string& text, const std::string& file) {
   read_stages(doc, root, r);
   read_sections(doc, r);
   return r;
+}
+
+core::StoredModel stored_model(const StoredResult& r) {
+  core::StoredModel m;
+  m.flange_T_camera = r.flange_T_camera;
+  m.base_T_mask = r.base_T_mask;
+  m.mask_pose_estimated = r.mask_pose_estimated;
+  m.camera = r.camera;
+  if (!r.unknowns_covariance) {
+    throw InputError(r.file, "covariance.unknowns",
+                     "absent: the result was written before checks existed, or by a linear-only solve; calibrate again to check it");
+  }
+  m.names = r.unknowns_covariance->names;
+  m.covariance = r.unknowns_covariance->matrix;
+  auto noise = [&](const std::string& key) {
+    if (r.noise) {
+      for (const auto& [k, v] : r.noise->rows) {
+        if (k == key) {
+          try {
+            return std::stod(v);
+          } catch (const std::exception&) {
+            break;
+          }
+        }
+      }
+    }
+    throw InputError(r.file, "noise." + key, "absent or not a number: a check needs the result's noise estimates");
+  };
+  m.pixel_sigma_px = noise("pixel_sigma_px");
+  m.flange.translation_m = noise("flange_translation_sigma_m");
+  m.flange.rotation_deg = noise("flange_rotation_sigma_deg");
+  return m;
 }
 
 }  // namespace handeye::io

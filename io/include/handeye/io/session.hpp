@@ -11,6 +11,7 @@
 
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/problem.hpp"
+#include "handeye/core/verify.hpp"
 
 namespace handeye::io {
 
@@ -136,6 +137,12 @@ struct ResultViewRms {
   double rms_px = 0.0;
 };
 
+/// The covariance of a result's global unknowns (rad, m, px), in the order of `names`.
+struct UnknownsCovariance {
+  std::vector<std::string> names;
+  Eigen::MatrixXd matrix;
+};
+
 /// A stored result (handeye-result/1) read back: what exports and the report show. Every consumer
 /// of a result file reads it through parse_result.
 struct StoredResult {
@@ -150,6 +157,9 @@ struct StoredResult {
   /// covariance.flange_T_camera: translation x y z (m) then rotation about the flange x y z axes
   /// (rad); absent in results of a linear-only solve and in older files.
   std::optional<Eigen::Matrix<double, 6, 6>> flange_T_camera_covariance;
+  /// covariance.unknowns: every global unknown's, named in the solver's order (refine.hpp); absent
+  /// in results of a linear-only solve and in files written before issue 13.
+  std::optional<UnknownsCovariance> unknowns_covariance;
   double reprojection_rms_px = 0.0;
   int views_used = 0;
   int points_used = 0;
@@ -172,5 +182,11 @@ struct StoredResult {
 /// Reads a handeye-result/1 text; throws InputError naming the file, the JSON path and the rule.
 /// Keys it does not know are kept (other_sections), not refused: results from newer solvers read.
 StoredResult parse_result(const std::string& result_json, const std::string& file);
+
+/// What a check of a stored result predicts from (core/verify.hpp): its estimate, covariance.unknowns
+/// and the noise section's pixel and flange pose sigmas. Throws InputError naming the file and the
+/// missing key (a result written before issue 13, or of a linear-only solve, has no
+/// covariance.unknowns: calibrate again).
+core::StoredModel stored_model(const StoredResult& result);
 
 }  // namespace handeye::io
