@@ -58,7 +58,7 @@ install(TARGETS handeyectl RUNTIME DESTINATION bin)
 
 # The calibration procedure: robot, camera and detector interfaces only.
 if(TARGET handeye_robot AND TARGET handeye_camera AND TARGET handeye_vision)
-  add_library(handeye_procedure procedure/src/procedure.cpp)
+  add_library(handeye_procedure procedure/src/procedure.cpp procedure/src/check.cpp)
   add_library(handeye::procedure ALIAS handeye_procedure)
   target_include_directories(handeye_procedure PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/procedure/include)
   target_link_libraries(handeye_procedure PUBLIC handeye::core handeye::io handeye_robot handeye_camera handeye_vision
@@ -72,7 +72,7 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
   find_package(Boost 1.74 REQUIRED)
   pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
   add_library(handeye_service service/src/config.cpp service/src/service.cpp service/src/server.cpp service/src/motion_gate.cpp
-                            service/src/log_limiter.cpp service/src/report_hook.cpp)
+                            service/src/log_limiter.cpp service/src/report_hook.cpp service/src/check_command.cpp)
   add_library(handeye::service ALIAS handeye_service)
   target_include_directories(handeye_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service/include)
   target_link_libraries(handeye_service PUBLIC handeye::procedure

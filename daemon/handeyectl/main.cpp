@@ -123,6 +123,9 @@ int main(int argc, char** argv) {
   bool detach = false;
   auto* cal = app.add_subcommand("calibrate", "Run the calibration procedure, showing progress (Ctrl-C aborts it)");
   cal->add_flag("--detach", detach, "Start it and return: it keeps running when this client goes (follow it with watch)");
+  int verify_views = 4;
+  auto* ver = app.add_subcommand("verify", "Check the stored result on new views: holds, or drifted (exit 1); Ctrl-C aborts it");
+  ver->add_option("--views", verify_views, "How many views the calibration did not use")->check(CLI::Range(1, 20));
   app.add_subcommand("abort", "Stop the robot now: abort a calibration, stop a jog, drop queued jogs");
   app.add_subcommand("stop", "The same as abort");
   app.add_subcommand("watch", "Follow every calibration's progress, whoever started it (Ctrl-C ends)");
@@ -198,10 +201,11 @@ int main(int argc, char** argv) {
       if (!export_name.empty()) req["name"] = export_name;
     }
     if (name == "calibrate" && detach) req["detach"] = true;
+    if (name == "verify") req["views"] = verify_views;
     // What moves the robot is aborted on Ctrl-C; closing the connection would stop it too.
-    client.abort_on_interrupt = (name == "calibrate" && !detach) || name == "jog";
+    client.abort_on_interrupt = (name == "calibrate" && !detach) || name == "jog" || name == "verify";
     client.until_accepted = name == "calibrate" && detach;
-    if (name == "calibrate") client.timeout = std::chrono::milliseconds(120000);
+    if (name == "calibrate" || name == "verify") client.timeout = std::chrono::milliseconds(120000);
     if (name == "watch") client.timeout = std::chrono::milliseconds(24L * 3600 * 1000);
     // On a terminal, calibrate draws its progress bar in place; elsewhere, or with --json, lines.
     if (name == "calibrate" && !detach && !raw_json && ::isatty(STDOUT_FILENO) == 1) {

@@ -110,4 +110,34 @@ std::string append_check_line(const std::string& text, const std::string& line, 
   return out;
 }
 
+std::string since_previous_sentence(const core::ResultComparison& c, const std::string& previous_stamp) {
+  std::ostringstream o;
+  o.setf(std::ios::fixed);
+  o.precision(1);
+  const std::string since = previous_stamp.empty() ? "the previous result" : previous_stamp;
+  if (c.largest.empty()) return "unchanged since " + since;
+  o << "moved " << c.max_sigma << " sigma in " << c.largest << " since " << since;
+  return o.str();
+}
+
+std::string with_since_previous(const std::string& text, const core::ResultComparison& c, const std::string& previous_stamp) {
+  json doc;
+  try {
+    doc = json::parse(text);
+  } catch (const json::exception& e) {
+    throw InputError("result.json", "", std::string("not valid JSON: ") + e.what());
+  }
+  if (!doc.is_object()) throw InputError("result.json", "", "expected an object");
+  auto v = [](const Eigen::Vector3d& x) { return json::array({x.x(), x.y(), x.z()}); };
+  doc["since_previous"] = {{"previous", previous_stamp},
+                           {"translation_m", v(c.translation_m)},
+                           {"rotation_deg", v(c.rotation_deg)},
+                           {"translation_sigma", v(c.translation_sigma)},
+                           {"rotation_sigma", v(c.rotation_sigma)},
+                           {"max_sigma", c.max_sigma},
+                           {"largest", c.largest},
+                           {"sentence", since_previous_sentence(c, previous_stamp)}};
+  return doc.dump(2, ' ', false, json::error_handler_t::replace) + "\n";
+}
+
 }  // namespace handeye::io

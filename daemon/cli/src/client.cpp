@@ -255,6 +255,13 @@ std::string describe_line(const std::string& line) {
   std::ostringstream s;
   s << std::fixed;
   if (ev == "accepted" && j.value("watching", false)) return "watching every calibration";
+  if (ev == "accepted" && j.value("check", false)) return "check of the stored result accepted (" + std::to_string(j.value("views", 0)) + " views)";
+  if (ev == "done" && j.value("check", false)) {
+    std::string out = j.contains("sentence") ? j.value("sentence", std::string()) : "check failed: " + j.value("error", std::string("?"));
+    if (j.contains("since_previous")) out += "\nstored result: " + j.value("since_previous", std::string());
+    if (j.contains("history_error")) out += "\n" + j.value("history_error", std::string());
+    return out;
+  }
   if (ev == "accepted") {
     return j.value("detached", false) ? "calibration accepted, detached: it goes on without this client (handeyectl watch follows it)"
                                       : "calibration accepted";

@@ -16,52 +16,16 @@
 #include "handeye/vision/image.hpp"
 #include "handeye/vision/overlay.hpp"
 #include "report_hook.hpp"
+#include "service_parts.hpp"
 
 namespace handeye::service {
 
 using json = nlohmann::ordered_json;
 
-struct Service::Request {
-  nlohmann::ordered_json body;
-};
-
-struct Service::Event {
-  nlohmann::ordered_json body;
-};
-
 std::filesystem::path result_path(const Config& c) { return c.state_dir / "result.json"; }
 std::filesystem::path history_dir(const Config& c) { return c.state_dir / "history"; }
 std::filesystem::path sessions_dir(const Config& c) { return c.state_dir / "sessions"; }
 std::filesystem::path exports_dir(const Config& c) { return c.state_dir / "exports"; }
-
-// The state directory and its subdirectories, opened once at start, never through a link; every
-// file the service reads or writes there goes through these (io::ConfinedDir). Directories get
-// 0750 (the group reads results, nobody else anything; nobody but the service creates, renames
-// or removes an entry, so nobody else can plant a link); one found more open is tightened.
-struct Service::StateDirs {
-  io::ConfinedDir root, history, sessions, exports;
-
-  static io::ConfinedDir tightened(io::ConfinedDir d) {
-    const unsigned mode = d.mode();
-    if ((mode & 0027) != 0) {
-      d.set_mode(mode & 0750);
-      spdlog::warn("{}: mode {:04o} let the group write or others in: set to {:04o}", d.path().string(), mode, mode & 0750);
-    }
-    return d;
-  }
-  static std::unique_ptr<StateDirs> open(const std::filesystem::path& state_dir) {
-    try {
-      if (state_dir.has_parent_path()) std::filesystem::create_directories(state_dir.parent_path());
-      io::ConfinedDir root = tightened(io::ConfinedDir::open(state_dir, true, 0750));
-      io::ConfinedDir history = tightened(root.subdir("history", true, 0750));
-      io::ConfinedDir sessions = tightened(root.subdir("sessions", true, 0750));
-      io::ConfinedDir exports = tightened(root.subdir("exports", true, 0750));
-      return std::make_unique<StateDirs>(StateDirs{std::move(root), std::move(history), std::move(sessions), std::move(exports)});
-    } catch (const std::exception& e) {
-      throw StateDirError(std::string("storage.state_dir: ") + e.what());
-    }
-  }
-};
 
 // Who wrote which file in exports/ since the daemon started, by source_of(peer).
 struct Service::Exports {
@@ -116,6 +80,7 @@ Service::Service(Config config, std::unique_ptr<robot::Robot> robot, std::unique
       exports_(std::make_unique<Exports>()),
       gate_(*robot_) {
   remove_stale_temporaries();
+  load_check_state();
   worker_ = std::thread([this] { worker_loop(); });
 }
 
@@ -230,7 +195,7 @@ bool Service::healthy() const {
 
 std::string Service::status_line() const {
   const auto st = robot_->status();
-  std::string s = calibrating_ ? "calibrating" : "idle";
+  std::string s = verifying_ ? "verifying" : calibrating_ ? "calibrating" : "idle";
   s += "; robot " + std::string(robot::to_string(st.state));
   if (!st.reason.empty()) s += " (" + st.reason + ")";
   // The camera, when it is not well (issue 12: a lost camera stayed lost, silently).
@@ -240,13 +205,23 @@ std::string Service::status_line() const {
   }
   std::lock_guard<std::mutex> lock(mutex_);
   if (!last_event_.empty()) s += "; " + last_event_;
+  if (last_check_) {
+    s += "; last check " + last_check_->time_utc + ": " + last_check_->outcome;
+    if (last_check_->outcome == "holds" || last_check_->outcome == "drifted") {
+      char b[96];
+      std::snprintf(b, sizeof b, " (%.2f px RMS, %.2f expected)", last_check_->rms_px, last_check_->expected_rms_px);
+      s += b;
+    }
+  } else if (!check_history_error_.empty()) {
+    s += "; check history unreadable";
+  }
   return s;
 }
 
 std::string Service::status_json() const {
   const auto st = robot_->status();
   json j{{"ok", true},
-         {"state", calibrating_ ? "calibrating" : "idle"},
+         {"state", verifying_ ? "verifying" : calibrating_ ? "calibrating" : "idle"},
          {"robot", {{"link", std::string(robot::to_string(st.state))}, {"reason", st.reason}, {"reconnects", st.reconnects}}}};
   const camera::CameraHealth cam = camera_->health();
   j["camera"] = {{"device", camera_->device()}, {"state", std::string(camera::to_string(cam.state))}, {"reason", cam.reason},
@@ -258,6 +233,9 @@ std::string Service::status_json() const {
   }
   std::lock_guard<std::mutex> lock(mutex_);
   if (!last_error_.empty()) j["last_error"] = last_error_;
+  if (last_check_) j["last_check"] = json::parse(io::check_record_line(*last_check_));
+  if (!check_history_error_.empty()) j["check_history_error"] = check_history_error_;
+  if (!since_previous_.empty()) j["since_previous"] = since_previous_;
   return encode(j);
 }
 
@@ -348,7 +326,7 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
     respond(encode(json{{"ok", true}, {"authenticated", true}, {"may_move", true}}), true);
     return Next::kRead;
   }
-  const bool moves = cmd == "jog" || cmd == "calibrate";
+  const bool moves = cmd == "jog" || cmd == "calibrate" || cmd == "verify";
   if (moves && !peer.may_move) {
     const std::string who = config_.control.group.empty()
                                 ? std::string("only root may move the robot (control.group is not set)")
@@ -431,8 +409,10 @@ void Service::handle_command(const std::string& cmd, const Request& request, con
             respond);
   } else if (cmd == "calibrate") {
     start_calibration(request, peer, respond);
+  } else if (cmd == "verify") {
+    start_check(request, peer, respond);
   } else {
-    respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, watch, abort, stop, result, history, export, auth)"), true);
+    respond(error_line("unknown cmd \"" + cmd + "\" (status, pose, jog, grab, calibrate, verify, watch, abort, stop, result, history, export, auth)"), true);
   }
 }
 
@@ -486,7 +466,9 @@ void Service::start_calibration(const Request& request, const Peer& peer, const 
   const auto detach_it = req.find("detach");
   if (detach_it != req.end() && !detach_it->is_boolean()) return respond(error_line("calibrate: \"detach\" must be true or false"), true);
   const bool detach = detach_it != req.end() && detach_it->get<bool>();
-  if (calibrating_.exchange(true)) return respond(error_line("calibrate: a calibration is already running"), true);
+  if (calibrating_.exchange(true)) {
+    return respond(error_line(verifying_ ? "calibrate: a check (verify) is running" : "calibrate: a calibration is already running"), true);
+  }
   abort_ = false;
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -673,7 +655,7 @@ void Service::run_grab(const std::string& source, const Responder& respond, cons
   respond(encode(j), true);
 }
 
-void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticket) {
+procedure::ProcedureSettings Service::procedure_settings() const {
   procedure::ProcedureSettings s;
   s.camera.focal_length_px = config_.camera.focal_length_px;
   s.camera.principal_point_px = config_.camera.principal_point_px;
@@ -699,6 +681,11 @@ void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticke
   s.max_leave_one_out_sigma = config_.procedure.max_leave_one_out_sigma;
   s.flange_translation_sigma_m = config_.robot.pose_sigma_m;
   s.flange_rotation_sigma_deg = config_.robot.pose_sigma_deg;
+  return s;
+}
+
+void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticket) {
+  const procedure::ProcedureSettings s = procedure_settings();
   // Its moves pass the gate with the ticket of its request: after an abort none is sent.
   const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);
   procedure::CalibrationProcedure proc(*gated, *camera_, detector_, s, [this, &respond](const procedure::Progress& p) {
@@ -781,7 +768,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     finish();
     return;
   }
-  const std::string text = io::result_to_json(*out.result, out.context);
+  const std::string text = with_comparison(io::result_to_json(*out.result, out.context));
   try {
     dirs_->history.write_file(stamp + ".json", text);
     dirs_->root.write_file("result.json", text);  // the previous result stays until this rename
@@ -799,7 +786,14 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
   {
     std::lock_guard<std::mutex> lock(mutex_);
     last_error_.clear();
+    since_previous_.clear();
+    try {
+      const nlohmann::json stored = nlohmann::json::parse(text);
+      if (stored.contains("since_previous")) since_previous_ = stored["since_previous"].value("sentence", std::string());
+    } catch (const std::exception&) {
+    }
   }
+  if (!since_previous_.empty()) spdlog::info("calibration stored: {}", since_previous_);
   spdlog::info("calibration stored: rms {:.3f} px, {} views", out.result->reprojection_rms_px, out.result->views_used);
   // The calibration report beside the result (report_hook.hpp); its failure is reported, not fatal.
   if (const ReportWritten rep = write_calibration_report(config_, dirs_->root, dirs_->history, stamp, out, text); rep.error.empty()) {

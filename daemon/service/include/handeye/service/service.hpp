@@ -2,13 +2,17 @@
 //
 // Requests are JSON objects, one per line (docs/daemon.md lists them). handle() answers at once
 // what needs no hardware (status, abort, stop, result, history, export) and queues the rest (pose,
-// jog, grab, calibrate) on the service's one worker thread, so that nothing waits on the robot or
+// jog, grab, calibrate, verify) on the service's one worker thread, so that nothing waits on the robot or
 // the camera on the caller's thread. Responses and events go to the Responder, from either thread.
 // Every request gets exactly one final line, whatever happens to it (answered, refused, dropped by
 // an abort, or ended because its client closed); every line is encoded so that nothing a file or
 // a peer holds can make encoding fail.
 //
-// Requests that move the robot (jog, calibrate) are allowed to root and to the configured group on
+// A check of the stored result (verify, check_command.cpp) runs as a calibration does: one at a time,
+// in place of a calibration, aborted by abort, stop and its client closing; each check is appended
+// to state_dir/checks.jsonl (io/check_history.hpp) and reported by status and the STATUS line.
+//
+// Requests that move the robot (jog, calibrate, verify) are allowed to root and to the configured group on
 // the Unix socket, and to TCP peers that sent the token. A TCP peer's first request must be
 // {"cmd": "auth", "token": "..."}: until then every request is refused, and a wrong token ends the
 // connection (handle() says so). Every motion passes the MotionGate: abort and stop halt whatever
@@ -31,6 +35,8 @@
 #include <vector>
 
 #include "handeye/camera/camera.hpp"
+#include "handeye/io/check_history.hpp"
+#include "handeye/procedure/check.hpp"
 #include "handeye/procedure/procedure.hpp"
 #include "handeye/robot/blocking.hpp"
 #include "handeye/robot/robot.hpp"
@@ -153,6 +159,20 @@ class Service {
   void worker_loop();
   std::string status_json() const;
   void run_calibration(const Responder& respond, MotionGate::Ticket ticket);
+  /// The procedure's settings from the configuration (calibration and check).
+  [[nodiscard]] procedure::ProcedureSettings procedure_settings() const;
+  // verify (check_command.cpp): queued like a calibration, run on the worker, recorded.
+  void start_check(const Request& request, const Peer& peer, const Responder& respond);
+  void run_check_job(const Responder& respond, MotionGate::Ticket ticket, int views);
+  /// Appends one record to checks.jsonl (atomically: the whole file replaced) and keeps it as the
+  /// last check; a write that fails is logged and reported in the answer, the result untouched.
+  std::string record_check(const io::CheckRecord& record);
+  /// Reads the last check and the stored result's comparison with its predecessor (at start).
+  void load_check_state();
+  /// The history stamp of the stored result (the newest history/STAMP.json with its bytes); "" if none.
+  [[nodiscard]] std::string stamp_of_stored(const std::string& result_text) const;
+  /// The stored result `text` with its comparison to the result it replaces (since_previous).
+  [[nodiscard]] std::string with_comparison(const std::string& text) const;
   void store_result(const procedure::Outcome& out, std::uint64_t incomplete_frames, const Responder& respond);
   /// Removes the temporary files of interrupted writes from the state directory (at start).
   void remove_stale_temporaries();
@@ -168,7 +188,8 @@ class Service {
   MotionGate gate_;
   LogLimiter peer_log_;
 
-  std::atomic<bool> calibrating_{false};
+  std::atomic<bool> calibrating_{false};  ///< a calibration or a check holds the robot
+  std::atomic<bool> verifying_{false};    ///< ... and it is a check
   std::atomic<bool> abort_{false};
   std::atomic<bool> stopping_{false};
   mutable std::mutex mutex_;
@@ -187,6 +208,9 @@ class Service {
   std::vector<Watcher> watchers_;  ///< clients that asked to watch every calibration
   std::string last_error_;
   std::string last_event_;
+  std::optional<io::CheckRecord> last_check_;  ///< the newest line of checks.jsonl
+  std::string check_history_error_;            ///< checks.jsonl cannot be read: why (named)
+  std::string since_previous_;                 ///< the stored result's since_previous sentence
   std::thread worker_;
 };
 
