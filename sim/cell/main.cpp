@@ -105,6 +105,11 @@ int main(int argc, char** argv) {
   bool render_on_trigger = false;
   app.add_flag("--render-on-trigger", render_on_trigger,
                "Render each frame when it is triggered, never ahead while the arm rests (a frame then costs a render)");
+  std::vector<double> knock;
+  app.add_option("--knock", knock,
+                 "The camera mount knocked: the true flange_T_camera moved by rx ry rz (deg, about the flange axes) and tx ty tz (mm) "
+                 "from the cell's (the written configuration and the truth file say where it now is)")
+      ->expected(6);
   std::string record_file;
   app.add_option("--record", record_file, "At exit, write every command the robot received here (JSON)");
   CLI11_PARSE(app, argc, argv);
@@ -116,8 +121,13 @@ int main(int argc, char** argv) {
   }
 
   // The cell: mask on the table, camera on the flange looking down at it from 0.35 m.
-  const core::Pose flange_T_camera = core::make_pose(
+  const core::Pose mounted = core::make_pose(
       core::euler_to_matrix(Eigen::Vector3d(91.0, 2.0, -1.5) * M_PI / 180, core::kIntrinsicZYX), {0.035, -0.02, 0.075});
+  Eigen::Matrix<double, 6, 1> knock_delta = Eigen::Matrix<double, 6, 1>::Zero();
+  for (std::size_t i = 0; i < knock.size(); ++i) knock_delta[static_cast<Eigen::Index>(i)] = i < 3 ? knock[i] * M_PI / 180 : knock[i] * 1e-3;
+  // The true mount; the cell's start pose and the configuration's guess stay those of the mount
+  // before the knock (the robot is where it was, the camera is not).
+  const core::Pose flange_T_camera = core::perturb_left(mounted, knock_delta);
   const core::Pose base_T_mask =
       core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, 0.2), {0.5, 0.05, 0.0});
   const Eigen::Vector3d centre = base_T_mask * Eigen::Vector3d(0.08, 0.06, 0);
@@ -141,7 +151,7 @@ int main(int argc, char** argv) {
     }
   }
   sc.port = port;
-  sc.initial_base_T_flange = start_camera * flange_T_camera.inverse();
+  sc.initial_base_T_flange = start_camera * mounted.inverse();
   sc.noise_translation_m = pose_noise_m;
   sc.noise_rotation_rad = pose_noise_deg * M_PI / 180;
   sc.max_accel_m_s2 = 2.0;
@@ -245,7 +255,7 @@ int main(int argc, char** argv) {
     const Eigen::Vector3d st = sc.initial_base_T_flange.translation();
     // The mounting guess a drawing would give: 4 mm and 2 degrees off the truth.
     const core::Pose guess =
-        core::perturb_left(flange_T_camera, (Eigen::Matrix<double, 6, 1>() << 0.0, 0.02, 0.025, 0.004, -0.003, 0.0).finished());
+        core::perturb_left(mounted, (Eigen::Matrix<double, 6, 1>() << 0.0, 0.02, 0.025, 0.004, -0.003, 0.0).finished());
     std::ostringstream c;
     c << "# handeyed configuration for the simulated cell (written by handeye-sim)\n";
     if (can_link) {
