@@ -71,7 +71,7 @@ if(HANDEYE_BUILD_BENCH)
 endif()
 
 # Installation and the Debian package (cpack -G DEB) -------------------------------------------
-install(FILES systemd/handeyed.service DESTINATION lib/systemd/system)
+install(FILES systemd/handeyed.service systemd/handeye-verify.service systemd/handeye-verify.timer DESTINATION lib/systemd/system)
 install(FILES systemd/handeye.sysusers DESTINATION lib/sysusers.d RENAME handeye.conf)
 install(FILES systemd/handeye.tmpfiles DESTINATION lib/tmpfiles.d RENAME handeye.conf)
 install(FILES config/handeyed.toml DESTINATION /etc/handeye)

@@ -529,6 +529,23 @@ TEST(System, SystemdUnitVerifiesAndIsHardened) {
   EXPECT_NE(unit.find("\nUMask=0027\n"), std::string::npos);
   EXPECT_NE(unit.find("\nRestartPreventExitStatus=78 73\n"), std::string::npos);
   EXPECT_NE(unit.find("\nStateDirectoryMode=0750\n"), std::string::npos);
+  // Issue 13: the scheduled check (a timer and its oneshot service running handeyectl verify),
+  // verified beside the daemon's unit it requires; hardened; shipped without being enabled.
+  std::string check = io::read_file(std::string(HANDEYE_SOURCE_DIR) + "/systemd/handeye-verify.service");
+  EXPECT_NE(check.find("\nExecStart=/usr/bin/handeyectl verify\n"), std::string::npos);
+  check = std::regex_replace(check, std::regex("/usr/bin/handeyectl"), HANDEYECTL_PATH);
+  io::write_file_atomic(dir / "handeye-verify.service", check);
+  const std::string timer = io::read_file(std::string(HANDEYE_SOURCE_DIR) + "/systemd/handeye-verify.timer");
+  io::write_file_atomic(dir / "handeye-verify.timer", timer);
+  EXPECT_NE(timer.find("\nOnCalendar="), std::string::npos);
+  EXPECT_NE(timer.find("\nWantedBy=timers.target\n"), std::string::npos);
+  const CmdRun tv = run("cd " + dir.string() + " && systemd-analyze verify handeye-verify.timer handeye-verify.service");
+  EXPECT_EQ(tv.status, 0) << tv.out;
+  EXPECT_EQ(tv.out.find("handeye-verify."), std::string::npos) << tv.out;  // no complaint about either unit
+  const CmdRun ts = run("systemd-analyze security --offline=true " + (dir / "handeye-verify.service").string());
+  ASSERT_TRUE(std::regex_search(ts.out, m, std::regex("Overall exposure level for handeye-verify.service: ([0-9.]+)"))) << ts.out;
+  std::printf("systemd-analyze security exposure of the check: %s\n", m[1].str().c_str());
+  EXPECT_LE(std::stod(m[1].str()), 2.5);
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 
@@ -2154,3 +2171,160 @@ TEST(System, JunkFromAnUnauthenticatedPeerIsLoggedBounded) {
   (void)cell.stop_and_record();
   if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
 }
+
+// ---- issue 13 item 3: handeyectl verify on the simulated cell ------------------------------------
+namespace {
+
+struct Cell {
+  fs::path dir;
+  std::unique_ptr<Process> sim, daemon;
+};
+
+// A simulated cell (handeye-sim) and its handeyed in `dir` (state in dir/state, kept across
+// restarts); `extra` goes to handeye-sim (a seed, a knock, the CAN link).
+void start_cell(Cell& cell, const std::string& tag, const std::vector<std::string>& extra) {
+  std::vector<std::string> args = {HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config",
+                                   (cell.dir / "handeyed.toml").string(), "--record", (cell.dir / ("commands_" + tag + ".json")).string(),
+                                   "--lifetime", "240"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  std::error_code ec;
+  fs::remove(cell.dir / "handeyed.toml", ec);
+  cell.sim = std::make_unique<Process>(args, cell.dir / ("sim_" + tag + ".log"));
+  ASSERT_TRUE(wait_for_file(cell.dir / "handeyed.toml", kEventually)) << io::read_file(cell.dir / ("sim_" + tag + ".log"));
+  generous_timing(cell.dir / "handeyed.toml");
+  cell.daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (cell.dir / "handeyed.toml").string()},
+                                          cell.dir / ("handeyed_" + tag + ".log"));
+  ASSERT_TRUE(wait_for_daemon(cell.dir)) << io::read_file(cell.dir / ("handeyed_" + tag + ".log"));
+}
+
+// Stops the daemon and the simulator; every move the simulator recorded lay inside the limits.
+void stop_cell(Cell& cell, const std::string& tag) {
+  EXPECT_EQ(cell.daemon->stop(), 0);
+  EXPECT_EQ(cell.sim->stop(), 0);
+  cell.daemon.reset();
+  cell.sim.reset();
+  const fs::path rec = cell.dir / ("commands_" + tag + ".json");
+  ASSERT_TRUE(wait_for_file(rec, kEventually));
+  const service::Config cfg = service::load_config(cell.dir / "handeyed.toml");
+  const json cmds = json::parse(io::read_file(rec));
+  for (const auto& c : cmds["commands"]) {
+    if (c["kind"] != "move") continue;
+    const core::Pose p = pose_of(c);
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_GE(p.translation()[i], cfg.limits.plan.workspace_min_m[i]) << tag;
+      EXPECT_LE(p.translation()[i], cfg.limits.plan.workspace_max_m[i]) << tag;
+    }
+    EXPECT_LE(c["speed_m_s"].get<double>(), cfg.limits.max_speed_m_s + 1e-9) << tag;
+  }
+}
+
+std::vector<json> check_records(const fs::path& dir) {
+  std::vector<json> out;
+  std::istringstream in(io::read_file(dir / "state" / "checks.jsonl"));
+  for (std::string l; std::getline(in, l);) out.push_back(json::parse(l));
+  return out;
+}
+
+void verify_cell(bool can_link) {
+  Cell cell;
+  cell.dir = fresh_dir(std::string("verify") + (can_link ? "_can" : ""));
+  auto with = [&](std::vector<std::string> a) {
+    if (can_link) a.insert(a.end(), {"--link", "can", "--can-socket", (cell.dir / "can.sock").string()});
+    return a;
+  };
+  const std::vector<std::string> knock = {"--knock", "0.05", "0", "0", "0.3", "0", "0"};  // deg about x, then mm along x
+  start_cell(cell, "first", with({"--seed", "1"}));
+  // No stored result: a clear error naming it, no motion, nothing recorded.
+  const CmdRun none = run(ctl(cell.dir) + " verify");
+  EXPECT_EQ(none.status, 1) << none.out;
+  EXPECT_NE(none.out.find("no calibration result stored yet"), std::string::npos) << none.out;
+  EXPECT_NE(none.out.find("result.json"), std::string::npos) << none.out;
+  const CmdRun cal = run(ctl(cell.dir) + " calibrate");
+  ASSERT_EQ(cal.status, 0) << cal.out;
+  // Unchanged cell: holds, with the figures; stored in checks.jsonl and reported by status.
+  const CmdRun holds = run(ctl(cell.dir) + " verify --views 4");
+  EXPECT_EQ(holds.status, 0) << holds.out << io::read_file(cell.dir / "handeyed_first.log");
+  EXPECT_NE(holds.out.find("holds: prediction error"), std::string::npos) << holds.out;
+  EXPECT_NE(holds.out.find("back at the start pose"), std::string::npos) << holds.out;
+  const json st = json::parse(run(ctl(cell.dir) + " --json status").out);
+  ASSERT_TRUE(st.contains("last_check")) << st.dump();
+  EXPECT_EQ(st["last_check"]["outcome"], "holds");
+  EXPECT_EQ(st["last_check"]["views"], 4);
+  stop_cell(cell, "first");
+
+  // The same cell, the simulator's noise drawn again: still holds (the false alarm property over
+  // seeds; its rate is tested in core's VerifyTest over many more).
+  start_cell(cell, "second", with({"--seed", "2"}));
+  const CmdRun holds2 = run(ctl(cell.dir) + " verify");
+  EXPECT_EQ(holds2.status, 0) << holds2.out;
+  EXPECT_NE(holds2.out.find("holds:"), std::string::npos) << holds2.out;
+  stop_cell(cell, "second");
+
+  // The camera mount knocked by 0.3 mm and 0.05 deg while the cell was off: drifted (exit 1).
+  auto knocked = knock;
+  knocked.insert(knocked.begin(), {"--seed", "3"});
+  start_cell(cell, "knocked", with(knocked));
+  const std::string result_before = io::read_file(cell.dir / "state" / "result.json");
+  const CmdRun drifted = run(ctl(cell.dir) + " verify");
+  EXPECT_EQ(drifted.status, 1) << drifted.out;
+  EXPECT_NE(drifted.out.find("drifted: recalibrate"), std::string::npos) << drifted.out;
+  EXPECT_EQ(io::read_file(cell.dir / "state" / "result.json"), result_before);  // a check never touches the result
+
+  // An abort during a check stops the robot: the last command it got is the stop (no return to
+  // the start pose after it); recorded as aborted.
+  Process client({HANDEYECTL_PATH, "--socket", (cell.dir / "control.sock").string(), "verify", "--views", "6"}, cell.dir / "abort.log");
+  ASSERT_TRUE(wait_for_log(cell.dir / "abort.log", "view 2 of")) << io::read_file(cell.dir / "abort.log");
+  const CmdRun ab = run(ctl(cell.dir) + " abort");
+  EXPECT_EQ(ab.status, 0) << ab.out;
+  const auto rc = client.wait_exit(kEventually);
+  ASSERT_TRUE(rc.has_value());
+  EXPECT_EQ(*rc, 1);
+  EXPECT_NE(io::read_file(cell.dir / "abort.log").find("aborted"), std::string::npos) << io::read_file(cell.dir / "abort.log");
+  const std::vector<json> recs = check_records(cell.dir);
+  ASSERT_EQ(recs.size(), 4u);
+  EXPECT_EQ(recs[0]["outcome"], "holds");
+  EXPECT_EQ(recs[2]["outcome"], "drifted");
+  EXPECT_EQ(recs[3]["outcome"], "aborted");
+  EXPECT_EQ(json::parse(run(ctl(cell.dir) + " --json status").out)["last_check"]["outcome"], "aborted");
+  stop_cell(cell, "knocked");
+  std::string last;
+  for (const auto& c : json::parse(io::read_file(cell.dir / "commands_knocked.json"))["commands"]) last = c["kind"];
+  EXPECT_EQ(last, "stop");
+
+  // Recalibrated on the knocked cell: the new result is compared with the previous one.
+  knocked[1] = "4";
+  start_cell(cell, "recalibrated", with(knocked));
+  const CmdRun recal = run(ctl(cell.dir) + " calibrate");
+  ASSERT_EQ(recal.status, 0) << recal.out;
+  const json stored = json::parse(io::read_file(cell.dir / "state" / "result.json"));
+  ASSERT_TRUE(stored.contains("since_previous")) << stored.dump();
+  EXPECT_GT(stored["since_previous"]["max_sigma"].get<double>(), 5.0);
+  EXPECT_NE(stored["since_previous"]["sentence"].get<std::string>().find("sigma in translation x since"), std::string::npos)
+      << stored["since_previous"].dump();
+  const CmdRun after = run(ctl(cell.dir) + " verify");
+  EXPECT_EQ(after.status, 0) << after.out;
+  EXPECT_NE(after.out.find("stored result: moved"), std::string::npos) << after.out;
+
+  // A corrupt history file: status names it and its line, nothing crashes, the next check appends.
+  EXPECT_EQ(cell.daemon->stop(), 0);
+  {
+    std::ofstream f(cell.dir / "state" / "checks.jsonl", std::ios::app);
+    f << "{\"format\": \"handeye-check/1\", \"outcome\": 7}\n";
+  }
+  cell.daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (cell.dir / "handeyed.toml").string()},
+                                          cell.dir / "handeyed_corrupt.log");
+  ASSERT_TRUE(wait_for_daemon(cell.dir));
+  const json bad = json::parse(run(ctl(cell.dir) + " --json status").out);
+  ASSERT_TRUE(bad.contains("check_history_error")) << bad.dump();
+  EXPECT_NE(bad["check_history_error"].get<std::string>().find("checks.jsonl: line 6"), std::string::npos) << bad.dump();
+  const CmdRun again = run(ctl(cell.dir) + " verify");
+  EXPECT_EQ(again.status, 0) << again.out;
+  EXPECT_NE(io::read_file(cell.dir / "state" / "checks.jsonl").find("\"outcome\": 7}\n{"), std::string::npos);  // kept as it was
+  stop_cell(cell, "recalibrated");
+  if (!::testing::Test::HasFailure()) fs::remove_all(cell.dir);
+}
+
+}  // namespace
+
+TEST(System, VerifyHoldsDriftsAbortsAndRecordsOverModbus) { verify_cell(false); }
+TEST(System, VerifyHoldsDriftsAbortsAndRecordsOverCan) { verify_cell(true); }
