@@ -2287,8 +2287,9 @@ void verify_cell(bool can_link) {
   EXPECT_EQ(recs[3]["outcome"], "aborted");
   EXPECT_EQ(json::parse(run(ctl(cell.dir) + " --json status").out)["last_check"]["outcome"], "aborted");
   stop_cell(cell, "knocked");
+  const json knocked_cmds = json::parse(io::read_file(cell.dir / "commands_knocked.json"));
   std::string last;
-  for (const auto& c : json::parse(io::read_file(cell.dir / "commands_knocked.json"))["commands"]) last = c["kind"];
+  for (const auto& c : knocked_cmds["commands"]) last = c["kind"];
   EXPECT_EQ(last, "stop");
 
   // Recalibrated on the knocked cell: the new result is compared with the previous one.
@@ -2298,8 +2299,11 @@ void verify_cell(bool can_link) {
   ASSERT_EQ(recal.status, 0) << recal.out;
   const json stored = json::parse(io::read_file(cell.dir / "state" / "result.json"));
   ASSERT_TRUE(stored.contains("since_previous")) << stored.dump();
-  EXPECT_GT(stored["since_previous"]["max_sigma"].get<double>(), 5.0);
-  EXPECT_NE(stored["since_previous"]["sentence"].get<std::string>().find("sigma in translation x since"), std::string::npos)
+  // The knock (0.05 deg about x, 0.3 mm along x) stands out on those two axes, in sigmas.
+  EXPECT_GT(std::abs(stored["since_previous"]["translation_sigma"][0].get<double>()), 5.0) << stored["since_previous"].dump();
+  EXPECT_GT(std::abs(stored["since_previous"]["rotation_sigma"][0].get<double>()), 5.0) << stored["since_previous"].dump();
+  EXPECT_NEAR(stored["since_previous"]["translation_m"][0].get<double>(), 3e-4, 1e-4);
+  EXPECT_NE(stored["since_previous"]["sentence"].get<std::string>().find(" sigma in "), std::string::npos)
       << stored["since_previous"].dump();
   const CmdRun after = run(ctl(cell.dir) + " verify");
   EXPECT_EQ(after.status, 0) << after.out;
