@@ -756,3 +756,61 @@ TEST(ControlConfig, PathsAndThePrincipalPointAreChecked) {
   }
   fs::remove_all(dir);
 }
+
+// Issue 13: the last check (state_dir/checks.jsonl) in status and the STATUS line; a corrupt
+// history is reported by name and line, never fatal; verify needs a stored result and the
+// permission to move.
+TEST(ServiceCheck, LastCheckAndHistoryErrorsAreReported) {
+  const fs::path dir = fresh_dir("check_history");
+  fs::create_directories(dir / "keep");
+  const std::string line =
+      R"({"format": "handeye-check/1", "time_utc": "2026-12-15T05:03:01Z", "result": "20261215T050257Z", "outcome": "holds", )"
+      R"("message": "holds: ...", "views": 4, "points": 252, "rms_px": 0.07, "expected_rms_px": 0.06})" "\n";
+  {
+    Cell cell("check_status", [&](service::Config& c) {
+      fs::create_directories(c.state_dir);
+      std::ofstream(c.state_dir / "checks.jsonl") << line;
+    });
+    Replies replies;
+    service::Peer peer = unix_peer(0, true);
+    cell.service->handle(R"({"cmd": "status"})", peer, replies.responder());
+    const json st = replies.final_line(1);
+    ASSERT_TRUE(st.contains("last_check")) << st.dump();
+    EXPECT_EQ(st["last_check"]["outcome"], "holds");
+    EXPECT_EQ(st["last_check"]["views"], 4);
+    EXPECT_FALSE(st.contains("check_history_error")) << st.dump();
+    EXPECT_NE(cell.service->status_line().find("; last check 2026-12-15T05:03:01Z: holds (0.07 px RMS, 0.06 expected)"),
+              std::string::npos)
+        << cell.service->status_line();
+    // No stored result: the error names it; nothing moved.
+    Client c;
+    cell.service->handle(R"({"cmd": "verify"})", peer, c.responder());
+    const auto f = c.finals(1);
+    ASSERT_EQ(f.size(), 1u);
+    EXPECT_EQ(f[0]["ok"], false);
+    EXPECT_NE(f[0]["error"].get<std::string>().find("no calibration result stored yet"), std::string::npos) << f[0].dump();
+    EXPECT_NE(f[0]["error"].get<std::string>().find("result.json"), std::string::npos) << f[0].dump();
+    EXPECT_EQ(cell.robot->moves(), 0u);
+    // Bad views and a peer that may not move are refused at the request.
+    Replies r2;
+    cell.service->handle(R"({"cmd": "verify", "views": 0})", peer, r2.responder());
+    EXPECT_NE(r2.final_line(1)["error"].get<std::string>().find("\"views\" must be an integer from 1 to 20"), std::string::npos);
+    service::Peer nobody = unix_peer(1000, false);
+    cell.service->handle(R"({"cmd": "verify"})", nobody, r2.responder());
+    EXPECT_NE(r2.final_line(2)["error"].get<std::string>().find("verify: not permitted"), std::string::npos);
+  }
+  {
+    Cell cell("check_corrupt", [&](service::Config& c) {
+      fs::create_directories(c.state_dir);
+      std::ofstream(c.state_dir / "checks.jsonl") << line << "{\"format\": \"handeye-check/1\", \"outcome\": 7}\n";
+    });
+    Replies replies;
+    service::Peer peer = unix_peer(0, true);
+    cell.service->handle(R"({"cmd": "status"})", peer, replies.responder());
+    const json st = replies.final_line(1);
+    ASSERT_TRUE(st.contains("check_history_error")) << st.dump();
+    EXPECT_NE(st["check_history_error"].get<std::string>().find("checks.jsonl: line 2"), std::string::npos) << st.dump();
+    EXPECT_NE(cell.service->status_line().find("check history unreadable"), std::string::npos) << cell.service->status_line();
+  }
+  fs::remove_all(dir);
+}
