@@ -169,7 +169,6 @@ CheckOutcome run_check(robot::Robot& robot, camera::Camera& camera, const Detect
     out.kind = CheckOutcome::Kind::kFailed;
     out.error = e.what();
   }
-  out.moves_commanded = v.moves;
   if (out.kind != CheckOutcome::Kind::kChecked && v.moves > 0) v.stop();  // nothing but a stop after a failure
   // Back to the start pose, unless aborted or the link or the controller forbids motion.
   if (started && v.moves > 0 && v.may_move() && out.kind != CheckOutcome::Kind::kAborted) {
