@@ -2,6 +2,11 @@ add_executable(bench_core speed_bench.cpp)
 target_link_libraries(bench_core PRIVATE handeye::core benchmark::benchmark)
 handeye_set_warnings(bench_core)
 
+# The check of a stored result: detection power against the knock size, false alarms (issue 13).
+add_executable(verify_report verify_report.cpp)
+target_link_libraries(verify_report PRIVATE handeye::core)
+handeye_set_warnings(verify_report)
+
 # The accuracy report compares with OpenCV's hand-eye methods: OpenCV is used here only.
 find_package(OpenCV QUIET COMPONENTS core calib3d)
 if(OpenCV_FOUND)

@@ -1,6 +1,7 @@
 // The calibration procedure against the simulated cell: the simulated robot over Modbus/TCP on
 // 127.0.0.1 (driven by the real driver) and a camera rendering the mask from the robot's true pose.
 #include "handeye/procedure/procedure.hpp"
+#include "handeye/procedure/check.hpp"
 
 #include <gtest/gtest.h>
 
@@ -520,5 +521,89 @@ TEST(Procedure, ACameraThatGivesNoFrameStopsTheRunAfterABoundedNumberOfViews) {
   for (int i = 0; i < 200 && rig.sim->moving(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   EXPECT_FALSE(rig.sim->moving());
   EXPECT_LE(camera.grabs, 6 + 3 * s.grab_attempts);
+  expect_commands_within_limits(rig, s);
+}
+
+// ---- issue 13: the check of a stored result (procedure/check.hpp) on the simulated robot -------
+namespace {
+
+struct Calibrated {
+  core::StoredModel model;
+  std::vector<core::Pose> recorded;
+};
+
+Calibrated calibrate_rig(Rig& rig, const procedure::ProcedureSettings& s) {
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
+  std::atomic<bool> abort{false};
+  const procedure::Outcome out = proc.run(abort);
+  EXPECT_TRUE(out.ok) << out.error;
+  Calibrated c;
+  if (!out.ok) return c;
+  c.model = core::stored_model_of(*out.result);
+  for (const auto& v : out.session.views) c.recorded.push_back(v.base_T_flange);
+  return c;
+}
+
+}  // namespace
+
+TEST(Check, UnchangedCellHoldsWithinTheLimitsApartFromTheRecordedViews) {
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  const auto s = settings_for(rig.cell, true);
+  const Calibrated cal = calibrate_rig(rig, s);
+  ASSERT_FALSE(cal.recorded.empty());
+  const std::size_t before = rig.sim->commands().size();
+  procedure::CheckSettings cs;
+  cs.procedure = s;
+  cs.plan.views = 4;
+  std::atomic<bool> abort{false};
+  const procedure::CheckOutcome out =
+      procedure::run_check(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), cs, cal.model, cal.recorded, abort);
+  ASSERT_EQ(out.kind, procedure::CheckOutcome::Kind::kChecked) << out.error;
+  ASSERT_TRUE(out.check);
+  EXPECT_EQ(out.check->verdict, core::CheckVerdict::kHolds) << out.check->sentence;
+  EXPECT_EQ(out.views.size(), 4u);
+  EXPECT_TRUE(out.returned);
+  EXPECT_EQ(out.moves_commanded, 5);  // 4 views and the return
+  for (const auto& p : out.planned) {
+    for (const auto& r : cal.recorded) {
+      EXPECT_TRUE(core::translation_error_m(p, r) >= cs.plan.min_separation_m || core::rotation_error_deg(p, r) >= cs.plan.min_separation_deg);
+    }
+  }
+  EXPECT_GT(rig.sim->commands().size(), before);
+  expect_commands_within_limits(rig, s);
+  EXPECT_LT(core::translation_error_m(rig.sim->true_base_T_flange(), rig.cell.start_flange()), 1e-3);
+}
+
+TEST(Check, AMovedMountDriftsAndAFaultEndsTheCheckWithNoFurtherMotion) {
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  const auto s = settings_for(rig.cell, true);
+  const Calibrated cal = calibrate_rig(rig, s);
+  ASSERT_FALSE(cal.recorded.empty());
+  procedure::CheckSettings cs;
+  cs.procedure = s;
+  std::atomic<bool> abort{false};
+  // The stored result 0.5 mm off the mount in x: what a knocked camera looks like to the check.
+  core::StoredModel knocked = cal.model;
+  knocked.flange_T_camera.translation().x() += 5e-4;
+  const procedure::CheckOutcome drifted =
+      procedure::run_check(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), cs, knocked, cal.recorded, abort);
+  ASSERT_TRUE(drifted.check) << drifted.error;
+  EXPECT_EQ(drifted.check->verdict, core::CheckVerdict::kDrifted) << drifted.check->sentence;
+  // A fault during the first move: failed with the controller's reason, no move after it (no return).
+  rig.sim->fault_during_next_move(17, 0.5);
+  const auto moves = [&] {
+    int n = 0;
+    for (const auto& c : rig.sim->commands()) n += c.kind == sim::CommandRecord::Kind::kMove;
+    return n;
+  };
+  const int before = moves();
+  const procedure::CheckOutcome failed =
+      procedure::run_check(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), cs, cal.model, cal.recorded, abort);
+  EXPECT_EQ(failed.kind, procedure::CheckOutcome::Kind::kFailed);
+  EXPECT_NE(failed.error.find("move failed"), std::string::npos) << failed.error;
+  EXPECT_FALSE(failed.returned);
+  EXPECT_EQ(moves(), before + 1);
   expect_commands_within_limits(rig, s);
 }
