@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <boost/math/distributions/chi_squared.hpp>
+#include <boost/math/distributions/fisher_f.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -89,6 +90,11 @@ StoredModel stored_model_of(const CalibrationResult& r) {
   m.covariance = r.refinement.covariance;
   m.pixel_sigma_px = r.noise.pixel_sigma_px;
   m.flange = r.noise.flange;
+  m.pixel_dof = r.noise.redundancy_pixel;
+  if (r.noise.flange_origin == VarianceOrigin::kEstimated || r.noise.flange_origin == VarianceOrigin::kEstimatedWithPrior) {
+    m.flange_rotation_dof = r.noise.redundancy_flange_rotation;
+    m.flange_translation_dof = r.noise.redundancy_flange_translation;
+  }
   return m;
 }
 
@@ -171,10 +177,15 @@ PredictionCheck check_prediction(const StoredModel& model, const MaskGeometry& m
   Eigen::VectorXd d(dim);
   Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(dim, dim);
   Eigen::MatrixXd PJ(dim, static_cast<Eigen::Index>(model.names.size()));
+  // The parts of Cov(d) each estimated variance scales: pixel, flange rotation, flange translation.
+  Eigen::MatrixXd part_px = Eigen::MatrixXd::Zero(dim, dim), part_r = part_px, part_t = part_px;
   for (int k = 0; k < n; ++k) {
     const ViewTerms& t = terms[static_cast<std::size_t>(k)];
     d.segment<6>(6 * k) = t.P * t.e;
-    cov.block<6, 6>(6 * k, 6 * k) = s2 * t.P * t.P.transpose() + Matrix6d(sdiag.asDiagonal());
+    part_px.block<6, 6>(6 * k, 6 * k) = s2 * t.P * t.P.transpose();
+    part_r.block<3, 3>(6 * k, 6 * k) = sdiag.head<3>().asDiagonal();
+    part_t.block<3, 3>(6 * k + 3, 6 * k + 3) = sdiag.tail<3>().asDiagonal();
+    cov.block<6, 6>(6 * k, 6 * k) = part_px.block<6, 6>(6 * k, 6 * k) + Matrix6d(sdiag.asDiagonal());
     PJ.middleRows(6 * k, 6) = t.P * t.J;
   }
   cov += PJ * model.covariance * PJ.transpose();
@@ -184,15 +195,33 @@ PredictionCheck check_prediction(const StoredModel& model, const MaskGeometry& m
   }
   out.statistic = d.dot(ldlt.solve(d));
   out.degrees_of_freedom = dim;
-  const boost::math::chi_squared dist(dim);
-  out.threshold = boost::math::quantile(boost::math::complement(dist, false_alarm_rate));
-  out.p_value = std::isfinite(out.statistic) ? boost::math::cdf(boost::math::complement(dist, std::max(0.0, out.statistic))) : 0.0;
+  // Satterthwaite: each group's share of E[T] = dim, and its variance estimate's dof.
+  double inv_nu = 0;
+  const std::pair<const Eigen::MatrixXd*, double> groups[] = {
+      {&part_px, model.pixel_dof}, {&part_r, model.flange_rotation_dof}, {&part_t, model.flange_translation_dof}};
+  for (const auto& [part, r] : groups) {
+    const double w = ldlt.solve(*part).trace() / dim;
+    if (r > 0 && std::isfinite(r)) inv_nu += w * w / r;
+  }
+  out.variance_dof = inv_nu > 0 ? 1.0 / inv_nu : 0.0;
+  const double t_clamped = std::isfinite(out.statistic) ? std::max(0.0, out.statistic) : 0.0;
+  if (out.variance_dof > 0) {
+    const boost::math::fisher_f dist(dim, out.variance_dof);
+    out.threshold = dim * boost::math::quantile(boost::math::complement(dist, false_alarm_rate));
+    out.p_value = std::isfinite(out.statistic) ? boost::math::cdf(boost::math::complement(dist, t_clamped / dim)) : 0.0;
+  } else {
+    const boost::math::chi_squared dist(dim);
+    out.threshold = boost::math::quantile(boost::math::complement(dist, false_alarm_rate));
+    out.p_value = std::isfinite(out.statistic) ? boost::math::cdf(boost::math::complement(dist, t_clamped)) : 0.0;
+  }
   out.verdict = std::isfinite(out.statistic) && out.statistic <= out.threshold ? CheckVerdict::kHolds : CheckVerdict::kDrifted;
 
   const std::string figures = "prediction error " + fixed(out.rms_px, 2) + " px RMS (" + fixed(out.rms_mm, 3) +
                               " mm at the mask) where " + fixed(out.expected_rms_px, 2) + " px (" + fixed(out.expected_rms_mm, 3) +
                               " mm) is expected; statistic " + fixed(out.statistic, 1) + " against " + fixed(out.threshold, 1) +
-                              " (chi-square, " + std::to_string(dim) + " degrees of freedom, false alarm rate " +
+                              (out.variance_dof > 0 ? " (F, " + std::to_string(dim) + " and " + fixed(out.variance_dof, 0) + " degrees of freedom"
+                                                         : " (chi-square, " + std::to_string(dim) + " degrees of freedom") +
+                              ", false alarm rate " +
                               fixed(100 * false_alarm_rate, 2) + " %), " + std::to_string(n) + " views";
   out.sentence = out.verdict == CheckVerdict::kHolds ? "holds: " + figures : "drifted: recalibrate — " + figures;
   return out;

@@ -53,6 +53,7 @@ CheckRecord record_of(const json& j, const std::string& file, const std::string&
   num("expected_rms_mm", r.expected_rms_mm);
   num("statistic", r.statistic);
   num("threshold", r.threshold);
+  num("variance_dof", r.variance_dof);
   num("false_alarm_rate", r.false_alarm_rate);
   num("p_value", r.p_value);
   return r;
@@ -71,6 +72,7 @@ std::string check_record_line(const CheckRecord& r) {
     j["expected_rms_mm"] = r.expected_rms_mm;
     j["statistic"] = r.statistic;
     j["degrees_of_freedom"] = r.degrees_of_freedom;
+    j["variance_dof"] = r.variance_dof;
     j["threshold"] = r.threshold;
     j["false_alarm_rate"] = r.false_alarm_rate;
     j["p_value"] = r.p_value;

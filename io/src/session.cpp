@@ -913,6 +913,31 @@ core::StoredModel stored_model(const StoredResult& r) {
   m.pixel_sigma_px = noise("pixel_sigma_px");
   m.flange.translation_m = noise("flange_translation_sigma_m");
   m.flange.rotation_deg = noise("flange_rotation_sigma_deg");
+  // The variance estimates' degrees of freedom (absent in older files: taken as known).
+  auto row = [&](const std::string& key) -> std::optional<std::string> {
+    if (r.noise) {
+      for (const auto& [k, v] : r.noise->rows) {
+        if (k == key) return v;
+      }
+    }
+    return std::nullopt;
+  };
+  auto dof = [&](const std::string& key) {
+    const auto v = row(key);
+    if (!v) return 0.0;
+    try {
+      const double x = std::stod(*v);
+      return std::isfinite(x) && x > 0 ? x : 0.0;
+    } catch (const std::exception&) {
+      throw InputError(r.file, "noise." + key, "not a number");
+    }
+  };
+  m.pixel_dof = dof("redundancy.pixel");
+  const std::string origin = row("flange_origin").value_or("estimated");
+  if (origin == "estimated" || origin == "estimated_with_prior") {
+    m.flange_rotation_dof = dof("redundancy.flange_rotation");
+    m.flange_translation_dof = dof("redundancy.flange_translation");
+  }
   return m;
 }
 

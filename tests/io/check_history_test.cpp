@@ -85,6 +85,10 @@ TEST(CheckHistory, ResultCarriesTheCovarianceACheckNeeds) {
   EXPECT_NEAR(m.pixel_sigma_px, direct.pixel_sigma_px, 1e-12);
   EXPECT_NEAR(m.flange.translation_m, direct.flange.translation_m, 1e-15);
   EXPECT_NEAR(m.flange.rotation_deg, direct.flange.rotation_deg, 1e-12);
+  EXPECT_NEAR(m.pixel_dof, direct.pixel_dof, 1e-9 * direct.pixel_dof);
+  EXPECT_NEAR(m.flange_rotation_dof, direct.flange_rotation_dof, 1e-9 * (1 + direct.flange_rotation_dof));
+  EXPECT_NEAR(m.flange_translation_dof, direct.flange_translation_dof, 1e-9 * (1 + direct.flange_translation_dof));
+  EXPECT_GT(m.pixel_dof, 0.0);
   // An older result without it: the error names the key.
   io::StoredResult old = back;
   old.unknowns_covariance.reset();

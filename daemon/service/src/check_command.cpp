@@ -44,7 +44,7 @@ json figures_json(const core::PredictionCheck& c) {
   }
   return {{"verdict", core::to_string(c.verdict)}, {"sentence", c.sentence}, {"views", c.views}, {"points", c.points},
           {"rms_px", c.rms_px}, {"expected_rms_px", c.expected_rms_px}, {"rms_mm", c.rms_mm}, {"expected_rms_mm", c.expected_rms_mm},
-          {"statistic", c.statistic}, {"degrees_of_freedom", c.degrees_of_freedom}, {"threshold", c.threshold},
+          {"statistic", c.statistic}, {"degrees_of_freedom", c.degrees_of_freedom}, {"variance_dof", c.variance_dof}, {"threshold", c.threshold},
           {"false_alarm_rate", c.false_alarm_rate}, {"p_value", c.p_value}, {"per_view", views}};
 }
 
@@ -68,6 +68,7 @@ io::CheckRecord record_of(const procedure::CheckOutcome& out, const std::string&
   r.expected_rms_mm = c.expected_rms_mm;
   r.statistic = c.statistic;
   r.degrees_of_freedom = c.degrees_of_freedom;
+  r.variance_dof = c.variance_dof;
   r.threshold = c.threshold;
   r.false_alarm_rate = c.false_alarm_rate;
   r.p_value = c.p_value;

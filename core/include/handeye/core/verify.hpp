@@ -13,9 +13,13 @@
 // The test statistic is the view-pose statistic: each view's error is reduced to the flange pose
 // correction that explains it best, d_k = -(B_k^T B_k)^-1 B_k^T e_k (six numbers: what a moved
 // camera mount changes), and T = d^T Cov(d)^-1 d over the stacked d of all views, Cov(d) from the
-// Sigma above (the shared part correlating the views). Unchanged, T follows chi-square with 6N
-// degrees of freedom (to first order, Gaussian errors); the verdict is kDrifted when T exceeds the
-// chi-square quantile at 1 - false_alarm_rate. The statistic is insensitive to a pixel sigma that
+// Sigma above (the shared part correlating the views). With the variances known, T follows
+// chi-square with 6N degrees of freedom (to first order, Gaussian errors). They are estimated (from
+// the calibration's views, with r degrees of freedom each): T / 6N then follows Fisher's F with 6N
+// and nu degrees of freedom, nu = 1 / sum_g (w_g^2 / r_g) over the pixel, flange rotation and
+// flange translation groups, w_g the group's share of E[T] (Satterthwaite). The verdict is kDrifted
+// when T exceeds that distribution's quantile at 1 - false_alarm_rate (chi-square's when nu is
+// infinite: every variance known). The statistic is insensitive to a pixel sigma that
 // is somewhat off (its pixel part is small beside the pose part), where a test on all 2 x points
 // coordinates would raise false alarms for a pixel sigma 10 % too small.
 #pragma once
@@ -47,6 +51,11 @@ struct StoredModel {
   Eigen::MatrixXd covariance;  ///< of the global unknowns, in `names` order (rad, m, px)
   double pixel_sigma_px = 0.0;
   FlangePoseSigma flange;      ///< per axis, as estimated or declared
+  /// Degrees of freedom of the variance estimates (the noise model's redundancies): an estimated
+  /// sigma is itself uncertain, sigma_hat^2 ~ sigma^2 chi-square(r) / r. 0: known (declared, fixed).
+  double pixel_dof = 0.0;
+  double flange_rotation_dof = 0.0;
+  double flange_translation_dof = 0.0;
 };
 
 /// The stored model of a solved calibration (its refinement's covariance and noise estimates).
@@ -80,7 +89,8 @@ struct PredictionCheck {
   double expected_rms_mm = 0.0;
   double statistic = 0.0;        ///< T, the view-pose statistic
   int degrees_of_freedom = 0;    ///< 6 x views
-  double threshold = 0.0;        ///< chi-square quantile at 1 - false_alarm_rate
+  double variance_dof = 0.0;     ///< nu, the noise estimates' effective degrees of freedom (0: known, chi-square)
+  double threshold = 0.0;        ///< quantile of 6N F(6N, nu) (or chi-square(6N)) at 1 - false_alarm_rate
   double false_alarm_rate = 0.0;
   double p_value = 1.0;          ///< P(chi-square >= T): how often an unchanged cell gives as much
   std::vector<CheckViewFigures> per_view;

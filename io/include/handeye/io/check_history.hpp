@@ -27,6 +27,7 @@ struct CheckRecord {
   double expected_rms_mm = 0.0;
   double statistic = 0.0;
   int degrees_of_freedom = 0;
+  double variance_dof = 0.0;  ///< the noise estimates' (0: known, chi-square)
   double threshold = 0.0;
   double false_alarm_rate = 0.0;
   double p_value = 0.0;
