@@ -13,6 +13,7 @@ add_library(handeye_core
   src/calibrate.cpp
   src/synthetic.cpp
   src/plan.cpp
+  src/next_view.cpp
 )
 add_library(handeye::core ALIAS handeye_core)
 target_include_directories(handeye_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -42,6 +42,12 @@ ScaledView scaled(const ViewGram& v, double sigma2, const Vector6d& s) {
 
 }  // namespace
 
+Eigen::MatrixXd reduced_information(const ViewGram& view, double sigma2, const Vector6d& s) {
+  const ScaledView v = scaled(view, sigma2, s);
+  const Eigen::LLT<Matrix6d> Dllt(v.D);
+  return v.A - v.C * Dllt.solve(v.C.transpose());
+}
+
 MixedSolution solve_mixed(const std::vector<ViewGram>& views, double sigma2, const Vector6d& s, double mu,
                           Statistics statistics, const std::vector<Vector6d>* current) {
   MixedSolution out;

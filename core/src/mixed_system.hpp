@@ -38,6 +38,10 @@ struct ViewGram {
 /// Builds a ViewGram from the stacked weighted matrix [J B e] (rows: residuals).
 ViewGram gram_of(const Eigen::MatrixXd& stacked, int num_params);
 
+/// One view's reduced information A - C D^-1 C^T (scaled by sigma2 and s as solve_mixed scales
+/// it): its pixel information with its pose correction eliminated. Needs no other view.
+Eigen::MatrixXd reduced_information(const ViewGram& view, double sigma2, const Vector6d& s);
+
 /// What a solve of the reduced system returns.
 struct MixedSolution {
   Eigen::VectorXd d_theta;               ///< increment of the global unknowns

@@ -589,4 +589,16 @@ Eigen::MatrixXd cramer_rao_bound(const CalibrationProblem& problem, const ModelP
   return sol.covariance;
 }
 
+std::vector<Eigen::MatrixXd> view_information(const CalibrationProblem& problem, const ModelParameters& parameters,
+                                              const RefineOptions& options, double sigma_px,
+                                              const FlangePoseSigma& flange) {
+  const ReprojectionModel model(problem, options);
+  const Solve st(problem, model, parameters);
+  const Vector6d s = detail::pose_sigmas(std::pow(flange.rotation_deg * kDeg, 2), std::pow(flange.translation_m, 2));
+  std::vector<Eigen::MatrixXd> out;
+  out.reserve(problem.views.size());
+  for (const ViewGram& g : grams(st, false)) out.push_back(detail::reduced_information(g, sigma_px * sigma_px, s));
+  return out;
+}
+
 }  // namespace handeye::core

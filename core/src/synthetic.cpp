@@ -129,4 +129,49 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
   return s;
 }
 
+SyntheticCell::SyntheticCell(const SyntheticSceneOptions& options) : o_(options), true_camera_(options.camera), rng_(options.seed) {
+  true_camera_.principal_point_px += o_.principal_point_offset_px;
+  true_camera_.k1 += o_.lens_k1;
+  true_camera_.k2 += o_.lens_k2;
+}
+
+Pose SyntheticCell::start_base_T_flange() const {
+  const Eigen::Vector3d centre = o_.base_T_mask * Eigen::Vector3d((o_.mask.cols - 1) * o_.mask.pitch_m / 2,
+                                                                  (o_.mask.rows - 1) * o_.mask.pitch_m / 2, 0);
+  const Eigen::Vector3d start_pos = centre - o_.standoff_m * o_.base_T_mask.linear().col(2);
+  const Eigen::Matrix3d R =
+      look_at(start_pos, centre, o_.base_T_mask.linear().col(0)) * axis_rotation(Axis::kZ, o_.camera_spin_deg * M_PI / 180.0);
+  return make_pose(R, start_pos) * o_.flange_T_camera.inverse();
+}
+
+CalibrationProblem SyntheticCell::empty_problem() const {
+  CalibrationProblem p;
+  p.camera = o_.camera;
+  p.mask = o_.mask;
+  p.image_size_px = Eigen::Vector2i(o_.image_width_px, o_.image_height_px);
+  if (o_.mask_pose_taught) p.base_T_mask = o_.base_T_mask;
+  if (o_.declare_flange_noise) p.flange_pose_sigma = FlangePoseSigma{o_.flange_translation_noise_m, o_.flange_rotation_noise_deg};
+  return p;
+}
+
+View SyntheticCell::view_at(const Pose& commanded) {
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  View v;
+  const Pose camera_T_mask = (commanded * o_.flange_T_camera).inverse() * o_.base_T_mask;
+  for (int r = 0; r < o_.mask.rows; ++r) {
+    for (int c = 0; c < o_.mask.cols; ++c) {
+      const Eigen::Vector3d pc = camera_T_mask * o_.mask.point(r, c);
+      if (pc.z() <= 0) continue;
+      const Eigen::Vector2d px = true_camera_.project(pc) + o_.pixel_noise_px * Eigen::Vector2d(gauss(rng_), gauss(rng_));
+      if (px.x() < 0 || px.y() < 0 || px.x() > o_.image_width_px - 1 || px.y() > o_.image_height_px - 1) continue;
+      v.points.push_back({r, c, px});
+    }
+  }
+  Eigen::Matrix<double, 6, 1> e;
+  e << o_.flange_rotation_noise_deg * M_PI / 180.0 * Eigen::Vector3d(gauss(rng_), gauss(rng_), gauss(rng_)),
+      o_.flange_translation_noise_m * Eigen::Vector3d(gauss(rng_), gauss(rng_), gauss(rng_));
+  v.base_T_flange = perturb_left(commanded, e);
+  return v;
+}
+
 }  // namespace handeye::core

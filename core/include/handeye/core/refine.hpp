@@ -156,4 +156,13 @@ RefineResult evaluate(const CalibrationProblem& problem, const ModelParameters& 
 Eigen::MatrixXd cramer_rao_bound(const CalibrationProblem& problem, const ModelParameters& truth,
                                  const RefineOptions& options, double sigma_px, const FlangePoseSigma& flange = {});
 
+/// Each view's reduced information about the global unknowns (order of RefineResult::names) at
+/// `parameters` and the reported flange poses: its pixel information (points weighted 1, noise
+/// sigma_px per coordinate) with its pose correction (prior `flange` per axis) eliminated by the
+/// Schur complement, exactly the block the solver adds per view. Their sum is the reduced
+/// information matrix, its inverse the covariance (cramer_rao_bound at the truth).
+std::vector<Eigen::MatrixXd> view_information(const CalibrationProblem& problem, const ModelParameters& parameters,
+                                              const RefineOptions& options, double sigma_px,
+                                              const FlangePoseSigma& flange);
+
 }  // namespace handeye::core

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstdint>
+#include <random>
 #include <vector>
 
 #include "handeye/core/problem.hpp"
@@ -61,5 +62,28 @@ struct SyntheticScene {
 };
 
 SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& options);
+
+/// A simulated cell for planning: the scene's truth and noise, imaging the mask from whatever
+/// flange pose is commanded (options.plan and num_views unused). The robot reaches the commanded
+/// pose exactly and reports it perturbed by the flange pose error; the points are imaged with the
+/// true camera plus pixel noise, those outside the image left out. Deterministic per seed.
+class SyntheticCell {
+ public:
+  explicit SyntheticCell(const SyntheticSceneOptions& options);
+
+  /// The start pose of make_synthetic_scene: the camera standoff_m above the mask centre.
+  [[nodiscard]] Pose start_base_T_flange() const;
+  /// What a solver is given before any view: nominal camera, mask, taught pose, declared noise.
+  [[nodiscard]] CalibrationProblem empty_problem() const;
+  /// One view taken at the commanded flange pose (next draws of the noise).
+  View view_at(const Pose& commanded_base_T_flange);
+  [[nodiscard]] const CameraModel& true_camera() const { return true_camera_; }
+  [[nodiscard]] const SyntheticSceneOptions& options() const { return o_; }
+
+ private:
+  SyntheticSceneOptions o_;
+  CameraModel true_camera_;
+  std::mt19937_64 rng_;
+};
 
 }  // namespace handeye::core

@@ -1,0 +1,168 @@
+// Next-best-view planning: among candidate flange poses around the start pose, the one whose view
+// is predicted to shrink the uncertainty of flange_T_camera most.
+//
+// Prediction. The current estimate (a CalibrationResult of the views so far) gives the unknowns,
+// the camera model it estimated, and its noise model: pixel sigma and, when its weighting uses
+// them, the flange pose sigmas. Each used view contributes its reduced information (refine.hpp
+// view_information: the pixel information with the view's 6-DOF pose correction, prior N(0, S),
+// eliminated by the Schur complement), exactly the block the solver adds. A candidate's view is
+// predicted as the whole mask projected with the estimate; its block is formed the same way and
+// added, and the covariance of flange_T_camera is the 6 x 6 corner of the inverse of the sum: the
+// noise model's covariance (refine.hpp covariance_noise_model). The estimate's view-scatter scale
+// (covariance_scale) is left out of the choice: it multiplies every candidate alike, and it is
+// estimated again from the views once the next one is in.
+//
+// Criterion: the largest of sigma_r,i / target_rotation_deg and sigma_t,i / target_translation_m
+// over the six axes of flange_T_camera (docs/method.md says why: the procedure stops when every
+// axis meets its target, so the largest ratio is what stands between a run and its stop; a
+// log-determinant would also reward shrinking axes already far below target).
+//
+// Candidates: translations along the camera axes and distance changes at the start orientation,
+// views orbiting the mask centre at two tilts in several azimuths (with distance changes), each
+// also spun about the viewing axis; AllowedMotions switches the rotations off (the hook for an arm
+// restricted to translations, or to rotations about the viewing axis). Every candidate is checked
+// by check_view_pose (limits, whole-mask visibility with the current estimate); nothing unchecked
+// is ever returned.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+#include "handeye/core/calibrate.hpp"
+#include "handeye/core/plan.hpp"
+
+namespace handeye::core {
+
+/// What motions the arm may make away from the start pose. Translations are always allowed.
+/// (Configured arm rotation restrictions, when they exist, set these: translation only = neither,
+/// about the viewing axis only = spin.)
+struct AllowedMotions {
+  bool tilt = true;  ///< viewing direction changes (orbits about the mask centre)
+  bool spin = true;  ///< rotations about the viewing axis
+};
+
+struct CandidateOptions {
+  double translation_m = 0.04;  ///< lateral step along the camera x, y axes
+  double distance_m = 0.04;     ///< step along the viewing axis (closer, farther)
+  double tilt_deg = 20.0;       ///< orbits at half and at the full tilt
+  int azimuths = 8;
+  double spin_deg = 25.0;       ///< about the viewing axis, both ways
+  AllowedMotions allowed;
+};
+
+/// Candidate flange poses around scene.start_base_T_flange, unchecked (check_view_pose decides).
+std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions& options);
+
+/// The stddevs that count as met (both > 0).
+struct UncertaintyTarget {
+  double rotation_deg = 0.01;
+  double translation_m = 1e-4;
+};
+
+/// Standard deviations of flange_T_camera and the criterion (largest stddev / target).
+struct PredictedStddev {
+  Eigen::Vector3d rotation_deg = Eigen::Vector3d::Zero();
+  Eigen::Vector3d translation_m = Eigen::Vector3d::Zero();
+  double criterion = 0.0;
+};
+
+/// Stddevs of a 6 x 6 covariance of flange_T_camera (rx ry rz in rad, tx ty tz in m).
+PredictedStddev stddev_of(const Eigen::Matrix<double, 6, 6>& covariance, const UncertaintyTarget& target);
+
+/// Predicts flange_T_camera's covariance after one more view, from a problem and its estimate.
+class CovariancePredictor {
+ public:
+  /// `estimate` must come from calibrate(problem, ...) and be refined. Throws CalibrationError
+  /// (kNotDetermined) when the used views' information is singular.
+  CovariancePredictor(const CalibrationProblem& problem, const CalibrationResult& estimate);
+
+  /// flange_T_camera's noise-model covariance now (at the reported poses, points weighted 1).
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> now() const;
+  /// After adding a view at base_T_flange (reported), its points the whole mask projected with the
+  /// estimate. The caller checks the pose (visibility, limits) first.
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> with_view(const Pose& base_T_flange) const;
+
+ private:
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> corner_of(const Eigen::MatrixXd& H) const;
+
+  CalibrationProblem candidate_;  // one view: the candidate's predicted observations
+  ModelParameters parameters_;
+  RefineOptions options_;
+  double sigma_px_ = 0.0;
+  FlangePoseSigma flange_;
+  Eigen::MatrixXd H_;  // reduced information of the used views
+};
+
+/// Why the chooser returned what it did.
+enum class NextViewStatus {
+  kChosen,       ///< base_T_flange is the next view
+  kTargetMet,    ///< the estimate already meets the target
+  kNoCandidate,  ///< every candidate failed its checks
+  kNoGain,       ///< no candidate reduces the criterion by min_relative_gain
+};
+/// "chosen", "target_met", "no_candidate", "no_gain".
+std::string to_string(NextViewStatus status);
+
+struct NextViewOptions {
+  CandidateOptions candidates;
+  UncertaintyTarget target;
+  double margin_px = 20.0;  ///< every mask point this far inside the image (check_view_pose)
+  /// The best candidate must reduce the criterion by at least this fraction; less means more
+  /// views barely help (the prior on the pose error, a degenerate direction): stop.
+  double min_relative_gain = 0.01;
+};
+
+struct NextView {
+  NextViewStatus status = NextViewStatus::kNoCandidate;
+  Pose base_T_flange = Pose::Identity();  ///< with kChosen: passed check_view_pose
+  PredictedStddev now;                    ///< the estimate's reported stddevs (scaled; calibrate.hpp)
+  /// The noise model's stddevs now and, for the best candidate (unless kTargetMet or
+  /// kNoCandidate), after it: the gain is their ratio.
+  PredictedStddev now_noise_model;
+  PredictedStddev predicted;
+  int candidates = 0;                     ///< generated
+  int rejected = 0;                       ///< failed check_view_pose
+  std::string first_rejection;            ///< the first failed check's reason
+};
+
+/// Chooses the next view. scene gives the start pose, image size and mask; its flange_T_camera,
+/// base_T_mask and camera are replaced by the estimate's for the visibility checks.
+NextView choose_next_view(const CalibrationProblem& problem, const CalibrationResult& estimate, const PlanScene& scene,
+                          const PlanLimits& limits, const NextViewOptions& options);
+
+/// The adaptive plan: the fixed plan's first views until the estimate is determined, then each
+/// next view chosen by choose_next_view from the live estimate.
+///
+/// Seeds: the linear start needs them. With the mask taught (translation plan) the virtual target
+/// needs translations in three independent directions: the start and one step along each camera
+/// axis, 4 views. With the mask unknown (tilted plan) the A X = Z B start needs 3 poses rotated
+/// about two axes; a fourth gives the first refinement some redundancy: 4 views.
+struct AdaptiveOptions {
+  int seed_views = 4;
+  int views = 18;  ///< the budget: views taken at most (the seeds included)
+  NextViewOptions next;
+};
+
+struct AdaptiveStep {
+  enum class Kind {
+    kSeed,      ///< a fixed plan view (before the estimate is determined)
+    kChosen,    ///< chosen from the estimate (choice says what it predicts)
+    kFallback,  ///< no estimate after the seeds: the fixed plan's next view
+    kStop,      ///< budget used, target met, no candidate or no gain (choice.status says which)
+  };
+  Kind kind = Kind::kStop;
+  Pose base_T_flange = Pose::Identity();  ///< unless kStop: passed check_view_pose
+  NextView choice;                        ///< with kChosen and kStop after the seeds
+  bool budget_used = false;               ///< kStop because the budget is used
+};
+
+/// The view after `views_taken` views (the start view included), given the fixed plan (its poses
+/// checked by plan_views) and the latest estimate of `problem` (null: none yet; an estimate whose
+/// views do not determine the prediction counts as none). The caller checks every pose again right
+/// before commanding it.
+AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const CalibrationProblem& problem,
+                           const CalibrationResult* estimate, const PlanScene& scene, const PlanLimits& limits,
+                           const AdaptiveOptions& options);
+
+}  // namespace handeye::core

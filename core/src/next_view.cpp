@@ -1,0 +1,220 @@
+#include "handeye/core/next_view.hpp"
+
+#include <Eigen/Cholesky>
+#include <cmath>
+
+#include "handeye/core/rotation.hpp"
+
+namespace handeye::core {
+
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
+Eigen::Vector3d mask_centre(const PlanScene& scene) {
+  return scene.base_T_mask *
+         Eigen::Vector3d((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
+}
+
+/// base_T_camera spun about its own viewing axis by the angle (rad), and moved along it by dz.
+Pose spun_and_moved(const Pose& base_T_camera, double spin_rad, double dz_m) {
+  Pose p = base_T_camera;
+  p.linear() = base_T_camera.linear() * axis_rotation(Axis::kZ, spin_rad);
+  p.translation() += base_T_camera.linear().col(2) * dz_m;
+  return p;
+}
+
+/// The camera poses (before spins and distance changes): the start and orbits about the mask
+/// centre at the start distance, looking at it, keeping the start's x axis as far as possible.
+std::vector<Pose> viewpoints(const PlanScene& scene, const CandidateOptions& o) {
+  const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
+  std::vector<Pose> out = {start_camera};
+  if (!o.allowed.tilt) return out;
+  const Eigen::Vector3d centre = mask_centre(scene);
+  const Eigen::Vector3d c0 = start_camera.translation();
+  const double dist = (centre - c0).norm();
+  const Eigen::Vector3d back = (c0 - centre).normalized();
+  const Eigen::Vector3d e1 = back.unitOrthogonal(), e2 = back.cross(e1);
+  const Eigen::Vector3d x_hint = start_camera.linear().col(0);
+  for (const double scale : {0.5, 1.0}) {
+    const double tilt = o.tilt_deg * scale * kDeg;
+    for (int a = 0; a < o.azimuths; ++a) {
+      const double az = 2 * M_PI * (a + (scale == 1.0 ? 0.0 : 0.5)) / o.azimuths;
+      const Eigen::Vector3d dir = std::cos(tilt) * back + std::sin(tilt) * (std::cos(az) * e1 + std::sin(az) * e2);
+      const Eigen::Vector3d pos = centre + dist * dir;
+      const Eigen::Vector3d z = (centre - pos).normalized();
+      const Eigen::Vector3d x = (x_hint - x_hint.dot(z) * z).normalized();
+      Eigen::Matrix3d R;
+      R << x, z.cross(x), z;
+      out.push_back(make_pose(R, pos));
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions& o) {
+  std::vector<double> spins = {0.0};
+  if (o.allowed.spin) spins = {0.0, o.spin_deg * kDeg, -o.spin_deg * kDeg};
+  const std::vector<double> dz = {0.0, -o.distance_m, o.distance_m};
+  const Pose camera_T_flange = scene.flange_T_camera.inverse();
+  std::vector<Pose> out;
+  const std::vector<Pose> views = viewpoints(scene, o);
+  for (std::size_t i = 0; i < views.size(); ++i) {
+    // Lateral steps at the start orientation only: the orbits already move the camera sideways.
+    const std::vector<double> lateral = i == 0 ? std::vector<double>{0.0, -o.translation_m, o.translation_m}
+                                               : std::vector<double>{0.0};
+    for (const double dx : lateral) {
+      for (const double dy : lateral) {
+        Pose base_T_camera = views[i];
+        base_T_camera.translation() += views[i].linear() * Eigen::Vector3d(dx, dy, 0);
+        for (const double d : dz) {
+          for (const double spin : spins) out.push_back(spun_and_moved(base_T_camera, spin, d) * camera_T_flange);
+        }
+      }
+    }
+  }
+  return out;
+}
+
+PredictedStddev stddev_of(const Matrix6d& covariance, const UncertaintyTarget& target) {
+  PredictedStddev s;
+  for (int i = 0; i < 3; ++i) {
+    s.rotation_deg[i] = std::sqrt(std::max(0.0, covariance(i, i))) / kDeg;
+    s.translation_m[i] = std::sqrt(std::max(0.0, covariance(i + 3, i + 3)));
+  }
+  s.criterion = std::max(s.rotation_deg.maxCoeff() / target.rotation_deg, s.translation_m.maxCoeff() / target.translation_m);
+  return s;
+}
+
+CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, const CalibrationResult& estimate) {
+  if (!estimate.refined) {
+    throw CalibrationError(CalibrationErrorKind::kInvalidInput, "the covariance prediction needs a refined estimate");
+  }
+  parameters_ = {estimate.flange_T_camera, estimate.base_T_mask, estimate.camera};
+  options_.estimate_mask_pose = estimate.mask_pose_estimated;
+  options_.intrinsics = estimate.model.chosen;
+  const RefineResult& r = estimate.refinement;
+  sigma_px_ = r.sigma_px;
+  // The flange pose error enters as the solve weighted it: not at all with the pixel-only weighting.
+  if (estimate.weighting.chosen == PoseWeighting::kNoiseModel) flange_ = r.variances.flange;
+  CalibrationProblem used = problem;
+  used.views.clear();
+  for (const int k : estimate.views_used_index) used.views.push_back(problem.views[static_cast<std::size_t>(k)]);
+  const std::vector<Eigen::MatrixXd> blocks = view_information(used, parameters_, options_, sigma_px_, flange_);
+  const int p = static_cast<int>(blocks.empty() ? 0 : blocks.front().rows());
+  H_ = Eigen::MatrixXd::Zero(p, p);
+  for (const auto& b : blocks) H_ += b;
+  if (p < 6 || Eigen::LLT<Eigen::MatrixXd>(H_).info() != Eigen::Success) {
+    throw CalibrationError(CalibrationErrorKind::kNotDetermined, "the views so far do not determine the unknowns");
+  }
+  candidate_ = used;
+  candidate_.views.assign(1, View{});
+  for (int row = 0; row < problem.mask.rows; ++row) {
+    for (int col = 0; col < problem.mask.cols; ++col) candidate_.views[0].points.push_back({row, col, Eigen::Vector2d::Zero()});
+  }
+}
+
+Matrix6d CovariancePredictor::corner_of(const Eigen::MatrixXd& H) const {
+  const Eigen::LLT<Eigen::MatrixXd> llt(H);
+  if (llt.info() != Eigen::Success) return Matrix6d::Constant(INFINITY);
+  const Eigen::MatrixXd cov = llt.solve(Eigen::MatrixXd::Identity(H.rows(), H.cols()));
+  return cov.topLeftCorner<6, 6>();
+}
+
+Matrix6d CovariancePredictor::now() const { return corner_of(H_); }
+
+Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const {
+  CalibrationProblem c = candidate_;
+  View& v = c.views[0];
+  v.base_T_flange = base_T_flange;
+  const Pose camera_T_mask = (base_T_flange * parameters_.flange_T_camera).inverse() * parameters_.base_T_mask;
+  // The predicted observations: exactly where the estimate images the mask (residuals zero; only
+  // the derivatives matter for the information).
+  for (PointObservation& o : v.points) o.px = parameters_.camera.project(camera_T_mask * c.mask.point(o.row, o.col));
+  return corner_of(H_ + view_information(c, parameters_, options_, sigma_px_, flange_).front());
+}
+
+std::string to_string(NextViewStatus status) {
+  switch (status) {
+    case NextViewStatus::kChosen: return "chosen";
+    case NextViewStatus::kTargetMet: return "target_met";
+    case NextViewStatus::kNoCandidate: return "no_candidate";
+    case NextViewStatus::kNoGain: return "no_gain";
+  }
+  return "unknown";
+}
+
+NextView choose_next_view(const CalibrationProblem& problem, const CalibrationResult& estimate, const PlanScene& scene,
+                          const PlanLimits& limits, const NextViewOptions& options) {
+  NextView out;
+  PlanScene live = scene;
+  live.flange_T_camera = estimate.flange_T_camera;
+  live.base_T_mask = estimate.base_T_mask;
+  live.camera = estimate.camera;
+  out.now.rotation_deg = estimate.stddev.rotation_deg;
+  out.now.translation_m = estimate.stddev.translation_m;
+  out.now.criterion = std::max(out.now.rotation_deg.maxCoeff() / options.target.rotation_deg,
+                               out.now.translation_m.maxCoeff() / options.target.translation_m);
+  if (out.now.criterion <= 1.0) {
+    out.status = NextViewStatus::kTargetMet;
+    return out;
+  }
+  const CovariancePredictor predictor(problem, estimate);
+  out.now_noise_model = stddev_of(predictor.now(), options.target);
+  bool any = false;
+  for (const Pose& p : view_candidates(live, options.candidates)) {
+    ++out.candidates;
+    const PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
+    if (!c.ok) {
+      if (out.rejected++ == 0) out.first_rejection = c.reason;
+      continue;
+    }
+    const PredictedStddev s = stddev_of(predictor.with_view(p), options.target);
+    if (!any || s.criterion < out.predicted.criterion) {
+      any = true;
+      out.predicted = s;
+      out.base_T_flange = p;
+    }
+  }
+  if (!any) {
+    out.status = NextViewStatus::kNoCandidate;
+  } else if (out.predicted.criterion > (1.0 - options.min_relative_gain) * out.now_noise_model.criterion) {
+    out.status = NextViewStatus::kNoGain;
+  } else {
+    out.status = NextViewStatus::kChosen;
+  }
+  if (out.status != NextViewStatus::kChosen) out.base_T_flange = Pose::Identity();
+  return out;
+}
+
+AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const CalibrationProblem& problem,
+                           const CalibrationResult* estimate, const PlanScene& scene, const PlanLimits& limits,
+                           const AdaptiveOptions& options) {
+  AdaptiveStep step;
+  if (views_taken >= options.views) {
+    step.budget_used = true;
+    return step;
+  }
+  const auto k = static_cast<std::size_t>(views_taken);
+  const bool seeding = views_taken < options.seed_views;
+  if (!seeding && estimate != nullptr && estimate->refined) {
+    try {
+      step.choice = choose_next_view(problem, *estimate, scene, limits, options.next);
+      if (step.choice.status == NextViewStatus::kChosen) {
+        step.kind = AdaptiveStep::Kind::kChosen;
+        step.base_T_flange = step.choice.base_T_flange;
+      }
+      return step;
+    } catch (const CalibrationError&) {  // not determined yet: continue the fixed plan
+    }
+  }
+  if (k >= fixed.base_T_flange.size()) return step;  // the fixed plan is used up
+  step.kind = seeding ? AdaptiveStep::Kind::kSeed : AdaptiveStep::Kind::kFallback;
+  step.base_T_flange = fixed.base_T_flange[k];
+  return step;
+}
+
+}  // namespace handeye::core

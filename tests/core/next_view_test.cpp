@@ -1,0 +1,235 @@
+// Next-best-view planning (core/next_view.hpp): the prediction against actual solves, the checks,
+// the allowed motions.
+#include "handeye/core/next_view.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+
+#include "handeye/core/rotation.hpp"
+#include "handeye/core/synthetic.hpp"
+
+using namespace handeye::core;
+
+namespace {
+
+// Realistic noise: pixel noise, flange pose error (declared or not), principal point off its
+// nominal, lens distortion the nominal camera does not have.
+SyntheticSceneOptions realistic(bool taught, std::uint64_t seed, bool declared = true) {
+  SyntheticSceneOptions o;
+  o.mask_pose_taught = taught;
+  o.pixel_noise_px = 0.3;
+  o.flange_translation_noise_m = 5e-5;
+  o.flange_rotation_noise_deg = 0.005;
+  o.declare_flange_noise = declared;
+  o.principal_point_offset_px = {6.0, -4.0};
+  o.lens_k1 = -0.03;
+  o.seed = seed;
+  return o;
+}
+
+PlanScene plan_scene(const SyntheticCell& cell) {
+  const SyntheticSceneOptions& o = cell.options();
+  PlanScene s;
+  s.start_base_T_flange = cell.start_base_T_flange();
+  s.flange_T_camera = o.flange_T_camera;  // replaced by the estimate where it matters
+  s.base_T_mask = o.base_T_mask;
+  s.camera = o.camera;
+  s.image_width_px = o.image_width_px;
+  s.image_height_px = o.image_height_px;
+  s.mask = o.mask;
+  return s;
+}
+
+Plan fixed_plan(const SyntheticCell& cell, int views) {
+  PlanOptions po;
+  po.kind = cell.options().mask_pose_taught ? PlanOptions::Kind::kTranslations : PlanOptions::Kind::kTilted;
+  po.views = views;
+  return plan_views(plan_scene(cell), PlanLimits{}, po);
+}
+
+/// The cell's problem after visiting the fixed plan's first n poses.
+CalibrationProblem seeded(SyntheticCell& cell, int n) {
+  CalibrationProblem p = cell.empty_problem();
+  const Plan plan = fixed_plan(cell, n);
+  for (const Pose& pose : plan.base_T_flange) p.views.push_back(cell.view_at(pose));
+  return p;
+}
+
+// The test's own limit check: plain arithmetic, not check_view_pose.
+bool inside(const Pose& p, const Pose& start, const PlanLimits& l) {
+  const Eigen::Vector3d t = p.translation();
+  for (int i = 0; i < 3; ++i) {
+    if (t[i] < l.workspace_min_m[i] || t[i] > l.workspace_max_m[i]) return false;
+  }
+  const Eigen::Matrix3d dR = p.linear().transpose() * start.linear();
+  const double angle_deg = std::acos(std::clamp((dR.trace() - 1) / 2, -1.0, 1.0)) * 180 / M_PI;
+  return (t - start.translation()).norm() <= l.max_distance_from_start_m + 1e-12 &&
+         angle_deg <= l.max_rotation_from_start_deg + 1e-9;
+}
+
+}  // namespace
+
+// The predicted stddevs after a view, against the noise-model stddevs of an actual solve with that
+// view taken (new pixel noise and pose error, variances estimated again; the view-scatter scale,
+// which the prediction leaves out, is not part of that covariance). Bounded both sides: the
+// re-estimated variances move by their sampling error (pixel sigma from ~1500 residuals: a few %;
+// the flange sigmas, from 7 views and the declared prior, by tens of %), and the prediction holds
+// the camera model and linearisation point fixed.
+TEST(NextView, PredictedStddevsMatchAnActualSolveWithTheChosenView) {
+  for (const bool taught : {true, false}) {
+    for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+      SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
+      SyntheticCell cell(realistic(taught, seed));
+      CalibrationProblem problem = seeded(cell, 6);
+      const CalibrationResult before = calibrate(problem);
+      const NextView next = choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, NextViewOptions{});
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status);
+      EXPECT_LT(next.predicted.criterion, next.now_noise_model.criterion);
+      problem.views.push_back(cell.view_at(next.base_T_flange));
+      CalibrationOptions reuse;
+      reuse.reuse_model = before.model.chosen;
+      const CalibrationResult after = calibrate(problem, reuse);
+      const PredictedStddev actual = stddev_of(after.refinement.covariance_noise_model.topLeftCorner<6, 6>(), {});
+      for (int i = 0; i < 3; ++i) {
+        const double rr = next.predicted.rotation_deg[i] / actual.rotation_deg[i];
+        const double rt = next.predicted.translation_m[i] / actual.translation_m[i];
+        EXPECT_GT(rr, 0.7) << "rotation axis " << i;
+        EXPECT_LT(rr, 1.3) << "rotation axis " << i;
+        EXPECT_GT(rt, 0.7) << "translation axis " << i;
+        EXPECT_LT(rt, 1.3) << "translation axis " << i;
+      }
+    }
+  }
+}
+
+// The chosen view really shrinks the covariance more than the others: the same scene solved with
+// the chosen view and with the candidate the chooser ranks worst (both actually taken, the same
+// noise draws), over seeds; compared on the noise model's covariance, as the choice is.
+TEST(NextView, TheChosenViewShrinksTheActualStddevsMoreThanTheWorstCandidate) {
+  int better = 0, trials = 0;
+  for (const bool taught : {true, false}) {
+    for (std::uint64_t seed = 11; seed <= 16; ++seed) {
+      SyntheticCell cell(realistic(taught, seed));
+      const CalibrationProblem problem = seeded(cell, 6);
+      const CalibrationResult before = calibrate(problem);
+      PlanScene scene = plan_scene(cell);
+      scene.flange_T_camera = before.flange_T_camera;
+      scene.base_T_mask = before.base_T_mask;
+      scene.camera = before.camera;
+      const CovariancePredictor predictor(problem, before);
+      const UncertaintyTarget target;
+      Pose worst = scene.start_base_T_flange;
+      double worst_criterion = -1;
+      for (const Pose& p : view_candidates(scene, CandidateOptions{})) {
+        if (!check_view_pose(p, scene, PlanLimits{}, 20.0).ok) continue;
+        const double c = stddev_of(predictor.with_view(p), target).criterion;
+        if (c > worst_criterion) {
+          worst_criterion = c;
+          worst = p;
+        }
+      }
+      const NextView next = choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, NextViewOptions{});
+      ASSERT_EQ(next.status, NextViewStatus::kChosen);
+      ASSERT_LT(next.predicted.criterion, worst_criterion);
+      CalibrationOptions reuse;
+      reuse.reuse_model = before.model.chosen;
+      // The same noise draws for both: two cells of the same seed.
+      SyntheticCell a(realistic(taught, seed)), b(realistic(taught, seed));
+      CalibrationProblem pa = seeded(a, 6), pb = seeded(b, 6);
+      pa.views.push_back(a.view_at(next.base_T_flange));
+      pb.views.push_back(b.view_at(worst));
+      auto criterion = [&](const CalibrationProblem& p) {
+        return stddev_of(calibrate(p, reuse).refinement.covariance_noise_model.topLeftCorner<6, 6>(), target).criterion;
+      };
+      const double ca = criterion(pa), cb = criterion(pb);
+      better += ca < cb;
+      ++trials;
+    }
+  }
+  // Independent trials, each a clear preference in prediction: at most one may go the other way.
+  EXPECT_GE(better, trials - 1) << better << " of " << trials;
+}
+
+// Nothing that fails the limits ever comes out, however tight they are; the test checks them with
+// its own arithmetic.
+TEST(NextView, NoChosenPoseBreaksTheLimits) {
+  int chosen = 0, refused = 0;
+  for (std::uint64_t seed = 21; seed <= 26; ++seed) {
+    SyntheticCell cell(realistic(seed % 2 == 0, seed));
+    const CalibrationProblem problem = seeded(cell, 6);
+    const CalibrationResult before = calibrate(problem);
+    const Pose start = cell.start_base_T_flange();
+    for (const double box : {0.01, 0.03, 0.2}) {
+      for (const double dist : {0.005, 0.03, 0.1}) {
+        for (const double rot : {0.5, 8.0, 30.0}) {
+          PlanLimits l;
+          l.workspace_min_m = start.translation() - Eigen::Vector3d(box, box, box);
+          l.workspace_max_m = start.translation() + Eigen::Vector3d(box, box, 0.5 * box);
+          l.max_distance_from_start_m = dist;
+          l.max_rotation_from_start_deg = rot;
+          const NextView next = choose_next_view(problem, before, plan_scene(cell), l, NextViewOptions{});
+          EXPECT_EQ(next.rejected > 0, !next.first_rejection.empty());
+          refused += next.rejected;
+          if (next.status != NextViewStatus::kChosen) continue;
+          ++chosen;
+          EXPECT_TRUE(inside(next.base_T_flange, start, l)) << "box " << box << " dist " << dist << " rot " << rot;
+        }
+      }
+    }
+    PlanLimits none;  // a workspace the start itself is outside of: nothing at all
+    none.workspace_min_m = start.translation() + Eigen::Vector3d(0.5, 0.5, 0.5);
+    none.workspace_max_m = none.workspace_min_m + Eigen::Vector3d(0.1, 0.1, 0.1);
+    const NextView next = choose_next_view(problem, before, plan_scene(cell), none, NextViewOptions{});
+    EXPECT_EQ(next.status, NextViewStatus::kNoCandidate);
+    EXPECT_EQ(next.rejected, next.candidates);
+    EXPECT_NE(next.first_rejection.find("workspace"), std::string::npos) << next.first_rejection;
+  }
+  EXPECT_GT(chosen, 0);
+  EXPECT_GT(refused, 0);
+}
+
+// The hook for arm rotation restrictions: translation only keeps the start orientation; spin only
+// turns about the viewing axis alone.
+TEST(NextView, CandidatesRespectTheAllowedMotions) {
+  SyntheticCell cell(realistic(true, 3));
+  const PlanScene scene = plan_scene(cell);
+  const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
+  CandidateOptions translations;
+  translations.allowed = {false, false};
+  const auto t = view_candidates(scene, translations);
+  ASSERT_GE(t.size(), 9u);
+  for (const Pose& p : t) EXPECT_LT(rotation_error_deg(p, scene.start_base_T_flange), 1e-9);
+  CandidateOptions spins;
+  spins.allowed = {false, true};
+  const auto s = view_candidates(scene, spins);
+  ASSERT_GT(s.size(), t.size());
+  bool spun = false;
+  for (const Pose& p : s) {
+    const Pose camera = p * scene.flange_T_camera;
+    // The viewing axis keeps its direction; only the spin about it changes.
+    EXPECT_LT((camera.linear().col(2) - start_camera.linear().col(2)).norm(), 1e-9);
+    spun |= rotation_error_deg(p, scene.start_base_T_flange) > 1.0;
+  }
+  EXPECT_TRUE(spun);
+  const auto all = view_candidates(scene, CandidateOptions{});
+  bool tilted = false;
+  for (const Pose& p : all) {
+    tilted |= ((p * scene.flange_T_camera).linear().col(2) - start_camera.linear().col(2)).norm() > 0.1;
+  }
+  EXPECT_TRUE(tilted);
+}
+
+// Already at the target: the chooser says so and returns no pose.
+TEST(NextView, StopsWhenTheTargetIsMet) {
+  SyntheticCell cell(realistic(true, 5));
+  const CalibrationProblem problem = seeded(cell, 8);
+  const CalibrationResult before = calibrate(problem);
+  NextViewOptions loose;
+  loose.target = {before.stddev.rotation_deg.maxCoeff() * 3, before.stddev.translation_m.maxCoeff() * 3};
+  const NextView met = choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, loose);
+  EXPECT_EQ(met.status, NextViewStatus::kTargetMet);
+  NextViewOptions greedy;
+  greedy.min_relative_gain = 0.9;  // no single view removes 90 % of the largest stddev
+  EXPECT_EQ(choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, greedy).status, NextViewStatus::kNoGain);
+}
