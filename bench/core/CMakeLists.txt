@@ -20,3 +20,8 @@ if(TARGET handeye_cli AND TARGET handeye_vision)
   target_compile_definitions(rct_report PRIVATE HANDEYE_TESTDATA_DIR="${HANDEYE_TESTDATA_DIR}")
   handeye_set_warnings(rct_report)
 endif()
+
+# Views to target: fixed plans against the adaptive plan (docs/benchmarks.md).
+add_executable(adaptive_report adaptive_report.cpp)
+target_link_libraries(adaptive_report PRIVATE handeye::core)
+handeye_set_warnings(adaptive_report)
