@@ -106,6 +106,12 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
   AdaptiveOptions ao;
   ao.views = kBudget;
   ao.next.target = target;
+  if (const char* c = std::getenv("ADAPTIVE_CRITERION")) {
+    const std::string name = c;
+    ao.next.criterion = name == "sum" ? NextViewCriterion::kSumOfSquares
+                        : name == "logdet" ? NextViewCriterion::kLogDeterminant
+                                           : NextViewCriterion::kLargestRatio;
+  }
   CalibrationProblem problem = cell.empty_problem();
   std::optional<CalibrationResult> live;
   Run out;

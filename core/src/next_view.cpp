@@ -53,6 +53,15 @@ std::vector<Pose> viewpoints(const PlanScene& scene, const CandidateOptions& o) 
   return out;
 }
 
+/// The relative reduction the best candidate brings, in stddev units for every criterion: of the
+/// largest scaled stddev, of the root of the sum of squares, of the geometric mean stddev
+/// (exp(log det / 12) for a 6 x 6 covariance).
+double gain(const NextView& v, NextViewCriterion criterion) {
+  if (criterion == NextViewCriterion::kLogDeterminant) return 1.0 - std::exp((v.score_predicted - v.score_now) / 12.0);
+  if (criterion == NextViewCriterion::kSumOfSquares) return 1.0 - std::sqrt(v.score_predicted / v.score_now);
+  return 1.0 - v.score_predicted / v.score_now;
+}
+
 }  // namespace
 
 std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions& o) {
@@ -87,6 +96,22 @@ PredictedStddev stddev_of(const Matrix6d& covariance, const UncertaintyTarget& t
   }
   s.criterion = std::max(s.rotation_deg.maxCoeff() / target.rotation_deg, s.translation_m.maxCoeff() / target.translation_m);
   return s;
+}
+
+double criterion_score(const Matrix6d& covariance, const UncertaintyTarget& target, NextViewCriterion criterion) {
+  Eigen::Matrix<double, 6, 1> unit;
+  unit << Eigen::Vector3d::Constant(target.rotation_deg * kDeg), Eigen::Vector3d::Constant(target.translation_m);
+  const Matrix6d scaled = unit.cwiseInverse().asDiagonal() * covariance * unit.cwiseInverse().asDiagonal();
+  switch (criterion) {
+    case NextViewCriterion::kLargestRatio: return std::sqrt(scaled.diagonal().maxCoeff());
+    case NextViewCriterion::kSumOfSquares: return scaled.trace();
+    case NextViewCriterion::kLogDeterminant: {
+      const Eigen::LLT<Matrix6d> llt(scaled);
+      if (llt.info() != Eigen::Success) return INFINITY;
+      return 2.0 * llt.matrixLLT().diagonal().array().log().sum();
+    }
+  }
+  return INFINITY;
 }
 
 CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, const CalibrationResult& estimate) {
@@ -163,7 +188,9 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
     return out;
   }
   const CovariancePredictor predictor(problem, estimate);
-  out.now_noise_model = stddev_of(predictor.now(), options.target);
+  const Matrix6d cov_now = predictor.now();
+  out.now_noise_model = stddev_of(cov_now, options.target);
+  out.score_now = criterion_score(cov_now, options.target, options.criterion);
   bool any = false;
   for (const Pose& p : view_candidates(live, options.candidates)) {
     ++out.candidates;
@@ -172,16 +199,18 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;
     }
-    const PredictedStddev s = stddev_of(predictor.with_view(p), options.target);
-    if (!any || s.criterion < out.predicted.criterion) {
+    const Matrix6d cov = predictor.with_view(p);
+    const double score = criterion_score(cov, options.target, options.criterion);
+    if (!any || score < out.score_predicted) {
       any = true;
-      out.predicted = s;
+      out.score_predicted = score;
+      out.predicted = stddev_of(cov, options.target);
       out.base_T_flange = p;
     }
   }
   if (!any) {
     out.status = NextViewStatus::kNoCandidate;
-  } else if (out.predicted.criterion > (1.0 - options.min_relative_gain) * out.now_noise_model.criterion) {
+  } else if (!(gain(out, options.criterion) >= options.min_relative_gain)) {
     out.status = NextViewStatus::kNoGain;
   } else {
     out.status = NextViewStatus::kChosen;

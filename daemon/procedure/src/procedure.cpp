@@ -10,6 +10,7 @@
 #include "handeye/io/files.hpp"
 #include "handeye/vision/camera_model.hpp"
 #include "handeye/vision/detection.hpp"
+#include "view_sequence.hpp"
 
 namespace handeye::procedure {
 
@@ -243,14 +244,20 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       if (!s_.force_plan_kind) plan_options.kind = core::PlanOptions::Kind::kTilted;
     }
     const core::Plan plan = core::plan_views(scene, s_.limits, plan_options);
-    out.session.plan = io::SessionPlan{plan_options.kind == core::PlanOptions::Kind::kTilted ? "tilted" : "translations", plan.base_T_flange};
-    const int planned = static_cast<int>(plan.base_T_flange.size());
+    const int fixed_views = static_cast<int>(plan.base_T_flange.size());
+    ViewSequence views(plan, plan_options, s_.target_rotation_deg, s_.target_translation_m);
+    out.session.plan = io::SessionPlan{views.kind(), views.poses()};
+    const int planned = views.planned();
     progress({"planned", 0, planned, 0,
-              std::to_string(planned) + " views planned, " + std::to_string(plan.rejected.size()) + " candidates refused" +
+              (views.adaptive() ? "adaptive plan: up to " + std::to_string(planned) + " views, the first " + std::to_string(views.seed_views()) + " from the " +
+                                      std::string(plan_options.kind == core::PlanOptions::Kind::kTilted ? "tilted" : "translations") +
+                                      " plan (" + std::to_string(fixed_views) + " fit), then each chosen from the live estimate; "
+                                : std::to_string(planned) + " views planned, ") +
+                  std::to_string(plan.rejected.size()) + " candidates refused" +
                   (plan.rejected.empty() ? std::string() : " (first: " + plan.rejected.front() + ")"),
               std::nullopt, {}, {}});
-    if (planned < s_.min_views) {
-      throw Aborted{"only " + std::to_string(planned) + " views fit the limits (need " + std::to_string(s_.min_views) +
+    if (fixed_views < s_.min_views) {
+      throw Aborted{"only " + std::to_string(fixed_views) + " views fit the limits (need " + std::to_string(s_.min_views) +
                     ")" + (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};
     }
 
@@ -267,13 +274,34 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     std::optional<core::CameraModelSpec> live_model;
     core::PoseWeighting live_weighting = core::PoseWeighting::kNoiseModel;
     std::size_t next_choice = 0;
-    // Checked right before it is commanded (the scene the plan was made for still holds).
-    auto checked_target = [&](int k) -> const core::Pose& {
-      const core::Pose& target = plan.base_T_flange[static_cast<std::size_t>(k)];
+    // Checked right before it is commanded (the scene the plan was made for still holds; with the
+    // adaptive plan, the scene of the latest estimate).
+    auto checked_target = [&](int k) -> core::Pose {
+      const core::Pose target = views.poses()[static_cast<std::size_t>(k)];
       const core::PoseCheck c = core::check_view_pose(target, scene, s_.limits, plan_options.margin_px);
       if (!c.ok) throw Aborted{"planned view " + std::to_string(k + 1) + " failed its check: " + c.reason};
       ++out.timing.views;
       return target;
+    };
+    std::optional<core::CalibrationResult> live_result;  // the latest live estimate
+    // Decides view k's pose (the adaptive plan: from the latest estimate); false: the plan ends.
+    auto decide = [&](int k) -> bool {
+      const bool known = views.known(k);
+      if (views.adaptive() && live_result) {
+        scene.flange_T_camera = live_result->flange_T_camera;
+        scene.base_T_mask = live_result->base_T_mask;
+        scene.camera = live_result->camera;
+      }
+      std::string why;
+      const auto pose = views.pose(k, problem, live_result ? &*live_result : nullptr, scene, s_.limits, why);
+      const int used = static_cast<int>(problem.views.size());
+      if (!pose) {
+        if (!why.empty()) progress({"planned", k, planned, used, "adaptive plan ends: " + why, std::nullopt, {}, {}});
+        return false;
+      }
+      if (views.adaptive() && !known) progress({"planned", k + 1, planned, used, why, std::nullopt, {}, {}});
+      out.session.plan = io::SessionPlan{views.kind(), views.poses()};
+      return true;
     };
     // Adds a detected view, updates the live estimate; true when the uncertainty target is met.
     auto add_view = [&](int k, const robot::FlangeSample& still, std::vector<core::PointObservation> pts, vision::Image image) {
@@ -292,6 +320,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
             lopt.noise.pose_corrections = live_weighting == core::PoseWeighting::kNoiseModel;
           }
           const core::CalibrationResult live = core::calibrate(problem, lopt);
+          live_result = live;
           if (choose) {
             live_model = live.model.chosen;
             live_weighting = live.weighting.chosen;
@@ -302,6 +331,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
           p.stddev_translation_m = live.stddev.translation_m;
           p.stage = "estimate";
         } catch (const core::CalibrationError& e) {
+          live_result.reset();
           p.message += " (no estimate yet: " + std::string(e.what()) + ")";
         }
       }
@@ -316,31 +346,40 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       return false;
     };
 
-    // Each view: arrive, settle, grab; then the next move is commanded and this frame is detected
-    // and solved while the robot travels. A frame whose detection fails is taken again at the end.
+    // Each view: arrive, settle, grab; then, when its pose is already decided, the next move is
+    // commanded and this frame is detected and solved while the robot travels (the adaptive plan
+    // decides a chosen view's pose only once this view's estimate is in). A frame whose detection
+    // fails is taken again at the end.
     std::vector<int> deferred;
     bool done = false;
-    if (planned > 0) {
-      const core::Pose& first_target = checked_target(0);
+    int decided = 0;  // views whose pose is decided
+    if (decide(0)) {
+      decided = 1;
+      const core::Pose first_target = checked_target(0);
       if (core::translation_error_m(first_target, start) > 1e-6) moving = start_move(first_target);
     }
-    for (int k = 0; k < planned && !done; ++k) {
+    for (int k = 0; k < decided && !done; ++k) {
+      if (!moving && k > 0) moving = start_move(checked_target(k));  // decided after the last estimate
       if (moving) finish_move();  // throws "aborted during a move (robot stopped)" on abort
       if (abort.load()) throw Aborted{"aborted"};
       const robot::FlangeSample still = wait_still();
       vision::Image image;
       const bool grabbed = grab_frame(image, reason);
       count_frame(grabbed, k, reason);  // a dead camera stops the run before the next move
-      if (k + 1 < planned) moving = start_move(checked_target(k + 1));
+      if (views.known(k + 1) && decide(k + 1)) {
+        ++decided;
+        moving = start_move(checked_target(k + 1));
+      }
       std::optional<std::vector<core::PointObservation>> pts;
       if (grabbed) pts = detect(image, reason);
       if (!pts) {
         deferred.push_back(k);
         progress({"retry", k + 1, planned, static_cast<int>(problem.views.size()), reason + " (taken again at the end)", std::nullopt, {}, {}});
         spdlog::warn("view {} of {}: {} (taken again at the end)", k + 1, planned, reason);
-        continue;
+      } else {
+        done = add_view(k, still, std::move(*pts), std::move(image));
       }
-      done = add_view(k, still, std::move(*pts), std::move(image));
+      if (!done && decided == k + 1 && !abort.load() && decide(k + 1)) ++decided;
     }
     if (moving) finish_move();  // stopped early: the robot completes the move it is on
     for (const int k : deferred) {

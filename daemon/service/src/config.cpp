@@ -292,7 +292,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
 
   Table proc = top.table("procedure");
   std::string plan = "auto";
-  proc.string("plan", plan, {"auto", "translations", "tilted"});
+  proc.string("plan", plan, {"auto", "translations", "tilted", "adaptive"});
   if (plan == "tilted") c.procedure.plan.kind = core::PlanOptions::Kind::kTilted;
   proc.integer("views", c.procedure.plan.views, 3, 200);
   proc.number("translation_m", c.procedure.plan.translation_m, 0.001, 1.0);
@@ -317,7 +317,9 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
     throw ConfigError(fname + ": procedure.min_views: must not exceed procedure.views");
   }
   c.procedure.plan.kind = plan == "tilted" ? core::PlanOptions::Kind::kTilted : core::PlanOptions::Kind::kTranslations;
-  c.procedure.force_plan_kind = plan != "auto";
+  c.procedure.force_plan_kind = plan == "translations" || plan == "tilted";
+  // Adaptive: the seed views' plan kind follows the mask as with auto (core/next_view.hpp).
+  c.procedure.plan.adaptive = plan == "adaptive";
 
   Table storage = top.table("storage");
   storage.path("state_dir", c.state_dir, base);

@@ -104,12 +104,26 @@ enum class NextViewStatus {
 /// "chosen", "target_met", "no_candidate", "no_gain".
 std::string to_string(NextViewStatus status);
 
+/// How candidates are ranked (all on flange_T_camera's covariance with each axis in units of its
+/// target: rotation axes / target_rotation_deg, translation axes / target_translation_m).
+enum class NextViewCriterion {
+  kLargestRatio,      ///< the largest stddev / target (what the stop rule looks at)
+  kSumOfSquares,      ///< the sum over the six axes of (stddev / target)^2 (A-optimal, scaled)
+  kLogDeterminant,    ///< log det of the scaled covariance (D-optimal)
+};
+
+/// The ranking score of a 6 x 6 covariance of flange_T_camera under a criterion (smaller: better).
+double criterion_score(const Eigen::Matrix<double, 6, 6>& covariance, const UncertaintyTarget& target,
+                       NextViewCriterion criterion);
+
 struct NextViewOptions {
+  NextViewCriterion criterion = NextViewCriterion::kLargestRatio;
   CandidateOptions candidates;
   UncertaintyTarget target;
   double margin_px = 20.0;  ///< every mask point this far inside the image (check_view_pose)
-  /// The best candidate must reduce the criterion by at least this fraction; less means more
-  /// views barely help (the prior on the pose error, a degenerate direction): stop.
+  /// The best candidate must reduce the score by at least this fraction, in stddev units (the
+  /// largest scaled stddev, the root of the sum of squares, the geometric mean stddev); less
+  /// means more views barely help (the prior on the pose error, a degenerate direction): stop.
   double min_relative_gain = 0.01;
 };
 
@@ -121,6 +135,8 @@ struct NextView {
   /// kNoCandidate), after it: the gain is their ratio.
   PredictedStddev now_noise_model;
   PredictedStddev predicted;
+  double score_now = 0.0;        ///< criterion_score of the noise model's covariance now
+  double score_predicted = 0.0;  ///< ... and after the best candidate
   int candidates = 0;                     ///< generated
   int rejected = 0;                       ///< failed check_view_pose
   std::string first_rejection;            ///< the first failed check's reason

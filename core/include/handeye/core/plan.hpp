@@ -46,6 +46,9 @@ struct PlanOptions {
   double translation_m = 0.04;  ///< largest step along each camera axis
   double tilt_deg = 20.0;
   double margin_px = 20.0;      ///< every mask point at least this far inside the image
+  /// The procedure's adaptive plan (next_view.hpp): this plan's first views, then each next view
+  /// chosen from the live estimate; `views` is then the budget. plan_views ignores it.
+  bool adaptive = false;
 };
 
 struct PoseCheck {

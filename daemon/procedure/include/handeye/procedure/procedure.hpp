@@ -3,9 +3,14 @@
 // uncertainty target is met, solve, validate, return to the start pose, and hand back the result
 // with the recorded session.
 //
+// With the adaptive plan (settings.plan.adaptive) the first views come from the fixed plan and each
+// next pose is chosen by core::adaptive_step from the live estimate (core/next_view.hpp), up to
+// plan.views views; the run stops early when the target is met or no candidate helps enough.
+//
 // It runs on a worker thread (run() blocks) and talks only to interfaces: robot::Robot,
 // camera::Camera and a detector function. Every pose it commands was planned and checked by
-// core::plan_views against the limits and the predicted mask visibility; the robot driver checks
+// core::plan_views or core::choose_next_view against the limits and the predicted mask
+// visibility, and is checked again right before it is commanded; the robot driver checks
 // its own workspace box again before anything is sent. An abort, a link fault or an emergency stop
 // ends the run with no further motion commanded but a stop; so does a camera that gives no frame
 // in max_frameless_views views in a row (the next view is not commanded).

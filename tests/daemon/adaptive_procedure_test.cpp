@@ -1,0 +1,313 @@
+// The procedure with the adaptive plan (procedure.plan = "adaptive") on a simulated cell fast enough
+// to run many seeds: a recording robot that reaches every commanded pose and reports it with a
+// flange pose error, and a camera whose frames carry the mask points the true camera sees from the
+// true pose (core::SyntheticCell: pixel noise, principal point off nominal, lens distortion).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "handeye/core/rotation.hpp"
+#include "handeye/core/synthetic.hpp"
+#include "handeye/procedure/procedure.hpp"
+
+using namespace handeye;
+
+namespace {
+
+/// Reaches each commanded pose at once (or, with hold, only when released or stopped), reports it
+/// as the cell's view there reports it, and records every move and stop.
+class CellArm final : public robot::Robot {
+ public:
+  explicit CellArm(core::SyntheticCell& cell) : cell_(cell), view_(cell.view_at(cell.start_base_T_flange())) {}
+  void start() override {}
+  void shutdown() override {}
+  [[nodiscard]] robot::LinkStatus status() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return {held_ ? robot::LinkState::kMoving : robot::LinkState::kReady, "", 0, 0};
+  }
+  void async_read_pose(robot::PoseCallback done) override {
+    robot::FlangeSample s;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      s.base_T_flange = view_.base_T_flange;
+      s.sequence = ++sequence_;
+    }
+    s.heartbeat = s.sequence;
+    s.stamp = robot::Clock::now();
+    done({s, {}});
+  }
+  void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      moves_.push_back(request.base_T_flange);
+      commands_.push_back("move");
+      if (hold_after_ >= 0 && static_cast<int>(moves_.size()) > hold_after_) {
+        held_ = std::move(done);
+        return;
+      }
+      view_ = cell_.view_at(request.base_T_flange);
+    }
+    done({});
+  }
+  void async_stop(robot::StopCallback done) override {
+    robot::MoveCallback held;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      commands_.push_back("stop");
+      held = std::move(held_);
+      held_ = nullptr;
+    }
+    if (held) held({{robot::ErrorCode::kAborted, "stopped on request", 0}, std::chrono::milliseconds(0)});
+    done(robot::Error::none());
+  }
+  /// Moves after the first n are held until a stop.
+  void hold_after(int n) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    hold_after_ = n;
+  }
+  [[nodiscard]] bool holding() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return static_cast<bool>(held_);
+  }
+  [[nodiscard]] core::View current() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return view_;
+  }
+  [[nodiscard]] std::vector<core::Pose> moves() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return moves_;
+  }
+  [[nodiscard]] std::vector<std::string> commands() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return commands_;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  core::SyntheticCell& cell_;
+  core::View view_;
+  std::uint64_t sequence_ = 0;
+  std::vector<core::Pose> moves_;
+  std::vector<std::string> commands_;
+  int hold_after_ = -1;
+  robot::MoveCallback held_;
+};
+
+/// Frames that carry their number; the points seen at grab time are kept under it.
+class CellCamera final : public camera::Camera {
+ public:
+  explicit CellCamera(const CellArm& arm) : arm_(arm) {}
+  [[nodiscard]] std::string device() const override { return "cell"; }
+  vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const int id = ++frames_;
+    seen_[id] = arm_.current().points;
+    vision::Image img;
+    img.width = 4;
+    img.height = 1;
+    img.pixels = {static_cast<std::uint8_t>(id & 0xff), static_cast<std::uint8_t>((id >> 8) & 0xff), 0, 0};
+    img.timestamp_ns = std::max(camera::system_now_ns(), not_before_ns);
+    return img;
+  }
+  [[nodiscard]] procedure::Detector detector() {
+    return [this](const vision::Image& img, const vision::MaskSpec&, std::string& reason) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      const int id = img.pixels[0] | (img.pixels[1] << 8);
+      const auto it = seen_.find(id);
+      if (it == seen_.end() || it->second.empty()) {
+        reason = "no mask in frame " + std::to_string(id);
+        return std::optional<std::vector<core::PointObservation>>();
+      }
+      return std::optional<std::vector<core::PointObservation>>(it->second);
+    };
+  }
+
+ private:
+  const CellArm& arm_;
+  std::mutex mutex_;
+  int frames_ = 0;
+  std::map<int, std::vector<core::PointObservation>> seen_;
+};
+
+core::SyntheticSceneOptions scene(bool taught, std::uint64_t seed) {
+  core::SyntheticSceneOptions o;
+  o.mask_pose_taught = taught;
+  o.pixel_noise_px = 0.3;
+  o.flange_translation_noise_m = 5e-5;
+  o.flange_rotation_noise_deg = 0.005;
+  o.principal_point_offset_px = {6.0, -4.0};
+  o.lens_k1 = -0.03;
+  o.seed = seed;
+  return o;
+}
+
+procedure::ProcedureSettings settings(const core::SyntheticCell& cell, bool adaptive) {
+  const core::SyntheticSceneOptions& o = cell.options();
+  procedure::ProcedureSettings s;
+  s.camera = o.camera;
+  s.image_width_px = o.image_width_px;
+  s.image_height_px = o.image_height_px;
+  s.mask = {vision::MaskType::kDotGrid, o.mask.rows, o.mask.cols, o.mask.pitch_m, 0.0, 0.0, vision::Polarity::kAuto};
+  if (o.mask_pose_taught) s.base_T_mask = o.base_T_mask;
+  // The mounting guess for planning: 5 mm and 2 degrees off.
+  s.flange_T_camera_guess = core::perturb_left(o.flange_T_camera, (Eigen::Matrix<double, 6, 1>() << 0, 0, 0.035, 0.005, 0, 0).finished());
+  const Eigen::Vector3d st = cell.start_base_T_flange().translation();
+  s.limits.workspace_min_m = st - Eigen::Vector3d(0.3, 0.3, 0.12);
+  s.limits.workspace_max_m = st + Eigen::Vector3d(0.3, 0.3, 0.3);
+  s.limits.max_distance_from_start_m = 0.2;
+  s.limits.max_rotation_from_start_deg = 30;
+  s.plan.views = 18;
+  s.plan.adaptive = adaptive;
+  s.settle = std::chrono::milliseconds(0);
+  s.discard_first_frame = false;
+  s.max_leave_one_out_sigma = 0;  // views to target is measured here, not the validation
+  return s;
+}
+
+// The test's own limit check, plain arithmetic.
+void expect_inside(const core::Pose& p, const core::Pose& start, const core::PlanLimits& l) {
+  const Eigen::Vector3d t = p.translation();
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GE(t[i], l.workspace_min_m[i]);
+    EXPECT_LE(t[i], l.workspace_max_m[i]);
+  }
+  EXPECT_LE((t - start.translation()).norm(), l.max_distance_from_start_m + 1e-9);
+  const Eigen::Matrix3d dR = p.linear().transpose() * start.linear();
+  EXPECT_LE(std::acos(std::clamp((dR.trace() - 1) / 2, -1.0, 1.0)) * 180 / M_PI, l.max_rotation_from_start_deg + 1e-6);
+}
+
+struct RunResult {
+  procedure::Outcome out;
+  std::vector<procedure::Progress> events;
+  std::vector<core::Pose> moves;
+};
+
+RunResult run(bool taught, std::uint64_t seed, bool adaptive, double target_deg, double target_m) {
+  core::SyntheticCell cell(scene(taught, seed));
+  CellArm arm(cell);
+  CellCamera camera(arm);
+  auto s = settings(cell, adaptive);
+  s.target_rotation_deg = target_deg;
+  s.target_translation_m = target_m;
+  RunResult r;
+  procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s, [&](const procedure::Progress& p) { r.events.push_back(p); });
+  std::atomic<bool> abort{false};
+  r.out = proc.run(abort);
+  r.moves = arm.moves();
+  return r;
+}
+
+}  // namespace
+
+// Every commanded pose inside the limits, the session's plan the poses visited (kind "adaptive"),
+// progress counting against the budget; taught and unknown mask.
+TEST(AdaptiveProcedure, EveryCommandKeepsTheLimitsAndTheSessionRecordsThePlan) {
+  for (const bool taught : {true, false}) {
+    SCOPED_TRACE(taught ? "taught mask" : "unknown mask");
+    core::SyntheticCell cell(scene(taught, 3));
+    CellArm arm(cell);
+    CellCamera camera(arm);
+    const auto s = settings(cell, true);
+    std::vector<procedure::Progress> events;
+    procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s, [&](const procedure::Progress& p) { events.push_back(p); });
+    std::atomic<bool> abort{false};
+    const procedure::Outcome out = proc.run(abort);
+    ASSERT_TRUE(out.ok) << out.error;
+    const auto moves = arm.moves();
+    ASSERT_GE(moves.size(), 6u);
+    for (const auto& m : moves) expect_inside(m, cell.start_base_T_flange(), s.limits);
+    ASSERT_TRUE(out.session.plan.has_value());
+    EXPECT_EQ(out.session.plan->kind, "adaptive");
+    // The plan holds the poses visited, in order (the start view first, then one move each; the
+    // last move is the return to the start).
+    const auto& planned = out.session.plan->base_T_flange;
+    ASSERT_EQ(planned.size(), out.session.views.size());
+    for (std::size_t k = 1; k < planned.size(); ++k) {
+      EXPECT_LT(core::translation_error_m(planned[k], moves[k - 1]), 1e-12) << "view " << k;
+    }
+    // The last move: back to the start pose as read (the reported start, not the true one).
+    EXPECT_LT(core::translation_error_m(moves.back(), out.session.views.front().base_T_flange), 1e-12);
+    int chosen = 0;
+    for (const auto& e : events) {
+      if (e.stage != "start" && e.stage != "returned") {
+        EXPECT_EQ(e.views_planned, 18) << e.stage << ": " << e.message;
+      }
+      chosen += e.stage == "planned" && e.message.find("chosen among") != std::string::npos;
+    }
+    EXPECT_GT(chosen, 0);
+    const auto& r = *out.result;
+    EXPECT_EQ(r.mask_pose_estimated, !taught);
+    const core::Pose& truth = cell.options().flange_T_camera;
+    EXPECT_LT(core::translation_error_m(r.flange_T_camera, truth), 5 * r.stddev.translation_m.maxCoeff());
+    EXPECT_LT(core::rotation_error_deg(r.flange_T_camera, truth), 5 * r.stddev.rotation_deg.maxCoeff());
+  }
+}
+
+// An abort while a chosen view's move is under way stops the robot and commands nothing more.
+TEST(AdaptiveProcedure, AnAbortDuringAChosenMoveStopsTheRobot) {
+  core::SyntheticCell cell(scene(false, 4));
+  CellArm arm(cell);
+  CellCamera camera(arm);
+  auto s = settings(cell, true);
+  s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
+  arm.hold_after(6);  // past the 4 seed views: a chosen view's move
+  std::atomic<bool> abort{false};
+  std::thread trigger([&] {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (!arm.holding() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    abort = true;
+  });
+  procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s);
+  const procedure::Outcome out = proc.run(abort);
+  trigger.join();
+  EXPECT_FALSE(out.ok);
+  EXPECT_NE(out.error.find("aborted during a move (robot stopped)"), std::string::npos) << out.error;
+  const auto commands = arm.commands();
+  ASSERT_FALSE(commands.empty());
+  EXPECT_EQ(commands.back(), "stop");
+  EXPECT_EQ(std::count(commands.begin(), commands.end(), "move"), 7) << "no move after the abort";
+}
+
+// The property: on seeded scenes with realistic noise, the adaptive plan reaches a target the fixed
+// plan reaches late (just above its 18-view stddevs) in no more views than the fixed plan in every
+// seed, and in at least 10 % fewer over the seeds, taught and unknown mask; and it does not buy
+// its stddevs with bias. (Measured: taught about 20 % fewer, one seed equal; unknown about 40 %
+// fewer; docs/benchmarks.md.)
+TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
+  for (const bool taught : {true, false}) {
+    int sum_fixed = 0, sum_adaptive = 0;
+    for (std::uint64_t seed = 31; seed <= 34; ++seed) {
+      SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
+      const RunResult fixed = run(taught, seed, false, 0.0, 0.0);
+      ASSERT_TRUE(fixed.out.ok) << fixed.out.error;
+      const auto& f = *fixed.out.result;
+      // A target a little above the fixed plan's final stddevs: it gets there at its last views.
+      const double target_deg = 1.05 * f.stddev.rotation_deg.maxCoeff();
+      const double target_m = 1.05 * f.stddev.translation_m.maxCoeff();
+      const RunResult fixed_to = run(taught, seed, false, target_deg, target_m);
+      const RunResult adaptive = run(taught, seed, true, target_deg, target_m);
+      ASSERT_TRUE(fixed_to.out.ok) << fixed_to.out.error;
+      ASSERT_TRUE(adaptive.out.ok) << adaptive.out.error;
+      const int nf = static_cast<int>(fixed_to.out.session.views.size());
+      const int na = static_cast<int>(adaptive.out.session.views.size());
+      std::printf("%s mask, seed %d: fixed %d views, adaptive %d views to %.4f deg, %.4f mm\n", taught ? "taught" : "unknown",
+                  static_cast<int>(seed), nf, na, target_deg, target_m * 1e3);
+      EXPECT_LE(na, nf);
+      sum_fixed += nf;
+      sum_adaptive += na;
+      const auto& a = *adaptive.out.result;
+      EXPECT_LE(a.stddev.rotation_deg.maxCoeff(), 1.2 * target_deg);
+      EXPECT_LE(a.stddev.translation_m.maxCoeff(), 1.2 * target_m);
+      const core::Pose& truth = core::SyntheticSceneOptions{}.flange_T_camera;
+      EXPECT_LT(core::translation_error_m(a.flange_T_camera, truth), 5 * a.stddev.translation_m.maxCoeff());
+      EXPECT_LT(core::rotation_error_deg(a.flange_T_camera, truth), 5 * a.stddev.rotation_deg.maxCoeff());
+    }
+    EXPECT_LE(sum_adaptive, 0.9 * sum_fixed) << (taught ? "taught" : "unknown") << ": adaptive " << sum_adaptive
+                                             << " views in all, fixed " << sum_fixed;
+  }
+}
