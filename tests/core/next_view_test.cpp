@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
@@ -232,4 +233,20 @@ TEST(NextView, StopsWhenTheTargetIsMet) {
   NextViewOptions greedy;
   greedy.min_relative_gain = 0.9;  // no single view removes 90 % of the largest stddev
   EXPECT_EQ(choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, greedy).status, NextViewStatus::kNoGain);
+}
+
+// The criteria on a covariance worked out by hand: stddevs 0.02 deg (rx) and 0.3 mm (tz), the
+// others at their targets (0.01 deg, 0.1 mm): ratios 2, 1, 1, 1, 1, 3.
+TEST(NextView, CriterionScoresByHand) {
+  const UncertaintyTarget t{0.01, 1e-4};
+  Eigen::Matrix<double, 6, 1> sd;
+  sd << 0.02 * M_PI / 180, 0.01 * M_PI / 180, 0.01 * M_PI / 180, 1e-4, 1e-4, 3e-4;
+  const Eigen::Matrix<double, 6, 6> cov = sd.cwiseAbs2().asDiagonal();
+  EXPECT_NEAR(criterion_score(cov, t, NextViewCriterion::kLargestRatio), 3.0, 1e-12);
+  EXPECT_NEAR(criterion_score(cov, t, NextViewCriterion::kSumOfSquares), 4 + 1 + 1 + 1 + 1 + 9, 1e-9);
+  EXPECT_NEAR(criterion_score(cov, t, NextViewCriterion::kLogDeterminant), std::log(4.0 * 9.0), 1e-9);
+  const PredictedStddev s = stddev_of(cov, t);
+  EXPECT_NEAR(s.rotation_deg[0], 0.02, 1e-12);
+  EXPECT_NEAR(s.translation_m[2], 3e-4, 1e-15);
+  EXPECT_NEAR(s.criterion, 3.0, 1e-12);
 }

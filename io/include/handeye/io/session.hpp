@@ -48,7 +48,7 @@ struct SessionView {
 /// The poses a procedure planned (optional key `plan`): what it meant to visit, beside the views it
 /// did visit.
 struct SessionPlan {
-  std::string kind;                         ///< the planner: "translations", "tilted", ...
+  std::string kind;                         ///< the planner: "translations", "tilted", "adaptive"
   std::vector<core::Pose> base_T_flange;    ///< in the order planned
 };
 
