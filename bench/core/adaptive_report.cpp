@@ -14,6 +14,8 @@
 // tilted views with it unknown), 18 views. Adaptive: adaptive_step (4 seed views of that plan,
 // then the chooser). Same seeds (noise draws) for both.
 #include <algorithm>
+#include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -27,6 +29,10 @@
 using namespace handeye::core;
 
 namespace {
+
+// CPU time of the adaptive choices (after the seeds), summed over every run.
+double g_choice_s = 0.0;
+int g_choices = 0;
 
 constexpr int kBudget = 18;
 constexpr int kMinViews = 6;
@@ -76,6 +82,7 @@ struct Run {
   bool met = false;      ///< the target met (at `views`)
   Eigen::Vector2d stddev = Eigen::Vector2d::Zero();  ///< final largest rotation (deg), translation (m) stddev
   double error_over_sigma = 0.0;                      ///< final largest |error| / stddev over the six axes
+  double z2 = 0.0;                                    ///< sum over the six axes of (error / stddev)^2
 };
 
 bool meets(const CalibrationResult& r, const UncertaintyTarget& t) {
@@ -89,8 +96,9 @@ Run finish(const CalibrationProblem& problem, const SyntheticCell& cell, Run run
   const Eigen::Vector3d dw = matrix_to_rotation_vector(r.flange_T_camera.linear() * truth.linear().transpose()) * 180 / M_PI;
   const Eigen::Vector3d dt = r.flange_T_camera.translation() - truth.translation();
   for (int i = 0; i < 3; ++i) {
-    run.error_over_sigma = std::max({run.error_over_sigma, std::abs(dw[i]) / r.stddev.rotation_deg[i],
-                                     std::abs(dt[i]) / r.stddev.translation_m[i]});
+    const double zr = dw[i] / r.stddev.rotation_deg[i], zt = dt[i] / r.stddev.translation_m[i];
+    run.error_over_sigma = std::max({run.error_over_sigma, std::abs(zr), std::abs(zt)});
+    run.z2 += zr * zr + zt * zt;
   }
   return run;
 }
@@ -118,7 +126,12 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
   for (int k = 0; k < kBudget; ++k) {
     Pose next;
     if (adaptive) {
+      const auto t0 = std::chrono::steady_clock::now();
       const AdaptiveStep step = adaptive_step(fixed, k, problem, live ? &*live : nullptr, ps, limits(), ao);
+      if (k >= ao.seed_views) {
+        g_choice_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        ++g_choices;
+      }
       if (step.kind == AdaptiveStep::Kind::kStop) break;
       next = step.base_T_flange;
     } else {
@@ -163,6 +176,7 @@ void table(bool taught, int seeds, const Noise& noise) {
               "views to 0.01 deg, 0.1 mm: fixed / adaptive | error/sigma fixed / adaptive |\n");
   std::printf("|---|---|---|---|---|---|\n");
   std::vector<double> ratio_a, views_b_fixed, views_b_adaptive;
+  double z2_fixed = 0, z2_adaptive_a = 0, z2_adaptive_b = 0;
   int a_half = 0, b_eight = 0, b_fixed_more = 0;
   for (int seed = 1; seed <= seeds; ++seed) {
     const auto s = static_cast<std::uint64_t>(seed);
@@ -171,11 +185,14 @@ void table(bool taught, int seeds, const Noise& noise) {
     const UncertaintyTarget same{f18.stddev[0], f18.stddev[1]};
     const Run a = run(taught, s, noise, true, same);
     ratio_a.push_back(a.met ? a.views / 18.0 : 2.0);
+    z2_fixed += f18.z2;
+    z2_adaptive_a += a.z2;
     a_half += a.met && a.views <= 9;
     // (b) the target.
     const UncertaintyTarget target{0.01, 1e-4};
     const Run fb = run(taught, s, noise, false, target);
     const Run ab = run(taught, s, noise, true, target);
+    z2_adaptive_b += ab.z2;
     views_b_fixed.push_back(fb.met ? fb.views : 99);
     views_b_adaptive.push_back(ab.met ? ab.views : 99);
     if (!fb.met || fb.views > 8) {
@@ -191,6 +208,10 @@ void table(bool taught, int seeds, const Noise& noise) {
               "(b) median views to target fixed %.1f, adaptive %.1f; where the fixed plan needs more than 8 (%d seeds) "
               "the adaptive plan needed at most 8 in %d\n",
               setup, a_half, seeds, median(ratio_a) * 18, median(views_b_fixed), median(views_b_adaptive), b_fixed_more, b_eight);
+  // About 1 when the errors are what the stddevs say (6 x seeds values each).
+  const double n = 6.0 * seeds;
+  std::printf("RMS of error / stddev over the six axes and the seeds: fixed 18 views %.2f, adaptive (a) %.2f, adaptive (b) %.2f\n",
+              std::sqrt(z2_fixed / n), std::sqrt(z2_adaptive_a / n), std::sqrt(z2_adaptive_b / n));
 }
 
 }  // namespace
@@ -211,5 +232,6 @@ int main(int argc, char** argv) {
               seeds, n.pixel_px, n.flange_t_m, n.flange_r_deg, n.pp_x_px, n.pp_y_px, n.k1, n.k2);
   table(true, seeds, n);
   table(false, seeds, n);
+  std::printf("\nadaptive choices: %d, %.1f ms each on average (wall clock)\n", g_choices, 1e3 * g_choice_s / std::max(1, g_choices));
   return 0;
 }

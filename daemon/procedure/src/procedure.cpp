@@ -293,7 +293,11 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         scene.camera = live_result->camera;
       }
       std::string why;
-      const auto pose = views.pose(k, problem, live_result ? &*live_result : nullptr, scene, s_.limits, why);
+      std::optional<core::Pose> pose;
+      {
+        const Stopwatch sw(out.timing.estimate_s);  // the adaptive plan's choice counts as estimating
+        pose = views.pose(k, problem, live_result ? &*live_result : nullptr, scene, s_.limits, why);
+      }
       const int used = static_cast<int>(problem.views.size());
       if (!pose) {
         if (!why.empty()) progress({"planned", k, planned, used, "adaptive plan ends: " + why, std::nullopt, {}, {}});

@@ -101,7 +101,7 @@ struct Timing {
   double settle_s = 0.0;    ///< waiting for the pose to be still (pose reads included)
   double grab_s = 0.0;      ///< from the grab request to the frame in hand (exposure, transfer)
   double detect_s = 0.0;    ///< mask detection and bias correction
-  double estimate_s = 0.0;  ///< live estimates after each view
+  double estimate_s = 0.0;  ///< live estimates after each view (and the adaptive plan's choices)
   double solve_s = 0.0;     ///< the final solve and validation
   int frames = 0;           ///< frames grabbed (discarded ones included)
   int views = 0;            ///< views visited
