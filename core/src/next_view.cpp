@@ -231,7 +231,14 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   const bool seeding = views_taken < options.seed_views;
   if (!seeding && estimate != nullptr && estimate->refined) {
     try {
-      step.choice = choose_next_view(problem, *estimate, scene, limits, options.next);
+      NextViewOptions next = options.next;
+      if (views_taken < options.min_views) {
+        // Too few views to end: targets scaled alike (the ranking is unchanged), no gain too small.
+        next.target.rotation_deg *= 1e-9;
+        next.target.translation_m *= 1e-9;
+        next.min_relative_gain = -INFINITY;
+      }
+      step.choice = choose_next_view(problem, *estimate, scene, limits, next);
       if (step.choice.status == NextViewStatus::kChosen) {
         step.kind = AdaptiveStep::Kind::kChosen;
         step.base_T_flange = step.choice.base_T_flange;

@@ -250,3 +250,29 @@ TEST(NextView, CriterionScoresByHand) {
   EXPECT_NEAR(s.translation_m[2], 3e-4, 1e-15);
   EXPECT_NEAR(s.criterion, 3.0, 1e-12);
 }
+
+// Below min_views the adaptive plan does not end on a target already met: a calibration needs the
+// views. At min_views it does.
+TEST(NextView, TheAdaptivePlanDoesNotEndBeforeMinViews) {
+  SyntheticCell cell(realistic(false, 7));
+  const Plan fixed = fixed_plan(cell, 18);
+  const CalibrationProblem problem = seeded(cell, 5);
+  const CalibrationResult estimate = calibrate(problem);
+  AdaptiveOptions o;
+  o.min_views = 6;
+  o.next.target = {estimate.stddev.rotation_deg.maxCoeff() * 10, estimate.stddev.translation_m.maxCoeff() * 10};  // met
+  const AdaptiveStep below = adaptive_step(fixed, 5, problem, &estimate, plan_scene(cell), PlanLimits{}, o);
+  EXPECT_EQ(below.kind, AdaptiveStep::Kind::kChosen);
+  EXPECT_TRUE(check_view_pose(below.base_T_flange, plan_scene(cell), PlanLimits{}, 0.0).ok);
+  o.min_views = 5;
+  const AdaptiveStep at = adaptive_step(fixed, 5, problem, &estimate, plan_scene(cell), PlanLimits{}, o);
+  EXPECT_EQ(at.kind, AdaptiveStep::Kind::kStop);
+  EXPECT_EQ(at.choice.status, NextViewStatus::kTargetMet);
+  EXPECT_FALSE(at.budget_used);
+  o.views = 5;
+  EXPECT_TRUE(adaptive_step(fixed, 5, problem, &estimate, plan_scene(cell), PlanLimits{}, o).budget_used);
+  // Before the seeds are in: the fixed plan's pose, whatever the estimate.
+  const AdaptiveStep seed = adaptive_step(fixed, 2, problem, &estimate, plan_scene(cell), PlanLimits{}, o);
+  EXPECT_EQ(seed.kind, AdaptiveStep::Kind::kSeed);
+  EXPECT_LT(translation_error_m(seed.base_T_flange, fixed.base_T_flange[2]), 1e-15);
+}

@@ -245,7 +245,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     }
     const core::Plan plan = core::plan_views(scene, s_.limits, plan_options);
     const int fixed_views = static_cast<int>(plan.base_T_flange.size());
-    ViewSequence views(plan, plan_options, s_.target_rotation_deg, s_.target_translation_m);
+    ViewSequence views(plan, plan_options, s_.target_rotation_deg, s_.target_translation_m, s_.min_views);
     out.session.plan = io::SessionPlan{views.kind(), views.poses()};
     const int planned = views.planned();
     progress({"planned", 0, planned, 0,

@@ -5,9 +5,10 @@
 namespace handeye::procedure {
 
 ViewSequence::ViewSequence(core::Plan fixed, const core::PlanOptions& plan, double target_rotation_deg,
-                           double target_translation_m)
+                           double target_translation_m, int min_views)
     : fixed_(std::move(fixed)), fixed_kind_(plan.kind), adaptive_(plan.adaptive) {
   options_.views = plan.views;
+  options_.min_views = min_views;
   options_.next.margin_px = plan.margin_px;
   options_.next.candidates.translation_m = plan.translation_m;
   options_.next.candidates.distance_m = plan.translation_m;

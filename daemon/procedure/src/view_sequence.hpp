@@ -19,7 +19,8 @@ namespace handeye::procedure {
 
 class ViewSequence {
  public:
-  ViewSequence(core::Plan fixed, const core::PlanOptions& plan, double target_rotation_deg, double target_translation_m);
+  ViewSequence(core::Plan fixed, const core::PlanOptions& plan, double target_rotation_deg, double target_translation_m,
+               int min_views);
 
   /// The views planned for progress: the fixed plan's size, or the adaptive budget.
   [[nodiscard]] int planned() const;

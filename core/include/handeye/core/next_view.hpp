@@ -157,6 +157,9 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
 struct AdaptiveOptions {
   int seed_views = 4;
   int views = 18;  ///< the budget: views taken at most (the seeds included)
+  /// Below this many views the plan does not end on the target or on a small gain (a calibration
+  /// needs them: procedure.min_views); the best candidate is taken all the same.
+  int min_views = 6;
   NextViewOptions next;
 };
 
