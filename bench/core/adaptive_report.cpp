@@ -5,6 +5,9 @@
 //   adaptive_report [seeds=8] [pixel_noise_px=0.3] [flange_translation_m=5e-5] [flange_rotation_deg=0.005]
 //                   [principal_point_offset_x_px=6] [.._y_px=-4] [k1=-0.03] [k2=0]
 //
+// Environment: ADAPTIVE_CRITERION = max (default), sum or logdet picks the chooser's criterion
+// (next_view.hpp NextViewCriterion); ADAPTIVE_TRACE = 1 prints every live estimate to stderr.
+//
 // Each run visits poses one at a time on a SyntheticCell (the robot reaches the commanded pose and
 // reports it with the flange pose error; the true camera has its principal point off the nominal
 // one and lens distortion), solves after every view from the third on as the
