@@ -248,14 +248,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     ViewSequence views(plan, plan_options, s_.target_rotation_deg, s_.target_translation_m, s_.min_views);
     out.session.plan = io::SessionPlan{views.kind(), views.poses()};
     const int planned = views.planned();
-    progress({"planned", 0, planned, 0,
-              (views.adaptive() ? "adaptive plan: up to " + std::to_string(planned) + " views, the first " + std::to_string(views.seed_views()) + " from the " +
-                                      std::string(plan_options.kind == core::PlanOptions::Kind::kTilted ? "tilted" : "translations") +
-                                      " plan (" + std::to_string(fixed_views) + " fit), then each chosen from the live estimate; "
-                                : std::to_string(planned) + " views planned, ") +
-                  std::to_string(plan.rejected.size()) + " candidates refused" +
-                  (plan.rejected.empty() ? std::string() : " (first: " + plan.rejected.front() + ")"),
-              std::nullopt, {}, {}});
+    progress({"planned", 0, planned, 0, views.summary(), std::nullopt, {}, {}});
     if (fixed_views < s_.min_views) {
       throw Aborted{"only " + std::to_string(fixed_views) + " views fit the limits (need " + std::to_string(s_.min_views) +
                     ")" + (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};

@@ -31,6 +31,16 @@ std::string ViewSequence::kind() const {
   return fixed_kind_ == core::PlanOptions::Kind::kTilted ? "tilted" : "translations";
 }
 
+std::string ViewSequence::summary() const {
+  const std::string fixed_kind = fixed_kind_ == core::PlanOptions::Kind::kTilted ? "tilted" : "translations";
+  const std::string refused = std::to_string(fixed_.rejected.size()) + " candidates refused" +
+                              (fixed_.rejected.empty() ? std::string() : " (first: " + fixed_.rejected.front() + ")");
+  if (!adaptive_) return std::to_string(planned()) + " views planned, " + refused;
+  return "adaptive plan: up to " + std::to_string(planned()) + " views, the first " + std::to_string(options_.seed_views) +
+         " from the " + fixed_kind + " plan (" + std::to_string(fixed_.base_T_flange.size()) +
+         " fit), then each chosen from the live estimate; " + refused;
+}
+
 namespace {
 std::string stddevs(const core::PredictedStddev& s) {
   char buf[96];
@@ -57,7 +67,8 @@ std::optional<core::Pose> ViewSequence::pose(int k, const core::CalibrationProbl
       if (step.budget_used) {
         why = "the view budget is used";
       } else if (step.choice.status == core::NextViewStatus::kNoGain) {
-        why = "no candidate reduces the largest stddev by " + std::to_string(static_cast<int>(options_.next.min_relative_gain * 100)) + " %";
+        why = "no candidate reduces the largest stddev by " +
+              std::to_string(static_cast<int>(options_.next.min_relative_gain * 100)) + " %";
       } else if (step.choice.status == core::NextViewStatus::kNoCandidate) {
         why = "no candidate passes the limits and visibility checks (first: " + step.choice.first_rejection + ")";
       } else if (step.choice.status == core::NextViewStatus::kTargetMet) {

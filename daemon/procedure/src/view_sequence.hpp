@@ -32,6 +32,9 @@ class ViewSequence {
                                  const core::PlanScene& scene, const core::PlanLimits& limits, std::string& why);
   /// The poses decided so far, in view order (the session's plan).
   [[nodiscard]] const std::vector<core::Pose>& poses() const { return poses_; }
+  /// The plan in words, for the "planned" progress event: views planned (or the budget and the
+  /// seeds), candidates refused and the first reason.
+  [[nodiscard]] std::string summary() const;
   /// The session's plan kind: "translations", "tilted" or "adaptive".
   [[nodiscard]] std::string kind() const;
   [[nodiscard]] bool adaptive() const { return adaptive_; }
