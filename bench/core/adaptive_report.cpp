@@ -123,6 +123,7 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
                         : name == "logdet" ? NextViewCriterion::kLogDeterminant
                                            : NextViewCriterion::kLargestRatio;
   }
+  if (const char* d = std::getenv("ADAPTIVE_DISTANCE_RANGE_M")) ao.next.candidates.distance_range_m = std::atof(d);
   CalibrationProblem problem = cell.empty_problem();
   std::optional<CalibrationResult> live;
   Run out;
@@ -181,7 +182,9 @@ void table(bool taught, int seeds, const Noise& noise) {
   std::vector<double> ratio_a, views_b_fixed, views_b_adaptive;
   double z2_fixed = 0, z2_adaptive_a = 0, z2_adaptive_b = 0;
   int a_half = 0, b_eight = 0, b_fixed_more = 0;
-  for (int seed = 1; seed <= seeds; ++seed) {
+  const char* first = std::getenv("ADAPTIVE_FIRST_SEED");
+  const int seed0 = first ? std::atoi(first) : 1;
+  for (int seed = seed0; seed < seed0 + seeds; ++seed) {
     const auto s = static_cast<std::uint64_t>(seed);
     // (a) the fixed plan's 18-view stddevs as the adaptive plan's target.
     const Run f18 = run(taught, s, noise, false, {1e-9, 1e-12});
@@ -233,8 +236,9 @@ int main(int argc, char** argv) {
               "point (%.0f, %.0f) px off nominal, k1 %.3f, k2 %.3f; 10 x 10 mask, 20 mm pitch, f = 1200 px, standoff 0.45 m; "
               "limits 0.2 m, 40 deg from the start.\n",
               seeds, n.pixel_px, n.flange_t_m, n.flange_r_deg, n.pp_x_px, n.pp_y_px, n.k1, n.k2);
-  table(true, seeds, n);
-  table(false, seeds, n);
+  const char* only = std::getenv("ADAPTIVE_SETUP");  // "taught" or "unknown": that table alone
+  if (only == nullptr || std::string(only) == "taught") table(true, seeds, n);
+  if (only == nullptr || std::string(only) == "unknown") table(false, seeds, n);
   std::printf("\nadaptive choices: %d, %.1f ms each on average (wall clock)\n", g_choices, 1e3 * g_choice_s / std::max(1, g_choices));
   return 0;
 }

@@ -1,6 +1,7 @@
 #include "handeye/core/next_view.hpp"
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <cmath>
 
 #include "handeye/core/rotation.hpp"
@@ -67,7 +68,12 @@ double gain(const NextView& v, NextViewCriterion criterion) {
 std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions& o) {
   std::vector<double> spins = {0.0};
   if (o.allowed.spin) spins = {0.0, o.spin_deg * kDeg, -o.spin_deg * kDeg};
-  const std::vector<double> dz = {0.0, -o.distance_m, o.distance_m};
+  std::vector<double> dz = {0.0};
+  const double range_m = std::max(o.distance_m, o.distance_range_m);
+  for (int k = 1; o.distance_m > 0 && k * o.distance_m <= range_m * (1 + 1e-9); ++k) {
+    dz.push_back(-k * o.distance_m);
+    dz.push_back(k * o.distance_m);
+  }
   const Pose camera_T_flange = scene.flange_T_camera.inverse();
   std::vector<Pose> out;
   const std::vector<Pose> views = viewpoints(scene, o);
@@ -192,7 +198,9 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   out.now_noise_model = stddev_of(cov_now, options.target);
   out.score_now = criterion_score(cov_now, options.target, options.criterion);
   bool any = false;
-  for (const Pose& p : view_candidates(live, options.candidates)) {
+  CandidateOptions candidates = options.candidates;
+  if (candidates.distance_range_m <= 0) candidates.distance_range_m = limits.max_distance_from_start_m;
+  for (const Pose& p : view_candidates(live, candidates)) {
     ++out.candidates;
     const PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
     if (!c.ok) {

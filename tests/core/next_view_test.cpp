@@ -76,21 +76,25 @@ bool inside(const Pose& p, const Pose& start, const PlanLimits& l) {
 // which the prediction leaves out, is not part of that covariance). Bounded both sides: the
 // re-estimated variances move by their sampling error (pixel sigma from ~1500 residuals: a few %;
 // the flange sigmas, from 7 views and the declared prior, by tens of %), and the prediction holds
-// the camera model and linearisation point fixed.
+// the camera model and linearisation point fixed. Both solves estimate the principal point and k1
+// (the scene has both off nominal): a model holding the principal point at its nominal value
+// cannot predict a view that exposes it (a distance change of 0.15 m, say): the re-estimated
+// flange translation sigma absorbs the misfit (about twice the truth on these scenes), which is
+// the model choice's business, not the prediction's.
 TEST(NextView, PredictedStddevsMatchAnActualSolveWithTheChosenView) {
+  CalibrationOptions model;
+  model.reuse_model = CameraModelSpec{true, true, false, true, false};
   for (const bool taught : {true, false}) {
     for (std::uint64_t seed = 1; seed <= 6; ++seed) {
       SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
       SyntheticCell cell(realistic(taught, seed));
       CalibrationProblem problem = seeded(cell, 6);
-      const CalibrationResult before = calibrate(problem);
+      const CalibrationResult before = calibrate(problem, model);
       const NextView next = choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, NextViewOptions{});
       ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status);
       EXPECT_LT(next.predicted.criterion, next.now_noise_model.criterion);
       problem.views.push_back(cell.view_at(next.base_T_flange));
-      CalibrationOptions reuse;
-      reuse.reuse_model = before.model.chosen;
-      const CalibrationResult after = calibrate(problem, reuse);
+      const CalibrationResult after = calibrate(problem, model);
       const PredictedStddev actual = stddev_of(after.refinement.covariance_noise_model.topLeftCorner<6, 6>(), {});
       for (int i = 0; i < 3; ++i) {
         const double rr = next.predicted.rotation_deg[i] / actual.rotation_deg[i];

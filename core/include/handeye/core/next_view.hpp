@@ -45,6 +45,9 @@ struct AllowedMotions {
 struct CandidateOptions {
   double translation_m = 0.04;  ///< lateral step along the camera x, y axes
   double distance_m = 0.04;     ///< step along the viewing axis (closer, farther)
+  /// Distance changes in steps of distance_m up to this far each way (at least one step);
+  /// choose_next_view sets 0 to limits.max_distance_from_start_m.
+  double distance_range_m = 0.0;
   double tilt_deg = 20.0;       ///< orbits at half and at the full tilt
   int azimuths = 8;
   double spin_deg = 25.0;       ///< about the viewing axis, both ways
