@@ -225,6 +225,35 @@ TEST(NextView, CandidatesRespectTheAllowedMotions) {
   EXPECT_TRUE(tilted);
 }
 
+// Distance changes: in steps of distance_m up to distance_range_m each way, none beyond; without a
+// range, one step.
+TEST(NextView, DistanceChangesSpanTheirRange) {
+  SyntheticCell cell(realistic(true, 3));
+  const PlanScene scene = plan_scene(cell);
+  const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
+  const auto along_axis = [&](const CandidateOptions& o) {
+    std::vector<double> dz;
+    for (const Pose& p : view_candidates(scene, o)) {
+      if (rotation_error_deg(p, scene.start_base_T_flange) > 1e-9) continue;
+      const Eigen::Vector3d d = start_camera.linear().transpose() * ((p * scene.flange_T_camera).translation() - start_camera.translation());
+      if (d.head<2>().norm() < 1e-12) dz.push_back(d.z());
+    }
+    std::sort(dz.begin(), dz.end());
+    return dz;
+  };
+  CandidateOptions o;
+  o.allowed = {false, false};
+  o.distance_m = 0.05;
+  const std::vector<double> one = along_axis(o);
+  ASSERT_EQ(one.size(), 3u);
+  EXPECT_NEAR(one.front(), -0.05, 1e-12);
+  EXPECT_NEAR(one.back(), 0.05, 1e-12);
+  o.distance_range_m = 0.2;
+  const std::vector<double> range = along_axis(o);
+  ASSERT_EQ(range.size(), 9u);
+  for (std::size_t i = 0; i < range.size(); ++i) EXPECT_NEAR(range[i], -0.2 + 0.05 * static_cast<double>(i), 1e-12);
+}
+
 // Already at the target: the chooser says so and returns no pose.
 TEST(NextView, StopsWhenTheTargetIsMet) {
   SyntheticCell cell(realistic(true, 5));
