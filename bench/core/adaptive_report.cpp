@@ -6,7 +6,10 @@
 //                   [principal_point_offset_x_px=6] [.._y_px=-4] [k1=-0.03] [k2=0]
 //
 // Environment: ADAPTIVE_CRITERION = max (default), sum or logdet picks the chooser's criterion
-// (next_view.hpp NextViewCriterion); ADAPTIVE_TRACE = 1 prints every live estimate to stderr.
+// (next_view.hpp NextViewCriterion); ADAPTIVE_TRACE = 1 prints every live estimate to stderr;
+// ADAPTIVE_SETUP = taught or unknown prints that table alone; ADAPTIVE_FIRST_SEED = n starts the
+// seeds at n (default 1); ADAPTIVE_DISTANCE_RANGE_M sets the candidates' distance range
+// (CandidateOptions::distance_range_m; default: the limits' 0.2 m).
 //
 // Each run visits poses one at a time on a SyntheticCell (the robot reaches the commanded pose and
 // reports it with the flange pose error; the true camera has its principal point off the nominal

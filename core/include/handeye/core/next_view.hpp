@@ -18,7 +18,9 @@
 // log-determinant would also reward shrinking axes already far below target).
 //
 // Candidates: translations along the camera axes and distance changes at the start orientation,
-// views orbiting the mask centre at two tilts in several azimuths (with distance changes), each
+// views orbiting the mask centre at two tilts in several azimuths (with distance changes; these
+// span the distance from the start the limits allow, as only they separate the principal point
+// from the translation across the viewing axis with the mask taught), each
 // also spun about the viewing axis; AllowedMotions switches the rotations off (the hook for an arm
 // restricted to translations, or to rotations about the viewing axis). Every candidate is checked
 // by check_view_pose (limits, whole-mask visibility with the current estimate); nothing unchecked
