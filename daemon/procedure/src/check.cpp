@@ -98,7 +98,7 @@ core::PlanScene scene_at(const core::Pose& start, const ProcedureSettings& s, co
   scene.camera = model.camera;
   scene.image_width_px = s.image_width_px;
   scene.image_height_px = s.image_height_px;
-  scene.mask = {s.mask.rows, s.mask.cols, s.mask.pitch_m};
+  scene.mask = s.mask;
   return scene;
 }
 
