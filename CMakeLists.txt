@@ -69,6 +69,9 @@ if(HANDEYE_BUILD_BENCH)
     message(STATUS "Google Benchmark not found: benchmarks are not built")
   endif()
 endif()
+if(HANDEYE_BUILD_TESTS OR HANDEYE_BUILD_BENCH)
+  include(cmake/build_paths.cmake)  # after every target: it names the programs' files
+endif()
 
 # Installation and the Debian package (cpack -G DEB) -------------------------------------------
 install(FILES systemd/handeyed.service DESTINATION lib/systemd/system)

@@ -80,11 +80,13 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
                                 nlohmann_json::nlohmann_json spdlog::spdlog)
   handeye_set_warnings(handeye_service)
 
-  add_executable(handeyed handeyed/main.cpp)
+  add_executable(handeyed handeyed/main.cpp handeyed/source_presets.cpp)
   target_link_libraries(handeyed PRIVATE handeye::service handeye_modbus handeye::can CLI11::CLI11 spdlog::spdlog)
   # Presets: installed next to the program (../share/handeye/presets); run from the build tree,
-  # the source tree's.
-  target_compile_definitions(handeyed PRIVATE HANDEYE_SOURCE_PRESETS_DIR="${PROJECT_SOURCE_DIR}/config/presets")
+  # the source tree's. That absolute path is defined for one small file only: a path in a -D
+  # defeats the compiler cache for every file it is on (cmake/build_paths.cmake).
+  set_source_files_properties(handeyed/source_presets.cpp PROPERTIES
+                              COMPILE_DEFINITIONS HANDEYE_SOURCE_PRESETS_DIR="${PROJECT_SOURCE_DIR}/config/presets")
   handeye_set_warnings(handeyed)
   install(TARGETS handeyed RUNTIME DESTINATION sbin)
 endif()

@@ -6,10 +6,8 @@
 function(handeye_add_test name)
   cmake_parse_arguments(ARG "" "RESOURCE_LOCK" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
-  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
-  target_compile_definitions(${name} PRIVATE HANDEYE_TESTDATA_DIR="${HANDEYE_TESTDATA_DIR}"
-                                             HANDEYE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-                                             HANDEYE_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  # The build's paths (source tree, test data, programs): tests/support/build_paths.hpp.
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} handeye_build_paths GTest::gtest GTest::gmock GTest::gtest_main)
   handeye_set_warnings(${name})
   set(props LABELS "${ARG_LABELS}")
   if(ARG_RESOURCE_LOCK STREQUAL "gige_loopback")

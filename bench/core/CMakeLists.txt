@@ -17,6 +17,6 @@ endif()
 if(TARGET handeye_cli AND TARGET handeye_vision)
   add_executable(rct_report rct_report.cpp)
   target_link_libraries(rct_report PRIVATE handeye::cli handeye::core handeye::io)
-  target_compile_definitions(rct_report PRIVATE HANDEYE_TESTDATA_DIR="${HANDEYE_TESTDATA_DIR}")
+  target_link_libraries(rct_report PRIVATE handeye_build_paths)  # tests/support/build_paths.hpp
   handeye_set_warnings(rct_report)
 endif()

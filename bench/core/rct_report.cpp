@@ -7,6 +7,7 @@
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/refine.hpp"
 #include "handeye/io/session.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 

@@ -6,5 +6,5 @@ pkg_check_modules(LIBMODBUS REQUIRED IMPORTED_TARGET libmodbus>=3.1)
 add_executable(handeye_bench_robot bench_robot.cpp)
 target_link_libraries(handeye_bench_robot PRIVATE handeye::modbus handeye::can handeye::sim_robot
                       PkgConfig::LIBMODBUS benchmark::benchmark)
-target_compile_definitions(handeye_bench_robot PRIVATE HANDEYE_SOURCE_DIR="${handeye_SOURCE_DIR}")
+target_link_libraries(handeye_bench_robot PRIVATE handeye_build_paths)  # tests/support/build_paths.hpp
 handeye_set_warnings(handeye_bench_robot)

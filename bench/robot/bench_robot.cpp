@@ -22,6 +22,7 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/modbus/modbus_robot.hpp"
 #include "handeye/sim/sim_robot.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace {
 

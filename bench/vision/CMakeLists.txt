@@ -1,11 +1,8 @@
 # Detection time per frame (Google Benchmark): a rendered 10 x 10 modified circle grid at
 # 640 x 480 and at 2448 x 2048, and a real 640 x 480 view. Targets: 15 ms and 120 ms per frame.
-if(NOT HANDEYE_TESTDATA_DIR)
-  set(HANDEYE_TESTDATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../../tests/data")
-endif()
 add_executable(bench_vision bench_detection.cpp)
 target_link_libraries(bench_vision PRIVATE handeye::vision handeye_sim_camera benchmark::benchmark)
-target_compile_definitions(bench_vision PRIVATE HANDEYE_TESTDATA_DIR="${HANDEYE_TESTDATA_DIR}")
+target_link_libraries(bench_vision PRIVATE handeye_build_paths)  # tests/support/build_paths.hpp
 handeye_set_warnings(bench_vision)
 
 # Chessboard detection side by side with OpenCV's finders on the same rendered 2 MP and 5 MP frames:

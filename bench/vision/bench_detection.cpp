@@ -8,6 +8,7 @@
 #include "handeye/sim/renderer.hpp"
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/image.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace hv = handeye::vision;
 namespace hs = handeye::sim;

@@ -23,6 +23,7 @@
 #include "handeye/service/config.hpp"
 #include "handeye/service/server.hpp"
 #include "handeye/service/service.hpp"
+#include "source_presets.hpp"
 
 namespace {
 
@@ -41,7 +42,7 @@ std::filesystem::path presets_dir(const handeye::service::Config& c) {
     const auto installed = exe.parent_path().parent_path() / "share" / "handeye" / "presets";
     if (std::filesystem::is_directory(installed, ec)) return installed;
   }
-  return HANDEYE_SOURCE_PRESETS_DIR;
+  return handeyed::source_presets_dir();
 }
 
 /// The link is not there (no such interface, nothing listening): not a configuration error.

@@ -1,6 +1,7 @@
 // The camera interface's back-ends that need no network: files, V4L2 (format choice, errors, and
 // a real device when one exists), and the GigE driver's refusal of anything but an address.
 #include "handeye/camera/camera.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 #include <gtest/gtest.h>
 

@@ -31,6 +31,7 @@
 #include "handeye/sim/gige_camera.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/vision/detection.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace hc = handeye::camera;
 namespace hs = handeye::sim;

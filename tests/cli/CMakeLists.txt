@@ -12,7 +12,6 @@ if(TARGET handeye_sim_camera)
     LIBS handeye_import_fixtures handeye::cli nlohmann_json::nlohmann_json
     LABELS unit)
   add_dependencies(import_tests handeyectl)
-  target_compile_definitions(import_tests PRIVATE HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>")
 endif()
 
 # handeyectl calibrate's progress display: the bar's text, the terminal writer, and handeyectl
@@ -22,4 +21,3 @@ handeye_add_test(progress_tests
   LIBS handeye::cli nlohmann_json::nlohmann_json util
   LABELS unit)
 add_dependencies(progress_tests handeyectl)
-target_compile_definitions(progress_tests PRIVATE HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>")

@@ -14,6 +14,7 @@
 #include "handeye/io/files.hpp"
 #include "handeye/io/session.hpp"
 #include "import_fixtures.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 using namespace handeye::cli::importer;

@@ -25,6 +25,7 @@
 
 #include "handeye/cli/client.hpp"
 #include "handeye/cli/progress.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace {
 

@@ -16,6 +16,7 @@
 #include "handeye/modbus/register_map.hpp"
 #include "handeye/sim/renderer.hpp"
 #include "handeye/sim/sim_robot.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 

@@ -3,7 +3,6 @@ handeye_add_test(io_tests
   LIBS handeye::io handeye::cli nlohmann_json::nlohmann_json
   LABELS unit)
 add_dependencies(io_tests handeyectl)
-target_compile_definitions(io_tests PRIVATE HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>")
 
 # write_file_atomic under SIGKILL at random moments and on a full disk (a private tmpfs; skipped
 # where no mount namespace can be had).

@@ -13,6 +13,7 @@
 #include "handeye/cli/commands.hpp"
 #include "handeye/core/calibrate.hpp"
 #include "handeye/io/session.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 using nlohmann::json;

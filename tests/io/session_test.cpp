@@ -12,6 +12,7 @@
 #include <future>
 
 #include "handeye/io/files.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 using nlohmann::json;

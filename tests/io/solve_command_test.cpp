@@ -10,6 +10,7 @@
 
 #include "handeye/cli/commands.hpp"
 #include "handeye/io/files.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 using nlohmann::json;

@@ -17,8 +17,4 @@ if(TARGET handeye_report AND TARGET handeyed AND TARGET handeye-sim)
     RESOURCE_LOCK gige_loopback)
   target_include_directories(report_browser_tests SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
   add_dependencies(report_browser_tests handeyed handeyectl handeye-sim)
-  target_compile_definitions(report_browser_tests PRIVATE
-    HANDEYED_PATH="$<TARGET_FILE:handeyed>"
-    HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>"
-    HANDEYE_SIM_PATH="$<TARGET_FILE:handeye-sim>")
 endif()

@@ -24,6 +24,8 @@
 #include <thread>
 
 #include "handeye/io/files.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
+#include "../support/process.hpp"
 
 using namespace handeye;
 using nlohmann::json;
@@ -197,45 +199,7 @@ class ReportInBrowser : public ::testing::Test {
 };
 
 // A child process, stopped (SIGTERM, then SIGKILL) when it goes out of scope.
-class Process {
- public:
-  Process(const std::vector<std::string>& argv, const fs::path& log) {
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // a test killed outright leaves nothing running (a daemon would hold the camera)
-      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      ::dup2(fd, 1);
-      ::dup2(fd, 2);
-      std::vector<char*> args;
-      for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-      args.push_back(nullptr);
-      ::execv(args[0], args.data());
-      ::_exit(127);
-    }
-  }
-  ~Process() { stop(); }
-  int stop() {
-    if (pid_ <= 0) return status_;
-    ::kill(pid_, SIGTERM);
-    for (int i = 0; i < 200; ++i) {
-      int st = 0;
-      if (::waitpid(pid_, &st, WNOHANG) == pid_) {
-        pid_ = 0;
-        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-        return status_;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    ::kill(pid_, SIGKILL);
-    ::waitpid(pid_, nullptr, 0);
-    pid_ = 0;
-    return -1;
-  }
-
- private:
-  pid_t pid_ = -1;
-  int status_ = -1;
-};
+using test::Process;  // tests/support/process.hpp
 
 bool wait_for(const std::function<bool()>& ready, std::chrono::milliseconds timeout) {
   for (const auto until = std::chrono::steady_clock::now() + timeout; std::chrono::steady_clock::now() < until;) {

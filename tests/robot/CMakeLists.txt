@@ -8,8 +8,6 @@ handeye_add_test(robot_modbus_driver_test SOURCES modbus_driver_test.cpp
 handeye_add_test(robot_blocking_test SOURCES blocking_test.cpp
                  LIBS handeye::robot handeye::modbus handeye::sim_robot LABELS integration)
 handeye_add_test(robot_mbpoll_test SOURCES mbpoll_test.cpp LIBS handeye::sim_robot LABELS integration)
-target_compile_definitions(robot_mbpoll_test PRIVATE
-                           HANDEYE_SIM_ROBOT_EXE="$<TARGET_FILE:handeye-sim-robot>")
 add_dependencies(robot_mbpoll_test handeye-sim-robot)
 handeye_add_test(robot_can_codec_test SOURCES can_codec_test.cpp LIBS handeye::can LABELS unit)
 handeye_add_test(robot_can_driver_test SOURCES can_driver_test.cpp

@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "handeye/can/piper_codec.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 using namespace handeye::can;

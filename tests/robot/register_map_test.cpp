@@ -5,6 +5,7 @@
 #include <string>
 
 #include "handeye/modbus/register_map.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye::modbus;
 

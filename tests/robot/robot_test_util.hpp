@@ -20,6 +20,7 @@
 #include "handeye/modbus/modbus_robot.hpp"
 #include "handeye/robot/blocking.hpp"
 #include "handeye/sim/sim_robot.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace handeye::test {
 

@@ -11,11 +11,6 @@ if(TARGET handeyed AND TARGET handeye-sim AND TARGET handeye_service)
   target_link_libraries(handeye_kill_shim PRIVATE ${CMAKE_DL_LIBS})
   handeye_set_warnings(handeye_kill_shim)
   add_dependencies(system_tests handeyed handeyectl handeye-sim handeye_kill_shim)
-  target_compile_definitions(system_tests PRIVATE
-    HANDEYED_PATH="$<TARGET_FILE:handeyed>"
-    HANDEYECTL_PATH="$<TARGET_FILE:handeyectl>"
-    HANDEYE_SIM_PATH="$<TARGET_FILE:handeye-sim>"
-    HANDEYE_KILL_SHIM_PATH="$<TARGET_FILE:handeye_kill_shim>")
 endif()
 
 # cpack -G DEB: the package builds and installs what the service needs.

@@ -31,6 +31,8 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
 #include "handeye/service/config.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
+#include "../support/process.hpp"
 
 using namespace handeye;
 using nlohmann::json;
@@ -49,59 +51,7 @@ fs::path fresh_dir(const std::string& name) {
   return d;
 }
 
-// A child process, killed (SIGTERM, then SIGKILL) when it goes out of scope.
-class Process {
- public:
-  Process(const std::vector<std::string>& argv, const fs::path& log, const std::vector<std::string>& env = {}) {
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // a test killed outright leaves nothing running (a daemon would hold the camera)
-      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      ::dup2(fd, 1);
-      ::dup2(fd, 2);
-      for (const auto& e : env) ::putenv(const_cast<char*>(e.c_str()));
-      std::vector<char*> args;
-      for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-      args.push_back(nullptr);
-      ::execv(args[0], args.data());
-      ::_exit(127);
-    }
-  }
-  ~Process() { stop(); }
-  [[nodiscard]] pid_t pid() const { return pid_; }
-  // SIGTERM and wait (bounded); returns the exit status (-1 if it had to be killed).
-  int stop(int sig = SIGTERM) {
-    if (pid_ <= 0) return status_;
-    ::kill(pid_, sig);
-    if (const auto st = wait_exit(kEventually)) return *st;
-    ::kill(pid_, SIGKILL);
-    ::waitpid(pid_, nullptr, 0);
-    pid_ = 0;
-    return -1;
-  }
-  // Waits (bounded) for the process to exit by itself.
-  std::optional<int> wait_exit(std::chrono::milliseconds timeout) {
-    const auto until = std::chrono::steady_clock::now() + timeout;
-    while (std::chrono::steady_clock::now() < until) {
-      int st = 0;
-      if (::waitpid(pid_, &st, WNOHANG) == pid_) {
-        pid_ = 0;
-        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-        signal_ = WIFSIGNALED(st) ? WTERMSIG(st) : 0;
-        return status_;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return std::nullopt;
-  }
-  // The signal that ended the process (0 if it exited, or has not ended).
-  [[nodiscard]] int signal() const { return signal_; }
-
- private:
-  pid_t pid_ = -1;
-  int status_ = -1;
-  int signal_ = 0;
-};
+using test::Process;  // tests/support/process.hpp
 
 struct CmdRun {
   int status;
@@ -1178,7 +1128,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
     generous_timing(dir / "handeyed.toml");
     {
       Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / ("handeyed_" + c.at + ".log"),
-                     {"LD_PRELOAD=" HANDEYE_KILL_SHIM_PATH, "HANDEYE_KILL_AT=" + c.at, "HANDEYE_KILL_FILE=" + result.string(),
+                     {std::string("LD_PRELOAD=") + HANDEYE_KILL_SHIM_PATH, "HANDEYE_KILL_AT=" + c.at, "HANDEYE_KILL_FILE=" + result.string(),
                       "ASAN_OPTIONS=verify_asan_link_order=0"});
       ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / ("handeyed_" + c.at + ".log"));
       const CmdRun cal = run(ctl(dir) + " calibrate");

@@ -16,6 +16,7 @@
 #include "handeye/vision/detection.hpp"
 #include "handeye/vision/image.hpp"
 #include "handeye/vision/overlay.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace hv = handeye::vision;
 namespace fs = std::filesystem;

@@ -9,6 +9,7 @@
 
 #include "handeye/vision/camera_model.hpp"
 #include "handeye/vision/detection.hpp"
+#include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 namespace hv = handeye::vision;
 namespace hs = handeye::sim;
