@@ -17,24 +17,39 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 kind=${1:?usage: scripts/sanitize.sh address|thread}
 jobs=${HANDEYE_JOBS:-$(nproc)}
+test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}  # tests wait much of their time (scripts/test.sh)
+say() { echo "sanitize.sh: $*" >&2; }
+# ctest with the longest tests first (scripts/ctest-costs.sh), timed.
+run_ctest() {
+  local build=$1 name=$2 started=$SECONDS status=0
+  shift 2
+  bash scripts/ctest-costs.sh restore "$build" "$name"
+  ctest --test-dir "$build" --output-on-failure -j "$test_jobs" --timeout 900 "$@" || status=$?
+  bash scripts/ctest-costs.sh save "$build" "$name"
+  say "$name: tests ran in $((SECONDS - started)) s"
+  return $status
+}
 bash scripts/install-deps.sh >/dev/null
 case "$kind" in
   address)
     build=build-asan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=address,undefined \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
+    built_at=$SECONDS
     cmake --build "$build" -j "$jobs"
+    say "asan: built in $((SECONDS - built_at)) s"
     ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-      ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900
+      run_ctest "$build" asan
     ;;
   thread)
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
+    built_at=$SECONDS
     cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests sim_tests daemon_tests system_tests camera_watch_tests handeyed handeyectl handeye-sim
+    say "tsan: built in $((SECONDS - built_at)) s"
     TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
-      ctest --test-dir "$build" --output-on-failure -j "$jobs" --timeout 900 \
-      -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|ServiceStatus|ServiceJog|ServiceMotion|ServiceBounds|ServiceReplies|MotionGate|System|Soak|StillSceneFrames|WatchedCamera)\.'
+      run_ctest "$build" tsan -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|ServiceStatus|ServiceJog|ServiceMotion|ServiceBounds|ServiceReplies|MotionGate|System|Soak|StillSceneFrames|WatchedCamera)\.'
     ;;
   *) echo "sanitize.sh: $kind: must be address or thread" >&2; exit 64 ;;
 esac

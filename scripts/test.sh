@@ -47,6 +47,9 @@ say "installing the Debian packages that are missing (the first time: a few minu
 bash scripts/install-deps.sh
 build=${HANDEYE_BUILD_DIR:-build}
 jobs=${HANDEYE_JOBS:-$(nproc)}
+# Tests at twice the cores: they spend much of their time waiting (on the daemon, the simulated
+# robot and camera, bounded timeouts), so two per core keep the cores busy (docs/testing.md).
+test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}
 say "configuring the build (CMake, Release, warnings as errors)..."
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DHANDEYE_WERROR=ON
 say "building everything with $jobs jobs (about 5 minutes on 2 idle cores the first time, seconds after)..."
@@ -97,10 +100,13 @@ fi
 count=$(ctest --test-dir "$build" -N "${ctest_args[@]}" | sed -n 's/^Total Tests: //p')
 for ((run = 1; run <= runs; run++)); do
   if [ "$runs" -gt 1 ]; then echo "test.sh: run $run of $runs"; fi
-  say "running ${count:-the} tests with $jobs jobs (the whole suite: about 10 minutes on 2 cores; ctest prints each as it ends)..."
+  say "running ${count:-the} tests with $test_jobs jobs (the whole suite: about 4 minutes on 2 cores; ctest prints each as it ends)..."
   started=$SECONDS
   status=0
-  "${runner[@]}" ctest --test-dir "$build" --output-on-failure -j "$jobs" "${ctest_args[@]}" || status=$?
+  bash scripts/ctest-costs.sh restore "$build" release  # the longest tests first
+  "${runner[@]}" ctest --test-dir "$build" --output-on-failure -j "$test_jobs" "${ctest_args[@]}" || status=$?
+  bash scripts/ctest-costs.sh save "$build" release
+  say "tests ran in $((SECONDS - started)) s"
   if [ "$runs" -gt 1 ]; then
     echo "test.sh: run $run of $runs $([ "$status" -eq 0 ] && echo passed || echo FAILED) in $((SECONDS - started)) s"
   fi
