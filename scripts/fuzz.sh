@@ -16,14 +16,21 @@ build=${HANDEYE_FUZZ_BUILD_DIR:-build-fuzz}
 targets=(fuzz_session fuzz_result fuzz_config fuzz_request fuzz_reply fuzz_modbus fuzz_can fuzz_detect)
 cmake -S . -B "$build" -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_FUZZ=ON \
   -DHANDEYE_BUILD_TESTS=OFF -DHANDEYE_BUILD_BENCH=OFF >/dev/null
+built_at=$SECONDS
 cmake --build "$build" -j "$(nproc)" --target "${targets[@]}"
-status=0
-for t in "${targets[@]}"; do
-  name=${t#fuzz_}
-  work="$build/corpus/$name"
+echo "fuzz: built in $((SECONDS - built_at)) s" >&2
+
+# One target: its regressions replayed, then fuzzed; the verdict (one line, "ok ..." or "FAILED ...")
+# in $build/NAME.verdict, printed once every target has run.
+fuzz_one() {
+  local t=$1 name=${1#fuzz_} limit=() verdict
+  local work="$build/corpus/$name"
   mkdir -p "$work" "$build/artifacts/$name" "fuzz/corpus/$name"
+  verdict="$build/$name.verdict"
+  : >"$verdict"
   if [ -d "fuzz/regressions/$name" ] && [ -n "$(ls -A "fuzz/regressions/$name")" ]; then
-    "$build/fuzz/$t" -runs=0 "fuzz/regressions/$name"/* >/dev/null 2>&1 || { echo "fuzz: $t crashes on a regression input"; status=1; }
+    "$build/fuzz/$t" -runs=0 "fuzz/regressions/$name"/* >/dev/null 2>&1 ||
+      echo "FAILED fuzz: $t crashes on a regression input" >>"$verdict"
   fi
   if [ $ci -eq 1 ]; then
     limit=(-seed=1 -runs="${ci_runs[$t]}")
@@ -33,11 +40,31 @@ for t in "${targets[@]}"; do
   fi
   if "$build/fuzz/$t" "${limit[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
        -artifact_prefix="$build/artifacts/$name/" "$work" "fuzz/corpus/$name" >"$build/$name.log" 2>&1; then
-    echo "fuzz: $t: $(grep -m1 -o 'stat::number_of_executed_units: *[0-9]*' "$build/$name.log" | grep -o '[0-9]*$') runs, no crash"
+    echo "ok fuzz: $t: $(grep -m1 -o 'stat::number_of_executed_units: *[0-9]*' "$build/$name.log" | grep -o '[0-9]*$') runs, no crash" >>"$verdict"
   else
-    echo "fuzz: $t FAILED (see $build/$name.log and $build/artifacts/$name/)"
-    tail -20 "$build/$name.log"
+    echo "FAILED fuzz: $t FAILED (see $build/$name.log and $build/artifacts/$name/)" >>"$verdict"
+  fi
+}
+
+# The targets run side by side, one per core (each fuzzer is one process on one core; a fixed run
+# count and seed make the --ci run the same whichever order they end in).
+ran_at=$SECONDS
+running=0
+for t in "${targets[@]}"; do
+  fuzz_one "$t" &
+  running=$((running + 1))
+  if [ "$running" -ge "$(nproc)" ]; then wait -n || true; running=$((running - 1)); fi
+done
+wait
+echo "fuzz: ran in $((SECONDS - ran_at)) s" >&2
+status=0
+for t in "${targets[@]}"; do
+  name=${t#fuzz_}
+  verdict="$build/$name.verdict"
+  sed 's/^ok //; s/^FAILED //' "$verdict"
+  if grep -q '^FAILED' "$verdict" || ! grep -q '^ok' "$verdict"; then
     status=1
+    tail -20 "$build/$name.log"
   fi
 done
 exit $status
