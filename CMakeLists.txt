@@ -20,6 +20,17 @@ if(HANDEYE_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
   endif()
 endif()
 
+# Linker: LLVM's lld when installed. With the compiler cache hitting, a build of unchanged sources
+# is mostly linking, and GNU ld takes 18-29 s to link the ASan system test that lld links in 3 s.
+option(HANDEYE_LLD "Link with lld when it is installed" ON)
+if(HANDEYE_LLD)
+  include(CheckLinkerFlag)
+  check_linker_flag(CXX -fuse-ld=lld HANDEYE_HAVE_LLD)
+  if(HANDEYE_HAVE_LLD)
+    add_link_options(-fuse-ld=lld)
+  endif()
+endif()
+
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type (Release or Debug)" FORCE)
 endif()

@@ -16,6 +16,7 @@ packages=(
   chromium
   stress-ng  # scripts/test.sh --under-load
   ccache  # every build compiles through it (CMakeLists.txt, HANDEYE_CCACHE)
+  lld  # every build links with it (CMakeLists.txt, HANDEYE_LLD)
   systemd libsystemd-dev
   python3
 )
