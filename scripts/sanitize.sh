@@ -17,7 +17,9 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 kind=${1:?usage: scripts/sanitize.sh address|thread}
 jobs=${HANDEYE_JOBS:-$(nproc)}
-test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}  # tests wait much of their time (scripts/test.sh)
+# One test per core here: at two per core, beside other builds (load 8-10), the ASan run of
+# MotionSafety.EveryRecordedCommandKeepsTheLimitsOverGeneratedCells aborted 2 of its 10 runs (docs/testing.md).
+test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
 say() { echo "sanitize.sh: $*" >&2; }
 # ctest with the longest tests first (scripts/ctest-costs.sh), timed.
 run_ctest() {
