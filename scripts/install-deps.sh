@@ -17,6 +17,7 @@ packages=(
   stress-ng  # scripts/test.sh --under-load
   ccache  # every build compiles through it (CMakeLists.txt, HANDEYE_CCACHE)
   lld  # every build links with it (CMakeLists.txt, HANDEYE_LLD)
+  clang  # the libFuzzer targets (scripts/fuzz.sh)
   systemd libsystemd-dev
   python3
 )

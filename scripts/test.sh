@@ -47,9 +47,8 @@ say "installing the Debian packages that are missing (the first time: a few minu
 bash scripts/install-deps.sh
 build=${HANDEYE_BUILD_DIR:-build}
 jobs=${HANDEYE_JOBS:-$(nproc)}
-# Tests at twice the cores: they spend much of their time waiting (on the daemon, the simulated
-# robot and camera, bounded timeouts), so two per core keep the cores busy (docs/testing.md).
-test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}
+# One test per core (HANDEYE_TEST_JOBS to change it; docs/testing.md says why not two).
+test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
 say "configuring the build (CMake, Release, warnings as errors)..."
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DHANDEYE_WERROR=ON
 say "building everything with $jobs jobs (about 5 minutes on 2 idle cores the first time, seconds after)..."
