@@ -253,9 +253,12 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   EXPECT_LT(tr_err, 3e-4);
   const Eigen::Vector3d dt = X.translation() - truth.flange_T_camera.translation();
   const Eigen::Vector3d dw = core::matrix_to_rotation_vector(X.linear() * truth.flange_T_camera.linear().transpose()) * 180 / M_PI;
+  // One run, six axes: 4 sigma each keeps the chance of a false failure under 4e-4 per run (3 sigma
+  // would fail 1.6 % of honest runs: one was seen). Coverage over many runs is
+  // Soak.CalibrationsBackToBackLeakNothing's business (and the core's coverage tests).
   for (int i = 0; i < 3; ++i) {
-    EXPECT_LE(std::abs(dt[i]), 3 * result["stddev"]["translation_m"][i].get<double>()) << "translation axis " << i;
-    EXPECT_LE(std::abs(dw[i]), 3 * result["stddev"]["rotation_deg"][i].get<double>()) << "rotation axis " << i;
+    EXPECT_LE(std::abs(dt[i]), 4 * result["stddev"]["translation_m"][i].get<double>()) << "translation axis " << i;
+    EXPECT_LE(std::abs(dw[i]), 4 * result["stddev"]["rotation_deg"][i].get<double>()) << "rotation axis " << i;
   }
   EXPECT_EQ(result["base_T_mask"]["estimated"].get<bool>(), unknown_mask);
   // Leave-one-out stability was checked: one entry per used view, every one under the limit.
