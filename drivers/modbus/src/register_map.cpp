@@ -260,38 +260,35 @@ std::vector<const RegisterSpec*> RegisterMap::all_registers() const {
   return v;
 }
 
-RegisterMap parse_register_map(std::string_view toml_text, const std::string& origin) {
-  const Ctx c{origin};
-  toml::table root;
+namespace {
+
+toml::table parse_toml(std::string_view toml_text, const std::string& origin) {
   try {
-    root = toml::parse(toml_text, origin);
+    return toml::parse(toml_text, origin);
   } catch (const toml::parse_error& e) {
     std::ostringstream os;
     os << origin << ": TOML syntax error at line " << e.source().begin.line << ", column "
        << e.source().begin.column << ": " << e.description();
     throw MapError(os.str());
   }
-  check_keys(c, root, "",
-             {"name", "description", "source", "defaults", "pose", "target", "command", "status",
-              "heartbeat"});
-  RegisterMap m;
-  m.origin = origin;
-  m.name = *get_string(c, root, "", "name", true);
-  m.description = get_string(c, root, "", "description", false).value_or("");
-  m.source = get_string(c, root, "", "source", false).value_or("");
+}
 
+Defaults parse_defaults(const Ctx& c, const toml::table& root) {
   Defaults d;
-  if (const auto* dt = get_table(c, root, "", "defaults", false)) {
-    check_keys(c, *dt, "defaults", {"table", "type", "order"});
-    if (auto s = get_string(c, *dt, "defaults", "table", false))
-      d.table = parse_enum(c, "defaults.table", dt->get("table"), parse_table);
-    if (auto s = get_string(c, *dt, "defaults", "type", false))
-      d.type = parse_enum(c, "defaults.type", dt->get("type"), parse_value_type);
-    if (auto s = get_string(c, *dt, "defaults", "order", false))
-      d.order = parse_enum(c, "defaults.order", dt->get("order"), parse_word_order);
-  }
+  const auto* dt = get_table(c, root, "", "defaults", false);
+  if (dt == nullptr) return d;
+  check_keys(c, *dt, "defaults", {"table", "type", "order"});
+  if (get_string(c, *dt, "defaults", "table", false))
+    d.table = parse_enum(c, "defaults.table", dt->get("table"), parse_table);
+  if (get_string(c, *dt, "defaults", "type", false))
+    d.type = parse_enum(c, "defaults.type", dt->get("type"), parse_value_type);
+  if (get_string(c, *dt, "defaults", "order", false))
+    d.order = parse_enum(c, "defaults.order", dt->get("order"), parse_word_order);
+  return d;
+}
 
-  // [pose]
+/// [pose]: where the controller reports the flange (or TCP) pose.
+void parse_pose_section(const Ctx& c, const toml::table& root, const Defaults& d, RegisterMap& m) {
   const auto* pt = get_table(c, root, "", "pose", true);
   check_keys(c, *pt, "pose", {"frame", "rotation", "x", "y", "z", "r1", "r2", "r3", "r4"});
   const std::string frame = get_string(c, *pt, "pose", "frame", false).value_or("flange");
@@ -300,8 +297,30 @@ RegisterMap parse_register_map(std::string_view toml_text, const std::string& or
   }
   m.reports_tcp = frame == "tcp";
   parse_pose_block(c, *pt, "pose", d, m.pose_rotation, m.pose);
+}
 
-  // [target]
+/// target.constants: registers written with a fixed value with every move.
+void parse_move_constants(const Ctx& c, const toml::table& tt, const Defaults& d, RegisterMap& m) {
+  const toml::node* kn = tt.get("constants");
+  if (kn == nullptr) return;
+  const auto* arr = kn->as_array();
+  if (arr == nullptr) c.fail("target.constants", kn, "must be an array of tables");
+  for (std::size_t i = 0; i < arr->size(); ++i) {
+    const std::string key = "target.constants[" + std::to_string(i) + "]";
+    const toml::node& e = *arr->get(i);
+    const auto* et = e.as_table();
+    if (et == nullptr) c.fail(key, &e, "must be a table { register = {...}, value = N }");
+    check_keys(c, *et, key, {"register", "value", "name"});
+    RegisterMap::Constant k;
+    k.reg = parse_register(c, et->get("register"), key + ".register", d);
+    if (auto nm = get_string(c, *et, key, "name", false)) k.reg.name = "target." + *nm;
+    k.value = *get_number(c, *et, key, "value", true);
+    m.move_constants.push_back(k);
+  }
+}
+
+/// [target]: the commanded pose, speeds and constants.
+void parse_target_section(const Ctx& c, const toml::table& root, const Defaults& d, RegisterMap& m) {
   const auto* tt = get_table(c, root, "", "target", true);
   check_keys(c, *tt, "target",
              {"rotation", "x", "y", "z", "r1", "r2", "r3", "r4", "speed", "angular_speed",
@@ -320,24 +339,11 @@ RegisterMap parse_register_map(std::string_view toml_text, const std::string& or
                " rad/s, is below the resolution of " + m.angular_speed->describe() + " (" +
                std::to_string(m.angular_speed->quantum_si()) + " rad/s): it would be written as 0");
   }
-  if (const toml::node* kn = tt->get("constants")) {
-    const auto* arr = kn->as_array();
-    if (arr == nullptr) c.fail("target.constants", kn, "must be an array of tables");
-    for (std::size_t i = 0; i < arr->size(); ++i) {
-      const std::string key = "target.constants[" + std::to_string(i) + "]";
-      const toml::node& e = *arr->get(i);
-      const auto* et = e.as_table();
-      if (et == nullptr) c.fail(key, &e, "must be a table { register = {...}, value = N }");
-      check_keys(c, *et, key, {"register", "value", "name"});
-      RegisterMap::Constant k;
-      k.reg = parse_register(c, et->get("register"), key + ".register", d);
-      if (auto nm = get_string(c, *et, key, "name", false)) k.reg.name = "target." + *nm;
-      k.value = *get_number(c, *et, key, "value", true);
-      m.move_constants.push_back(k);
-    }
-  }
+  parse_move_constants(c, *tt, d, m);
+}
 
-  // [command]
+/// [command]: the command register, its codes and the optional request/ack handshake.
+void parse_command_section(const Ctx& c, const toml::table& root, const Defaults& d, RegisterMap& m) {
   const auto* ct = get_table(c, root, "", "command", true);
   check_keys(c, *ct, "command", {"register", "move", "stop", "request", "ack"});
   m.command = parse_register(c, ct->get("register"), "command.register", d);
@@ -351,23 +357,19 @@ RegisterMap parse_register_map(std::string_view toml_text, const std::string& or
     c.fail(m.request ? "command.ack" : "command.request", nullptr,
            "request and ack come together: give both or neither");
   }
+}
 
-  // [status]
-  const auto* st = get_table(c, root, "", "status", true);
-  check_keys(c, *st, "status",
-             {"register", "idle", "moving", "done", "aborted", "fault", "estop", "refused",
-              "reason", "reasons", "fault_flags"});
-  m.status = parse_register(c, st->get("register"), "status.register", d);
-  m.status.name = "status";
+/// status.<kind> = codes: each code used once; moving, done and aborted are required.
+void parse_status_codes(const Ctx& c, const toml::table& st, RegisterMap& m) {
   std::set<int> seen;
   for (StatusKind k : {StatusKind::kIdle, StatusKind::kMoving, StatusKind::kDone,
                        StatusKind::kAborted, StatusKind::kFault, StatusKind::kEmergencyStop,
                        StatusKind::kRefused}) {
     const std::string key(to_string(k));
-    auto codes = get_codes(c, *st, "status", key);
+    auto codes = get_codes(c, st, "status", key);
     for (int code : codes) {
       if (!seen.insert(code).second) {
-        c.fail("status." + key, st->get(key), "code " + std::to_string(code) + " is used twice");
+        c.fail("status." + key, st.get(key), "code " + std::to_string(code) + " is used twice");
       }
     }
     if (!codes.empty()) m.status_codes[k] = codes;
@@ -377,56 +379,100 @@ RegisterMap parse_register_map(std::string_view toml_text, const std::string& or
       c.fail("status." + std::string(to_string(k)), nullptr, "missing (a status code is required)");
     }
   }
-  m.reason = parse_optional_register(c, *st, "status", "reason", d);
-  if (const auto* rt = get_table(c, *st, "status", "reasons", false)) {
-    for (auto&& [k, v] : *rt) {
-      const std::string key = "status.reasons." + std::string(k.str());
-      int code = 0;
-      try {
-        std::size_t used = 0;
-        code = std::stoi(std::string(k.str()), &used);
-        if (used != k.str().size()) throw std::invalid_argument("trailing");
-      } catch (const std::exception&) {
-        c.fail(key, &v, "reason keys are integer codes, e.g. \"3\" = \"joint limit\"");
-      }
-      if (!v.is_string()) c.fail(key, &v, "must be a string");
-      m.reasons[code] = v.as_string()->get();
-    }
-  }
-  if (const auto* ft = get_table(c, *st, "status", "fault_flags", false)) {
-    check_keys(c, *ft, "status.fault_flags", {"register", "bits", "estop_bits"});
-    m.fault_flags = parse_register(c, ft->get("register"), "status.fault_flags.register", d);
-    m.fault_flags->name = "status.fault_flags";
-    if (const auto* bt = get_table(c, *ft, "status.fault_flags", "bits", false)) {
-      for (auto&& [k, v] : *bt) {
-        const std::string key = "status.fault_flags.bits." + std::string(k.str());
-        int bit = -1;
-        try {
-          bit = std::stoi(std::string(k.str()));
-        } catch (const std::exception&) {
-        }
-        if (bit < 0 || bit > 31) c.fail(key, &v, "bit keys are integers 0..31");
-        if (!v.is_string()) c.fail(key, &v, "must be a string");
-        m.fault_bits[bit] = v.as_string()->get();
-      }
-    }
-    m.estop_bits = get_codes(c, *ft, "status.fault_flags", "estop_bits");
-    for (int b : m.estop_bits) {
-      if (b > 31) c.fail("status.fault_flags.estop_bits", ft->get("estop_bits"), "bits are 0..31");
-    }
-  }
+}
 
-  // [heartbeat]
-  if (const auto* ht = get_table(c, root, "", "heartbeat", false)) {
-    check_keys(c, *ht, "heartbeat", {"register", "stale_after_ms"});
-    m.heartbeat = parse_register(c, ht->get("register"), "heartbeat.register", d);
-    m.heartbeat->name = "heartbeat";
-    m.heartbeat_stale_ms =
-        get_number(c, *ht, "heartbeat", "stale_after_ms", false).value_or(m.heartbeat_stale_ms);
-    if (!(m.heartbeat_stale_ms > 0.0)) {
-      c.fail("heartbeat.stale_after_ms", ht->get("stale_after_ms"), "must be positive");
+/// status.reasons: integer code -> text.
+void parse_reasons(const Ctx& c, const toml::table& st, RegisterMap& m) {
+  const auto* rt = get_table(c, st, "status", "reasons", false);
+  if (rt == nullptr) return;
+  for (auto&& [k, v] : *rt) {
+    const std::string key = "status.reasons." + std::string(k.str());
+    int code = 0;
+    try {
+      std::size_t used = 0;
+      code = std::stoi(std::string(k.str()), &used);
+      if (used != k.str().size()) throw std::invalid_argument("trailing");
+    } catch (const std::exception&) {
+      c.fail(key, &v, "reason keys are integer codes, e.g. \"3\" = \"joint limit\"");
+    }
+    if (!v.is_string()) c.fail(key, &v, "must be a string");
+    m.reasons[code] = v.as_string()->get();
+  }
+}
+
+/// status.fault_flags: a bit field register, its bits' texts and the emergency-stop bits.
+void parse_fault_flags(const Ctx& c, const toml::table& st, const Defaults& d, RegisterMap& m) {
+  const auto* ft = get_table(c, st, "status", "fault_flags", false);
+  if (ft == nullptr) return;
+  check_keys(c, *ft, "status.fault_flags", {"register", "bits", "estop_bits"});
+  m.fault_flags = parse_register(c, ft->get("register"), "status.fault_flags.register", d);
+  m.fault_flags->name = "status.fault_flags";
+  if (const auto* bt = get_table(c, *ft, "status.fault_flags", "bits", false)) {
+    for (auto&& [k, v] : *bt) {
+      const std::string key = "status.fault_flags.bits." + std::string(k.str());
+      int bit = -1;
+      try {
+        bit = std::stoi(std::string(k.str()));
+      } catch (const std::exception&) {
+      }
+      if (bit < 0 || bit > 31) c.fail(key, &v, "bit keys are integers 0..31");
+      if (!v.is_string()) c.fail(key, &v, "must be a string");
+      m.fault_bits[bit] = v.as_string()->get();
     }
   }
+  m.estop_bits = get_codes(c, *ft, "status.fault_flags", "estop_bits");
+  for (int b : m.estop_bits) {
+    if (b > 31) c.fail("status.fault_flags.estop_bits", ft->get("estop_bits"), "bits are 0..31");
+  }
+}
+
+/// [status]: the status register, its codes, reasons and fault flags.
+void parse_status_section(const Ctx& c, const toml::table& root, const Defaults& d, RegisterMap& m) {
+  const auto* st = get_table(c, root, "", "status", true);
+  check_keys(c, *st, "status",
+             {"register", "idle", "moving", "done", "aborted", "fault", "estop", "refused",
+              "reason", "reasons", "fault_flags"});
+  m.status = parse_register(c, st->get("register"), "status.register", d);
+  m.status.name = "status";
+  parse_status_codes(c, *st, m);
+  m.reason = parse_optional_register(c, *st, "status", "reason", d);
+  parse_reasons(c, *st, m);
+  parse_fault_flags(c, *st, d, m);
+}
+
+/// [heartbeat]: optional counter register and its staleness limit.
+void parse_heartbeat_section(const Ctx& c, const toml::table& root, const Defaults& d, RegisterMap& m) {
+  const auto* ht = get_table(c, root, "", "heartbeat", false);
+  if (ht == nullptr) return;
+  check_keys(c, *ht, "heartbeat", {"register", "stale_after_ms"});
+  m.heartbeat = parse_register(c, ht->get("register"), "heartbeat.register", d);
+  m.heartbeat->name = "heartbeat";
+  m.heartbeat_stale_ms =
+      get_number(c, *ht, "heartbeat", "stale_after_ms", false).value_or(m.heartbeat_stale_ms);
+  if (!(m.heartbeat_stale_ms > 0.0)) {
+    c.fail("heartbeat.stale_after_ms", ht->get("stale_after_ms"), "must be positive");
+  }
+}
+
+}  // namespace
+
+RegisterMap parse_register_map(std::string_view toml_text, const std::string& origin) {
+  const Ctx c{origin};
+  const toml::table root = parse_toml(toml_text, origin);
+  check_keys(c, root, "",
+             {"name", "description", "source", "defaults", "pose", "target", "command", "status",
+              "heartbeat"});
+  RegisterMap m;
+  m.origin = origin;
+  m.name = *get_string(c, root, "", "name", true);
+  m.description = get_string(c, root, "", "description", false).value_or("");
+  m.source = get_string(c, root, "", "source", false).value_or("");
+  const Defaults d = parse_defaults(c, root);
+  parse_pose_section(c, root, d, m);
+  parse_target_section(c, root, d, m);
+  parse_command_section(c, root, d, m);
+  parse_status_section(c, root, d, m);
+  parse_heartbeat_section(c, root, d, m);
   check_overlaps(m);
   return m;
 }
