@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <stdexcept>
@@ -166,81 +167,98 @@ class Ray {
 
 }  // namespace
 
-RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mask) {
-  s.validate();
-  const Scene scene(s);
-  const Ray ray(s, camera_T_mask);
-  const int w = s.width_px;
-  const int h = s.height_px;
+namespace {
 
-  // Plane points of the pixel corners (u - 0.5, v - 0.5).
-  const int cw = w + 1;
-  std::vector<double> cx(static_cast<std::size_t>(cw) * static_cast<std::size_t>(h + 1));
-  std::vector<double> cy(cx.size());
-  std::vector<std::uint8_t> cok(cx.size());
+/// The mask plane points of the pixel corners (u - 0.5, v - 0.5), row by row, (w + 1) x (h + 1).
+struct PlaneCorners {
+  int stride = 0;  ///< w + 1
+  std::vector<double> x, y;
+  std::vector<std::uint8_t> ok;  ///< the plane is in front of the camera along that corner's ray
+};
+
+PlaneCorners plane_corners(const Ray& ray, int w, int h) {
+  PlaneCorners pc;
+  pc.stride = w + 1;
+  pc.x.resize(static_cast<std::size_t>(pc.stride) * static_cast<std::size_t>(h + 1));
+  pc.y.resize(pc.x.size());
+  pc.ok.resize(pc.x.size());
   for_rows(cv::Range(0, h + 1), [&](const cv::Range& rows) {
     for (int v = rows.start; v < rows.end; ++v) {
       for (int u = 0; u <= w; ++u) {
-        const std::size_t k =
-            static_cast<std::size_t>(v) * static_cast<std::size_t>(cw) + static_cast<std::size_t>(u);
-        cok[k] = ray.to_plane(u - 0.5, v - 0.5, &cx[k], &cy[k]) ? 1 : 0;
+        const std::size_t k = static_cast<std::size_t>(v) * static_cast<std::size_t>(pc.stride) + static_cast<std::size_t>(u);
+        pc.ok[k] = ray.to_plane(u - 0.5, v - 0.5, &pc.x[k], &pc.y[k]) ? 1 : 0;
       }
     }
   });
+  return pc;
+}
 
-  cv::Mat img(h, w, CV_64F);
+/// The value of a pixel whose footprint stays clear of every edge (it is uniform), from its
+/// corners; nullopt when it is not (it is then supersampled).
+std::optional<double> uniform_pixel(const Scene& scene, const PlaneCorners& pc, std::size_t k) {
+  const std::size_t cw = static_cast<std::size_t>(pc.stride);
+  const std::array<std::size_t, 4> corner{k, k + 1, k + cw, k + cw + 1};
+  double mx = 0.0;
+  double my = 0.0;
+  for (const auto c : corner) {
+    if (pc.ok[c] == 0) return std::nullopt;
+    mx += 0.25 * pc.x[c];
+    my += 0.25 * pc.y[c];
+  }
+  double footprint2 = 0.0;
+  for (const auto c : corner) {
+    const double dx = pc.x[c] - mx;
+    const double dy = pc.y[c] - my;
+    footprint2 = std::max(footprint2, dx * dx + dy * dy);
+  }
+  double edge = 0.0;
+  const double val = scene.value(mx, my, &edge);
+  if (edge > 1.5 * std::sqrt(footprint2)) return val;
+  return std::nullopt;
+}
+
+/// The mean of n x n samples over the pixel (u, v).
+double supersampled_pixel(const RenderSettings& s, const Scene& scene, const Ray& ray, int u, int v) {
   const int n = s.supersampling;
-  // Rows are independent (no random numbers here): render them on OpenCV's thread pool.
-  for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
-  for (int v = rows.start; v < rows.end; ++v) {
-    auto* row = img.ptr<double>(v);
-    for (int u = 0; u < w; ++u) {
-      const std::size_t k =
-          static_cast<std::size_t>(v) * static_cast<std::size_t>(cw) + static_cast<std::size_t>(u);
-      const std::array<std::size_t, 4> corner{k, k + 1, k + static_cast<std::size_t>(cw),
-                                              k + static_cast<std::size_t>(cw) + 1};
-      bool all_ok = true;
-      double mx = 0.0;
-      double my = 0.0;
-      for (const auto c : corner) {
-        all_ok = all_ok && cok[c] != 0;
-        mx += 0.25 * cx[c];
-        my += 0.25 * cy[c];
-      }
-      if (all_ok) {
-        double footprint2 = 0.0;
-        for (const auto c : corner) {
-          const double dx = cx[c] - mx;
-          const double dy = cy[c] - my;
-          footprint2 = std::max(footprint2, dx * dx + dy * dy);
-        }
-        const double footprint = std::sqrt(footprint2);
-        double edge = 0.0;
-        const double val = scene.value(mx, my, &edge);
-        // A pixel whose footprint stays clear of every edge is uniform.
-        if (edge > 1.5 * footprint) {
-          row[u] = val;
-          continue;
-        }
-      }
-      double sum = 0.0;
-      for (int a = 0; a < n; ++a) {
-        for (int b = 0; b < n; ++b) {
-          const double su = u - 0.5 + (b + 0.5) / n;
-          const double sv = v - 0.5 + (a + 0.5) / n;
-          double x = 0.0;
-          double y = 0.0;
-          double edge = 0.0;
-          sum += ray.to_plane(su, sv, &x, &y) ? scene.value(x, y, &edge) : s.background_grey;
-        }
-      }
-      row[u] = sum / (n * n);
+  double sum = 0.0;
+  for (int a = 0; a < n; ++a) {
+    for (int b = 0; b < n; ++b) {
+      const double su = u - 0.5 + (b + 0.5) / n;
+      const double sv = v - 0.5 + (a + 0.5) / n;
+      double x = 0.0;
+      double y = 0.0;
+      double edge = 0.0;
+      sum += ray.to_plane(su, sv, &x, &y) ? scene.value(x, y, &edge) : s.background_grey;
     }
   }
-  });
+  return sum / (n * n);
+}
 
-  RenderResult result;
-  result.truth.reserve(static_cast<std::size_t>(s.mask.point_count()));
+/// The noise-free image (grey levels as doubles). Rows are independent (no random numbers here):
+/// they render on OpenCV's thread pool.
+cv::Mat shade(const RenderSettings& s, const Scene& scene, const Ray& ray) {
+  const int w = s.width_px;
+  const int h = s.height_px;
+  const PlaneCorners pc = plane_corners(ray, w, h);
+  cv::Mat img(h, w, CV_64F);
+  for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      auto* row = img.ptr<double>(v);
+      for (int u = 0; u < w; ++u) {
+        const std::size_t k = static_cast<std::size_t>(v) * static_cast<std::size_t>(pc.stride) + static_cast<std::size_t>(u);
+        const auto uniform = uniform_pixel(scene, pc, k);
+        row[u] = uniform ? *uniform : supersampled_pixel(s, scene, ray, u, v);
+      }
+    }
+  });
+  return img;
+}
+
+/// Where each mask point projects (the ground truth), and the largest dot radius in pixels.
+double project_truth(const RenderSettings& s, const core::Pose& camera_T_mask, std::vector<GroundTruthPoint>& truth) {
+  const int w = s.width_px;
+  const int h = s.height_px;
+  truth.reserve(static_cast<std::size_t>(s.mask.point_count()));
   double max_radius_px = 0.0;
   for (int r = 0; r < s.mask.rows; ++r) {
     for (int c = 0; c < s.mask.cols; ++c) {
@@ -255,81 +273,90 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
         g.visible = uv.x() >= -0.5 && uv.y() >= -0.5 && uv.x() <= w - 0.5 && uv.y() <= h - 0.5;
         max_radius_px = std::max(max_radius_px, s.intrinsics.fx_px * 0.5 * s.mask.pitch_m / pc.z());
       }
-      result.truth.push_back(g);
+      truth.push_back(g);
     }
   }
+  return max_radius_px;
+}
 
-  std::mt19937_64 rng(s.seed);
-  // Stray blobs: dark ellipses about a dot's size, at least a pitch away from every point.
-  if (s.stray_blobs > 0) {
-    std::uniform_real_distribution<double> uni(0.0, 1.0);
-    const double dot_px = std::max(
-        2.0, max_radius_px *
-                 (s.mask.dot_diameter_m > 0.0 ? s.mask.dot_diameter_m / s.mask.pitch_m : 0.5));
-    int placed = 0;
-    for (int attempt = 0; attempt < 200 * s.stray_blobs && placed < s.stray_blobs; ++attempt) {
-      const double bu = uni(rng) * w;
-      const double bv = uni(rng) * h;
-      const double ra = dot_px * (0.6 + 0.8 * uni(rng));
-      const double rb = ra * (0.6 + 0.4 * uni(rng));
-      const double ang = uni(rng) * M_PI;
-      bool clear = true;
-      for (const auto& g : result.truth) {
-        if (std::hypot(g.u_px - bu, g.v_px - bv) < 2.0 * max_radius_px + 2.0 * ra) clear = false;
-      }
-      if (!clear) continue;
-      ++placed;
-      const double ca = std::cos(ang);
-      const double sa = std::sin(ang);
-      const int u0 = std::max(0, static_cast<int>(bu - ra - 2));
-      const int u1 = std::min(w - 1, static_cast<int>(bu + ra + 2));
-      const int v0 = std::max(0, static_cast<int>(bv - ra - 2));
-      const int v1 = std::min(h - 1, static_cast<int>(bv + ra + 2));
-      for (int v = v0; v <= v1; ++v) {
-        for (int u = u0; u <= u1; ++u) {
-          int inside = 0;
-          for (int a = 0; a < 4; ++a) {
-            for (int b = 0; b < 4; ++b) {
-              const double du = u - 0.5 + (b + 0.5) / 4.0 - bu;
-              const double dv = v - 0.5 + (a + 0.5) / 4.0 - bv;
-              const double e1 = (ca * du + sa * dv) / ra;
-              const double e2 = (-sa * du + ca * dv) / rb;
-              if (e1 * e1 + e2 * e2 <= 1.0) ++inside;
-            }
-          }
-          double& px = img.at<double>(v, u);
-          px += (s.ink_grey - px) * inside / 16.0;
+/// One dark ellipse (centre bu, bv; semi-axes ra, rb; angle ang) blended into the image, 4 x 4
+/// samples a pixel.
+void paint_ellipse(const RenderSettings& s, cv::Mat& img, double bu, double bv, double ra, double rb, double ang) {
+  const double ca = std::cos(ang);
+  const double sa = std::sin(ang);
+  const int u0 = std::max(0, static_cast<int>(bu - ra - 2));
+  const int u1 = std::min(s.width_px - 1, static_cast<int>(bu + ra + 2));
+  const int v0 = std::max(0, static_cast<int>(bv - ra - 2));
+  const int v1 = std::min(s.height_px - 1, static_cast<int>(bv + ra + 2));
+  for (int v = v0; v <= v1; ++v) {
+    for (int u = u0; u <= u1; ++u) {
+      int inside = 0;
+      for (int a = 0; a < 4; ++a) {
+        for (int b = 0; b < 4; ++b) {
+          const double du = u - 0.5 + (b + 0.5) / 4.0 - bu;
+          const double dv = v - 0.5 + (a + 0.5) / 4.0 - bv;
+          const double e1 = (ca * du + sa * dv) / ra;
+          const double e2 = (-sa * du + ca * dv) / rb;
+          if (e1 * e1 + e2 * e2 <= 1.0) ++inside;
         }
       }
+      double& px = img.at<double>(v, u);
+      px += (s.ink_grey - px) * inside / 16.0;
     }
   }
+}
 
-  // Uneven lighting: a linear ramp and a radial fall-off, normalised around the image centre.
-  if (s.lighting_variation > 0.0) {
-    const double a = s.lighting_variation;
-    const double half_diag2 = 0.25 * (static_cast<double>(w) * w + static_cast<double>(h) * h);
-    for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
-      for (int v = rows.start; v < rows.end; ++v) {
-        auto* row = img.ptr<double>(v);
-        for (int u = 0; u < w; ++u) {
-          const double du = u - 0.5 * (w - 1);
-          const double dv = v - 0.5 * (h - 1);
-          const double ramp = 1.0 + 0.5 * a * (du / w + 0.5 * dv / h);
-          const double falloff = 1.0 - 0.5 * a * (du * du + dv * dv) / half_diag2;
-          row[u] *= ramp * falloff;
-        }
-      }
-    });
+/// Stray blobs: dark ellipses about a dot's size, at least a pitch away from every point.
+void add_stray_blobs(const RenderSettings& s, const std::vector<GroundTruthPoint>& truth, double max_radius_px,
+                     std::mt19937_64& rng, cv::Mat& img) {
+  if (s.stray_blobs <= 0) return;
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  const double dot_px =
+      std::max(2.0, max_radius_px * (s.mask.dot_diameter_m > 0.0 ? s.mask.dot_diameter_m / s.mask.pitch_m : 0.5));
+  int placed = 0;
+  for (int attempt = 0; attempt < 200 * s.stray_blobs && placed < s.stray_blobs; ++attempt) {
+    const double bu = uni(rng) * s.width_px;
+    const double bv = uni(rng) * s.height_px;
+    const double ra = dot_px * (0.6 + 0.8 * uni(rng));
+    const double rb = ra * (0.6 + 0.4 * uni(rng));
+    const double ang = uni(rng) * M_PI;
+    bool clear = true;
+    for (const auto& g : truth) {
+      if (std::hypot(g.u_px - bu, g.v_px - bv) < 2.0 * max_radius_px + 2.0 * ra) clear = false;
+    }
+    if (!clear) continue;
+    ++placed;
+    paint_ellipse(s, img, bu, bv, ra, rb, ang);
   }
-  if (s.blur_sigma_px > 0.0) {
-    cv::GaussianBlur(img, img, cv::Size(0, 0), s.blur_sigma_px, s.blur_sigma_px,
-                     cv::BORDER_REPLICATE);
-  }
-  vision::Image out = vision::make_mono_image(w, h);
-  // Sensor noise: each row draws from its own generator, seeded from the seed and the row, so
-  // rows render in parallel and the image depends on the seed alone.
-  const std::uint64_t noise_seed = rng();
+}
+
+/// Uneven lighting: a linear ramp and a radial fall-off, normalised around the image centre.
+void apply_lighting(const RenderSettings& s, cv::Mat& img) {
+  if (!(s.lighting_variation > 0.0)) return;
+  const int w = s.width_px;
+  const int h = s.height_px;
+  const double a = s.lighting_variation;
+  const double half_diag2 = 0.25 * (static_cast<double>(w) * w + static_cast<double>(h) * h);
   for_rows(cv::Range(0, h), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      auto* row = img.ptr<double>(v);
+      for (int u = 0; u < w; ++u) {
+        const double du = u - 0.5 * (w - 1);
+        const double dv = v - 0.5 * (h - 1);
+        const double ramp = 1.0 + 0.5 * a * (du / w + 0.5 * dv / h);
+        const double falloff = 1.0 - 0.5 * a * (du * du + dv * dv) / half_diag2;
+        row[u] *= ramp * falloff;
+      }
+    }
+  });
+}
+
+/// Sensor noise and quantisation: each row draws from its own generator, seeded from noise_seed
+/// and the row, so rows render in parallel and the image depends on the seed alone.
+vision::Image quantise_with_noise(const RenderSettings& s, const cv::Mat& img, std::uint64_t noise_seed) {
+  const int w = s.width_px;
+  vision::Image out = vision::make_mono_image(w, s.height_px);
+  for_rows(cv::Range(0, s.height_px), [&](const cv::Range& rows) {
     for (int v = rows.start; v < rows.end; ++v) {
       std::mt19937_64 row_rng(noise_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(v + 1));
       std::normal_distribution<double> noise(0.0, s.noise_sigma_grey > 0.0 ? s.noise_sigma_grey : 1.0);
@@ -342,7 +369,25 @@ RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mas
       }
     }
   });
-  result.image = std::move(out);
+  return out;
+}
+
+}  // namespace
+
+RenderResult render_mask(const RenderSettings& s, const core::Pose& camera_T_mask) {
+  s.validate();
+  const Scene scene(s);
+  const Ray ray(s, camera_T_mask);
+  cv::Mat img = shade(s, scene, ray);
+  RenderResult result;
+  const double max_radius_px = project_truth(s, camera_T_mask, result.truth);
+  std::mt19937_64 rng(s.seed);
+  add_stray_blobs(s, result.truth, max_radius_px, rng, img);
+  apply_lighting(s, img);
+  if (s.blur_sigma_px > 0.0) {
+    cv::GaussianBlur(img, img, cv::Size(0, 0), s.blur_sigma_px, s.blur_sigma_px, cv::BORDER_REPLICATE);
+  }
+  result.image = quantise_with_noise(s, img, rng());
   return result;
 }
 
