@@ -236,16 +236,80 @@ double rms_bound(const std::vector<double>& traces) {
   return std::sqrt(s / static_cast<double>(traces.size()));
 }
 
-}  // namespace
+/// One row of the OpenCV comparison (unknown mask, tilted views).
+struct OpenCvRow {
+  double noise;
+  std::map<std::string, Acc> acc;
+  Acc ours;
+  int global = 0;
+};
 
-int main(int argc, char** argv) {
-  const int trials = argc > 1 ? std::atoi(argv[1]) : 200;
-  const int pose_error_trials = argc > 2 ? std::atoi(argv[2]) : 100;
-  if (trials <= 0) {  // the pose error table only
-    trust_table(pose_error_trials);
-    return 0;
+/// One scene at one noise level: errors of the linear stage and the refinement, the Cramer-Rao
+/// bound's traces, and (tilted views) OpenCV's methods and whether the global optimum was reached.
+struct SceneRow {
+  Acc lin, ref;
+  std::vector<double> crb_rot, crb_tr, crb_f;
+  OpenCvRow ocv;
+  int refused = 0;
+};
+
+void add_trial(const SceneSpec& sc, double noise, int t, SceneRow& row) {
+  SyntheticSceneOptions o;
+  o.plan = sc.plan;
+  o.mask_pose_taught = sc.plan == Plan::kTranslations;
+  o.camera_spin_deg = sc.spin_deg;
+  o.pixel_noise_px = noise;
+  o.seed = static_cast<std::uint64_t>(t);
+  const SyntheticScene s = make_synthetic_scene(o);
+  CalibrationResult r;
+  try {
+    r = calibrate(s.problem);
+  } catch (const CalibrationError&) {
+    ++row.refused;
+    return;
   }
-  const auto t_start = std::chrono::steady_clock::now();
+  auto err = [&](const Pose& p, double f) {
+    return std::array<double, 3>{rotation_error_deg(p, s.true_flange_T_camera),
+                                 1e3 * translation_error_m(p, s.true_flange_T_camera),
+                                 f - s.true_camera.focal_length_px};
+  };
+  const auto el = err(r.linear.flange_T_camera, r.linear.focal_length_px);
+  const auto er = err(r.flange_T_camera, r.camera.focal_length_px);
+  row.lin.add(el[0], el[1], el[2]);
+  row.ref.add(er[0], er[1], er[2]);
+  RefineOptions ro;
+  ro.estimate_mask_pose = !o.mask_pose_taught;
+  const Eigen::MatrixXd C = cramer_rao_bound(s.problem, {s.true_flange_T_camera, s.true_base_T_mask, s.true_camera}, ro, noise);
+  row.crb_rot.push_back(C.topLeftCorner<3, 3>().trace() * std::pow(180.0 / M_PI, 2));
+  row.crb_tr.push_back(C.block<3, 3>(3, 3).trace() * 1e6);
+  row.crb_f.push_back(C(6, 6));
+  if (sc.plan != Plan::kTiltedViews) return;
+  // Global optimum: refining from the truth must land on the same answer.
+  CalibrationProblem p = s.problem;
+  const RefineResult from_truth = refine(p, {s.true_flange_T_camera, s.true_base_T_mask, s.true_camera}, ro);
+  if (rotation_error_deg(from_truth.parameters.flange_T_camera, r.flange_T_camera) < 1e-4 &&
+      translation_error_m(from_truth.parameters.flange_T_camera, r.flange_T_camera) < 1e-6) {
+    ++row.ocv.global;
+  }
+  for (const auto& [name, pose] : opencv_methods(s)) {
+    row.ocv.acc[name].add(rotation_error_deg(pose, s.true_flange_T_camera),
+                          1e3 * translation_error_m(pose, s.true_flange_T_camera), 0);
+  }
+  row.ocv.ours.add(er[0], er[1], er[2]);
+}
+
+void print_scene_row(const SceneSpec& sc, double noise, const SceneRow& row) {
+  const double br = rms_bound(row.crb_rot), bt = rms_bound(row.crb_tr), bf = rms_bound(row.crb_f);
+  for (auto [stage, acc] : {std::pair{"linear (paper)", &row.lin}, std::pair{"refined", &row.ref}}) {
+    std::printf("| %s | %.1f | %s | %.5f | %.2f | %.4f | %.2f | %.3f | %.2f |\n", sc.name.c_str(), noise, stage,
+                acc->rot(), acc->rot() / br, acc->tr(), acc->tr() / bt, acc->f(), acc->f() / bf);
+  }
+  std::printf("| %s | %.1f | Cramer-Rao bound | %.5f | 1 | %.4f | 1 | %.3f | 1 |\n", sc.name.c_str(), noise, br, bt, bf);
+  if (row.refused) std::printf("| %s | %.1f | refused | %d trials | | | | | |\n", sc.name.c_str(), noise, row.refused);
+}
+
+/// The table against the Cramer-Rao bound; returns the rows of the OpenCV comparison.
+std::vector<OpenCvRow> bound_table(int trials) {
   const std::vector<SceneSpec> scenes = {{"taught mask, translation plan", Plan::kTranslations, 0.0},
                                          {"taught mask, translation plan, camera spun 90 deg (r22 ~ 0)", Plan::kTranslations, 90.0},
                                          {"unknown mask, tilted views", Plan::kTiltedViews, 0.0}};
@@ -256,75 +320,20 @@ int main(int argc, char** argv) {
               "Cramer-Rao bound of the same scenes (sqrt of the mean trace of the bound's block).\n\n");
   std::printf("| scene | noise (px) | stage | rotation (deg) | x CRB | translation (mm) | x CRB | focal (px) | x CRB |\n");
   std::printf("|---|---|---|---|---|---|---|---|---|\n");
-  struct OpenCvRow {
-    double noise;
-    std::map<std::string, Acc> acc;
-    Acc ours;
-    int global = 0;
-  };
   std::vector<OpenCvRow> opencv_rows;
   for (const SceneSpec& sc : scenes) {
     for (double noise : {0.1, 0.3, 1.0}) {
-      Acc lin, ref;
-      std::vector<double> crb_rot, crb_tr, crb_f;
-      OpenCvRow ocv{noise, {}, {}, 0};
-      int refused = 0;
-      for (int t = 1; t <= trials; ++t) {
-        SyntheticSceneOptions o;
-        o.plan = sc.plan;
-        o.mask_pose_taught = sc.plan == Plan::kTranslations;
-        o.camera_spin_deg = sc.spin_deg;
-        o.pixel_noise_px = noise;
-        o.seed = static_cast<std::uint64_t>(t);
-        const SyntheticScene s = make_synthetic_scene(o);
-        CalibrationResult r;
-        try {
-          r = calibrate(s.problem);
-        } catch (const CalibrationError&) {
-          ++refused;
-          continue;
-        }
-        auto err = [&](const Pose& p, double f) {
-          return std::array<double, 3>{rotation_error_deg(p, s.true_flange_T_camera),
-                                       1e3 * translation_error_m(p, s.true_flange_T_camera),
-                                       f - s.true_camera.focal_length_px};
-        };
-        const auto el = err(r.linear.flange_T_camera, r.linear.focal_length_px);
-        const auto er = err(r.flange_T_camera, r.camera.focal_length_px);
-        lin.add(el[0], el[1], el[2]);
-        ref.add(er[0], er[1], er[2]);
-        RefineOptions ro;
-        ro.estimate_mask_pose = !o.mask_pose_taught;
-        const Eigen::MatrixXd C = cramer_rao_bound(s.problem, {s.true_flange_T_camera, s.true_base_T_mask, s.true_camera}, ro, noise);
-        crb_rot.push_back(C.topLeftCorner<3, 3>().trace() * std::pow(180.0 / M_PI, 2));
-        crb_tr.push_back(C.block<3, 3>(3, 3).trace() * 1e6);
-        crb_f.push_back(C(6, 6));
-        if (sc.plan == Plan::kTiltedViews) {
-          // Global optimum: refining from the truth must land on the same answer.
-          CalibrationProblem p = s.problem;
-          const RefineResult from_truth = refine(p, {s.true_flange_T_camera, s.true_base_T_mask, s.true_camera}, ro);
-          if (rotation_error_deg(from_truth.parameters.flange_T_camera, r.flange_T_camera) < 1e-4 &&
-              translation_error_m(from_truth.parameters.flange_T_camera, r.flange_T_camera) < 1e-6) {
-            ++ocv.global;
-          }
-          for (const auto& [name, pose] : opencv_methods(s)) {
-            ocv.acc[name].add(rotation_error_deg(pose, s.true_flange_T_camera),
-                              1e3 * translation_error_m(pose, s.true_flange_T_camera), 0);
-          }
-          ocv.ours.add(er[0], er[1], er[2]);
-        }
-      }
-      const double br = rms_bound(crb_rot), bt = rms_bound(crb_tr), bf = rms_bound(crb_f);
-      for (auto [stage, acc] : {std::pair{"linear (paper)", &lin}, std::pair{"refined", &ref}}) {
-        std::printf("| %s | %.1f | %s | %.5f | %.2f | %.4f | %.2f | %.3f | %.2f |\n", sc.name.c_str(), noise, stage,
-                    acc->rot(), acc->rot() / br, acc->tr(), acc->tr() / bt, acc->f(), acc->f() / bf);
-      }
-      std::printf("| %s | %.1f | Cramer-Rao bound | %.5f | 1 | %.4f | 1 | %.3f | 1 |\n", sc.name.c_str(), noise, br, bt, bf);
-      if (refused) std::printf("| %s | %.1f | refused | %d trials | | | | | |\n", sc.name.c_str(), noise, refused);
-      if (sc.plan == Plan::kTiltedViews) opencv_rows.push_back(ocv);
+      SceneRow row;
+      row.ocv.noise = noise;
+      for (int t = 1; t <= trials; ++t) add_trial(sc, noise, t, row);
+      print_scene_row(sc, noise, row);
+      if (sc.plan == Plan::kTiltedViews) opencv_rows.push_back(row.ocv);
     }
   }
+  return opencv_rows;
+}
 
+void opencv_table(const std::vector<OpenCvRow>& opencv_rows) {
   std::printf("\nUnknown mask, tilted views: against OpenCV 4.6 (per-view solvePnP with the true intrinsics, then "
               "the hand-eye method). RMS rotation (deg) / translation (mm) errors of flange_T_camera.\n\n");
   std::printf("| noise (px) | ours (refined) | Tsai | Park | Horaud | Andreff | Daniilidis | Shah | Li | ours / best OpenCV (rot, tr) | global optimum reached |\n");
@@ -340,15 +349,18 @@ int main(int argc, char** argv) {
     }
     std::printf(" %.2f, %.2f | %d of %d |\n", row.ours.rot() / best_rot, row.ours.tr() / best_tr, row.global, row.ours.n);
   }
+}
 
-  // The paper's curve: error against the number of points per view.
+/// The paper's curve: error against the number of points per view.
+void points_curve(int trials) {
+  const int curve_trials = std::max(20, trials / 4);
   std::printf("\nThe paper's curve: taught mask, translation plan, 0.3 px noise, N points per view (a random "
-              "subset of the 100), %d trials each.\n\n", std::max(20, trials / 4));
+              "subset of the 100), %d trials each.\n\n", curve_trials);
   std::printf("| points per view | linear rotation (deg) | linear translation (mm) | refined rotation (deg) | refined translation (mm) |\n");
   std::printf("|---|---|---|---|---|\n");
   for (int n : {5, 6, 7, 8, 10, 15, 20, 30, 50, 100}) {
     Acc lin, ref;
-    for (int t = 1; t <= std::max(20, trials / 4); ++t) {
+    for (int t = 1; t <= curve_trials; ++t) {
       SyntheticSceneOptions o;
       o.pixel_noise_px = 0.3;
       o.seed = static_cast<std::uint64_t>(1000 + t);
@@ -370,8 +382,22 @@ int main(int argc, char** argv) {
       }
     }
     std::printf("| %d | %.5f | %.4f | %.5f | %.4f |%s\n", n, lin.rot(), lin.tr(), ref.rot(), ref.tr(),
-                lin.n < std::max(20, trials / 4) ? " (some trials refused)" : "");
+                lin.n < curve_trials ? " (some trials refused)" : "");
   }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const int trials = argc > 1 ? std::atoi(argv[1]) : 200;
+  const int pose_error_trials = argc > 2 ? std::atoi(argv[2]) : 100;
+  if (trials <= 0) {  // the pose error table only
+    trust_table(pose_error_trials);
+    return 0;
+  }
+  const auto t_start = std::chrono::steady_clock::now();
+  opencv_table(bound_table(trials));
+  points_curve(trials);
   trust_table(pose_error_trials);
   std::printf("\nReport generated in %.0f s.\n",
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
