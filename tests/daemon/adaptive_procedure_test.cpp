@@ -217,7 +217,7 @@ TEST(AdaptiveProcedure, EveryCommandKeepsTheLimitsAndTheSessionRecordsThePlan) {
     procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s, [&](const procedure::Progress& p) { events.push_back(p); });
     std::atomic<bool> abort{false};
     const procedure::Outcome out = proc.run(abort);
-    ASSERT_TRUE(out.ok) << out.error;
+    ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
     const auto moves = arm.moves();
     ASSERT_GE(moves.size(), 6u);
     for (const auto& m : moves) expect_inside(m, cell.start_base_T_flange(), s.limits);
@@ -265,8 +265,8 @@ TEST(AdaptiveProcedure, AnAbortDuringAChosenMoveStopsTheRobot) {
   procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s);
   const procedure::Outcome out = proc.run(abort);
   trigger.join();
-  EXPECT_FALSE(out.ok);
-  EXPECT_NE(out.error.find("aborted during a move (robot stopped)"), std::string::npos) << out.error;
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kAborted) << out.message;
+  EXPECT_NE(out.message.find("aborted during a move (robot stopped)"), std::string::npos) << out.message;  // the operator's sentence
   const auto commands = arm.commands();
   ASSERT_FALSE(commands.empty());
   EXPECT_EQ(commands.back(), "stop");
@@ -284,15 +284,15 @@ TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
     for (std::uint64_t seed = 31; seed <= 34; ++seed) {
       SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
       const RunResult fixed = run(taught, seed, false, 0.0, 0.0);
-      ASSERT_TRUE(fixed.out.ok) << fixed.out.error;
+      ASSERT_EQ(fixed.out.status, procedure::OutcomeStatus::kSolved) << fixed.out.message;
       const auto& f = *fixed.out.result;
       // A target a little above the fixed plan's final stddevs: it gets there at its last views.
       const double target_deg = 1.05 * f.stddev.rotation_deg.maxCoeff();
       const double target_m = 1.05 * f.stddev.translation_m.maxCoeff();
       const RunResult fixed_to = run(taught, seed, false, target_deg, target_m);
       const RunResult adaptive = run(taught, seed, true, target_deg, target_m);
-      ASSERT_TRUE(fixed_to.out.ok) << fixed_to.out.error;
-      ASSERT_TRUE(adaptive.out.ok) << adaptive.out.error;
+      ASSERT_EQ(fixed_to.out.status, procedure::OutcomeStatus::kSolved) << fixed_to.out.message;
+      ASSERT_EQ(adaptive.out.status, procedure::OutcomeStatus::kSolved) << adaptive.out.message;
       const int nf = static_cast<int>(fixed_to.out.session.views.size());
       const int na = static_cast<int>(adaptive.out.session.views.size());
       std::printf("%s mask, seed %d: fixed %d views, adaptive %d views to %.4f deg, %.4f mm\n", taught ? "taught" : "unknown",

@@ -216,7 +216,7 @@ TEST(Procedure, TaughtMaskTranslationPlanRecoversTheTruth) {
                                        [&](const procedure::Progress& p) { events.push_back(p); });
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
-  ASSERT_TRUE(out.ok) << out.error;
+  ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
   const auto& r = *out.result;
   EXPECT_EQ(r.linear.method, "virtual_target");
   EXPECT_GE(r.views_used, 10);
@@ -252,7 +252,7 @@ TEST(Procedure, UnknownMaskTiltedPlanRecoversTheTruth) {
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
-  ASSERT_TRUE(out.ok) << out.error;
+  ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
   const auto& r = *out.result;
   EXPECT_TRUE(r.mask_pose_estimated);
   EXPECT_LT(core::rotation_error_deg(r.flange_T_camera, rig.cell.flange_T_camera), 0.05);
@@ -269,8 +269,7 @@ TEST(Procedure, FaultDuringAMoveAbortsWithTheReasonAndCommandsNothingMore) {
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
-  EXPECT_FALSE(out.ok);
-  EXPECT_NE(out.error.find("move failed"), std::string::npos) << out.error;
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kRobotFault) << out.message;
   const auto moves = [&] {
     int n = 0;
     for (const auto& c : rig.sim->commands()) n += c.kind == sim::CommandRecord::Kind::kMove;
@@ -296,8 +295,8 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
   const procedure::Outcome out = proc.run(abort);
   trigger.join();
-  EXPECT_FALSE(out.ok);
-  EXPECT_NE(out.error.find("aborted during a move (robot stopped)"), std::string::npos) << out.error;
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kAborted) << out.message;
+  EXPECT_NE(out.message.find("aborted during a move (robot stopped)"), std::string::npos) << out.message;  // the operator's sentence
   int moves = 0, stops = 0;
   for (const auto& c : rig.sim->commands()) {
     moves += c.kind == sim::CommandRecord::Kind::kMove;
@@ -341,7 +340,7 @@ TEST(Procedure, TheRobotReturnsWhileTheSolveRunsAndAnAbortThenStopsIt) {
                                          abort = true;
                                        });
   const procedure::Outcome out = proc.run(abort);
-  ASSERT_TRUE(out.ok) << out.error;  // the abort came after the result: it stands
+  ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;  // the abort came after the result: it stands
   ASSERT_FALSE(at_solved.empty());
   EXPECT_TRUE(is_start(at_solved.back().target)) << "the return was not commanded before the solve";
   EXPECT_FALSE(at_solved.back().completed) << "the solve did not overlap the return";
@@ -379,7 +378,7 @@ TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, flaky, s, [&](const procedure::Progress& p) { events.push_back(p); });
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
-  ASSERT_TRUE(out.ok) << out.error;
+  ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
   int retried_view = 0, planned = 0;
   for (const auto& e : events) {
     if (e.stage == "retry") retried_view = e.view;
@@ -446,7 +445,7 @@ TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
       if (c.kind == sim::CommandRecord::Kind::kStop) stopped = true;
       if (c.kind != sim::CommandRecord::Kind::kMove) continue;
       ++moves;
-      if (stopped && abort_midway && !out.ok) moved_after_stop = true;
+      if (stopped && abort_midway && out.status != procedure::OutcomeStatus::kSolved) moved_after_stop = true;
       const Eigen::Vector3d t = c.base_T_flange.translation();
       for (int a = 0; a < 3; ++a) {
         EXPECT_GE(t[a], s.limits.workspace_min_m[a] - 1e-6) << "trial " << trial << " axis " << a;
@@ -457,15 +456,15 @@ TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
           << "trial " << trial;
       EXPECT_LE(c.speed_m_s, s.speed_m_s + 1e-9) << "trial " << trial;
     }
-    if (abort_midway && !out.ok && out.error.find("abort") != std::string::npos) {
+    if (abort_midway && out.status == procedure::OutcomeStatus::kAborted) {
       ++aborted_runs;
-      if (out.moves_commanded > 0 && out.error.find("during a move") != std::string::npos) {
+      if (out.moves_commanded > 0 && out.message.find("during a move") != std::string::npos) {
         ASSERT_FALSE(commands.empty());
-        EXPECT_EQ(commands.back().kind, sim::CommandRecord::Kind::kStop) << "trial " << trial << ": " << out.error;
+        EXPECT_EQ(commands.back().kind, sim::CommandRecord::Kind::kStop) << "trial " << trial << ": " << out.message;
       }
       EXPECT_FALSE(moved_after_stop) << "trial " << trial << ": a move after the abort's stop";
     }
-    if (!out.ok && out.error.find("views fit the limits") != std::string::npos) ++refused_runs;
+    if (out.status == procedure::OutcomeStatus::kPlanRefused && out.message.find("views fit the limits") != std::string::npos) ++refused_runs;
     runs_with_moves += moves > 0;
   }
   // Not vacuous: the robot moved in most runs, and aborts happened.
@@ -505,9 +504,9 @@ TEST(Procedure, ACameraThatGivesNoFrameStopsTheRunAfterABoundedNumberOfViews) {
                                        [&](const procedure::Progress& p) { events.push_back(p); });
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
-  ASSERT_FALSE(out.ok);
-  EXPECT_NE(out.error.find("camera dying-render: no frame in 3 views in a row (views 3, 4, 5)"), std::string::npos) << out.error;
-  EXPECT_NE(out.error.find("no frame exposed after the requested time"), std::string::npos) << out.error;
+  ASSERT_EQ(out.status, procedure::OutcomeStatus::kCameraFailed) << out.message;
+  EXPECT_NE(out.message.find("camera dying-render: no frame in 3 views in a row (views 3, 4, 5)"), std::string::npos) << out.message;
+  EXPECT_NE(out.message.find("no frame exposed after the requested time"), std::string::npos) << out.message;
   int planned = 0;
   for (const auto& e : events) planned = std::max(planned, e.views_planned);
   ASSERT_GE(planned, 10);
@@ -537,9 +536,9 @@ Calibrated calibrate_rig(Rig& rig, const procedure::ProcedureSettings& s) {
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
-  EXPECT_TRUE(out.ok) << out.error;
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
   Calibrated c;
-  if (!out.ok) return c;
+  if (out.status != procedure::OutcomeStatus::kSolved) return c;
   c.model = core::stored_model_of(*out.result);
   for (const auto& v : out.session.views) c.recorded.push_back(v.base_T_flange);
   return c;

@@ -588,7 +588,10 @@ TEST(ServiceMotion, AClientThatClosesAfterItsCalibrationEndedStopsNothing) {
   Client c;
   service::Peer a = unix_peer(0, true, 9);
   cell.service->handle(R"({"cmd": "calibrate"})", a, c.responder());  // ends at once: the fake sees no mask
-  ASSERT_EQ(c.finals(1).size(), 1u);
+  const auto finals = c.finals(1);
+  ASSERT_EQ(finals.size(), 1u);
+  EXPECT_EQ(finals[0].value("status", ""), "mask_not_found") << finals[0].dump();  // the done event's typed outcome
+  EXPECT_FALSE(finals[0].value("ok", true)) << finals[0].dump();
   EXPECT_FALSE(cell.service->calibrating());
   cell.service->client_closed(a);
   EXPECT_EQ(cell.robot->stops(), 0) << ::testing::PrintToString(cell.robot->commands());

@@ -1226,6 +1226,7 @@ TEST(System, FullDiskDuringAStoreKeepsThePreviousResultAndNamesTheFile) {
   const json& done = lines.back();
   ASSERT_EQ(done.value("event", ""), "done") << done;
   EXPECT_FALSE(done.value("ok", true)) << done;
+  EXPECT_EQ(done.value("status", ""), "store_failed") << done;
   const std::string error = done.value("error", "");
   std::printf("full disk: %s\n", error.c_str());
   EXPECT_NE(error.find("cannot store the result"), std::string::npos) << error;
@@ -1497,6 +1498,7 @@ TEST(System, ACameraThatDiesDuringACalibrationStopsItWithinABoundedNumberOfViews
   const json& done = lines.back();
   EXPECT_EQ(done.value("event", std::string()), "done") << done;
   EXPECT_FALSE(done.value("ok", true)) << done;
+  EXPECT_EQ(done.value("status", std::string()), "camera_failed") << done;
   const std::string error = done.value("error", std::string());
   EXPECT_NE(error.find("camera gige:127.0.0.1: no frame in 3 views in a row"), std::string::npos) << error;
   int planned = 0;

@@ -14,11 +14,29 @@
 
 namespace handeye::procedure {
 
+std::string_view to_string(OutcomeStatus status) {
+  switch (status) {
+    case OutcomeStatus::kSolved: return "solved";
+    case OutcomeStatus::kAborted: return "aborted";
+    case OutcomeStatus::kRobotFault: return "robot_fault";
+    case OutcomeStatus::kCameraFailed: return "camera_failed";
+    case OutcomeStatus::kMaskNotFound: return "mask_not_found";
+    case OutcomeStatus::kPlanRefused: return "plan_refused";
+    case OutcomeStatus::kTooFewViews: return "too_few_views";
+    case OutcomeStatus::kDegenerate: return "degenerate";
+    case OutcomeStatus::kValidationFailed: return "validation_failed";
+    case OutcomeStatus::kStoreFailed: return "store_failed";
+  }
+  return "unknown";
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
 
+/// Ends the run (caught in run()): how, and the operator's sentence.
 struct Aborted {
+  OutcomeStatus status;
   std::string why;
 };
 
@@ -64,9 +82,9 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   robot::BlockingRobot arm(robot_, s_.wait, &abort);
   auto read_pose = [&]() -> robot::FlangeSample {
     const robot::PoseResult r = arm.read_pose();
-    if (r.error.code == robot::ErrorCode::kAborted && abort.load()) throw Aborted{"aborted"};
-    if (r.error.code == robot::ErrorCode::kTimeout) throw Aborted{r.error.message};
-    if (!r.ok()) throw Aborted{"cannot read the flange pose: " + r.error.message};
+    if (r.error.code == robot::ErrorCode::kAborted && abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
+    if (r.error.code == robot::ErrorCode::kTimeout) throw Aborted{OutcomeStatus::kRobotFault, r.error.message};
+    if (!r.ok()) throw Aborted{OutcomeStatus::kRobotFault, "cannot read the flange pose: " + r.error.message};
     return *r.sample;
   };
   auto stop_robot = [&]() { (void)arm.stop(); };
@@ -105,10 +123,9 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const robot::MoveResult r = arm.finish(m.pending);
     out.timing.move_s += std::chrono::duration<double>(Clock::now() - m.commanded).count();
     if (r.ok()) return;
-    if (r.error.code == robot::ErrorCode::kTimeout || (r.error.code == robot::ErrorCode::kAborted && abort.load())) {
-      throw Aborted{r.error.message};
-    }
-    throw Aborted{std::string("move failed: ") + std::string(robot::to_string(r.error.code)) + ": " + r.error.message};
+    if (r.error.code == robot::ErrorCode::kAborted && abort.load()) throw Aborted{OutcomeStatus::kAborted, r.error.message};
+    if (r.error.code == robot::ErrorCode::kTimeout) throw Aborted{OutcomeStatus::kRobotFault, r.error.message};
+    throw Aborted{OutcomeStatus::kRobotFault, std::string("move failed: ") + std::string(robot::to_string(r.error.code)) + ": " + r.error.message};
   };
   auto move_to = [&](const core::Pose& target) {
     moving = start_move(target);
@@ -121,7 +138,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     for (int i = 0; i < 50; ++i) {
       const auto until = Clock::now() + s_.settle;
       for (auto now = Clock::now(); now < until; now = Clock::now()) {  // to the settle time, not past it
-        if (abort.load()) throw Aborted{"aborted"};
+        if (abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
         std::this_thread::sleep_until(std::min(until, now + std::chrono::milliseconds(5)));
       }
       robot::FlangeSample b = read_pose();
@@ -131,7 +148,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       }
       a = b;
     }
-    throw Aborted{"the flange pose did not settle"};
+    throw Aborted{OutcomeStatus::kRobotFault, "the flange pose did not settle"};
   };
   // Grabs a frame exposed after now (retried on camera errors); false with reason when none came.
   auto grab_frame = [&](vision::Image& image, std::string& reason) -> bool {
@@ -169,7 +186,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       msg += "; the camera is " + std::string(camera::to_string(h.state));
       if (!h.reason.empty() && reason.find(h.reason) == std::string::npos) msg += ": " + h.reason;
     }
-    throw Aborted{msg};
+    throw Aborted{OutcomeStatus::kCameraFailed, msg};
   };
   auto detect = [&](const vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
     const Stopwatch sw(out.timing.detect_s);
@@ -196,7 +213,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   try {
     const auto st = robot_.status();
     if (st.state == robot::LinkState::kFault || st.state == robot::LinkState::kEmergencyStop) {
-      throw Aborted{std::string("robot is in ") + std::string(robot::to_string(st.state)) + ": " + st.reason};
+      throw Aborted{OutcomeStatus::kRobotFault, std::string("robot is in ") + std::string(robot::to_string(st.state)) + ": " + st.reason};
     }
     start = wait_still().base_T_flange;
     was_at = sent_to = start;
@@ -206,10 +223,10 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     vision::Image first;
     std::string reason;
     const auto first_pts = grab_and_detect(first, reason, -1);
-    if (!first_pts) throw Aborted{"mask not found at the start pose: " + reason};
+    if (!first_pts) throw Aborted{OutcomeStatus::kMaskNotFound, "mask not found at the start pose: " + reason};
     core::View v0{start, *first_pts};
     const auto single = core::single_view_pose(v0, s_.mask, s_.camera, reason);
-    if (!single) throw Aborted{"start view gives no pose: " + reason};
+    if (!single) throw Aborted{OutcomeStatus::kMaskNotFound, "start view gives no pose: " + reason};
 
     core::PlanScene scene;
     scene.start_base_T_flange = start;
@@ -236,7 +253,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const int planned = views.planned();
     progress({"planned", 0, planned, 0, views.summary(), std::nullopt, {}, {}});
     if (fixed_views < s_.min_views) {
-      throw Aborted{"only " + std::to_string(fixed_views) + " views fit the limits (need " + std::to_string(s_.min_views) +
+      throw Aborted{OutcomeStatus::kPlanRefused, "only " + std::to_string(fixed_views) + " views fit the limits (need " + std::to_string(s_.min_views) +
                     ")" + (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};
     }
 
@@ -258,7 +275,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     auto checked_target = [&](int k) -> core::Pose {
       const core::Pose target = views.poses()[static_cast<std::size_t>(k)];
       const core::PoseCheck c = core::check_view_pose(target, scene, s_.limits, plan_options.margin_px);
-      if (!c.ok) throw Aborted{"planned view " + std::to_string(k + 1) + " failed its check: " + c.reason};
+      if (!c.ok) throw Aborted{OutcomeStatus::kPlanRefused, "planned view " + std::to_string(k + 1) + " failed its check: " + c.reason};
       ++out.timing.views;
       return target;
     };
@@ -344,7 +361,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     for (int k = 0; k < decided && !done; ++k) {
       if (!moving && k > 0) moving = start_move(checked_target(k));  // decided after the last estimate
       if (moving) finish_move();  // throws "aborted during a move (robot stopped)" on abort
-      if (abort.load()) throw Aborted{"aborted"};
+      if (abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
       const robot::FlangeSample still = wait_still();
       vision::Image image;
       const bool grabbed = grab_frame(image, reason);
@@ -367,7 +384,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     if (moving) finish_move();  // stopped early: the robot completes the move it is on
     for (const int k : deferred) {
       if (done) break;
-      if (abort.load()) throw Aborted{"aborted"};
+      if (abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
       move_to(checked_target(k));
       const robot::FlangeSample still = wait_still();
       vision::Image image;
@@ -380,7 +397,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       done = add_view(k, still, *pts, image);
     }
     if (static_cast<int>(problem.views.size()) < s_.min_views) {
-      throw Aborted{"too few good views: " + std::to_string(problem.views.size()) + " of " + std::to_string(planned) +
+      throw Aborted{OutcomeStatus::kTooFewViews, "too few good views: " + std::to_string(problem.views.size()) + " of " + std::to_string(planned) +
                     " (need " + std::to_string(s_.min_views) + ")"};
     }
     // Every frame is in hand: the robot goes back while the solve and its validation run.
@@ -394,7 +411,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const Stopwatch solve_sw(out.timing.solve_s);
     core::CalibrationResult result = core::calibrate(problem, copt);
     if (result.reprojection_rms_px > s_.max_reprojection_rms_px) {
-      throw Aborted{"validation failed: reprojection RMS " + std::to_string(result.reprojection_rms_px) + " px exceeds " +
+      throw Aborted{OutcomeStatus::kValidationFailed, "validation failed: reprojection RMS " + std::to_string(result.reprojection_rms_px) + " px exceeds " +
                     std::to_string(s_.max_reprojection_rms_px) + " px"};
     }
     // The result's view indices are the session's already.
@@ -415,16 +432,18 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
           m << "without it flange_T_camera moves by " << w.normalised << " standard deviations (" << w.rotation_deg
             << " deg, " << w.translation_m * 1e3 << " mm; the limit is " << s_.max_leave_one_out_sigma << ")";
         }
-        throw Aborted{m.str()};
+        throw Aborted{OutcomeStatus::kValidationFailed, m.str()};
       }
     }
     progress({"solved", 0, planned, result.views_used, "solved", result.flange_T_camera, result.stddev.rotation_deg, result.stddev.translation_m});
     out.result = result;
-    out.ok = true;
+    out.status = OutcomeStatus::kSolved;
   } catch (const Aborted& a) {
-    out.error = a.why;
+    out.status = a.status;
+    out.message = a.why;
   } catch (const core::CalibrationError& e) {
-    out.error = std::string("calibration refused: ") + e.what();
+    out.status = OutcomeStatus::kDegenerate;
+    out.message = std::string("calibration refused: ") + e.what();
   }
   if (moving) {  // failed while a move was in flight: stop it before anything else
     stop_robot();

@@ -721,7 +721,8 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     for (int n = 2; n < 1000 && taken(stamp); ++n) stamp = base + "-" + std::to_string(n);
   }
   // The recorded session is kept whatever happened (a failed run's partial session too).
-  json done{{"event", "done"}, {"ok", out.ok}};
+  const bool solved = out.status == procedure::OutcomeStatus::kSolved;
+  json done{{"event", "done"}, {"ok", solved}, {"status", std::string(procedure::to_string(out.status))}};
   // Idle before the outcome is sent: a client that reads it and closes (or asks the status) must
   // not find the calibration still running.
   auto finish = [&] {
@@ -754,13 +755,13 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
       done["session_error"] = std::string("cannot record the session in ") + dir.string() + ": " + e.what();
     }
   }
-  if (!out.ok) {
+  if (!solved) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      last_error_ = out.error;
+      last_error_ = out.message;
     }
-    spdlog::warn("calibration failed: {}", out.error);
-    done["error"] = out.error;
+    spdlog::warn("calibration failed ({}): {}", procedure::to_string(out.status), out.message);
+    done["error"] = out.message;
     finish();
     return;
   }
@@ -770,6 +771,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     dirs_->root.write_file("result.json", text);  // the previous result stays until this rename
   } catch (const std::exception& e) {
     done["ok"] = false;
+    done["status"] = std::string(procedure::to_string(procedure::OutcomeStatus::kStoreFailed));
     done["error"] = std::string("cannot store the result: ") + e.what();
     {
       std::lock_guard<std::mutex> lock(mutex_);

@@ -22,6 +22,7 @@
 #include <functional>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "handeye/camera/camera.hpp"
@@ -107,9 +108,28 @@ struct Timing {
   int views = 0;            ///< views visited
 };
 
+/// How a calibration run ended. Only kSolved carries a result; every other status says which
+/// thing stopped the run, and `Outcome::message` says it in a sentence for the operator (naming the
+/// view, the camera, the register or the figure that failed).
+enum class OutcomeStatus {
+  kSolved,            ///< solved and validated: `result` is the candidate to store
+  kAborted,           ///< the operator aborted (the robot stopped where it was)
+  kRobotFault,        ///< the robot or its link: fault, emergency stop, move failed or timed out,
+                      ///< pose unreadable, the flange never settled
+  kCameraFailed,      ///< no frame in max_frameless_views views in a row
+  kMaskNotFound,      ///< the start view: mask not detected, or no pose from it
+  kPlanRefused,       ///< too few views fit the limits, or a planned view failed its re-check
+  kTooFewViews,       ///< fewer than min_views views detected
+  kDegenerate,        ///< the solver refused the views (core::CalibrationError)
+  kValidationFailed,  ///< solved, but the reprojection RMS or the leave-one-out check failed
+  kStoreFailed,       ///< solved, but the caller could not store the result (set by the service)
+};
+/// The status's name on the wire and in logs: "solved", "aborted", "robot_fault", ...
+std::string_view to_string(OutcomeStatus status);
+
 struct Outcome {
-  bool ok = false;
-  std::string error;                            ///< why the calibration failed or was aborted
+  OutcomeStatus status = OutcomeStatus::kAborted;
+  std::string message;                          ///< why the calibration failed or was aborted ("" when solved)
   std::optional<core::CalibrationResult> result;
   io::ResultContext context;                    ///< session indices of the solver's views
   io::Session session;                          ///< what was seen: one view per grabbed frame
