@@ -9,7 +9,7 @@ target_include_directories(handeye_io_json PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/in
 target_link_libraries(handeye_io_json PUBLIC handeye::core nlohmann_json::nlohmann_json)
 handeye_set_warnings(handeye_io_json)
 
-add_library(handeye_io src/session.cpp src/files.cpp src/export.cpp src/check_history.cpp)
+add_library(handeye_io src/session.cpp src/solve.cpp src/files.cpp src/export.cpp src/check_history.cpp)
 add_library(handeye::io ALIAS handeye_io)
 target_include_directories(handeye_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(handeye_io PUBLIC handeye::core PRIVATE handeye_io_json nlohmann_json::nlohmann_json yaml-cpp tinyxml2::tinyxml2)

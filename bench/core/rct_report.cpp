@@ -7,24 +7,33 @@
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/refine.hpp"
 #include "handeye/io/session.hpp"
+#include "handeye/io/solve.hpp"
 #include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
 
 namespace {
 
-// The session's problem exactly as `handeyectl solve` makes it: io::session_problem with the
-// offline detector (perspective bias correction included).
-core::CalibrationProblem detect_all(const io::Session& s) {
+// The recording with every view's points, detected exactly as `handeyectl solve` detects them
+// (the offline detector, perspective bias correction included); views not detected are dropped.
+io::Recording detect_all(const io::Recording& s) {
   const cli::ImageDetector detect = cli::default_image_detector();
   const io::ViewDetector view_detector =
-      detect ? io::ViewDetector([&](const io::SessionView& v, const io::Session& session, std::string& reason) {
-        return detect(*v.image, session, reason);
+      detect ? io::ViewDetector([&](const io::RecordedView& v, const io::Recording& rec, std::string& reason) {
+        return detect(*v.image, rec, reason);
       })
              : io::ViewDetector();
   const io::SessionProblem sp = io::session_problem(s, view_detector);
   for (const auto& rej : sp.context.views_rejected_before_solve) std::printf("view %d not detected: %s\n", rej.view, rej.reason.c_str());
-  return sp.problem;
+  io::Recording detected = s;
+  detected.views.clear();
+  for (const core::View& v : sp.problem.views) {
+    io::RecordedView rv;
+    rv.base_T_flange = v.base_T_flange;
+    rv.points = v.points;
+    detected.views.push_back(rv);
+  }
+  return detected;
 }
 
 // camera_T_mask of one view with the intrinsics fixed: the refinement with A = I and Z = I.
@@ -49,8 +58,9 @@ core::Pose view_pose(const core::View& v, const core::CalibrationProblem& p, con
 
 int main(int argc, char** argv) {
   const std::string dir = argc > 1 ? argv[1] : std::string(HANDEYE_TESTDATA_DIR) + "/rct_10x10";
-  const io::Session s = io::load_session(dir);
-  const core::CalibrationProblem p = detect_all(s);
+  const io::Recording s = io::load_session(dir);
+  const io::Recording detected = detect_all(s);
+  const core::CalibrationProblem p = io::session_problem(detected, {}).problem;
   std::printf("Real data: %zu of %zu views detected and labelled.\n\n", p.views.size(), s.views.size());
   struct Variant {
     const char* name;
@@ -79,7 +89,16 @@ int main(int argc, char** argv) {
       o.noise.pose_corrections = false;
       o.noise.scale_to_view_scatter = false;
     }
-    const core::CalibrationResult r = core::calibrate(p, o);
+    // Solved as `handeyectl solve` solves (solve_and_validate); the folds below are this report's own.
+    io::SolveOptions so;
+    so.calibration = o;
+    so.leave_one_out = false;
+    const io::SolveOutcome solved = io::solve_and_validate(detected, {}, so);
+    if (!solved.result) {
+      std::printf("| %s | %s |\n", v.name, solved.message.c_str());
+      continue;
+    }
+    const core::CalibrationResult& r = *solved.result;
     // Mask position implied by each view alone (with the joint X and intrinsics).
     std::vector<Eigen::Vector3d> pos;
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();

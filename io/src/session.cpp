@@ -603,6 +603,14 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   return j.dump(2) + "\n";
 }
 
+std::string_view to_string(RefusalKind kind) {
+  switch (kind) {
+    case RefusalKind::kNoFrame: return "no_frame";
+    case RefusalKind::kNotDetected: return "not_detected";
+  }
+  return "unknown";
+}
+
 SessionProblem session_problem(const Session& session, const ViewDetector& detector) {
   SessionProblem sp;
   sp.problem.camera = session.camera;

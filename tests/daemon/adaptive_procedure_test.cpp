@@ -221,17 +221,17 @@ TEST(AdaptiveProcedure, EveryCommandKeepsTheLimitsAndTheSessionRecordsThePlan) {
     const auto moves = arm.moves();
     ASSERT_GE(moves.size(), 6u);
     for (const auto& m : moves) expect_inside(m, cell.start_base_T_flange(), s.limits);
-    ASSERT_TRUE(out.session.plan.has_value());
-    EXPECT_EQ(out.session.plan->kind, "adaptive");
+    ASSERT_TRUE(out.recording.plan.has_value());
+    EXPECT_EQ(out.recording.plan->kind, "adaptive");
     // The plan holds the poses visited, in order (the start view first, then one move each; the
     // last move is the return to the start).
-    const auto& planned = out.session.plan->base_T_flange;
-    ASSERT_EQ(planned.size(), out.session.views.size());
+    const auto& planned = out.recording.plan->base_T_flange;
+    ASSERT_EQ(planned.size(), out.recording.views.size());
     for (std::size_t k = 1; k < planned.size(); ++k) {
       EXPECT_LT(core::translation_error_m(planned[k], moves[k - 1]), 1e-12) << "view " << k;
     }
     // The last move: back to the start pose as read (the reported start, not the true one).
-    EXPECT_LT(core::translation_error_m(moves.back(), out.session.views.front().base_T_flange), 1e-12);
+    EXPECT_LT(core::translation_error_m(moves.back(), out.recording.views.front().base_T_flange), 1e-12);
     int chosen = 0;
     for (const auto& e : events) {
       if (e.stage != "start" && e.stage != "returned") {
@@ -293,8 +293,8 @@ TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
       const RunResult adaptive = run(taught, seed, true, target_deg, target_m);
       ASSERT_EQ(fixed_to.out.status, procedure::OutcomeStatus::kSolved) << fixed_to.out.message;
       ASSERT_EQ(adaptive.out.status, procedure::OutcomeStatus::kSolved) << adaptive.out.message;
-      const int nf = static_cast<int>(fixed_to.out.session.views.size());
-      const int na = static_cast<int>(adaptive.out.session.views.size());
+      const int nf = static_cast<int>(fixed_to.out.recording.views.size());
+      const int na = static_cast<int>(adaptive.out.recording.views.size());
       std::printf("%s mask, seed %d: fixed %d views, adaptive %d views to %.4f deg, %.4f mm\n", taught ? "taught" : "unknown",
                   static_cast<int>(seed), nf, na, target_deg, target_m * 1e3);
       EXPECT_LE(na, nf);

@@ -231,7 +231,9 @@ TEST(Procedure, TaughtMaskTranslationPlanRecoversTheTruth) {
   // Every commanded pose within the limits; the robot back at the start.
   expect_commands_within_limits(rig, s);
   EXPECT_LT(core::translation_error_m(rig.sim->true_base_T_flange(), rig.cell.start_flange()), 1e-3);
-  EXPECT_EQ(out.session.views.size(), out.images.size());
+  EXPECT_EQ(out.recording.views.size(), out.images.size());
+  for (std::size_t i = 0; i < out.recording.views.size(); ++i) EXPECT_EQ(out.recording.views[i].frame, static_cast<int>(i));
+  EXPECT_TRUE(out.recording.refused.empty());
   bool planned = false, estimate = false;
   for (const auto& e : events) {
     planned |= e.stage == "planned";
@@ -386,7 +388,7 @@ TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {
     EXPECT_NE(e.stage, "skipped") << e.message;
   }
   ASSERT_EQ(retried_view, 2);
-  EXPECT_EQ(static_cast<int>(out.session.views.size()), planned);  // every planned view in the end
+  EXPECT_EQ(static_cast<int>(out.recording.views.size()), planned);  // every planned view in the end
   // The robot went back to view 2 after the last planned view, then to the start.
   std::vector<core::Pose> moves;
   for (const auto& c : rig.sim->commands()) {
@@ -398,6 +400,43 @@ TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {
   EXPECT_LT(core::translation_error_m(moves.back(), rig.cell.start_flange()), 1e-6);
   expect_commands_within_limits(rig, s);
   EXPECT_LT(core::translation_error_m(out.result->flange_T_camera, rig.cell.flange_T_camera), 3e-4);
+}
+
+// A view whose detection fails again when it is taken again at the end is refused: the recording
+// keeps it with its planned index, its flange pose and the typed reason, apart from the views the
+// solver used; the run solves with the others.
+TEST(Procedure, AViewRefusedTwiceIsRecordedWithItsReason) {
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  const auto s = settings_for(rig.cell, true);
+  const procedure::Detector real = procedure::vision_detector(s.camera);
+  int calls = 0, planned = 0, used = 0;
+  // Fails view 2's frame (the run's third), then every frame once the other views are all in: the retry.
+  const procedure::Detector flaky = [&](const vision::Image& image, const vision::MaskSpec& mask, std::string& reason)
+      -> std::optional<std::vector<core::PointObservation>> {
+    if (++calls == 3 || (planned > 0 && used == planned - 1)) {
+      reason = "mask not found (injected)";
+      return std::nullopt;
+    }
+    return real(image, mask, reason);
+  };
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, flaky, s, [&](const procedure::Progress& p) {
+    if (p.stage == "planned") planned = p.views_planned;
+    if (p.stage == "view" || p.stage == "estimate") used = p.views_used;
+  });
+  std::atomic<bool> abort{false};
+  const procedure::Outcome out = proc.run(abort);
+  ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
+  ASSERT_EQ(out.recording.refused.size(), 1u);
+  const io::RefusedView& r = out.recording.refused.front();
+  EXPECT_EQ(r.planned_view, 2);
+  EXPECT_EQ(r.kind, io::RefusalKind::kNotDetected);
+  EXPECT_NE(r.reason.find("mask not found (injected)"), std::string::npos) << r.reason;
+  ASSERT_TRUE(out.recording.plan.has_value());
+  EXPECT_LT(core::translation_error_m(r.base_T_flange, out.recording.plan->base_T_flange[1]), 1e-3);
+  EXPECT_EQ(static_cast<int>(out.recording.views.size()), planned - 1);
+  EXPECT_EQ(out.result->views_used, planned - 1);
+  for (const auto& v : out.recording.views) EXPECT_GT(core::translation_error_m(v.base_T_flange, r.base_T_flange), 1e-3);
 }
 
 // Motion safety as properties over generated cells: random workspace boxes (some cutting the plan),
@@ -540,7 +579,7 @@ Calibrated calibrate_rig(Rig& rig, const procedure::ProcedureSettings& s) {
   Calibrated c;
   if (out.status != procedure::OutcomeStatus::kSolved) return c;
   c.model = core::stored_model_of(*out.result);
-  for (const auto& v : out.session.views) c.recorded.push_back(v.base_T_flange);
+  for (const auto& v : out.recording.views) c.recorded.push_back(v.base_T_flange);
   return c;
 }
 

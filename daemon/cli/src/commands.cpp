@@ -10,6 +10,7 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "handeye/io/files.hpp"
+#include "handeye/io/solve.hpp"
 
 namespace handeye::cli {
 
@@ -78,34 +79,32 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
         return args.detector(*v.image, s, reason);
       })
                     : io::ViewDetector();
-  io::SessionProblem sp = io::session_problem(session, detector);
-  for (const auto& rej : sp.context.views_rejected_before_solve) {
-    err << "handeyectl solve: " << session.file.string() << ": views[" << rej.view << "]: skipped: " << rej.reason << "\n";
-  }
-  const core::CalibrationProblem& problem = sp.problem;
-  io::ResultContext& ctx = sp.context;
-  if (problem.views.empty()) {
-    err << "handeyectl solve: " << session.file.string() << ": views: no view has usable points\n";
-    return kExitDataError;
-  }
   // Flags force an intrinsic; without them the camera model is chosen from the data.
   using core::IntrinsicSetting;
-  core::CalibrationOptions opt;
+  io::SolveOptions so;
+  core::CalibrationOptions& opt = so.calibration;
   opt.intrinsics.focal_length = args.estimate_focal_length ? IntrinsicSetting::kEstimate : IntrinsicSetting::kHold;
   if (args.estimate_principal_point) opt.intrinsics.principal_point = IntrinsicSetting::kEstimate;
   if (args.estimate_distortion) opt.intrinsics.k1 = opt.intrinsics.k2 = IntrinsicSetting::kEstimate;
   if (args.estimate_aspect) opt.intrinsics.aspect = IntrinsicSetting::kEstimate;
   opt.refine = args.refine;
   opt.huber_threshold_px = args.huber_threshold_px;
-  core::CalibrationResult result;
-  try {
-    result = core::calibrate(problem, opt);
-  } catch (const core::CalibrationError& e) {
-    err << "handeyectl solve: " << session.file.string() << ": calibration refused: " << e.what() << "\n";
-    return kExitDataError;
+  // Leave-one-view-out (4 views or more, refined): stability and the jackknife beside the stddevs;
+  // nothing is refused offline (no validation limits), the figures are reported.
+  const io::SolveOutcome solved = io::solve_and_validate(session, detector, so);
+  for (const auto& rej : solved.context.views_rejected_before_solve) {
+    err << "handeyectl solve: " << session.file.string() << ": views[" << rej.view << "]: skipped: " << rej.reason << "\n";
   }
-  // Leave-one-view-out: stability and the jackknife standard errors beside the stddevs.
-  if (opt.refine && result.views_used >= 4) ctx.leave_one_out = core::leave_one_out(problem, result, opt);
+  switch (solved.status) {
+    case io::SolveStatus::kSolved: break;
+    case io::SolveStatus::kNoViews:
+    case io::SolveStatus::kDegenerate:
+    case io::SolveStatus::kValidationFailed:
+      err << "handeyectl solve: " << session.file.string() << ": " << solved.message << "\n";
+      return kExitDataError;
+  }
+  const core::CalibrationResult& result = *solved.result;
+  const io::ResultContext& ctx = solved.context;
   print_notes(result, ctx, err);
   const std::string text = io::result_to_json(result, ctx);
   if (args.output) {

@@ -8,6 +8,7 @@
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
+#include "handeye/io/solve.hpp"
 #include "handeye/vision/camera_model.hpp"
 #include "handeye/vision/detection.hpp"
 #include "view_sequence.hpp"
@@ -68,13 +69,13 @@ class Stopwatch {
 Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
   Outcome out;
   const auto started = Clock::now();
-  out.session.image_width_px = s_.image_width_px;
-  out.session.image_height_px = s_.image_height_px;
-  out.session.camera = s_.camera;
-  out.session.mask = s_.mask;  // with the dot diameters: what a replay's bias correction needs
-  out.session.base_T_mask = s_.base_T_mask;
-  out.session.flange_translation_sigma_m = s_.flange_translation_sigma_m;
-  out.session.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
+  out.recording.image_width_px = s_.image_width_px;
+  out.recording.image_height_px = s_.image_height_px;
+  out.recording.camera = s_.camera;
+  out.recording.mask = s_.mask;  // with the dot diameters: what a replay's bias correction needs
+  out.recording.base_T_mask = s_.base_T_mask;
+  out.recording.flange_translation_sigma_m = s_.flange_translation_sigma_m;
+  out.recording.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
   auto progress = [&](Progress p) {
     if (on_progress_) on_progress_(p);
   };
@@ -249,7 +250,7 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const core::Plan plan = core::plan_views(scene, s_.limits, plan_options);
     const int fixed_views = static_cast<int>(plan.base_T_flange.size());
     ViewSequence views(plan, plan_options, s_.target_rotation_deg, s_.target_translation_m, s_.min_views);
-    out.session.plan = io::SessionPlan{views.kind(), views.poses()};
+    out.recording.plan = io::SessionPlan{views.kind(), views.poses()};
     const int planned = views.planned();
     progress({"planned", 0, planned, 0, views.summary(), std::nullopt, {}, {}});
     if (fixed_views < s_.min_views) {
@@ -257,14 +258,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
                     ")" + (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};
     }
 
-    core::CalibrationProblem problem;
-    problem.camera = s_.camera;
-    problem.mask = s_.mask;
-    problem.base_T_mask = s_.base_T_mask;
-    problem.image_size_px = Eigen::Vector2i(s_.image_width_px, s_.image_height_px);
-    if (s_.flange_translation_sigma_m > 0 || s_.flange_rotation_sigma_deg > 0) {  // a prior, not the truth
-      problem.flange_pose_sigma = core::FlangePoseSigma{s_.flange_translation_sigma_m, s_.flange_rotation_sigma_deg};
-    }
+    // The solver's problem of the views so far: the recording's, through the one conversion.
+    core::CalibrationProblem problem = io::session_problem(out.recording, {}).problem;
     // Live estimates choose the camera model and the weighting at 3 views and then each time the
     // views have grown by half, and reuse them in between; the final solve chooses again.
     std::optional<core::CameraModelSpec> live_model;
@@ -300,14 +295,18 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         return false;
       }
       if (views.adaptive() && !known) progress({"planned", k + 1, planned, used, why, std::nullopt, {}, {}});
-      out.session.plan = io::SessionPlan{views.kind(), views.poses()};
+      out.recording.plan = io::SessionPlan{views.kind(), views.poses()};
       return true;
     };
     // Adds a detected view, updates the live estimate; true when the uncertainty target is met.
     auto add_view = [&](int k, const robot::FlangeSample& still, std::vector<core::PointObservation> pts, vision::Image image) {
-      problem.views.push_back({still.base_T_flange, pts});
-      out.session.views.push_back({still.base_T_flange, std::move(pts), std::nullopt});
+      io::RecordedView view;
+      view.base_T_flange = still.base_T_flange;
+      view.points = std::move(pts);
+      view.frame = static_cast<int>(out.images.size());
+      out.recording.views.push_back(std::move(view));
       out.images.push_back(std::move(image));
+      problem = io::session_problem(out.recording, {}).problem;
       Progress p{"view", k + 1, planned, static_cast<int>(problem.views.size()), std::to_string(problem.views.back().points.size()) + " mask points detected", std::nullopt, {}, {}};
       if (static_cast<int>(problem.views.size()) >= 3) {
         const Stopwatch sw(out.timing.estimate_s);
@@ -390,6 +389,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       vision::Image image;
       const auto pts = grab_and_detect(image, reason, k);
       if (!pts) {
+        const io::RefusalKind kind = image.empty() ? io::RefusalKind::kNoFrame : io::RefusalKind::kNotDetected;
+        out.recording.refused.push_back({k + 1, still.base_T_flange, kind, reason});
         progress({"skipped", k + 1, planned, static_cast<int>(problem.views.size()), reason, std::nullopt, {}, {}});
         spdlog::warn("view {} of {} skipped: {}", k + 1, planned, reason);
         continue;
@@ -407,34 +408,20 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       } catch (...) {  // tried again, and reported, after the solve
       }
     }
-    core::CalibrationOptions copt;
     const Stopwatch solve_sw(out.timing.solve_s);
-    core::CalibrationResult result = core::calibrate(problem, copt);
-    if (result.reprojection_rms_px > s_.max_reprojection_rms_px) {
-      throw Aborted{OutcomeStatus::kValidationFailed, "validation failed: reprojection RMS " + std::to_string(result.reprojection_rms_px) + " px exceeds " +
-                    std::to_string(s_.max_reprojection_rms_px) + " px"};
+    io::SolveOptions so;
+    so.leave_one_out = s_.max_leave_one_out_sigma > 0;
+    so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
+    so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;
+    io::SolveOutcome solved = io::solve_and_validate(out.recording, {}, so);
+    out.context = std::move(solved.context);
+    if (solved.status != io::SolveStatus::kSolved) {
+      throw Aborted{solved.status == io::SolveStatus::kValidationFailed ? OutcomeStatus::kValidationFailed
+                    : solved.status == io::SolveStatus::kDegenerate     ? OutcomeStatus::kDegenerate
+                                                                        : OutcomeStatus::kTooFewViews,
+                    solved.message};
     }
-    // The result's view indices are the session's already.
-    out.context.session_index.clear();
-    out.context.image_width_px = s_.image_width_px;
-    out.context.image_height_px = s_.image_height_px;
-    if (s_.max_leave_one_out_sigma > 0) {
-      const core::LeaveOneOut loo = core::leave_one_out(problem, result, copt);
-      out.context.leave_one_out = loo;
-      if (loo.max_normalised > s_.max_leave_one_out_sigma) {
-        const auto& w = *std::find_if(loo.views.begin(), loo.views.end(), [&](const core::LeaveOneOutView& v) { return v.view == loo.worst_view; });
-        std::ostringstream m;
-        m.precision(3);
-        m << "validation failed: the result rests on recorded view " << w.view << ": ";
-        if (!w.refused.empty()) {
-          m << "without it the calibration is refused (" << w.refused << ")";
-        } else {
-          m << "without it flange_T_camera moves by " << w.normalised << " standard deviations (" << w.rotation_deg
-            << " deg, " << w.translation_m * 1e3 << " mm; the limit is " << s_.max_leave_one_out_sigma << ")";
-        }
-        throw Aborted{OutcomeStatus::kValidationFailed, m.str()};
-      }
-    }
+    const core::CalibrationResult& result = *solved.result;
     progress({"solved", 0, planned, result.views_used, "solved", result.flange_T_camera, result.stddev.rotation_deg, result.stddev.translation_m});
     out.result = result;
     out.status = OutcomeStatus::kSolved;
@@ -482,19 +469,21 @@ Detector vision_detector(const core::CameraModel& camera) {
   };
 }
 
-std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Session session,
+std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Recording recording,
                                              const std::vector<vision::Image>& images) {
   // Created here, never through a link: the folder and images/ are this run's own.
   const io::ConfinedDir dir = sessions.subdir(name, true);
   const io::ConfinedDir image_dir = dir.subdir("images", true);
-  session.file = dir.path() / "session.json";
-  for (std::size_t i = 0; i < session.views.size() && i < images.size(); ++i) {
+  recording.file = dir.path() / "session.json";
+  for (std::size_t i = 0; i < recording.views.size(); ++i) {
+    const int frame = recording.views[i].frame;
+    if (frame < 0 || frame >= static_cast<int>(images.size())) continue;
     char file[32];
     std::snprintf(file, sizeof file, "%03zu.png", i);
-    image_dir.write_file(file, vision::encode_png(images[i]));
-    session.views[i].image = image_dir.path() / file;
+    image_dir.write_file(file, vision::encode_png(images[static_cast<std::size_t>(frame)]));
+    recording.views[i].image = image_dir.path() / file;
   }
-  dir.write_file("session.json", io::session_to_json(session));
+  dir.write_file("session.json", io::session_to_json(recording));
   return dir.path();
 }
 

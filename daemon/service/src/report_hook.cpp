@@ -15,7 +15,7 @@ ReportWritten write_calibration_report(const Config& config, const io::ConfinedD
     report::ReportInput in;
     in.result_json = result_json;
     in.result_name = (history_dir(config) / (stamp + ".json")).string();
-    in.session = out.session;
+    in.session = out.recording;
     in.session->file = sessions_dir(config) / stamp / "session.json";
     in.images = out.images;
     in.frames = config.export_frames;

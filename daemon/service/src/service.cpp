@@ -739,10 +739,10 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
   if (incomplete_frames > 0) {
     spdlog::warn("{} incomplete frames from {} were discarded (lost packets)", incomplete_frames, camera_->device());
   }
-  if (!out.session.views.empty()) {
+  if (!out.recording.views.empty()) {
     const auto dir = dirs_->sessions.path() / stamp;
     try {
-      done["session"] = procedure::write_recorded_session(dirs_->sessions, stamp, out.session, out.images).string();
+      done["session"] = procedure::write_recorded_session(dirs_->sessions, stamp, out.recording, out.images).string();
     } catch (const std::exception& e) {
       // An incomplete session (a full disk, say) is removed: it could not be replayed, and it
       // would keep the disk full. The folder is this run's own (the stamp is new).

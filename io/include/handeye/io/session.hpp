@@ -7,6 +7,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "handeye/core/calibrate.hpp"
@@ -37,10 +38,34 @@ class InputError : public std::runtime_error {
   Kind kind_;
 };
 
-struct SessionView {
+/// One view of a recording that the solver may use: the flange pose the controller reported when
+/// the pose was still, and the mask's points (or the image to detect them in).
+struct RecordedView {
   core::Pose base_T_flange = core::Pose::Identity();
   std::optional<std::vector<core::PointObservation>> points;  ///< absent: detect in `image`
   std::optional<std::filesystem::path> image;                 ///< resolved against the session dir
+  /// The frame the points came from, as an index into the frames the recording's maker kept (the
+  /// procedure's Outcome::images); -1 when none is held in memory (a recording read from a file).
+  /// Not in the file: there the frame is `image`.
+  int frame = -1;
+};
+
+/// Why the procedure left a view out, by the step that refused it.
+enum class RefusalKind {
+  kNoFrame,      ///< the camera gave no frame in grab_attempts attempts
+  kNotDetected,  ///< a frame came, the mask was not detected in it (vision's reason)
+};
+std::string_view to_string(RefusalKind kind);
+
+/// A view the procedure visited and could not use, with the typed reason (its frame, if one came,
+/// is not kept: the frames kept are those of `views`). Kept in memory only:
+/// handeye-session/1 has no place for it (a recording's `views` are what the file holds), so a
+/// recording read back has none.
+struct RefusedView {
+  int planned_view = 0;  ///< 1-based index of the planned view
+  core::Pose base_T_flange = core::Pose::Identity();
+  RefusalKind kind = RefusalKind::kNotDetected;
+  std::string reason;
 };
 
 /// The poses a procedure planned (optional key `plan`): what it meant to visit, beside the views it
@@ -50,7 +75,12 @@ struct SessionPlan {
   std::vector<core::Pose> base_T_flange;    ///< in the order planned
 };
 
-struct Session {
+/// A recording: everything a calibration saw and declared, what the procedure appends to as it
+/// runs, what io writes and reads as handeye-session/1 (docs/formats.md; the format is the one
+/// sessions always had) and what solve_and_validate (solve.hpp) solves, online and offline alike.
+/// It lives in io, not in the procedure, because `handeyectl solve`, the report and the benchmarks
+/// read recordings from files without the daemon; the procedure builds one and hands it over.
+struct Recording {
   std::filesystem::path file;            ///< the session.json read
   int image_width_px = 0;
   int image_height_px = 0;
@@ -63,9 +93,14 @@ struct Session {
   /// Noise of the reported flange poses (optional key flange_pose_sigma), per axis.
   double flange_translation_sigma_m = 0.0;
   double flange_rotation_sigma_deg = 0.0;
-  std::vector<SessionView> views;
+  std::vector<RecordedView> views;
+  std::vector<RefusedView> refused;      ///< in memory only (see RefusedView)
   std::optional<SessionPlan> plan;       ///< absent: not recorded
 };
+
+/// The names older code uses for the same types (the file is still a "session").
+using Session = Recording;
+using SessionView = RecordedView;
 
 /// Reads DIR/session.json (or the file itself when given a file). Throws InputError naming the
 /// file, the JSON path and what is wrong; unknown keys are refused. Only regular files are read:
@@ -105,15 +140,18 @@ struct ResultContext {
 using ViewDetector = std::function<std::optional<std::vector<core::PointObservation>>(
     const SessionView& view, const Session& session, std::string& reason)>;
 
-/// A session as the solver's problem: every view with points (detected where it has only an
-/// image), and the context that maps the solver's views back to the session's.
+/// A recording as the solver's problem: every view with points (detected where it has only an
+/// image), and the context that maps the solver's views back to the recording's.
 struct SessionProblem {
   core::CalibrationProblem problem;
   ResultContext context;  ///< session_index, views_rejected_before_solve, image size
 };
-/// Converts a session; views that cannot be detected are listed in
-/// context.views_rejected_before_solve with their reasons (the problem may end up with no view).
-SessionProblem session_problem(const Session& session, const ViewDetector& detector);
+/// The one conversion of a recording into the solver's problem (the daemon, `handeyectl solve`,
+/// the report and the benchmarks all use it, through solve_and_validate where they solve): the
+/// camera guess, mask, taught mask pose, image size and declared flange pose sigmas, and the
+/// views. Views that cannot be detected are listed in context.views_rejected_before_solve with
+/// their reasons (the problem may end up with no view).
+SessionProblem session_problem(const Recording& recording, const ViewDetector& detector);
 
 /// The result as handeye-result/1 JSON text (pretty-printed).
 std::string result_to_json(const core::CalibrationResult& result, const ResultContext& context);

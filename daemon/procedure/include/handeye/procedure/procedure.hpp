@@ -131,9 +131,11 @@ struct Outcome {
   OutcomeStatus status = OutcomeStatus::kAborted;
   std::string message;                          ///< why the calibration failed or was aborted ("" when solved)
   std::optional<core::CalibrationResult> result;
-  io::ResultContext context;                    ///< session indices of the solver's views
-  io::Session session;                          ///< what was seen: one view per grabbed frame
-  std::vector<vision::Image> images;            ///< the frames, in session order
+  io::ResultContext context;                    ///< session indices of the solver's views, leave-one-out
+  /// What was seen: one view per detected frame (RecordedView::frame indexes `images`), the views
+  /// refused with their reasons, the mask, camera guess, image size, declared sigmas and the plan.
+  io::Recording recording;
+  std::vector<vision::Image> images;            ///< the frames of the recording's views, in its order
   int moves_commanded = 0;
   Timing timing;
 };
@@ -158,10 +160,10 @@ class CalibrationProcedure {
 /// diameter is known) the perspective bias of the ellipse centres corrected with the camera guess.
 Detector vision_detector(const core::CameraModel& camera);
 
-/// Writes a recorded session into the new folder `name` under `sessions`: session.json and
-/// images/NNN.png, every file through the confined directory (no link followed). Returns the
-/// folder's path. Throws on failure (the caller removes the folder).
-std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Session session,
+/// Writes a recording into the new folder `name` under `sessions`: session.json and images/NNN.png
+/// (view NNN's frame, `images[view.frame]`), every file through the confined directory (no link
+/// followed). Returns the folder's path. Throws on failure (the caller removes the folder).
+std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Recording recording,
                                              const std::vector<vision::Image>& images);
 
 }  // namespace handeye::procedure
