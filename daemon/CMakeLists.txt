@@ -58,7 +58,7 @@ install(TARGETS handeyectl RUNTIME DESTINATION bin)
 
 # The calibration procedure: robot, camera and detector interfaces only.
 if(TARGET handeye_robot AND TARGET handeye_camera AND TARGET handeye_vision)
-  add_library(handeye_procedure procedure/src/procedure.cpp procedure/src/check.cpp procedure/src/view_sequence.cpp)
+  add_library(handeye_procedure procedure/src/procedure.cpp procedure/src/check.cpp procedure/src/view_steps.cpp procedure/src/view_sequence.cpp)
   add_library(handeye::procedure ALIAS handeye_procedure)
   target_include_directories(handeye_procedure PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/procedure/include)
   target_link_libraries(handeye_procedure PUBLIC handeye::core handeye::io handeye_robot handeye_camera handeye_vision

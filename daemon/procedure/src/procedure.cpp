@@ -3,8 +3,6 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
-#include <sstream>
-#include <thread>
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
@@ -12,6 +10,7 @@
 #include "handeye/vision/camera_model.hpp"
 #include "handeye/vision/detection.hpp"
 #include "view_sequence.hpp"
+#include "view_steps.hpp"
 
 namespace handeye::procedure {
 
@@ -31,18 +30,6 @@ std::string_view to_string(OutcomeStatus status) {
   return "unknown";
 }
 
-namespace {
-
-using Clock = std::chrono::steady_clock;
-
-/// Ends the run (caught in run()): how, and the operator's sentence.
-struct Aborted {
-  OutcomeStatus status;
-  std::string why;
-};
-
-}  // namespace
-
 CalibrationProcedure::CalibrationProcedure(robot::Robot& robot, camera::Camera& camera, Detector detector,
                                            ProcedureSettings settings, std::function<void(const Progress&)> on_progress)
     : robot_(robot),
@@ -52,407 +39,425 @@ CalibrationProcedure::CalibrationProcedure(robot::Robot& robot, camera::Camera& 
       on_progress_(std::move(on_progress)) {}
 
 namespace {
-/// Adds the time until it goes out of scope to a total.
-class Stopwatch {
+
+using Clock = std::chrono::steady_clock;
+using Points = std::vector<core::PointObservation>;
+
+/// Where a run is: the step it is in, what it has done, and (when it ended early) why.
+struct RunState {
+  enum class Step { kStart, kPlan, kVisit, kRetake, kSolve, kReturn, kDone };
+  Step step = Step::kStart;
+  core::Pose start = core::Pose::Identity();  ///< the pose the operator left the robot in
+  int decided = 0;                            ///< views whose pose is decided
+  std::vector<int> deferred;                  ///< views whose detection failed: taken again at the end
+  std::vector<int> frameless;                 ///< the latest views in a row that gave no frame (1-based)
+  bool target_met = false;                    ///< the uncertainty target: no further view
+  bool returning = false;                     ///< the move in flight is the return to the start pose
+  std::optional<Stop> fault;                  ///< how the run ended when it did not solve
+};
+
+/// One calibration run: the steps as members, the state explicit. run() reads as the sequence.
+class Run {
  public:
-  explicit Stopwatch(double& total) : total_(total), t0_(Clock::now()) {}
-  ~Stopwatch() { total_ += std::chrono::duration<double>(Clock::now() - t0_).count(); }
-  Stopwatch(const Stopwatch&) = delete;
-  Stopwatch& operator=(const Stopwatch&) = delete;
+  Run(robot::Robot& robot, camera::Camera& camera, const Detector& detector, const ProcedureSettings& settings,
+      const std::function<void(const Progress&)>& on_progress, const std::atomic<bool>& abort)
+      : s_(settings), on_progress_(on_progress), abort_(abort), steps_(robot, camera, detector, settings, abort, &out_.timing),
+        camera_(camera) {}
+
+  Outcome run();
 
  private:
-  double& total_;
-  Clock::time_point t0_;
-};
-}  // namespace
+  StepResult start();
+  StepResult plan();
+  StepResult visit_planned();
+  StepResult visit(int k);
+  StepResult retake_deferred();
+  StepResult solve();
+  void return_to_start();
 
-Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
-  Outcome out;
-  const auto started = Clock::now();
-  out.recording.image_width_px = s_.image_width_px;
-  out.recording.image_height_px = s_.image_height_px;
-  out.recording.camera = s_.camera;
-  out.recording.mask = s_.mask;  // with the dot diameters: what a replay's bias correction needs
-  out.recording.base_T_mask = s_.base_T_mask;
-  out.recording.flange_translation_sigma_m = s_.flange_translation_sigma_m;
-  out.recording.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
-  auto progress = [&](Progress p) {
+  StepResult move_to_view(int k);
+  StepResult count_frame(bool grabbed, int k, const std::string& reason);
+  StepResult grab_and_detect(int k, vision::Image& image, std::optional<Points>& points, std::string& reason);
+  bool plan_next_view(int k);
+  void store(const robot::FlangeSample& still, Points points, vision::Image image);
+  bool estimate(int k);
+  void live_estimate(Progress& p);
+  [[nodiscard]] bool may_return() const;
+  void progress(const Progress& p) const {
     if (on_progress_) on_progress_(p);
-  };
+  }
+  [[nodiscard]] int used() const { return static_cast<int>(problem_.views.size()); }
 
-  robot::BlockingRobot arm(robot_, s_.wait, &abort);
-  auto read_pose = [&]() -> robot::FlangeSample {
-    const robot::PoseResult r = arm.read_pose();
-    if (r.error.code == robot::ErrorCode::kAborted && abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
-    if (r.error.code == robot::ErrorCode::kTimeout) throw Aborted{OutcomeStatus::kRobotFault, r.error.message};
-    if (!r.ok()) throw Aborted{OutcomeStatus::kRobotFault, "cannot read the flange pose: " + r.error.message};
-    return *r.sample;
-  };
-  auto stop_robot = [&]() { (void)arm.stop(); };
-  // Where the robot may be: between the last two poses it was sent to (the start pose until it
-  // moves). A move's bound is the larger of the bounds from either.
-  core::Pose was_at = core::Pose::Identity(), sent_to = core::Pose::Identity();
-  // A commanded move, waited for later (the frame of the previous view is processed meanwhile).
-  struct PendingMove {
-    robot::BlockingRobot::Pending pending;
-    Clock::time_point commanded;
-  };
-  auto start_move = [&](const core::Pose& target) {
-    robot::MoveRequest req = s_.wait.request(sent_to, target, s_.speed_m_s);
-    req.timeout = std::max(req.timeout, s_.wait.move_bound(was_at, target, s_.speed_m_s));
-    was_at = sent_to;
-    sent_to = target;
-    ++out.moves_commanded;
-    PendingMove m;
-    m.commanded = Clock::now();
-    m.pending = arm.start_move(req);
-    return m;
-  };
-  std::optional<PendingMove> moving;  // a move in flight while a frame is processed
-  std::optional<PendingMove> returning;  // the return to the start pose, in flight while the solve runs
-  // Whether the robot goes back to the start pose at the end: configured, moved, not aborted, and
-  // the link and the controller allow motion.
-  auto may_return = [&]() {
-    if (!s_.return_to_start || out.moves_commanded == 0 || abort.load()) return false;
-    const auto st = robot_.status();
-    return st.state == robot::LinkState::kReady || st.state == robot::LinkState::kMoving;
-  };
-  // Waits for the move in flight (a timeout or an abort stops the robot there); a failure throws.
-  auto finish_move = [&]() {
-    PendingMove m = std::move(*moving);
-    moving.reset();
-    const robot::MoveResult r = arm.finish(m.pending);
-    out.timing.move_s += std::chrono::duration<double>(Clock::now() - m.commanded).count();
-    if (r.ok()) return;
-    if (r.error.code == robot::ErrorCode::kAborted && abort.load()) throw Aborted{OutcomeStatus::kAborted, r.error.message};
-    if (r.error.code == robot::ErrorCode::kTimeout) throw Aborted{OutcomeStatus::kRobotFault, r.error.message};
-    throw Aborted{OutcomeStatus::kRobotFault, std::string("move failed: ") + std::string(robot::to_string(r.error.code)) + ": " + r.error.message};
-  };
-  auto move_to = [&](const core::Pose& target) {
-    moving = start_move(target);
-    finish_move();
-  };
-  // Waits until two reads settle-time apart agree within the stillness bounds.
-  auto wait_still = [&]() -> robot::FlangeSample {
-    const Stopwatch sw(out.timing.settle_s);
-    robot::FlangeSample a = read_pose();
-    for (int i = 0; i < 50; ++i) {
-      const auto until = Clock::now() + s_.settle;
-      for (auto now = Clock::now(); now < until; now = Clock::now()) {  // to the settle time, not past it
-        if (abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
-        std::this_thread::sleep_until(std::min(until, now + std::chrono::milliseconds(5)));
-      }
-      robot::FlangeSample b = read_pose();
-      if (core::translation_error_m(a.base_T_flange, b.base_T_flange) <= s_.still_m &&
-          core::rotation_error_deg(a.base_T_flange, b.base_T_flange) <= s_.still_deg) {
-        return b;
-      }
-      a = b;
-    }
-    throw Aborted{OutcomeStatus::kRobotFault, "the flange pose did not settle"};
-  };
-  // Grabs a frame exposed after now (retried on camera errors); false with reason when none came.
-  auto grab_frame = [&](vision::Image& image, std::string& reason) -> bool {
-    for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
-      try {
-        const Stopwatch sw(out.timing.grab_s);
-        image = camera_.grab(camera::system_now_ns(), s_.grab_timeout);
-        ++out.timing.frames;
-        if (s_.discard_first_frame) {
-          image = camera_.grab(camera::system_now_ns(), s_.grab_timeout);
-          ++out.timing.frames;
-        }
-        return true;
-      } catch (const camera::CameraError& e) {
-        reason = std::string("frame: ") + e.what();
-      }
-    }
-    return false;
-  };
-  // Views in a row without a frame: at max_frameless_views the run stops, naming the camera.
-  std::vector<int> frameless;
-  auto count_frame = [&](bool grabbed, int k, const std::string& reason) {
-    if (grabbed) {
-      frameless.clear();
-      return;
-    }
-    frameless.push_back(k + 1);
-    if (static_cast<int>(frameless.size()) < std::max(1, s_.max_frameless_views)) return;
-    std::string views;
-    for (const int v : frameless) views += (views.empty() ? "" : ", ") + std::to_string(v);
-    const camera::CameraHealth h = camera_.health();
-    std::string msg = "camera " + camera_.device() + ": no frame in " + std::to_string(frameless.size()) +
-                      " views in a row (views " + views + "); last: " + reason;
-    if (h.state != camera::CameraState::kOk) {
-      msg += "; the camera is " + std::string(camera::to_string(h.state));
-      if (!h.reason.empty() && reason.find(h.reason) == std::string::npos) msg += ": " + h.reason;
-    }
-    throw Aborted{OutcomeStatus::kCameraFailed, msg};
-  };
-  auto detect = [&](const vision::Image& image, std::string& reason) -> std::optional<std::vector<core::PointObservation>> {
-    const Stopwatch sw(out.timing.detect_s);
-    try {
-      return detector_(image, s_.mask, reason);
-    } catch (const std::exception& e) {
-      reason = std::string("detection failed: ") + e.what();
-      return std::nullopt;
-    }
-  };
-  // Grabs and detects at the current pose, grab_attempts times; nullopt with reason when it fails.
-  // k: the planned view, counted among the views without a frame (-1: the start view, not counted).
-  auto grab_and_detect = [&](vision::Image& image, std::string& reason, int k) -> std::optional<std::vector<core::PointObservation>> {
-    for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
-      const bool grabbed = grab_frame(image, reason);
-      if (k >= 0) count_frame(grabbed, k, reason);
-      if (!grabbed) return std::nullopt;
-      auto pts = detect(image, reason);
-      if (pts) return pts;
-    }
-    return std::nullopt;
-  };
-  core::Pose start = core::Pose::Identity();
+  const ProcedureSettings& s_;
+  const std::function<void(const Progress&)>& on_progress_;
+  const std::atomic<bool>& abort_;
+  Outcome out_;
+  ViewSteps steps_;
+  camera::Camera& camera_;
+  RunState state_;
+  std::optional<core::SingleViewPose> single_;  ///< the start view's pose
+  core::PlanScene scene_;                       ///< what the plan and the pose checks assume
+  core::PlanOptions plan_options_;
+  std::optional<ViewSequence> views_;
+  int planned_ = 0;
+  core::CalibrationProblem problem_;            ///< the recording's views so far, as the solver's problem
+  // Live estimates choose the camera model and the weighting at 3 views and then each time the
+  // views have grown by half, and reuse them in between; the final solve chooses again.
+  std::optional<core::CalibrationResult> live_result_;
+  std::optional<core::CameraModelSpec> live_model_;
+  core::PoseWeighting live_weighting_ = core::PoseWeighting::kNoiseModel;
+  std::size_t next_choice_ = 0;
+};
+
+Outcome Run::run() {
+  const auto started = Clock::now();
+  io::Recording& rec = out_.recording;
+  rec.image_width_px = s_.image_width_px;
+  rec.image_height_px = s_.image_height_px;
+  rec.camera = s_.camera;
+  rec.mask = s_.mask;  // with the dot diameters: what a replay's bias correction needs
+  rec.base_T_mask = s_.base_T_mask;
+  rec.flange_translation_sigma_m = s_.flange_translation_sigma_m;
+  rec.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
   try {
-    const auto st = robot_.status();
-    if (st.state == robot::LinkState::kFault || st.state == robot::LinkState::kEmergencyStop) {
-      throw Aborted{OutcomeStatus::kRobotFault, std::string("robot is in ") + std::string(robot::to_string(st.state)) + ": " + st.reason};
-    }
-    start = wait_still().base_T_flange;
-    was_at = sent_to = start;
-    progress({"start", 0, 0, 0, "start pose read", std::nullopt, {}, {}});
-
-    // The start view: the mask must be seen whole before anything moves.
-    vision::Image first;
-    std::string reason;
-    const auto first_pts = grab_and_detect(first, reason, -1);
-    if (!first_pts) throw Aborted{OutcomeStatus::kMaskNotFound, "mask not found at the start pose: " + reason};
-    core::View v0{start, *first_pts};
-    const auto single = core::single_view_pose(v0, s_.mask, s_.camera, reason);
-    if (!single) throw Aborted{OutcomeStatus::kMaskNotFound, "start view gives no pose: " + reason};
-
-    core::PlanScene scene;
-    scene.start_base_T_flange = start;
-    scene.camera = s_.camera;
-    scene.camera.focal_length_px = single->focal_length_px;
-    scene.image_width_px = s_.image_width_px;
-    scene.image_height_px = s_.image_height_px;
-    scene.mask = s_.mask;
-    core::PlanOptions plan_options = s_.plan;
-    if (s_.base_T_mask) {
-      scene.base_T_mask = *s_.base_T_mask;
-      // One view and the taught mask give a first flange_T_camera (eq. 18).
-      scene.flange_T_camera = start.inverse() * *s_.base_T_mask * single->mask_T_camera;
-      if (!s_.force_plan_kind) plan_options.kind = core::PlanOptions::Kind::kTranslations;
-    } else {
-      scene.flange_T_camera = s_.flange_T_camera_guess;
-      scene.base_T_mask = start * s_.flange_T_camera_guess * single->mask_T_camera.inverse();
-      if (!s_.force_plan_kind) plan_options.kind = core::PlanOptions::Kind::kTilted;
-    }
-    const core::Plan plan = core::plan_views(scene, s_.limits, plan_options);
-    const int fixed_views = static_cast<int>(plan.base_T_flange.size());
-    ViewSequence views(plan, plan_options, s_.target_rotation_deg, s_.target_translation_m, s_.min_views);
-    out.recording.plan = io::SessionPlan{views.kind(), views.poses()};
-    const int planned = views.planned();
-    progress({"planned", 0, planned, 0, views.summary(), std::nullopt, {}, {}});
-    if (fixed_views < s_.min_views) {
-      throw Aborted{OutcomeStatus::kPlanRefused, "only " + std::to_string(fixed_views) + " views fit the limits (need " + std::to_string(s_.min_views) +
-                    ")" + (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};
-    }
-
-    // The solver's problem of the views so far: the recording's, through the one conversion.
-    core::CalibrationProblem problem = io::session_problem(out.recording, {}).problem;
-    // Live estimates choose the camera model and the weighting at 3 views and then each time the
-    // views have grown by half, and reuse them in between; the final solve chooses again.
-    std::optional<core::CameraModelSpec> live_model;
-    core::PoseWeighting live_weighting = core::PoseWeighting::kNoiseModel;
-    std::size_t next_choice = 0;
-    // Checked right before it is commanded (the scene the plan was made for still holds; with the
-    // adaptive plan, the scene of the latest estimate).
-    auto checked_target = [&](int k) -> core::Pose {
-      const core::Pose target = views.poses()[static_cast<std::size_t>(k)];
-      const core::PoseCheck c = core::check_view_pose(target, scene, s_.limits, plan_options.margin_px);
-      if (!c.ok) throw Aborted{OutcomeStatus::kPlanRefused, "planned view " + std::to_string(k + 1) + " failed its check: " + c.reason};
-      ++out.timing.views;
-      return target;
-    };
-    std::optional<core::CalibrationResult> live_result;  // the latest live estimate
-    // Decides view k's pose (the adaptive plan: from the latest estimate); false: the plan ends.
-    auto decide = [&](int k) -> bool {
-      const bool known = views.known(k);
-      if (views.adaptive() && live_result) {
-        scene.flange_T_camera = live_result->flange_T_camera;
-        scene.base_T_mask = live_result->base_T_mask;
-        scene.camera = live_result->camera;
-      }
-      std::string why;
-      std::optional<core::Pose> pose;
-      {
-        const Stopwatch sw(out.timing.estimate_s);  // the adaptive plan's choice counts as estimating
-        pose = views.pose(k, problem, live_result ? &*live_result : nullptr, scene, s_.limits, why);
-      }
-      const int used = static_cast<int>(problem.views.size());
-      if (!pose) {
-        if (!why.empty()) progress({"planned", k, planned, used, "adaptive plan ends: " + why, std::nullopt, {}, {}});
-        return false;
-      }
-      if (views.adaptive() && !known) progress({"planned", k + 1, planned, used, why, std::nullopt, {}, {}});
-      out.recording.plan = io::SessionPlan{views.kind(), views.poses()};
-      return true;
-    };
-    // Adds a detected view, updates the live estimate; true when the uncertainty target is met.
-    auto add_view = [&](int k, const robot::FlangeSample& still, std::vector<core::PointObservation> pts, vision::Image image) {
-      io::RecordedView view;
-      view.base_T_flange = still.base_T_flange;
-      view.points = std::move(pts);
-      view.frame = static_cast<int>(out.images.size());
-      out.recording.views.push_back(std::move(view));
-      out.images.push_back(std::move(image));
-      problem = io::session_problem(out.recording, {}).problem;
-      Progress p{"view", k + 1, planned, static_cast<int>(problem.views.size()), std::to_string(problem.views.back().points.size()) + " mask points detected", std::nullopt, {}, {}};
-      if (static_cast<int>(problem.views.size()) >= 3) {
-        const Stopwatch sw(out.timing.estimate_s);
-        try {
-          core::CalibrationOptions lopt;
-          const bool choose = !live_model || problem.views.size() >= next_choice;
-          if (!choose) {
-            lopt.reuse_model = live_model;
-            lopt.noise.choose_weighting = false;
-            lopt.noise.pose_corrections = live_weighting == core::PoseWeighting::kNoiseModel;
-          }
-          const core::CalibrationResult live = core::calibrate(problem, lopt);
-          live_result = live;
-          if (choose) {
-            live_model = live.model.chosen;
-            live_weighting = live.weighting.chosen;
-            next_choice = problem.views.size() * 3 / 2;
-          }
-          p.flange_T_camera = live.flange_T_camera;
-          p.stddev_rotation_deg = live.stddev.rotation_deg;
-          p.stddev_translation_m = live.stddev.translation_m;
-          p.stage = "estimate";
-        } catch (const core::CalibrationError& e) {
-          live_result.reset();
-          p.message += " (no estimate yet: " + std::string(e.what()) + ")";
-        }
-      }
-      progress(p);
-      if (p.flange_T_camera && static_cast<int>(problem.views.size()) >= s_.min_views &&
-          (s_.target_rotation_deg > 0 || s_.target_translation_m > 0) &&
-          p.stddev_rotation_deg.maxCoeff() <= s_.target_rotation_deg &&
-          p.stddev_translation_m.maxCoeff() <= s_.target_translation_m) {
-        progress({"estimate", k + 1, planned, static_cast<int>(problem.views.size()), "uncertainty target met: stopping early", p.flange_T_camera, p.stddev_rotation_deg, p.stddev_translation_m});
-        return true;
-      }
-      return false;
-    };
-
-    // Each view: arrive, settle, grab; then, when its pose is already decided, the next move is
-    // commanded and this frame is detected and solved while the robot travels (the adaptive plan
-    // decides a chosen view's pose only once this view's estimate is in). A frame whose detection
-    // fails is taken again at the end.
-    std::vector<int> deferred;
-    bool done = false;
-    int decided = 0;  // views whose pose is decided
-    if (decide(0)) {
-      decided = 1;
-      const core::Pose first_target = checked_target(0);
-      if (core::translation_error_m(first_target, start) > 1e-6) moving = start_move(first_target);
-    }
-    for (int k = 0; k < decided && !done; ++k) {
-      if (!moving && k > 0) moving = start_move(checked_target(k));  // decided after the last estimate
-      if (moving) finish_move();  // throws "aborted during a move (robot stopped)" on abort
-      if (abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
-      const robot::FlangeSample still = wait_still();
-      vision::Image image;
-      const bool grabbed = grab_frame(image, reason);
-      count_frame(grabbed, k, reason);  // a dead camera stops the run before the next move
-      if (views.known(k + 1) && decide(k + 1)) {
-        ++decided;
-        moving = start_move(checked_target(k + 1));
-      }
-      std::optional<std::vector<core::PointObservation>> pts;
-      if (grabbed) pts = detect(image, reason);
-      if (!pts) {
-        deferred.push_back(k);
-        progress({"retry", k + 1, planned, static_cast<int>(problem.views.size()), reason + " (taken again at the end)", std::nullopt, {}, {}});
-        spdlog::warn("view {} of {}: {} (taken again at the end)", k + 1, planned, reason);
-      } else {
-        done = add_view(k, still, std::move(*pts), std::move(image));
-      }
-      if (!done && decided == k + 1 && !abort.load() && decide(k + 1)) ++decided;
-    }
-    if (moving) finish_move();  // stopped early: the robot completes the move it is on
-    for (const int k : deferred) {
-      if (done) break;
-      if (abort.load()) throw Aborted{OutcomeStatus::kAborted, "aborted"};
-      move_to(checked_target(k));
-      const robot::FlangeSample still = wait_still();
-      vision::Image image;
-      const auto pts = grab_and_detect(image, reason, k);
-      if (!pts) {
-        const io::RefusalKind kind = image.empty() ? io::RefusalKind::kNoFrame : io::RefusalKind::kNotDetected;
-        out.recording.refused.push_back({k + 1, still.base_T_flange, kind, reason});
-        progress({"skipped", k + 1, planned, static_cast<int>(problem.views.size()), reason, std::nullopt, {}, {}});
-        spdlog::warn("view {} of {} skipped: {}", k + 1, planned, reason);
-        continue;
-      }
-      done = add_view(k, still, *pts, image);
-    }
-    if (static_cast<int>(problem.views.size()) < s_.min_views) {
-      throw Aborted{OutcomeStatus::kTooFewViews, "too few good views: " + std::to_string(problem.views.size()) + " of " + std::to_string(planned) +
-                    " (need " + std::to_string(s_.min_views) + ")"};
-    }
-    // Every frame is in hand: the robot goes back while the solve and its validation run.
-    if (may_return()) {
-      try {
-        returning = start_move(start);
-      } catch (...) {  // tried again, and reported, after the solve
-      }
-    }
-    const Stopwatch solve_sw(out.timing.solve_s);
-    io::SolveOptions so;
-    so.leave_one_out = s_.max_leave_one_out_sigma > 0;
-    so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
-    so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;
-    io::SolveOutcome solved = io::solve_and_validate(out.recording, {}, so);
-    out.context = std::move(solved.context);
-    if (solved.status != io::SolveStatus::kSolved) {
-      throw Aborted{solved.status == io::SolveStatus::kValidationFailed ? OutcomeStatus::kValidationFailed
-                    : solved.status == io::SolveStatus::kDegenerate     ? OutcomeStatus::kDegenerate
-                                                                        : OutcomeStatus::kTooFewViews,
-                    solved.message};
-    }
-    const core::CalibrationResult& result = *solved.result;
-    progress({"solved", 0, planned, result.views_used, "solved", result.flange_T_camera, result.stddev.rotation_deg, result.stddev.translation_m});
-    out.result = result;
-    out.status = OutcomeStatus::kSolved;
-  } catch (const Aborted& a) {
-    out.status = a.status;
-    out.message = a.why;
+    state_.fault = start();
+    if (!state_.fault) state_.fault = plan();
+    if (!state_.fault) state_.fault = visit_planned();
+    if (!state_.fault) state_.fault = retake_deferred();
+    if (!state_.fault) state_.fault = solve();
   } catch (const core::CalibrationError& e) {
-    out.status = OutcomeStatus::kDegenerate;
-    out.message = std::string("calibration refused: ") + e.what();
+    state_.fault = Stop{OutcomeStatus::kDegenerate, std::string("calibration refused: ") + e.what()};
   }
-  if (moving) {  // failed while a move was in flight: stop it before anything else
-    stop_robot();
-    moving.reset();
+  if (state_.fault) {
+    out_.status = state_.fault->status;
+    out_.message = state_.fault->message;
   }
-  // Return to the start pose (already on its way after a solve) unless the link or the
-  // controller forbids motion; an abort stops it.
-  if (!returning && may_return()) {
+  return_to_start();
+  state_.step = RunState::Step::kDone;
+  out_.moves_commanded = steps_.moves_commanded();
+  out_.timing.total_s = std::chrono::duration<double>(Clock::now() - started).count();
+  return std::move(out_);
+}
+
+// The start pose, settled, and the start view: the mask must be seen whole before anything moves.
+StepResult Run::start() {
+  state_.step = RunState::Step::kStart;
+  if (StepResult stop = steps_.robot_ready()) return stop;
+  robot::FlangeSample still;
+  if (StepResult stop = steps_.settle(still)) return stop;
+  state_.start = still.base_T_flange;
+  steps_.set_position(state_.start);
+  progress({"start", 0, 0, 0, "start pose read", std::nullopt, {}, {}});
+  vision::Image first;
+  std::string reason;
+  std::optional<Points> points;
+  if (StepResult stop = grab_and_detect(-1, first, points, reason)) return stop;
+  if (!points) return Stop{OutcomeStatus::kMaskNotFound, "mask not found at the start pose: " + reason};
+  const core::View v0{state_.start, *points};
+  single_ = core::single_view_pose(v0, s_.mask, s_.camera, reason);
+  if (!single_) return Stop{OutcomeStatus::kMaskNotFound, "start view gives no pose: " + reason};
+  return std::nullopt;
+}
+
+// The scene from the start view (and the taught mask, when there is one) and the views planned in it.
+StepResult Run::plan() {
+  state_.step = RunState::Step::kPlan;
+  scene_.start_base_T_flange = state_.start;
+  scene_.camera = s_.camera;
+  scene_.camera.focal_length_px = single_->focal_length_px;
+  scene_.image_width_px = s_.image_width_px;
+  scene_.image_height_px = s_.image_height_px;
+  scene_.mask = s_.mask;
+  plan_options_ = s_.plan;
+  if (s_.base_T_mask) {
+    scene_.base_T_mask = *s_.base_T_mask;
+    // One view and the taught mask give a first flange_T_camera (eq. 18).
+    scene_.flange_T_camera = state_.start.inverse() * *s_.base_T_mask * single_->mask_T_camera;
+    if (!s_.force_plan_kind) plan_options_.kind = core::PlanOptions::Kind::kTranslations;
+  } else {
+    scene_.flange_T_camera = s_.flange_T_camera_guess;
+    scene_.base_T_mask = state_.start * s_.flange_T_camera_guess * single_->mask_T_camera.inverse();
+    if (!s_.force_plan_kind) plan_options_.kind = core::PlanOptions::Kind::kTilted;
+  }
+  const core::Plan plan = core::plan_views(scene_, s_.limits, plan_options_);
+  const int fixed_views = static_cast<int>(plan.base_T_flange.size());
+  views_.emplace(plan, plan_options_, s_.target_rotation_deg, s_.target_translation_m, s_.min_views);
+  out_.recording.plan = io::SessionPlan{views_->kind(), views_->poses()};
+  planned_ = views_->planned();
+  progress({"planned", 0, planned_, 0, views_->summary(), std::nullopt, {}, {}});
+  if (fixed_views < s_.min_views) {
+    return Stop{OutcomeStatus::kPlanRefused, "only " + std::to_string(fixed_views) + " views fit the limits (need " +
+                                                 std::to_string(s_.min_views) + ")" +
+                                                 (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};
+  }
+  problem_ = io::session_problem(out_.recording, {}).problem;  // no view yet: the camera, mask, sigmas
+  return std::nullopt;
+}
+
+// Each view: arrive, settle, grab; then, when its pose is already decided, the next move is
+// commanded and this frame is detected and solved while the robot travels (the adaptive plan
+// decides a chosen view's pose only once this view's estimate is in). A frame whose detection
+// fails is taken again at the end.
+StepResult Run::visit_planned() {
+  state_.step = RunState::Step::kVisit;
+  if (plan_next_view(0)) {
+    state_.decided = 1;
+    if (core::translation_error_m(views_->poses().front(), state_.start) > 1e-6) {
+      if (StepResult stop = move_to_view(0)) return stop;
+    } else {  // already there: checked all the same
+      if (StepResult stop = steps_.check_pose(views_->poses().front(), scene_, "planned view 1")) return stop;
+      ++out_.timing.views;
+    }
+  }
+  for (int k = 0; k < state_.decided && !state_.target_met; ++k) {
+    if (StepResult stop = visit(k)) return stop;
+  }
+  if (steps_.moving()) return steps_.finish_move();  // stopped early: the robot completes the move it is on
+  return std::nullopt;
+}
+
+StepResult Run::visit(int k) {
+  if (k > 0 && !steps_.moving()) {  // decided after the last estimate
+    if (StepResult stop = move_to_view(k)) return stop;
+  }
+  if (steps_.moving()) {
+    if (StepResult stop = steps_.finish_move()) return stop;  // "aborted during a move (robot stopped)" on abort
+  }
+  if (abort_.load()) return Stop{OutcomeStatus::kAborted, "aborted"};
+  robot::FlangeSample still;
+  if (StepResult stop = steps_.settle(still)) return stop;
+  vision::Image image;
+  std::string reason;
+  const bool grabbed = steps_.grab(image, reason);
+  if (StepResult stop = count_frame(grabbed, k, reason)) return stop;  // a dead camera stops the run before the next move
+  if (views_->known(k + 1) && plan_next_view(k + 1)) {
+    ++state_.decided;
+    if (StepResult stop = move_to_view(k + 1)) return stop;
+  }
+  std::optional<Points> points;
+  if (grabbed) points = steps_.detect(image, reason);
+  if (!points) {
+    state_.deferred.push_back(k);
+    progress({"retry", k + 1, planned_, used(), reason + " (taken again at the end)", std::nullopt, {}, {}});
+    spdlog::warn("view {} of {}: {} (taken again at the end)", k + 1, planned_, reason);
+  } else {
+    store(still, std::move(*points), std::move(image));
+    state_.target_met = estimate(k);
+  }
+  if (!state_.target_met && state_.decided == k + 1 && !abort_.load() && plan_next_view(k + 1)) ++state_.decided;
+  return std::nullopt;
+}
+
+// The views whose detection failed, once more each; a second failure refuses the view.
+StepResult Run::retake_deferred() {
+  state_.step = RunState::Step::kRetake;
+  for (const int k : state_.deferred) {
+    if (state_.target_met) break;
+    if (abort_.load()) return Stop{OutcomeStatus::kAborted, "aborted"};
+    if (StepResult stop = move_to_view(k)) return stop;
+    if (StepResult stop = steps_.finish_move()) return stop;
+    robot::FlangeSample still;
+    if (StepResult stop = steps_.settle(still)) return stop;
+    vision::Image image;
+    std::string reason;
+    std::optional<Points> points;
+    if (StepResult stop = grab_and_detect(k, image, points, reason)) return stop;
+    if (!points) {
+      const io::RefusalKind kind = image.empty() ? io::RefusalKind::kNoFrame : io::RefusalKind::kNotDetected;
+      out_.recording.refused.push_back({k + 1, still.base_T_flange, kind, reason});
+      progress({"skipped", k + 1, planned_, used(), reason, std::nullopt, {}, {}});
+      spdlog::warn("view {} of {} skipped: {}", k + 1, planned_, reason);
+      continue;
+    }
+    store(still, std::move(*points), std::move(image));
+    state_.target_met = estimate(k);
+  }
+  return std::nullopt;
+}
+
+// Every frame is in hand: the robot goes back while the solve and its validation run.
+StepResult Run::solve() {
+  state_.step = RunState::Step::kSolve;
+  if (used() < s_.min_views) {
+    return Stop{OutcomeStatus::kTooFewViews, "too few good views: " + std::to_string(used()) + " of " + std::to_string(planned_) +
+                                                 " (need " + std::to_string(s_.min_views) + ")"};
+  }
+  if (may_return()) {
     try {
-      returning = start_move(start);
+      steps_.start_return(state_.start);
+      state_.returning = true;
+    } catch (...) {  // tried again, and reported, after the solve
+    }
+  }
+  const Stopwatch sw(&out_.timing.solve_s);
+  io::SolveOptions so;
+  so.leave_one_out = s_.max_leave_one_out_sigma > 0;
+  so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
+  so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;
+  io::SolveOutcome solved = io::solve_and_validate(out_.recording, {}, so);
+  out_.context = std::move(solved.context);
+  switch (solved.status) {
+    case io::SolveStatus::kSolved: break;
+    case io::SolveStatus::kValidationFailed: return Stop{OutcomeStatus::kValidationFailed, solved.message};
+    case io::SolveStatus::kDegenerate: return Stop{OutcomeStatus::kDegenerate, solved.message};
+    case io::SolveStatus::kNoViews: return Stop{OutcomeStatus::kTooFewViews, solved.message};
+  }
+  const core::CalibrationResult& r = *solved.result;
+  progress({"solved", 0, planned_, r.views_used, "solved", r.flange_T_camera, r.stddev.rotation_deg, r.stddev.translation_m});
+  out_.result = r;
+  out_.status = OutcomeStatus::kSolved;
+  return std::nullopt;
+}
+
+// After a failure with a move in flight, a stop before anything else. Then the return to the start
+// pose (already on its way after a solve) unless the link or the controller forbids motion; an
+// abort stops it.
+void Run::return_to_start() {
+  state_.step = RunState::Step::kReturn;
+  if (steps_.moving() && !state_.returning) steps_.stop();
+  if (!state_.returning && may_return()) {
+    try {
+      steps_.start_return(state_.start);
+      state_.returning = true;
     } catch (...) {
     }
   }
-  if (returning) {
-    const robot::MoveResult r = arm.finish(returning->pending);  // stopped if aborted or not done in time
-    out.timing.move_s += std::chrono::duration<double>(Clock::now() - returning->commanded).count();
-    progress({"returned", 0, 0, 0, r.ok() ? "back at the start pose" : "could not return to the start pose: " + r.error.message,
-              std::nullopt, {}, {}});
-    returning.reset();
+  if (!state_.returning) return;
+  const robot::MoveResult r = steps_.finish_return();  // stopped if aborted or not done in time
+  state_.returning = false;
+  progress({"returned", 0, 0, 0, r.ok() ? "back at the start pose" : "could not return to the start pose: " + r.error.message,
+            std::nullopt, {}, {}});
+}
+
+// Commands view k's pose, checked right before (the scene the plan was made for still holds; with
+// the adaptive plan, the scene of the latest estimate).
+StepResult Run::move_to_view(int k) {
+  const core::Pose& target = views_->poses()[static_cast<std::size_t>(k)];
+  if (StepResult stop = steps_.start_move(target, scene_, "planned view " + std::to_string(k + 1))) return stop;
+  ++out_.timing.views;
+  return std::nullopt;
+}
+
+// Views in a row without a frame: at max_frameless_views the run stops, naming the camera.
+StepResult Run::count_frame(bool grabbed, int k, const std::string& reason) {
+  if (grabbed) {
+    state_.frameless.clear();
+    return std::nullopt;
   }
-  out.timing.total_s = std::chrono::duration<double>(Clock::now() - started).count();
-  return out;
+  state_.frameless.push_back(k + 1);
+  if (static_cast<int>(state_.frameless.size()) < std::max(1, s_.max_frameless_views)) return std::nullopt;
+  std::string views;
+  for (const int v : state_.frameless) views += (views.empty() ? "" : ", ") + std::to_string(v);
+  const camera::CameraHealth h = camera_.health();
+  std::string msg = "camera " + camera_.device() + ": no frame in " + std::to_string(state_.frameless.size()) +
+                    " views in a row (views " + views + "); last: " + reason;
+  if (h.state != camera::CameraState::kOk) {
+    msg += "; the camera is " + std::string(camera::to_string(h.state));
+    if (!h.reason.empty() && reason.find(h.reason) == std::string::npos) msg += ": " + h.reason;
+  }
+  return Stop{OutcomeStatus::kCameraFailed, msg};
+}
+
+// Grabs and detects at the current pose, grab_attempts times; `points` stays empty, with `reason`,
+// when it fails. k: the planned view, counted among the views without a frame (-1: the start view).
+StepResult Run::grab_and_detect(int k, vision::Image& image, std::optional<Points>& points, std::string& reason) {
+  for (int attempt = 1; attempt <= std::max(1, s_.grab_attempts); ++attempt) {
+    const bool grabbed = steps_.grab(image, reason);
+    if (k >= 0) {
+      if (StepResult stop = count_frame(grabbed, k, reason)) return stop;
+    }
+    if (!grabbed) return std::nullopt;
+    points = steps_.detect(image, reason);
+    if (points) return std::nullopt;
+  }
+  return std::nullopt;
+}
+
+// Decides view k's pose (the adaptive plan: from the latest estimate); false: the plan ends.
+bool Run::plan_next_view(int k) {
+  const bool known = views_->known(k);
+  if (views_->adaptive() && live_result_) {
+    scene_.flange_T_camera = live_result_->flange_T_camera;
+    scene_.base_T_mask = live_result_->base_T_mask;
+    scene_.camera = live_result_->camera;
+  }
+  std::string why;
+  std::optional<core::Pose> pose;
+  {
+    const Stopwatch sw(&out_.timing.estimate_s);  // the adaptive plan's choice counts as estimating
+    pose = views_->pose(k, problem_, live_result_ ? &*live_result_ : nullptr, scene_, s_.limits, why);
+  }
+  if (!pose) {
+    if (!why.empty()) progress({"planned", k, planned_, used(), "adaptive plan ends: " + why, std::nullopt, {}, {}});
+    return false;
+  }
+  if (views_->adaptive() && !known) progress({"planned", k + 1, planned_, used(), why, std::nullopt, {}, {}});
+  out_.recording.plan = io::SessionPlan{views_->kind(), views_->poses()};
+  return true;
+}
+
+// Appends a detected view to the recording (its frame kept beside it) and to the solver's problem.
+void Run::store(const robot::FlangeSample& still, Points points, vision::Image image) {
+  io::RecordedView view;
+  view.base_T_flange = still.base_T_flange;
+  view.points = std::move(points);
+  view.frame = static_cast<int>(out_.images.size());
+  out_.recording.views.push_back(std::move(view));
+  out_.images.push_back(std::move(image));
+  problem_ = io::session_problem(out_.recording, {}).problem;
+}
+
+// Reports view k and the live estimate; true when the uncertainty target is met.
+bool Run::estimate(int k) {
+  Progress p{"view", k + 1, planned_, used(), std::to_string(problem_.views.back().points.size()) + " mask points detected",
+             std::nullopt, {}, {}};
+  if (used() >= 3) live_estimate(p);
+  progress(p);
+  if (p.flange_T_camera && used() >= s_.min_views && (s_.target_rotation_deg > 0 || s_.target_translation_m > 0) &&
+      p.stddev_rotation_deg.maxCoeff() <= s_.target_rotation_deg && p.stddev_translation_m.maxCoeff() <= s_.target_translation_m) {
+    progress({"estimate", k + 1, planned_, used(), "uncertainty target met: stopping early", p.flange_T_camera,
+              p.stddev_rotation_deg, p.stddev_translation_m});
+    return true;
+  }
+  return false;
+}
+
+void Run::live_estimate(Progress& p) {
+  const Stopwatch sw(&out_.timing.estimate_s);
+  try {
+    core::CalibrationOptions lopt;
+    const bool choose = !live_model_ || problem_.views.size() >= next_choice_;
+    if (!choose) {
+      lopt.reuse_model = live_model_;
+      lopt.noise.choose_weighting = false;
+      lopt.noise.pose_corrections = live_weighting_ == core::PoseWeighting::kNoiseModel;
+    }
+    const core::CalibrationResult live = core::calibrate(problem_, lopt);
+    live_result_ = live;
+    if (choose) {
+      live_model_ = live.model.chosen;
+      live_weighting_ = live.weighting.chosen;
+      next_choice_ = problem_.views.size() * 3 / 2;
+    }
+    p.flange_T_camera = live.flange_T_camera;
+    p.stddev_rotation_deg = live.stddev.rotation_deg;
+    p.stddev_translation_m = live.stddev.translation_m;
+    p.stage = "estimate";
+  } catch (const core::CalibrationError& e) {
+    live_result_.reset();
+    p.message += " (no estimate yet: " + std::string(e.what()) + ")";
+  }
+}
+
+// Whether the robot goes back to the start pose at the end: configured, moved, not aborted, and
+// the link and the controller allow motion.
+bool Run::may_return() const { return s_.return_to_start && steps_.moves_commanded() > 0 && steps_.may_move(); }
+
+}  // namespace
+
+Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
+  Run r(robot_, camera_, detector_, s_, on_progress_, abort);
+  return r.run();
 }
 
 Detector vision_detector(const core::CameraModel& camera) {
