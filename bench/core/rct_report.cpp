@@ -26,13 +26,7 @@ io::Recording detect_all(const io::Recording& s) {
   const io::SessionProblem sp = io::session_problem(s, view_detector);
   for (const auto& rej : sp.context.views_rejected_before_solve) std::printf("view %d not detected: %s\n", rej.view, rej.reason.c_str());
   io::Recording detected = s;
-  detected.views.clear();
-  for (const core::View& v : sp.problem.views) {
-    io::RecordedView rv;
-    rv.base_T_flange = v.base_T_flange;
-    rv.points = v.points;
-    detected.views.push_back(rv);
-  }
+  detected.views = io::recorded_views(sp.problem.views);
   return detected;
 }
 

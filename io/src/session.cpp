@@ -603,6 +603,18 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
   return j.dump(2) + "\n";
 }
 
+std::vector<RecordedView> recorded_views(const std::vector<core::View>& views) {
+  std::vector<RecordedView> out;
+  out.reserve(views.size());
+  for (const core::View& v : views) {
+    RecordedView rv;
+    rv.base_T_flange = v.base_T_flange;
+    rv.points = v.points;
+    out.push_back(std::move(rv));
+  }
+  return out;
+}
+
 std::string_view to_string(RefusalKind kind) {
   switch (kind) {
     case RefusalKind::kNoFrame: return "no_frame";

@@ -26,12 +26,7 @@ io::Recording recording_of(const core::SyntheticScene& s) {
   r.camera = s.problem.camera;
   r.mask = s.problem.mask;
   r.base_T_mask = s.problem.base_T_mask;
-  for (const core::View& v : s.problem.views) {
-    io::RecordedView rv;
-    rv.base_T_flange = v.base_T_flange;
-    rv.points = v.points;
-    r.views.push_back(rv);
-  }
+  r.views = io::recorded_views(s.problem.views);
   return r;
 }
 

@@ -156,7 +156,7 @@ int run_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err)
   s.mask = o.mask;
   s.mask.type = core::MaskType::kDotGrid;
   s.base_T_mask = scene.problem.base_T_mask;
-  for (const core::View& v : scene.problem.views) s.views.push_back({v.base_T_flange, v.points, std::nullopt});
+  s.views = io::recorded_views(scene.problem.views);
   io::Truth t{scene.true_flange_T_camera, scene.true_base_T_mask, scene.true_camera, o.pixel_noise_px};
   try {
     std::filesystem::create_directories(args.directory);

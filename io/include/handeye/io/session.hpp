@@ -98,6 +98,9 @@ struct Recording {
   std::optional<SessionPlan> plan;       ///< absent: not recorded
 };
 
+/// Views the solver holds already (points, no image, no frame) as a recording's views, in order.
+std::vector<RecordedView> recorded_views(const std::vector<core::View>& views);
+
 /// The names older code uses for the same types (the file is still a "session").
 using Session = Recording;
 using SessionView = RecordedView;

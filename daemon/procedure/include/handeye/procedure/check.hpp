@@ -1,7 +1,7 @@
 // Checking the stored calibration on new views (issue 13): from the pose the operator left the
 // robot in, plan views the calibration did not use (core::plan_check_views: inside the limits,
 // passing check_view_pose, apart from the recorded views), visit each (move, settle, grab, detect,
-// with the calibration's settings and rules), return to the start pose, and test how well the
+// with the calibration's settings, rules and view steps), return to the start pose, and test how well the
 // stored result predicts the mask in them (core::check_prediction).
 //
 // Stoppable as the calibration is: `abort` is polled between steps and while waiting, an abort

@@ -14,6 +14,13 @@
 // its own workspace box again before anything is sent. An abort, a link fault or an emergency stop
 // ends the run with no further motion commanded but a stop; so does a camera that gives no frame
 // in max_frameless_views views in a row (the next view is not commanded).
+//
+// Inside (src/procedure.cpp) a run is a class whose run() reads as the sequence: start (the start
+// pose settled, the mask seen whole), plan, visit each view (move, settle, grab, detect, store into
+// the recording, estimate, plan the next view), retake the views whose detection failed, solve
+// (io::solve_and_validate), return. Every step returns how it ended as a value (a status and the
+// operator's sentence); nothing is thrown for an abort or a fault. The per-view steps are shared
+// with the check (src/view_steps.hpp).
 #pragma once
 
 #include <atomic>
