@@ -46,6 +46,7 @@ using Points = std::vector<core::PointObservation>;
 /// Where a run is: the step it is in, what it has done, and (when it ended early) why.
 struct RunState {
   enum class Step { kStart, kPlan, kVisit, kRetake, kSolve, kReturn, kDone };
+  static constexpr const char* kStepNames[] = {"start", "plan", "visit", "retake", "solve", "return", "done"};
   Step step = Step::kStart;
   core::Pose start = core::Pose::Identity();  ///< the pose the operator left the robot in
   int decided = 0;                            ///< views whose pose is decided
@@ -131,6 +132,8 @@ Outcome Run::run() {
   if (state_.fault) {
     out_.status = state_.fault->status;
     out_.message = state_.fault->message;
+    spdlog::debug("calibration ended in its {} step with {} views used: {}", RunState::kStepNames[static_cast<int>(state_.step)],
+                  used(), out_.message);
   }
   return_to_start();
   state_.step = RunState::Step::kDone;
