@@ -14,6 +14,13 @@
 // its own workspace box again before anything is sent. An abort, a link fault or an emergency stop
 // ends the run with no further motion commanded but a stop; so does a camera that gives no frame
 // in max_frameless_views views in a row (the next view is not commanded).
+//
+// Inside (src/procedure.cpp) a run is a class whose run() reads as the sequence: start (the start
+// pose settled, the mask seen whole), plan, visit each view (move, settle, grab, detect, store into
+// the recording, estimate, plan the next view), retake the views whose detection failed, solve
+// (io::solve_and_validate), return. Every step returns how it ended as a value (a status and the
+// operator's sentence); nothing is thrown for an abort or a fault. The per-view steps are shared
+// with the check (src/view_steps.hpp).
 #pragma once
 
 #include <atomic>
@@ -22,6 +29,7 @@
 #include <functional>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "handeye/camera/camera.hpp"
@@ -107,13 +115,34 @@ struct Timing {
   int views = 0;            ///< views visited
 };
 
+/// How a calibration run ended. Only kSolved carries a result; every other status says which
+/// thing stopped the run, and `Outcome::message` says it in a sentence for the operator (naming the
+/// view, the camera, the register or the figure that failed).
+enum class OutcomeStatus {
+  kSolved,            ///< solved and validated: `result` is the candidate to store
+  kAborted,           ///< the operator aborted (the robot stopped where it was)
+  kRobotFault,        ///< the robot or its link: fault, emergency stop, move failed or timed out,
+                      ///< pose unreadable, the flange never settled
+  kCameraFailed,      ///< no frame in max_frameless_views views in a row
+  kMaskNotFound,      ///< the start view: mask not detected, or no pose from it
+  kPlanRefused,       ///< too few views fit the limits, or a planned view failed its re-check
+  kTooFewViews,       ///< fewer than min_views views detected
+  kDegenerate,        ///< the solver refused the views (core::CalibrationError)
+  kValidationFailed,  ///< solved, but the reprojection RMS or the leave-one-out check failed
+  kStoreFailed,       ///< solved, but the caller could not store the result (set by the service)
+};
+/// The status's name on the wire and in logs: "solved", "aborted", "robot_fault", ...
+std::string_view to_string(OutcomeStatus status);
+
 struct Outcome {
-  bool ok = false;
-  std::string error;                            ///< why the calibration failed or was aborted
+  OutcomeStatus status = OutcomeStatus::kAborted;
+  std::string message;                          ///< why the calibration failed or was aborted ("" when solved)
   std::optional<core::CalibrationResult> result;
-  io::ResultContext context;                    ///< session indices of the solver's views
-  io::Session session;                          ///< what was seen: one view per grabbed frame
-  std::vector<vision::Image> images;            ///< the frames, in session order
+  io::ResultContext context;                    ///< session indices of the solver's views, leave-one-out
+  /// What was seen: one view per detected frame (RecordedView::frame indexes `images`), the views
+  /// refused with their reasons, the mask, camera guess, image size, declared sigmas and the plan.
+  io::Recording recording;
+  std::vector<vision::Image> images;            ///< the frames of the recording's views, in its order
   int moves_commanded = 0;
   Timing timing;
 };
@@ -138,10 +167,10 @@ class CalibrationProcedure {
 /// diameter is known) the perspective bias of the ellipse centres corrected with the camera guess.
 Detector vision_detector(const core::CameraModel& camera);
 
-/// Writes a recorded session into the new folder `name` under `sessions`: session.json and
-/// images/NNN.png, every file through the confined directory (no link followed). Returns the
-/// folder's path. Throws on failure (the caller removes the folder).
-std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Session session,
+/// Writes a recording into the new folder `name` under `sessions`: session.json and images/NNN.png
+/// (view NNN's frame, `images[view.frame]`), every file through the confined directory (no link
+/// followed). Returns the folder's path. Throws on failure (the caller removes the folder).
+std::filesystem::path write_recorded_session(const io::ConfinedDir& sessions, const std::string& name, io::Recording recording,
                                              const std::vector<vision::Image>& images);
 
 }  // namespace handeye::procedure
