@@ -72,7 +72,10 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
   find_package(Boost 1.74 REQUIRED)
   pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
   add_library(handeye_service service/src/config.cpp service/src/service.cpp service/src/server.cpp service/src/motion_gate.cpp
-                            service/src/log_limiter.cpp service/src/report_hook.cpp service/src/check_command.cpp)
+                            service/src/log_limiter.cpp service/src/report_hook.cpp
+                            service/src/commands/table.cpp service/src/commands/access.cpp service/src/commands/status.cpp
+                            service/src/commands/stored.cpp service/src/commands/motion.cpp service/src/commands/grab.cpp
+                            service/src/commands/calibrate.cpp service/src/commands/verify.cpp)
   add_library(handeye::service ALIAS handeye_service)
   target_include_directories(handeye_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service/include)
   target_link_libraries(handeye_service PUBLIC handeye::procedure

@@ -4,6 +4,7 @@
 
 #include <sstream>
 
+#include "handeye/io/result_json.hpp"
 #include "handeye/io/session.hpp"
 
 namespace handeye::io {
@@ -61,7 +62,7 @@ CheckRecord record_of(const json& j, const std::string& file, const std::string&
 
 }  // namespace
 
-std::string check_record_line(const CheckRecord& r) {
+json check_record_json(const CheckRecord& r) {
   json j{{"format", kCheckFormat}, {"time_utc", r.time_utc}, {"result", r.result}, {"outcome", r.outcome}, {"message", r.message}};
   if (r.outcome == "holds" || r.outcome == "drifted") {
     j["views"] = r.views;
@@ -77,7 +78,11 @@ std::string check_record_line(const CheckRecord& r) {
     j["false_alarm_rate"] = r.false_alarm_rate;
     j["p_value"] = r.p_value;
   }
-  return j.dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
+  return j;
+}
+
+std::string check_record_line(const CheckRecord& r) {
+  return check_record_json(r).dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
 }
 
 std::vector<CheckRecord> parse_check_history(const std::string& text, const std::string& file) {
@@ -122,14 +127,7 @@ std::string since_previous_sentence(const core::ResultComparison& c, const std::
   return o.str();
 }
 
-std::string with_since_previous(const std::string& text, const core::ResultComparison& c, const std::string& previous_stamp) {
-  json doc;
-  try {
-    doc = json::parse(text);
-  } catch (const json::exception& e) {
-    throw InputError("result.json", "", std::string("not valid JSON: ") + e.what());
-  }
-  if (!doc.is_object()) throw InputError("result.json", "", "expected an object");
+void add_since_previous(json& doc, const core::ResultComparison& c, const std::string& previous_stamp) {
   auto v = [](const Eigen::Vector3d& x) { return json::array({x.x(), x.y(), x.z()}); };
   doc["since_previous"] = {{"previous", previous_stamp},
                            {"translation_m", v(c.translation_m)},
@@ -139,7 +137,6 @@ std::string with_since_previous(const std::string& text, const core::ResultCompa
                            {"max_sigma", c.max_sigma},
                            {"largest", c.largest},
                            {"sentence", since_previous_sentence(c, previous_stamp)}};
-  return doc.dump(2, ' ', false, json::error_handler_t::replace) + "\n";
 }
 
 }  // namespace handeye::io

@@ -17,6 +17,7 @@
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/pose_json.hpp"
+#include "handeye/io/result_json.hpp"
 
 namespace handeye::io {
 
@@ -512,7 +513,7 @@ void trust_json(const core::CalibrationResult& r, json& j) {
 
 }  // namespace
 
-std::string result_to_json(const core::CalibrationResult& r, const ResultContext& ctx) {
+json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
   auto session_index = [&](int core_index) {
     return ctx.session_index.empty() ? core_index : ctx.session_index.at(static_cast<std::size_t>(core_index));
   };
@@ -600,8 +601,12 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
                                                        {"ratio_translation", vec_json(l.jackknife_ratio_translation)}};
     }
   }
-  return j.dump(2) + "\n";
+  return j;
 }
+
+std::string result_file_text(const json& document) { return document.dump(2, ' ', false, json::error_handler_t::replace) + "\n"; }
+
+std::string result_to_json(const core::CalibrationResult& r, const ResultContext& ctx) { return result_file_text(result_json(r, ctx)); }
 
 SessionProblem session_problem(const Session& session, const ViewDetector& detector) {
   SessionProblem sp;

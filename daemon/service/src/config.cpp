@@ -190,22 +190,21 @@ class Table {
 
 }  // namespace
 
-Config parse_config(const std::string& text, const std::filesystem::path& file) {
-  const std::string fname = file.string();
-  toml::table root;
-  try {
-    root = toml::parse(text, fname);
-  } catch (const toml::parse_error& e) {
-    std::ostringstream s;
-    s << fname << ":" << e.source().begin.line << ":" << e.source().begin.column << ": not valid TOML: " << e.description();
-    throw ConfigError(s.str());
-  }
-  Config c;
-  c.file = file;
-  const std::filesystem::path base = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
-  Table top(&root, "", fname);
+namespace {
 
-  Table robot = top.table("robot");
+// What every section's reader needs: the top table, the configuration it fills, the folder
+// relative paths are resolved against, and the file's name for messages.
+struct Section {
+  Table& top;
+  Config& c;
+  std::filesystem::path base;
+  std::string fname;
+};
+
+void read_robot(const Section& s) {
+  Config& c = s.c;
+  const std::filesystem::path& base = s.base;
+  Table robot = s.top.table("robot");
   robot.string("link", c.robot.link, {"modbus", "can"});
   robot.string("preset", c.robot.preset);
   robot.path("map", c.robot.map_file, base);
@@ -221,8 +220,13 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   robot.number("pose_sigma_m", c.robot.pose_sigma_m, 0.0, 0.01);
   robot.number("pose_sigma_deg", c.robot.pose_sigma_deg, 0.0, 1.0);
   robot.finish();
+}
 
-  Table cam = top.table("camera");
+void read_camera(const Section& s) {
+  Config& c = s.c;
+  const std::filesystem::path& base = s.base;
+  const std::string& fname = s.fname;
+  Table cam = s.top.table("camera");
   cam.string("kind", c.camera.kind, {"gige", "v4l2", "files"});
   cam.string("address", c.camera.address);
   cam.string("device", c.camera.device);
@@ -255,8 +259,12 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
                       std::to_string(c.camera.height_px) + ")");
   }
   if (c.camera.kind == "files" && c.camera.directory.empty()) throw ConfigError(fname + ": camera.directory: required when camera.kind = \"files\"");
+}
 
-  Table mask = top.table("mask");
+void read_mask(const Section& s) {
+  Config& c = s.c;
+  const std::string& fname = s.fname;
+  Table mask = s.top.table("mask");
   std::string type = "modified_circle_grid";
   mask.string("type", type, {"dot_grid", "modified_circle_grid", "chessboard"});
   c.mask.type = vision::parse_mask_type(type);
@@ -273,8 +281,12 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   } catch (const std::invalid_argument& e) {
     throw ConfigError(fname + ": " + e.what());
   }
+}
 
-  Table lim = top.table("limits");
+void read_limits(const Section& s) {
+  Config& c = s.c;
+  const std::string& fname = s.fname;
+  Table lim = s.top.table("limits");
   if (auto v = lim.vec<3>("workspace_min_m")) c.limits.plan.workspace_min_m = *v;
   if (auto v = lim.vec<3>("workspace_max_m")) c.limits.plan.workspace_max_m = *v;
   lim.number("max_distance_from_start_m", c.limits.plan.max_distance_from_start_m, 0.0, 5.0);
@@ -289,8 +301,12 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
                         std::string(1, "xyz"[i]) + ")");
     }
   }
+}
 
-  Table proc = top.table("procedure");
+void read_procedure(const Section& s) {
+  Config& c = s.c;
+  const std::string& fname = s.fname;
+  Table proc = s.top.table("procedure");
   std::string plan = "auto";
   proc.string("plan", plan, {"auto", "translations", "tilted", "adaptive"});
   if (plan == "tilted") c.procedure.plan.kind = core::PlanOptions::Kind::kTilted;
@@ -320,16 +336,24 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   c.procedure.force_plan_kind = plan == "translations" || plan == "tilted";
   // Adaptive: the seed views' plan kind follows the mask as with auto (core/next_view.hpp).
   c.procedure.plan.adaptive = plan == "adaptive";
+}
 
-  Table storage = top.table("storage");
+void read_storage(const Section& s) {
+  Config& c = s.c;
+  const std::filesystem::path& base = s.base;
+  Table storage = s.top.table("storage");
   storage.path("state_dir", c.state_dir, base);
   storage.path("presets_dir", c.presets_dir, base);
   storage.integer("export_max_files_per_peer", c.exports.max_files_per_peer, 1, 100000);
   storage.integer64("export_max_bytes_per_peer", c.exports.max_bytes_per_peer, 1024, 1ll << 40);
   storage.integer64("exports_max_bytes", c.exports.max_bytes, 1024, 1ll << 40);
   storage.finish();
+}
 
-  Table control = top.table("control");
+void read_control(const Section& s) {
+  Config& c = s.c;
+  const std::filesystem::path& base = s.base;
+  Table control = s.top.table("control");
   control.socket_path("socket", c.control.socket, base);
   control.string("group", c.control.group);
   std::string mode = "0660";
@@ -377,8 +401,11 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
     control.fail("token_file", "", "required when control.tcp_port is set (the file holding the token TCP clients must send)");
   }
   control.finish();
+}
 
-  Table exports = top.table("export");  // frame names of the exported files
+void read_export(const Section& s) {
+  Config& c = s.c;
+  Table exports = s.top.table("export");  // frame names of the exported files
   for (auto [key, name] : {std::pair{"base_frame", &c.export_frames.base}, std::pair{"flange_frame", &c.export_frames.flange},
                            std::pair{"camera_frame", &c.export_frames.camera}, std::pair{"mask_frame", &c.export_frames.mask}}) {
     exports.string(key, *name);
@@ -388,10 +415,41 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
     exports.fail("camera_frame", "\"" + c.export_frames.camera + "\"", "must differ from export.flange_frame (the joint connects two links)");
   }
   exports.finish();
+}
 
-  Table log = top.table("log");
+void read_log(const Section& s) {
+  Config& c = s.c;
+  Table log = s.top.table("log");
   log.string("level", c.log_level, {"trace", "debug", "info", "warn", "error", "critical", "off"});
   log.finish();
+}
+
+}  // namespace
+
+Config parse_config(const std::string& text, const std::filesystem::path& file) {
+  const std::string fname = file.string();
+  toml::table root;
+  try {
+    root = toml::parse(text, fname);
+  } catch (const toml::parse_error& e) {
+    std::ostringstream s;
+    s << fname << ":" << e.source().begin.line << ":" << e.source().begin.column << ": not valid TOML: " << e.description();
+    throw ConfigError(s.str());
+  }
+  Config c;
+  c.file = file;
+  const std::filesystem::path base = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
+  Table top(&root, "", fname);
+  const Section sec{top, c, base, fname};
+  read_robot(sec);
+  read_camera(sec);
+  read_mask(sec);
+  read_limits(sec);
+  read_procedure(sec);
+  read_storage(sec);
+  read_control(sec);
+  read_export(sec);
+  read_log(sec);
   top.finish();
   return c;
 }

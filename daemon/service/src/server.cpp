@@ -346,23 +346,23 @@ std::string clear_socket_path(const std::filesystem::path& path) {
 
 }  // namespace
 
-int run_daemon(Service& service) {
-  const ControlConfig& cc = service.config().control;
-  asio::io_context io;
+namespace {
+
+// The control socket, bound and listening with its mode and group; false (logged) when it cannot be.
+bool listen_unix(local::acceptor& acceptor, const ControlConfig& cc) {
   std::error_code fec;
   std::filesystem::create_directories(cc.socket.parent_path(), fec);
   if (const std::string refused = clear_socket_path(cc.socket); !refused.empty()) {
     spdlog::critical("control.socket {}: {}", cc.socket.string(), refused);
-    return 71;
+    return false;
   }
-  local::acceptor acceptor(io);
   try {
     acceptor.open(local());
     acceptor.bind(local::endpoint(cc.socket.string()));
     acceptor.listen();
   } catch (const boost::system::system_error& e) {
     spdlog::critical("control socket {}: {}", cc.socket.string(), e.what());
-    return 71;
+    return false;
   }
   // Never through a link (the socket file is the daemon's own; nothing else gets its mode or group).
   if (::fchmodat(AT_FDCWD, cc.socket.c_str(), cc.mode, AT_SYMLINK_NOFOLLOW) != 0) spdlog::warn("cannot set the mode of {}", cc.socket.string());
@@ -373,28 +373,85 @@ int run_daemon(Service& service) {
       spdlog::warn("control.group \"{}\" does not exist: only root may move the robot", cc.group);
     }
   }
+  return true;
+}
+
+// The TCP listener (control.tcp_port, not 0), listening as `name`; false (logged) when it cannot be.
+bool listen_tcp(tcp::acceptor& acceptor, const ControlConfig& cc, const std::string& name) {
+  boost::system::error_code aec;
+  const auto address = asio::ip::make_address(cc.tcp_address, aec);
+  const tcp::endpoint ep(address, static_cast<unsigned short>(cc.tcp_port));
+  try {
+    if (aec) throw boost::system::system_error(aec);
+    acceptor.open(ep.protocol());
+    acceptor.set_option(asio::socket_base::reuse_address(true));
+    acceptor.bind(ep);
+    acceptor.listen();
+  } catch (const boost::system::system_error& e) {
+    spdlog::critical("control: tcp listener {} (control.tcp_address, control.tcp_port): {}", name, e.what());
+    return false;
+  }
+  if (!is_loopback_address(cc.tcp_address)) {
+    spdlog::warn("control: tcp listener {} accepts peers from other hosts (control.tcp_allow_remote = true)", name);
+  }
+  return true;
+}
+
+// The systemd notify protocol from the main loop: READY once the robot link is up; STATUS when it
+// changes; WATCHDOG while healthy; the peer log flushed on every tick.
+class Notifier {
+ public:
+  Notifier(asio::io_context& io, Service& service, std::string ready_line) : timer_(io), service_(service), ready_line_(std::move(ready_line)) {
+    watchdog_ = sd_watchdog_enabled(0, &watchdog_us_) > 0;
+    tick_ = std::chrono::milliseconds(watchdog_ ? std::max<uint64_t>(50, watchdog_us_ / 3000) : 500);
+  }
+  void tick() {
+    const bool healthy = service_.healthy();
+    if (healthy && !ready_) {
+      ready_ = true;
+      sd_notify(0, "READY=1");
+      spdlog::info("{}", ready_line_);
+    }
+    const std::string st = service_.status_line();
+    if (st != last_status_) {
+      sd_notifyf(0, "STATUS=%s", st.c_str());
+      last_status_ = st;
+    }
+    if (watchdog_ && healthy) sd_notify(0, "WATCHDOG=1");
+    service_.peer_log().flush();
+    timer_.expires_after(tick_);
+    timer_.async_wait([this](boost::system::error_code ec) {
+      if (!ec) tick();
+    });
+  }
+
+ private:
+  asio::steady_timer timer_;
+  Service& service_;
+  std::string ready_line_;
+  uint64_t watchdog_us_ = 0;
+  bool watchdog_ = false;
+  std::chrono::milliseconds tick_{500};
+  bool ready_ = false;
+  std::string last_status_;
+};
+
+}  // namespace
+
+int run_daemon(Service& service) {
+  const ControlConfig& cc = service.config().control;
+  asio::io_context io;
+  local::acceptor acceptor(io);
+  if (!listen_unix(acceptor, cc)) return 71;
   // The optional TCP listener (control.tcp_port): its peers must send the token first.
   std::optional<tcp::acceptor> tcp_acceptor;
   std::string tcp_name;
   if (cc.tcp_port != 0) {
     boost::system::error_code aec;
-    const auto address = asio::ip::make_address(cc.tcp_address, aec);
-    const tcp::endpoint ep(address, static_cast<unsigned short>(cc.tcp_port));
-    tcp_name = endpoint_name(ep);
-    try {
-      if (aec) throw boost::system::system_error(aec);
-      tcp_acceptor.emplace(io);
-      tcp_acceptor->open(ep.protocol());
-      tcp_acceptor->set_option(asio::socket_base::reuse_address(true));
-      tcp_acceptor->bind(ep);
-      tcp_acceptor->listen();
-    } catch (const boost::system::system_error& e) {
-      spdlog::critical("control: tcp listener {} (control.tcp_address, control.tcp_port): {}", tcp_name, e.what());
+    tcp_name = endpoint_name(tcp::endpoint(asio::ip::make_address(cc.tcp_address, aec), static_cast<unsigned short>(cc.tcp_port)));
+    if (!listen_tcp(tcp_acceptor.emplace(io), cc, tcp_name)) {
       ::unlink(cc.socket.c_str());
       return 71;
-    }
-    if (!is_loopback_address(cc.tcp_address)) {
-      spdlog::warn("control: tcp listener {} accepts peers from other hosts (control.tcp_allow_remote = true)", tcp_name);
     }
   }
 
@@ -425,37 +482,10 @@ int run_daemon(Service& service) {
     io.stop();
   });
 
-  // READY once the robot link is up; STATUS and WATCHDOG from the main loop while healthy.
-  uint64_t watchdog_us = 0;
-  const bool watchdog = sd_watchdog_enabled(0, &watchdog_us) > 0;
-  const auto tick = std::chrono::milliseconds(watchdog ? std::max<uint64_t>(50, watchdog_us / 3000) : 500);
-  bool ready = false;
-  std::string last_status;
-  asio::steady_timer timer(io);
-  std::function<void()> on_tick = [&] {
-    const bool healthy = service.healthy();
-    if (healthy && !ready) {
-      ready = true;
-      sd_notify(0, "READY=1");
-      if (tcp_acceptor) {
-        spdlog::info("ready: control socket {}, tcp {} (token from {})", cc.socket.string(), tcp_name, cc.token_file.string());
-      } else {
-        spdlog::info("ready: control socket {}", cc.socket.string());
-      }
-    }
-    const std::string st = service.status_line();
-    if (st != last_status) {
-      sd_notifyf(0, "STATUS=%s", st.c_str());
-      last_status = st;
-    }
-    if (watchdog && healthy) sd_notify(0, "WATCHDOG=1");
-    service.peer_log().flush();
-    timer.expires_after(tick);
-    timer.async_wait([&](boost::system::error_code ec) {
-      if (!ec) on_tick();
-    });
-  };
-  on_tick();
+  Notifier notifier(io, service,
+                    tcp_acceptor ? "ready: control socket " + cc.socket.string() + ", tcp " + tcp_name + " (token from " + cc.token_file.string() + ")"
+                                 : "ready: control socket " + cc.socket.string());
+  notifier.tick();
   io.run();
   service.shutdown();
   ::unlink(cc.socket.c_str());

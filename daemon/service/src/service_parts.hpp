@@ -1,11 +1,17 @@
-// The parts of Service that its source files share (service.cpp, check_command.cpp): a parsed
-// request, an event, the state directory.
+// The parts of Service that its source files share (service.cpp, commands/*.cpp): a parsed
+// request, an event, a command being handled and the command table's row, the state directory,
+// and the encoding of every line a client receives.
 #pragma once
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <cctype>
+#include <map>
 #include <memory>
+#include <mutex>
+#include <set>
+#include <string>
 
 #include "handeye/io/files.hpp"
 #include "handeye/service/service.hpp"
@@ -19,6 +25,71 @@ struct Service::Request {
 struct Service::Event {
   nlohmann::ordered_json body;
 };
+
+// Who wrote which file in exports/ since the daemon started, by source_of(peer).
+struct Service::Exports {
+  std::mutex mutex;
+  std::map<std::string, std::set<std::string>> by_source;
+};
+
+/// One command being handled: what its handler reads, and what it tells the connection.
+struct Service::Call {
+  const std::string& cmd;             ///< the command's name ("abort" and "stop" share a handler)
+  const nlohmann::ordered_json& req;  ///< the request object
+  Peer& peer;                         ///< the connection's state (auth changes it)
+  const Responder& respond;
+  Next next = Next::kRead;            ///< what the connection does after it (auth may close it)
+};
+
+/// Who may run a command (docs/daemon.md, "Who may do what").
+enum class Permission {
+  kBeforeAuth,  ///< anyone, also a TCP peer that has not sent the token (auth itself)
+  kRead,        ///< any peer the server accepted (TCP: after the token): answers, files, the camera
+  kControl,     ///< any accepted peer too: abort and stop halt the robot, whoever asks
+  kMove,        ///< root and control.group on the Unix socket, TCP peers with the token
+};
+
+/// What a command does while a calibration or a check holds the robot.
+enum class DuringRun {
+  kAllowed,  ///< answered as ever
+  kRefused,  ///< refused at once: "CMD: a calibration is running"
+  kClaims,   ///< it starts a run itself and claims the robot (claim_run says why not)
+};
+
+/// A row of the command table (commands/table.cpp).
+struct Service::Command {
+  const char* name;
+  Permission permission;
+  DuringRun during_run;
+  void (Service::*handler)(Call&);
+};
+
+namespace wire {
+
+/// Every line a client or watcher receives is encoded here: bytes that are not UTF-8 (from a file,
+/// a controller's reason, a peer's request) are replaced, never a reason to throw.
+inline std::string encode(const nlohmann::ordered_json& j) {
+  return j.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace);
+}
+
+/// {"ok": false, "error": MESSAGE}
+inline std::string error_line(const std::string& message) {
+  return encode(nlohmann::ordered_json{{"ok", false}, {"error", message}});
+}
+
+/// A plain file name for exports and overlays: letters, digits, '-', '_', '.', not starting with '.'.
+inline bool safe_name(const std::string& s) {
+  if (s.empty() || s.size() > 100 || s[0] == '.') return false;
+  for (char c : s) {
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.')) return false;
+  }
+  return true;
+}
+
+/// Most a stored result may hold when read back (a result is a few kilobytes).
+inline constexpr std::size_t kMaxStoredResultBytes = 16u << 20;
+
+}  // namespace wire
 
 // The state directory and its subdirectories, opened once at start, never through a link; every
 // file the service reads or writes there goes through these (io::ConfinedDir). Directories get

@@ -44,12 +44,6 @@ std::vector<CheckRecord> parse_check_history(const std::string& text, const std:
 /// (the newest line always kept). Lines are kept as they are: a corrupt one is not repaired here.
 std::string append_check_line(const std::string& text, const std::string& line, std::size_t max_bytes);
 
-/// A result's text (handeye-result/1) with its comparison to the result it replaces added as the
-/// key since_previous (docs/formats.md): the per-axis changes, in sigmas, the previous result's
-/// stamp and the sentence ("moved 4.1 sigma in translation z since 20261201T101500Z"). Throws
-/// InputError when the text is not a JSON object.
-std::string with_since_previous(const std::string& result_text, const core::ResultComparison& comparison,
-                                const std::string& previous_stamp);
 /// The sentence of a comparison.
 std::string since_previous_sentence(const core::ResultComparison& comparison, const std::string& previous_stamp);
 

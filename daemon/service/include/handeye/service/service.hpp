@@ -8,7 +8,7 @@
 // an abort, or ended because its client closed); every line is encoded so that nothing a file or
 // a peer holds can make encoding fail.
 //
-// A check of the stored result (verify, check_command.cpp) runs as a calibration does: one at a time,
+// A check of the stored result (verify, commands/verify.cpp) runs as a calibration does: one at a time,
 // in place of a calibration, aborted by abort, stop and its client closing; each check is appended
 // to state_dir/checks.jsonl (io/check_history.hpp) and reported by status and the STATUS line.
 //
@@ -118,10 +118,15 @@ class Service {
   const Config& config() const { return config_; }
 
  private:
-  struct Request;    ///< a parsed request (service.cpp)
-  struct Event;      ///< an event line before it is encoded (service.cpp)
-  struct StateDirs;  ///< the state directory and its subdirectories, opened once (service.cpp)
-  struct Exports;    ///< who wrote which export, for the quotas (service.cpp)
+  struct Request;    ///< a parsed request (service_parts.hpp)
+  struct Event;      ///< an event line before it is encoded (service_parts.hpp)
+  struct StateDirs;  ///< the state directory and its subdirectories, opened once (service_parts.hpp)
+  struct Exports;    ///< who wrote which export, for the quotas (service_parts.hpp)
+  struct Call;       ///< one command being handled: its request, peer and responder (service_parts.hpp)
+  struct Command;    ///< a row of the command table: name, permission, run rule, handler (service_parts.hpp)
+  /// The command table (commands/table.cpp): every command the service answers, one row each.
+  static const std::vector<Command>& commands();
+  static const Command* find_command(const std::string& cmd);  ///< nullptr: no such command
   /// A request waiting for the worker.
   struct Job {
     std::uint64_t owner = 0;  ///< the connection that asked
@@ -133,14 +138,23 @@ class Service {
     std::function<void(const std::string& why)> drop;  ///< answers it when it will not run
   };
   Next handle_request(const std::string& line, Peer& peer, const Responder& respond);
-  void handle_command(const std::string& cmd, const Request& request, const Peer& peer, const Responder& respond);
-  void answer_stored(const std::string& cmd, const Request& request, const Peer& peer, const Responder& respond);
-  void answer_history(const Responder& respond);
-  void watch(const Peer& peer, const Responder& respond);
-  /// abort and stop: halt whatever moves, drop the queued jogs, abort a calibration; the answer
-  /// comes once the stop was sent to the robot.
-  void halt(const std::string& cmd, const Peer& peer, const Responder& respond);
-  void start_calibration(const Request& request, const Peer& peer, const Responder& respond);
+  /// Finds `cmd` in the table, applies its permission and run rule, and calls its handler.
+  Next dispatch(const std::string& cmd, const Request& request, Peer& peer, const Responder& respond);
+  // The handlers, one per command (or pair of commands sharing one): commands/*.cpp.
+  void cmd_auth(Call& call);       ///< commands/access.cpp
+  void cmd_status(Call& call);     ///< commands/status.cpp
+  void cmd_watch(Call& call);      ///< commands/status.cpp
+  void cmd_history(Call& call);    ///< commands/stored.cpp
+  void cmd_stored(Call& call);     ///< result and export: commands/stored.cpp
+  void cmd_pose(Call& call);       ///< commands/motion.cpp
+  void cmd_jog(Call& call);        ///< commands/motion.cpp
+  void cmd_halt(Call& call);       ///< abort and stop: commands/motion.cpp
+  void cmd_grab(Call& call);       ///< commands/grab.cpp
+  void cmd_calibrate(Call& call);  ///< commands/calibrate.cpp
+  void cmd_verify(Call& call);     ///< commands/verify.cpp
+  /// Claims the robot for a calibration or a check (one at a time): "" when claimed, else why not
+  /// ("calibrate: a check (verify) is running").
+  std::string claim_run(const std::string& cmd, bool check);
   /// The daemon's values of the blocking-call rule (robot/blocking.hpp): reads and stops wait four
   /// robot.response_timeout_ms, a move its travel + procedure.settle_ms + 2 s, at most
   /// procedure.move_timeout_ms.
@@ -157,12 +171,10 @@ class Service {
   /// Removes the queued jobs `which` selects and answers each with `why`; returns how many.
   int drop_jobs(const std::function<bool(const Job&)>& which, const std::string& why);
   void worker_loop();
-  std::string status_json() const;
   void run_calibration(const Responder& respond, MotionGate::Ticket ticket);
   /// The procedure's settings from the configuration (calibration and check).
   [[nodiscard]] procedure::ProcedureSettings procedure_settings() const;
-  // verify (check_command.cpp): queued like a calibration, run on the worker, recorded.
-  void start_check(const Request& request, const Peer& peer, const Responder& respond);
+  // verify (commands/verify.cpp): queued like a calibration, run on the worker, recorded.
   void run_check_job(const Responder& respond, MotionGate::Ticket ticket, int views);
   /// Appends one record to checks.jsonl (atomically: the whole file replaced) and keeps it as the
   /// last check; a write that fails is logged and reported in the answer, the result untouched.
@@ -171,8 +183,15 @@ class Service {
   void load_check_state();
   /// The history stamp of the stored result (the newest history/STAMP.json with its bytes); "" if none.
   [[nodiscard]] std::string stamp_of_stored(const std::string& result_text) const;
-  /// The stored result `text` with its comparison to the result it replaces (since_previous).
-  [[nodiscard]] std::string with_comparison(const std::string& text) const;
+  /// A new result compared with the stored result it replaces, and that one's history stamp;
+  /// nullopt when none is stored or it cannot be read (logged: no reason to lose the new result).
+  struct Comparison {
+    core::ResultComparison change;
+    std::string previous_stamp;
+  };
+  [[nodiscard]] std::optional<Comparison> compare_with_stored(const core::CalibrationResult& result) const;
+  /// A history stamp (the time, UTC) that no stored session or result has yet.
+  [[nodiscard]] std::string fresh_stamp() const;
   void store_result(const procedure::Outcome& out, std::uint64_t incomplete_frames, const Responder& respond);
   /// Removes the temporary files of interrupted writes from the state directory (at start).
   void remove_stale_temporaries();

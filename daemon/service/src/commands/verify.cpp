@@ -1,30 +1,29 @@
-// The verify command: a check of the stored result on new views (procedure/check.hpp), its record
-// in state_dir/checks.jsonl, and the comparison of a new result with the one it replaces.
+// verify: a check of the stored result on new views (procedure/check.hpp), its record in
+// state_dir/checks.jsonl, and the comparison of a new result with the one it replaces.
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <ctime>
 
+#include "../service_parts.hpp"
 #include "handeye/io/check_history.hpp"
 #include "handeye/io/session.hpp"
 #include "handeye/service/service.hpp"
-#include "service_parts.hpp"
 
 namespace handeye::service {
 
 namespace {
 
 using json = nlohmann::ordered_json;
+using wire::encode;
+using wire::error_line;
 
-constexpr std::size_t kMaxResultBytes = 16u << 20;
+constexpr std::size_t kMaxResultBytes = wire::kMaxStoredResultBytes;
 constexpr std::size_t kMaxSessionBytes = 64u << 20;
 constexpr std::size_t kMaxHistoryBytes = 1u << 20;  // about 2500 checks; the oldest are dropped
 constexpr const char* kHistoryFile = "checks.jsonl";
 constexpr int kMaxCheckViews = 20;
-
-std::string encode(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
-std::string error_line(const std::string& message) { return encode(json{{"ok", false}, {"error", message}}); }
 
 std::string utc_now() {
   const std::time_t t = std::time(nullptr);
@@ -77,8 +76,9 @@ io::CheckRecord record_of(const procedure::CheckOutcome& out, const std::string&
 
 }  // namespace
 
-void Service::start_check(const Request& request, const Peer& peer, const Responder& respond) {
-  const json& req = request.body;
+void Service::cmd_verify(Call& call) {
+  const json& req = call.req;
+  const Responder& respond = call.respond;
   int views = 4;
   if (const auto it = req.find("views"); it != req.end()) {
     if (!it->is_number_integer() || it->get<long long>() < 1 || it->get<long long>() > kMaxCheckViews) {
@@ -86,15 +86,11 @@ void Service::start_check(const Request& request, const Peer& peer, const Respon
     }
     views = it->get<int>();
   }
-  if (calibrating_.exchange(true)) {
-    return respond(error_line(verifying_ ? "verify: a check is already running" : "verify: a calibration is running"), true);
-  }
-  verifying_ = true;
-  abort_ = false;
+  if (const std::string busy = claim_run(call.cmd, true); !busy.empty()) return respond(error_line(busy), true);
   const MotionGate::Ticket ticket = gate_.ticket();
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    calibration_owner_ = peer.connection;
+    calibration_owner_ = call.peer.connection;
     calibration_detached_ = false;
     calibration_ticket_ = ticket;
   }
@@ -103,7 +99,7 @@ void Service::start_check(const Request& request, const Peer& peer, const Respon
     verifying_ = false;
     calibrating_ = false;
   };
-  const bool queued = enqueue({peer.connection, Job::Kind::kCalibration, false, ticket,
+  const bool queued = enqueue({call.peer.connection, Job::Kind::kCalibration, false, ticket,
                                [this, respond, ticket, views, idle] {
                                  try {
                                    run_check_job(respond, ticket, views);
@@ -244,18 +240,17 @@ std::string Service::stamp_of_stored(const std::string& result_text) const {
   return {};
 }
 
-std::string Service::with_comparison(const std::string& text) const {
+std::optional<Service::Comparison> Service::compare_with_stored(const core::CalibrationResult& result) const {
   try {
     const auto previous = dirs_->root.read_file("result.json", kMaxResultBytes);
-    if (!previous) return text;
+    if (!previous) return std::nullopt;
     const io::StoredResult prev = io::parse_result(*previous, (dirs_->root.path() / "result.json").string());
-    const io::StoredResult cur = io::parse_result(text, "new result");
-    const core::ResultComparison c = core::compare_results(prev.flange_T_camera, prev.stddev.rotation_deg, prev.stddev.translation_m,
-                                                           cur.flange_T_camera, cur.stddev.rotation_deg, cur.stddev.translation_m);
-    return io::with_since_previous(text, c, stamp_of_stored(*previous));
+    return Comparison{core::compare_results(prev.flange_T_camera, prev.stddev.rotation_deg, prev.stddev.translation_m,
+                                            result.flange_T_camera, result.stddev.rotation_deg, result.stddev.translation_m),
+                      stamp_of_stored(*previous)};
   } catch (const std::exception& e) {  // no comparison is no reason to lose the new result
     spdlog::warn("the new result is not compared with the previous one: {}", e.what());
-    return text;
+    return std::nullopt;
   }
 }
 
