@@ -34,8 +34,11 @@ core::Pose view_pose(const core::View& v, const core::CalibrationProblem& p, con
   one.mask = p.mask;
   one.base_T_mask = core::Pose::Identity();
   one.views.push_back({core::Pose::Identity(), v.points});
-  std::string reason;
-  const auto lin = core::single_view_pose(one.views[0], p.mask, cam, reason, true);
+  std::optional<core::SingleViewPose> lin;
+  try {
+    lin = core::single_view_pose(one.views[0], p.mask, cam, true);
+  } catch (const core::CalibrationError&) {  // the refinement starts from the identity instead
+  }
   core::RefineOptions ro;
   ro.estimate_mask_pose = false;
   ro.intrinsics.focal_length = false;

@@ -128,23 +128,25 @@ TranslationSystem::Estimate solve_translation(const Eigen::Matrix3d& world_R_cam
 
 std::string view_name(int k) { return "view " + std::to_string(k); }
 
-// Checks one view's points; returns an empty string when usable.
-std::string check_view(const View& v, const MaskSpec& mask, int min_points) {
+// Checks one view's points: throws CalibrationError (kInvalidInput, kTooFewPoints,
+// kCollinearPoints) saying why it is not usable.
+void check_view(const View& v, const MaskSpec& mask, int min_points) {
+  auto refuse = [](CalibrationErrorKind kind, const std::string& why) { throw CalibrationError(kind, why); };
   std::set<std::pair<int, int>> seen;
   for (std::size_t i = 0; i < v.points.size(); ++i) {
     const auto& p = v.points[i];
     if (p.row < 0 || p.row >= mask.rows || p.col < 0 || p.col >= mask.cols) {
-      return "point " + std::to_string(i) + " has label (" + std::to_string(p.row) + ", " +
-             std::to_string(p.col) + ") outside the " + std::to_string(mask.rows) + " x " +
-             std::to_string(mask.cols) + " mask";
+      refuse(CalibrationErrorKind::kInvalidInput, "point " + std::to_string(i) + " has label (" + std::to_string(p.row) + ", " +
+                                                      std::to_string(p.col) + ") outside the " + std::to_string(mask.rows) + " x " +
+                                                      std::to_string(mask.cols) + " mask");
     }
-    if (!p.px.allFinite()) return "point " + std::to_string(i) + " has a non-finite pixel position";
+    if (!p.px.allFinite()) refuse(CalibrationErrorKind::kInvalidInput, "point " + std::to_string(i) + " has a non-finite pixel position");
     if (!seen.insert({p.row, p.col}).second) {
-      return "label (" + std::to_string(p.row) + ", " + std::to_string(p.col) + ") appears twice";
+      refuse(CalibrationErrorKind::kInvalidInput, "label (" + std::to_string(p.row) + ", " + std::to_string(p.col) + ") appears twice");
     }
   }
   if (static_cast<int>(v.points.size()) < min_points) {
-    return "too few points: " + std::to_string(v.points.size()) + ", need at least " + std::to_string(min_points);
+    refuse(CalibrationErrorKind::kTooFewPoints, "too few points: " + std::to_string(v.points.size()) + ", need at least " + std::to_string(min_points));
   }
   // Collinear labels: the mask coordinates' scatter has rank 1.
   Eigen::Vector2d mean = Eigen::Vector2d::Zero();
@@ -156,7 +158,7 @@ std::string check_view(const View& v, const MaskSpec& mask, int min_points) {
     S += d * d.transpose();
   }
   if (Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(S).eigenvalues()[0] < 1e-9) {
-    return "points are collinear (they all lie on one line of the mask)";
+    refuse(CalibrationErrorKind::kCollinearPoints, "points are collinear (they all lie on one line of the mask)");
   }
   // Collinear pixels (the mask seen edge-on) make every image line the same.
   Eigen::Vector2d pm = Eigen::Vector2d::Zero();
@@ -166,9 +168,8 @@ std::string check_view(const View& v, const MaskSpec& mask, int min_points) {
   for (const auto& p : v.points) Sp += (p.px - pm) * (p.px - pm).transpose();
   const Eigen::Vector2d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(Sp).eigenvalues();
   if (ev[0] < 1e-6 * ev[1] || ev[0] < 1e-6) {
-    return "image points are collinear (mask seen edge-on)";
+    refuse(CalibrationErrorKind::kCollinearPoints, "image points are collinear (mask seen edge-on)");
   }
-  return {};
 }
 
 void check_problem(const CalibrationProblem& p) {
@@ -337,22 +338,16 @@ void check_rotations(const CalibrationProblem& p, const std::vector<int>& usable
 
 }  // namespace
 
-std::optional<SingleViewPose> single_view_pose(const View& view, const MaskSpec& mask,
-                                               const CameraModel& camera, std::string& reason,
-                                               bool fix_focal) {
+SingleViewPose single_view_pose(const View& view, const MaskSpec& mask, const CameraModel& camera, bool fix_focal) {
   const std::vector<LineGroup> lines = view_lines(view, camera);
   std::set<std::tuple<long, long>> directions;
   for (const auto& g : lines) directions.insert({std::lround(g.dir.x()), std::lround(g.dir.y())});
   if (lines.size() < 5 || directions.size() < 3) {
-    reason = "too few mask lines (" + std::to_string(lines.size()) + " lines in " +
-             std::to_string(directions.size()) + " directions; need 5 in 3)";
-    return std::nullopt;
+    throw CalibrationError(CalibrationErrorKind::kTooFewPoints, "too few mask lines (" + std::to_string(lines.size()) + " lines in " +
+                                                                    std::to_string(directions.size()) + " directions; need 5 in 3)");
   }
   const LineSystem::Estimate e = solve_lines(LineSystem::Form::kReduced, lines, camera.focal_length_px, fix_focal);
-  if (!e.well_posed) {
-    reason = "the view's line system is rank deficient";
-    return std::nullopt;
-  }
+  if (!e.well_posed) throw CalibrationError(CalibrationErrorKind::kNotDetermined, "the view's line system is rank deficient");
   std::vector<WorldPoint> pts;
   for (const auto& o : view.points) pts.push_back({mask.point_m(o.row, o.col), camera.centred(o.px)});
   for (const Eigen::Matrix3d& R : {e.world_R_camera, e.alternative}) {
@@ -365,8 +360,7 @@ std::optional<SingleViewPose> single_view_pose(const View& view, const MaskSpec&
       return out;
     }
   }
-  reason = "no linear solution has the mask in front of the camera";
-  return std::nullopt;
+  throw CalibrationError(CalibrationErrorKind::kMaskBehindCamera, "no linear solution has the mask in front of the camera");
 }
 
 std::pair<Pose, Pose> solve_ax_zb(const std::vector<Pose>& A, const std::vector<Pose>& B) {
@@ -419,12 +413,12 @@ std::vector<int> usable_views(const CalibrationProblem& problem, const Calibrati
   std::vector<int> usable;
   int collinear = 0;
   for (int k = 0; k < static_cast<int>(problem.views.size()); ++k) {
-    const std::string why = check_view(problem.views[k], problem.mask, options.min_points_per_view);
-    if (why.empty()) {
+    try {
+      check_view(problem.views[k], problem.mask, options.min_points_per_view);
       usable.push_back(k);
-    } else {
-      if (why.find("collinear") != std::string::npos) ++collinear;
-      result.views_rejected.push_back({k, why});
+    } catch (const CalibrationError& e) {
+      if (e.kind() == CalibrationErrorKind::kCollinearPoints) ++collinear;
+      result.views_rejected.push_back({k, e.what()});
     }
   }
   if (!usable.empty()) return usable;
@@ -443,24 +437,25 @@ std::vector<int> per_view_linear(const CalibrationProblem& problem, const std::v
   // fronto-parallel view whose estimate is poor), and every view again with it.
   std::vector<double> focal;
   for (int k : usable) {
-    std::string reason;
-    const auto pose = single_view_pose(problem.views[k], problem.mask, problem.camera, reason);
-    if (pose && pose->focal_observable) focal.push_back(pose->focal_length_px);
+    try {
+      const SingleViewPose pose = single_view_pose(problem.views[k], problem.mask, problem.camera);
+      if (pose.focal_observable) focal.push_back(pose.focal_length_px);
+    } catch (const CalibrationError&) {  // refused below, with the common focal length
+    }
   }
   CameraModel common = problem.camera;
   if (!focal.empty()) common.focal_length_px = median(focal);
   std::vector<Pose> A, B;
   std::vector<int> kept;
   for (int k : usable) {
-    std::string reason;
-    const auto pose = single_view_pose(problem.views[k], problem.mask, common, reason, true);
-    if (!pose) {
-      result.views_rejected.push_back({k, reason});
-      continue;
+    try {
+      const SingleViewPose pose = single_view_pose(problem.views[k], problem.mask, common, true);
+      A.push_back(problem.views[k].base_T_flange);
+      B.push_back(pose.mask_T_camera);
+      kept.push_back(k);
+    } catch (const CalibrationError& e) {
+      result.views_rejected.push_back({k, e.what()});
     }
-    A.push_back(problem.views[k].base_T_flange);
-    B.push_back(pose->mask_T_camera);
-    kept.push_back(k);
   }
   if (kept.empty()) {
     throw CalibrationError(CalibrationErrorKind::kTooFewPoints, "no view gives a linear pose: " + result.views_rejected.back().reason);

@@ -43,7 +43,7 @@ std::vector<RawPose> written_in(const SceneData& d, const Convention& c) {
     RawPose p;
     p.translation = e.translation;
     p.rotation = e.rotation;
-    p.origin = "test: view " + std::to_string(k);
+    p.origin = {"test", "view " + std::to_string(k)};
     raw.push_back(p);
   }
   return raw;
@@ -186,7 +186,7 @@ TEST(ImportConventions, EquivalentReadingsAreMerged) {
 
 TEST(ImportConventions, RawPosesThatAreNoRotationAreRefusedNamingTheirOrigin) {
   RawPose p;
-  p.origin = "poses.json: R_gripper2base[4]";
+  p.origin = {"poses.json", "R_gripper2base[4]"};
   p.rotation = {1, 0, 0, 0, 1, 0, 0, 0.5, 1};
   try {
     check_raw_pose(p);

@@ -127,10 +127,7 @@ core::SyntheticSceneOptions realistic_options(core::SyntheticSceneOptions::Plan 
 }
 
 Pose estimated_camera_T_mask(const core::SyntheticScene& s, std::size_t k) {
-  std::string reason;
-  const auto p = core::single_view_pose(s.problem.views.at(k), s.problem.mask, s.true_camera, reason, true);
-  if (!p) throw std::runtime_error("estimated_camera_T_mask: " + reason);
-  return p->mask_T_camera.inverse();
+  return core::single_view_pose(s.problem.views.at(k), s.problem.mask, s.true_camera, true).mask_T_camera.inverse();
 }
 
 std::string points_json(const core::View& v) {

@@ -299,12 +299,26 @@ TEST(AxZb, ExactPosesGiveExactTransforms) {
 
 TEST(SingleViewPose, RecoversMaskTCameraFromOneTiltedView) {
   const SyntheticScene s = make_synthetic_scene(scene_options(Plan::kTiltedViews, 0.0, 6));
-  std::string reason;
-  const auto pose = single_view_pose(s.exact.views[2], s.exact.mask, s.exact.camera, reason);
-  ASSERT_TRUE(pose.has_value()) << reason;
+  const SingleViewPose pose = single_view_pose(s.exact.views[2], s.exact.mask, s.exact.camera);
   const Pose truth = s.true_base_T_mask.inverse() * s.true_base_T_flange[2] * s.true_flange_T_camera;
-  EXPECT_LT(rotation_error_deg(pose->mask_T_camera, truth), 1e-8);
-  EXPECT_LT(translation_error_m(pose->mask_T_camera, truth), 1e-10);
+  EXPECT_LT(rotation_error_deg(pose.mask_T_camera, truth), 1e-8);
+  EXPECT_LT(translation_error_m(pose.mask_T_camera, truth), 1e-10);
+}
+
+// A view that cannot give a pose is refused with a kind (issue 14 item 5), not an empty optional and
+// a reason to search: the points of one mask row make one line.
+TEST(SingleViewPose, AViewThatCannotGiveAPoseThrowsWithItsKind) {
+  const SyntheticScene s = make_synthetic_scene(scene_options(Plan::kTiltedViews, 0.0, 6));
+  View one_row = s.exact.views[2];
+  std::erase_if(one_row.points, [](const PointObservation& p) { return p.row != 0; });
+  ASSERT_GE(one_row.points.size(), 3u);
+  try {
+    (void)single_view_pose(one_row, s.exact.mask, s.exact.camera);
+    ADD_FAILURE() << "a single row of points gave a pose";
+  } catch (const CalibrationError& e) {
+    EXPECT_EQ(e.kind(), CalibrationErrorKind::kTooFewPoints) << e.what();
+    EXPECT_NE(std::string(e.what()).find("too few mask lines ("), std::string::npos) << e.what();
+  }
 }
 
 TEST(ReprojectionModel, AnalyticJacobianMatchesCentralDifferences) {

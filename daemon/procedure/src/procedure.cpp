@@ -208,8 +208,12 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
     const auto first_pts = grab_and_detect(first, reason, -1);
     if (!first_pts) throw Aborted{"mask not found at the start pose: " + reason};
     core::View v0{start, *first_pts};
-    const auto single = core::single_view_pose(v0, s_.mask, s_.camera, reason);
-    if (!single) throw Aborted{"start view gives no pose: " + reason};
+    std::optional<core::SingleViewPose> single;
+    try {
+      single = core::single_view_pose(v0, s_.mask, s_.camera);
+    } catch (const core::CalibrationError& e) {
+      throw Aborted{std::string("start view gives no pose: ") + e.what()};
+    }
 
     core::PlanScene scene;
     scene.start_base_T_flange = start;

@@ -167,15 +167,15 @@ LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationRe
 
 /// One view alone, through the reduced line system and eq. 14: mask_T_camera. camera.focal_length_px
 /// is used when the view cannot observe the focal length (near fronto-parallel), or always with
-/// fix_focal. Returns nullopt with `reason` set when the view cannot give a pose.
+/// fix_focal. Throws CalibrationError when the view cannot give a pose: kTooFewPoints (too few mask
+/// lines), kNotDetermined (its line system is rank deficient), kMaskBehindCamera (no linear
+/// solution has the mask in front of the camera); what() says which, with the counts.
 struct SingleViewPose {
   Pose mask_T_camera = Pose::Identity();
   double focal_length_px = 0.0;
   bool focal_observable = false;
 };
-std::optional<SingleViewPose> single_view_pose(const View& view, const MaskSpec& mask,
-                                               const CameraModel& camera, std::string& reason,
-                                               bool fix_focal = false);
+SingleViewPose single_view_pose(const View& view, const MaskSpec& mask, const CameraModel& camera, bool fix_focal = false);
 
 /// Variance of the line equation r^T M L (eq. 9) for the total-least-squares line through `pts`
 /// (centred pixels) under unit, independent pixel noise, to first order: the weighting the linear

@@ -25,12 +25,7 @@ Eigen::Matrix3d rows_matrix(const std::vector<double>& v) {
   return M;
 }
 
-// The file's origin split back into file and key for io::InputError.
-[[noreturn]] void fail_at(const RawPose& p, const std::string& problem) {
-  const std::size_t colon = p.origin.find(": ");
-  if (colon == std::string::npos) throw io::InputError(p.origin, "", problem);
-  throw io::InputError(p.origin.substr(0, colon), p.origin.substr(colon + 2), problem);
-}
+[[noreturn]] void fail_at(const RawPose& p, const std::string& problem) { throw io::InputError(p.origin.file, p.origin.key, problem); }
 
 }  // namespace
 

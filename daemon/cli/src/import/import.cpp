@@ -303,7 +303,7 @@ std::optional<DetectionInput> detection_input(const Observed& o, const ImportArg
   for (std::size_t k = 0; k < o.views.size(); ++k) {
     const importer::RawPose& r = o.samples.views[k].robot;
     if (static_cast<int>(r.rotation.size()) != in.arity) {
-      err << "handeyectl import: " << r.origin << ": " << r.rotation.size() << " rotation numbers, the first view has " << in.arity << "\n";
+      err << "handeyectl import: " << r.origin.text() << ": " << r.rotation.size() << " rotation numbers, the first view has " << in.arity << "\n";
       outcome.exit_status = kExitDataError;
       return std::nullopt;
     }

@@ -91,9 +91,11 @@ double estimate_focal(const std::vector<ViewResult>& views, const core::MaskSpec
   guess.focal_length_px = std::max(c.width_px, c.height_px);
   for (const ViewResult& v : views) {
     if (!v.points || v.reconstructed) continue;
-    std::string reason;
-    const auto pose = core::single_view_pose(as_view(*v.points), mask, guess, reason, false);
-    if (pose && pose->focal_observable && pose->focal_length_px > 0) f.push_back(pose->focal_length_px);
+    try {
+      const core::SingleViewPose pose = core::single_view_pose(as_view(*v.points), mask, guess, false);
+      if (pose.focal_observable && pose.focal_length_px > 0) f.push_back(pose.focal_length_px);
+    } catch (const core::CalibrationError&) {  // this view tells nothing of the focal length
+    }
   }
   if (f.empty()) {
     throw std::invalid_argument("the focal length is not known and no view is tilted enough to estimate it: "
@@ -179,12 +181,10 @@ std::vector<ViewResult> observe_views(const ImportArgs& a, const Samples& s, con
   if (!c.focal_known) c.camera.focal_length_px = estimate_focal(out, mask_session.mask, c);
   for (ViewResult& r : out) {
     if (!r.points || r.reconstructed) continue;
-    std::string reason;
-    const auto pose = core::single_view_pose(as_view(*r.points), mask_session.mask, c.camera, reason, true);
-    if (pose) {
-      r.mask_T_camera = pose->mask_T_camera;
-    } else {
-      r.note += (r.note.empty() ? "" : "; ") + std::string("no camera pose for the convention check: ") + reason;
+    try {
+      r.mask_T_camera = core::single_view_pose(as_view(*r.points), mask_session.mask, c.camera, true).mask_T_camera;
+    } catch (const core::CalibrationError& e) {
+      r.note += (r.note.empty() ? "" : "; ") + std::string("no camera pose for the convention check: ") + e.what();
     }
   }
   return out;

@@ -41,7 +41,7 @@ bool natural_less(const std::string& a, const std::string& b) {
 
 }  // namespace
 
-std::string origin_of(const DocNode& n) { return n.file + ": " + (n.where().empty() ? "(top level)" : n.where()); }
+Origin origin_of(const DocNode& n) { return {n.file, n.where()}; }
 
 RawPose raw_pose_from_rt(const DocNode& rotation, const DocNode& translation) {
   RawPose p;
@@ -60,12 +60,11 @@ RawPose raw_pose_from_rt(const DocNode& rotation, const DocNode& translation) {
   return p;
 }
 
-RawPose raw_pose_from_numbers(const std::vector<double>& v, bool rows_known, const std::string& origin) {
+RawPose raw_pose_from_numbers(const std::vector<double>& v, bool rows_known, const Origin& origin) {
   RawPose p;
   p.origin = origin;
   auto fail = [&](const std::string& problem) {
-    const std::size_t colon = origin.find(": ");
-    throw io::InputError(origin.substr(0, colon), colon == std::string::npos ? "" : origin.substr(colon + 2), problem);
+    throw io::InputError(origin.file, origin.key, problem);
   };
   if (v.size() == 16) {
     const bool row_ok = near(v[12], 0) && near(v[13], 0) && near(v[14], 0) && near(v[15], 1);

@@ -12,7 +12,7 @@
 namespace handeye::cli::importer {
 
 /// "FILE: KEY (line N)".
-std::string origin_of(const DocNode& n);
+Origin origin_of(const DocNode& n);
 
 /// A robot pose from a rotation node (3 x 3 / 9, 3 or 4 numbers) and a translation node (3).
 RawPose raw_pose_from_rt(const DocNode& rotation, const DocNode& translation);
@@ -20,7 +20,7 @@ RawPose raw_pose_from_rt(const DocNode& rotation, const DocNode& translation);
 /// by row) or x y z followed by 3, 4 or 9 rotation numbers.
 RawPose raw_pose_from_node(const DocNode& node);
 /// The same from numbers already read (`rows_known`: the text showed the rows).
-RawPose raw_pose_from_numbers(const std::vector<double>& v, bool rows_known, const std::string& origin);
+RawPose raw_pose_from_numbers(const std::vector<double>& v, bool rows_known, const Origin& origin);
 
 /// A camera pose as the other tool wrote it (camera_T_target): rotation 3 x 3 / 9 numbers row by
 /// row, 3 (rotation vector, radians, as cv::solvePnP gives) or 4 (quaternion x y z w); the

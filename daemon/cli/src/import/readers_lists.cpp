@@ -95,7 +95,7 @@ void read_camera_hints(const DocNode& root, CameraHints& c) {
     c.fy_px = k[4];
     c.principal_point_px = Eigen::Vector2d(k[2], k[5]);
     if (!(k[0] > 0 && k[4] > 0)) K->fail("focal lengths must be positive");
-    c.source = origin_of(*K);
+    c.source = origin_of(*K).text();
   }
   if (const DocNode* D = root.find_any({"distortion_coefficients", "dist_coeffs", "distCoeffs", "D"})) {
     const std::vector<double> d = D->numbers();
@@ -242,7 +242,7 @@ Samples read_matrices(const std::filesystem::path& dir, const ReaderOptions&) {
       throw io::InputError(p.string(), "", "expected a 4 x 4 matrix (16 numbers), got " + std::to_string(t.values.size()));
     }
     SampleView v;
-    v.robot = raw_pose_from_numbers(t.values, rows, p.string() + ": (matrix)");
+    v.robot = raw_pose_from_numbers(t.values, rows, {p.string(), "(matrix)"});
     v.seen.image = images[n];
     v.label = p.filename().string();
     s.views.push_back(std::move(v));
@@ -326,7 +326,7 @@ SampleView csv_view(const std::vector<std::string>& f, const std::filesystem::pa
   for (std::size_t i = 0; i < numeric; ++i) v.push_back(scalar(f[i], "column " + std::to_string(i + 1)).number());
   SampleView view;
   // x y z + 9 is a matrix after the translation (row or column order unknown), not a 3 x 4 block.
-  view.robot.origin = file.string() + ": " + where;
+  view.robot.origin = {file.string(), where};
   view.robot.translation = Eigen::Vector3d(v[0], v[1], v[2]);
   view.robot.rotation.assign(v.begin() + 3, v.end());
   check_raw_pose(view.robot);

@@ -135,7 +135,7 @@ Samples read_visp(const std::filesystem::path& dir, const ReaderOptions&) {
   for (const auto& [n, file] : fPe) {
     SampleView v;
     const std::vector<double> p = visp_pose_vector(file);
-    v.robot.origin = file.string() + ": data";
+    v.robot.origin = {file.string(), "data"};
     v.robot.translation = Eigen::Vector3d(p[0], p[1], p[2]);
     v.robot.rotation = {p[3], p[4], p[5]};
     check_raw_pose(v.robot);

@@ -59,6 +59,15 @@ struct Convention {
   bool operator==(const Convention& other) const;
 };
 
+/// Where a value came from: the file and the key (JSON path, column, line) in it, kept apart so
+/// that an error can name both (io::InputError) without parsing a message.
+struct Origin {
+  std::string file;
+  std::string key;  ///< "" for the file as a whole
+  /// "FILE: KEY", for messages.
+  [[nodiscard]] std::string text() const { return file + ": " + (key.empty() ? std::string("(top level)") : key); }
+};
+
 /// A robot pose as the file wrote it.
 struct RawPose {
   Eigen::Vector3d translation = Eigen::Vector3d::Zero();
@@ -67,8 +76,7 @@ struct RawPose {
   /// For 9 numbers: whether the file showed the rows (nested lists, a 4 x 4 text block, an OpenCV
   /// matrix), so that only kMatrix applies.
   bool rows_known = false;
-  /// "FILE: KEY (line N)", for messages.
-  std::string origin;
+  Origin origin;
 };
 
 /// Checks what every convention needs: finite numbers; 9 numbers a rotation matrix (orthonormal
