@@ -124,9 +124,9 @@ int main(int argc, char** argv) {
   bool detach = false;
   auto* cal = app.add_subcommand("calibrate", "Run the calibration procedure, showing progress (Ctrl-C aborts it)");
   cal->add_flag("--detach", detach, "Start it and return: it keeps running when this client goes (follow it with watch)");
-  int verify_views = 4;
+  int verify_views = 0;  // 0: not given, the daemon's verify.views
   auto* ver = app.add_subcommand("verify", "Check the stored result on new views: holds, or drifted (exit 1); Ctrl-C aborts it");
-  ver->add_option("--views", verify_views, "How many views the calibration did not use")->check(CLI::Range(1, 20));
+  ver->add_option("--views", verify_views, "How many views the calibration did not use (default: the daemon's verify.views, 4)")->check(CLI::Range(1, 20));
   app.add_subcommand("abort", "Stop the robot now: abort a calibration, stop a jog, drop queued jogs");
   app.add_subcommand("stop", "The same as abort");
   app.add_subcommand("watch", "Follow every calibration's progress, whoever started it (Ctrl-C ends)");
@@ -198,7 +198,7 @@ int main(int argc, char** argv) {
       if (!export_name.empty()) req["name"] = export_name;
     }
     if (name == "calibrate" && detach) req["detach"] = true;
-    if (name == "verify") req["views"] = verify_views;
+    if (name == "verify" && verify_views > 0) req["views"] = verify_views;
     // What moves the robot is aborted on Ctrl-C; closing the connection would stop it too.
     client.abort_on_interrupt = (name == "calibrate" && !detach) || name == "jog" || name == "verify";
     client.until_accepted = name == "calibrate" && detach;

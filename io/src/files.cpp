@@ -13,6 +13,7 @@
 #include <cctype>
 #include <cerrno>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -357,6 +358,14 @@ Truth parse_truth(const std::string& text, const std::filesystem::path& file) {
     throw InputError(file.string(), "", std::string("malformed truth file: ") + e.what());
   }
   return t;
+}
+
+std::string utc_now(const char* strftime_format) {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char b[64];
+  return std::strftime(b, sizeof b, strftime_format, &tm) > 0 ? std::string(b) : std::string();
 }
 
 }  // namespace handeye::io

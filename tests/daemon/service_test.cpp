@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include <condition_variable>
+#include <sstream>
 #include <fstream>
 #include <thread>
 
@@ -845,4 +846,82 @@ TEST(ProcedureConfig, PlanAdaptiveIsParsedAndUnknownPlansRefused) {
   } catch (const service::ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("procedure.plan"), std::string::npos) << e.what();
   }
+}
+
+// The command table (daemon/service/src/commands/table.cpp): an unknown command is answered with
+// every name the table holds, and each of those names is served (answered, or refused for its
+// permission), never "unknown".
+TEST(ServiceCommands, AnUnknownCommandListsTheTableAndEveryListedNameIsServed) {
+  std::vector<std::unique_ptr<Client>> clients;  // outlive the service: a watch keeps its responder
+  Cell cell("commands");
+  service::Peer nobody = unix_peer(65534, false, 7);
+  Replies replies;
+  cell.service->handle(R"({"cmd": "calibrat"})", nobody, replies.responder());
+  const std::string e = replies.final_line(1).value("error", std::string());
+  const std::string head = "unknown cmd \"calibrat\" (";
+  ASSERT_EQ(e.rfind(head, 0), 0u) << e;
+  ASSERT_EQ(e.back(), ')') << e;
+  std::vector<std::string> names;
+  std::stringstream list(e.substr(head.size(), e.size() - head.size() - 1));
+  for (std::string n; std::getline(list, n, ',');) names.push_back(n.substr(n[0] == ' ' ? 1 : 0));
+  const std::vector<std::string> expected{"status", "pose", "jog",    "grab",    "calibrate", "verify", "watch",
+                                          "abort",  "stop", "result", "history", "export",    "auth"};
+  EXPECT_EQ(names, expected) << e;
+  for (const std::string& n : names) {
+    Client& c = *clients.emplace_back(std::make_unique<Client>());
+    cell.service->handle(json{{"cmd", n}}.dump(), nobody, c.responder());
+    ASSERT_TRUE(c.wait_for_line([](const json&) { return true; })) << n;
+    for (const json& l : c.lines()) EXPECT_EQ(l.value("error", std::string()).find("unknown cmd"), std::string::npos) << n << ": " << l.dump();
+  }
+  cell.service->client_closed(nobody);  // ends the watch
+  cell.service->shutdown();
+  EXPECT_EQ(cell.robot->moves(), 0u) << "the peer may not move the robot";
+}
+
+// Issue 13 item 3: the check's defaults are configuration keys, validated by name; a verify request
+// without "views" takes verify.views.
+TEST(VerifyConfig, KeysAreParsedValidatedAndTheDefaultViewsReachTheRequest) {
+  const std::string base = "[camera]\nwidth_px = 64\nheight_px = 48\nfocal_length_px = 50\n"
+                           "[mask]\nrows = 3\ncols = 3\npitch_m = 0.02\n";
+  const service::VerifyConfig d = service::parse_config(base, "h.toml").verify;
+  EXPECT_EQ(d.views, 4);
+  EXPECT_DOUBLE_EQ(d.min_separation_m, 0.01);
+  EXPECT_DOUBLE_EQ(d.min_separation_deg, 3.0);
+  EXPECT_DOUBLE_EQ(d.false_alarm_rate, 1e-3);
+  const service::VerifyConfig v = service::parse_config(base + "[verify]\nviews = 7\nmin_separation_m = 0.02\nmin_separation_deg = 5\n"
+                                                               "false_alarm_rate = 0.01\n",
+                                                        "h.toml")
+                                      .verify;
+  EXPECT_EQ(v.views, 7);
+  EXPECT_DOUBLE_EQ(v.min_separation_m, 0.02);
+  EXPECT_DOUBLE_EQ(v.min_separation_deg, 5.0);
+  EXPECT_DOUBLE_EQ(v.false_alarm_rate, 0.01);
+  for (const auto& [text, expected] : std::vector<std::pair<std::string, std::string>>{
+           {"views = 0\n", "h.toml: verify.views = 0: must be in [1, 20]"},
+           {"views = 21\n", "verify.views = 21"},
+           {"min_separation_m = -0.01\n", "verify.min_separation_m = -0.01"},
+           {"min_separation_deg = 91\n", "verify.min_separation_deg = 91"},
+           {"false_alarm_rate = 0\n", "verify.false_alarm_rate = 0"},
+           {"false_alarm_rate = 0.5\n", "verify.false_alarm_rate = 0.5"},
+           {"false_alarm = 0.01\n", "verify.false_alarm: unknown key"}}) {
+    try {
+      (void)service::parse_config(base + "[verify]\n" + text, "h.toml");
+      ADD_FAILURE() << text << " was accepted";
+    } catch (const service::ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+  }
+  Client c;  // outlives the service
+  Cell cell("verify_views", [](service::Config& config) { config.verify.views = 7; });
+  service::Peer root = unix_peer(0, true, 3);
+  cell.service->handle(R"({"cmd": "verify"})", root, c.responder());
+  ASSERT_TRUE(c.wait_for_line([](const json& l) { return l.value("event", std::string()) == "accepted"; }));
+  for (const json& l : c.lines()) {
+    if (l.value("event", std::string()) == "accepted") {
+      EXPECT_EQ(l.value("views", 0), 7) << l.dump();
+    }
+  }
+  const auto f = c.finals(1);
+  ASSERT_EQ(f.size(), 1u);
+  EXPECT_NE(f[0].value("error", std::string()).find("no calibration result stored yet"), std::string::npos) << f[0].dump();
 }

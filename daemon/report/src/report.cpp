@@ -3,6 +3,7 @@
 #include <ctime>
 #include <stdexcept>
 
+#include "handeye/io/files.hpp"
 #include "page.hpp"
 #include "page_parts.hpp"
 
@@ -16,15 +17,6 @@
 namespace handeye::report {
 
 namespace {
-
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%d %H:%M:%S UTC", &tm);
-  return b;
-}
 
 // Text inside <script>: "</" would end the element early.
 std::string script_safe(std::string text) {
@@ -64,7 +56,7 @@ std::string render_report(const ReportInput& in) {
   h += detail::exports_section(p);
   h += detail::other_section(p);
   h += "<footer>Written by " + detail::esc(in.generator.empty() ? "handeye" : in.generator) + " (handeye " HANDEYE_VERSION ") on " +
-       utc_now() + ". Plots drawn by uPlot " HANDEYE_UPLOT_VERSION " (MIT licence, Leon Sorokin), inlined in this page.</footer>\n";
+       io::utc_now("%Y-%m-%d %H:%M:%S UTC") + ". Plots drawn by uPlot " HANDEYE_UPLOT_VERSION " (MIT licence, Leon Sorokin), inlined in this page.</footer>\n";
   h += "<script id=\"report-data\" type=\"application/json\">" + script_safe(detail::plot_data(p).dump()) + "</script>\n<script>";
   h += checked_script(detail::uplot_js(), "uPlot");
   h += "</script>\n<script>";

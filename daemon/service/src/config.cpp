@@ -338,6 +338,16 @@ void read_procedure(const Section& s) {
   c.procedure.plan.adaptive = plan == "adaptive";
 }
 
+void read_verify(const Section& s) {
+  Config& c = s.c;
+  Table verify = s.top.table("verify");
+  verify.integer("views", c.verify.views, 1, 20);
+  verify.number("min_separation_m", c.verify.min_separation_m, 0.0, 1.0);
+  verify.number("min_separation_deg", c.verify.min_separation_deg, 0.0, 90.0);
+  verify.number("false_alarm_rate", c.verify.false_alarm_rate, 1e-6, 0.2);
+  verify.finish();
+}
+
 void read_storage(const Section& s) {
   Config& c = s.c;
   const std::filesystem::path& base = s.base;
@@ -446,6 +456,7 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   read_mask(sec);
   read_limits(sec);
   read_procedure(sec);
+  read_verify(sec);
   read_storage(sec);
   read_control(sec);
   read_export(sec);

@@ -16,21 +16,12 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string utc_stamp() {
-  const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
-  std::tm tm{};
-  gmtime_r(&now, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
-  return buf;
-}
-
 // A new images-STAMP directory: filled under a hidden name, renamed when complete; removed again
 // unless kept.
 class ImageStage {
  public:
   explicit ImageStage(const fs::path& dir) : dir_(dir) {
-    const std::string stamp = utc_stamp();
+    const std::string stamp = io::utc_now("%Y%m%dT%H%M%SZ");
     for (int i = 1;; ++i) {
       final_ = dir / ("images-" + stamp + (i > 1 ? "-" + std::to_string(i) : ""));
       staging_ = dir / ("." + final_.filename().string() + ".tmp");

@@ -41,14 +41,9 @@ void Service::cmd_calibrate(Call& call) {
   const auto detach_it = req.find("detach");
   if (detach_it != req.end() && !detach_it->is_boolean()) return respond(error_line("calibrate: \"detach\" must be true or false"), true);
   const bool detach = detach_it != req.end() && detach_it->get<bool>();
-  if (const std::string busy = claim_run(call.cmd, false); !busy.empty()) return respond(error_line(busy), true);
-  const MotionGate::Ticket ticket = gate_.ticket();
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    calibration_owner_ = call.peer.connection;
-    calibration_detached_ = detach;
-    calibration_ticket_ = ticket;
-  }
+  const Claim claim = claim_run(call.cmd, false, call.peer.connection, detach);
+  if (!claim.refused.empty()) return respond(error_line(claim.refused), true);
+  const MotionGate::Ticket ticket = claim.ticket;
   respond(encode(json{{"event", "accepted"}, {"detached", detach}}), false);
   const bool queued = enqueue({call.peer.connection, Job::Kind::kCalibration, detach, ticket,
                                [this, respond, ticket] {
@@ -126,12 +121,7 @@ procedure::ProcedureSettings Service::procedure_settings() const {
 std::string Service::fresh_stamp() const {
   // Two runs ending in the same second would otherwise replace the first one's history entry and
   // session.
-  const std::time_t now = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&now, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y%m%dT%H%M%SZ", &tm);
-  const std::string base = b;
+  const std::string base = io::utc_now("%Y%m%dT%H%M%SZ");
   auto taken = [&](const std::string& st) {
     try {
       return dirs_->sessions.kind(st) != io::ConfinedDir::Kind::kNone || dirs_->history.kind(st + ".json") != io::ConfinedDir::Kind::kNone;

@@ -95,14 +95,19 @@ Next Service::dispatch(const std::string& cmd, const Request& request, Peer& pee
   return call.next;
 }
 
-std::string Service::claim_run(const std::string& cmd, bool check) {
+Service::Claim Service::claim_run(const std::string& cmd, bool check, std::uint64_t owner, bool detached) {
   if (calibrating_.exchange(true)) {
-    if (check) return verifying_ ? "verify: a check is already running" : "verify: a calibration is running";
-    return verifying_ ? cmd + ": a check (verify) is running" : cmd + ": a calibration is already running";
+    if (check) return {verifying_ ? cmd + ": a check is already running" : cmd + ": a calibration is running"};
+    return {verifying_ ? cmd + ": a check (verify) is running" : cmd + ": a calibration is already running"};
   }
   verifying_ = check;
   abort_ = false;
-  return {};
+  const MotionGate::Ticket ticket = gate_.ticket();
+  std::lock_guard<std::mutex> lock(mutex_);
+  calibration_owner_ = owner;
+  calibration_detached_ = detached;
+  calibration_ticket_ = ticket;
+  return {{}, ticket};
 }
 
 }  // namespace handeye::service

@@ -25,15 +25,6 @@ constexpr std::size_t kMaxHistoryBytes = 1u << 20;  // about 2500 checks; the ol
 constexpr const char* kHistoryFile = "checks.jsonl";
 constexpr int kMaxCheckViews = 20;
 
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return b;
-}
-
 json figures_json(const core::PredictionCheck& c) {
   json views = json::array();
   for (const auto& v : c.per_view) {
@@ -49,7 +40,7 @@ json figures_json(const core::PredictionCheck& c) {
 
 io::CheckRecord record_of(const procedure::CheckOutcome& out, const std::string& stamp) {
   io::CheckRecord r;
-  r.time_utc = utc_now();
+  r.time_utc = io::utc_now("%Y-%m-%dT%H:%M:%SZ");
   r.result = stamp;
   if (out.kind != procedure::CheckOutcome::Kind::kChecked || !out.check) {
     r.outcome = out.kind == procedure::CheckOutcome::Kind::kAborted ? "aborted" : "failed";
@@ -79,21 +70,16 @@ io::CheckRecord record_of(const procedure::CheckOutcome& out, const std::string&
 void Service::cmd_verify(Call& call) {
   const json& req = call.req;
   const Responder& respond = call.respond;
-  int views = 4;
+  int views = config_.verify.views;
   if (const auto it = req.find("views"); it != req.end()) {
     if (!it->is_number_integer() || it->get<long long>() < 1 || it->get<long long>() > kMaxCheckViews) {
       return respond(error_line("verify: \"views\" must be an integer from 1 to " + std::to_string(kMaxCheckViews)), true);
     }
     views = it->get<int>();
   }
-  if (const std::string busy = claim_run(call.cmd, true); !busy.empty()) return respond(error_line(busy), true);
-  const MotionGate::Ticket ticket = gate_.ticket();
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    calibration_owner_ = call.peer.connection;
-    calibration_detached_ = false;
-    calibration_ticket_ = ticket;
-  }
+  const Claim claim = claim_run(call.cmd, true, call.peer.connection, false);
+  if (!claim.refused.empty()) return respond(error_line(claim.refused), true);
+  const MotionGate::Ticket ticket = claim.ticket;
   respond(encode(json{{"event", "accepted"}, {"check", true}, {"views", views}}), false);
   auto idle = [this] {
     verifying_ = false;
@@ -152,6 +138,9 @@ void Service::run_check_job(const Responder& respond, MotionGate::Ticket ticket,
     procedure::CheckSettings cs;
     cs.procedure = procedure_settings();
     cs.plan.views = views;
+    cs.plan.min_separation_m = config_.verify.min_separation_m;
+    cs.plan.min_separation_deg = config_.verify.min_separation_deg;
+    cs.false_alarm_rate = config_.verify.false_alarm_rate;
     spdlog::info("check of the stored result {} started ({} views)", stamp, views);
     const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);  // after an abort nothing is sent
     out = procedure::run_check(*gated, *camera_, detector_, cs, model, recorded, abort_, [this, &respond](const procedure::Progress& p) {

@@ -108,6 +108,10 @@ bool is_atomic_write_temporary(const std::filesystem::path& file);
 /// (ConfinedDir::remove_stale_temporaries on `dir`.)
 std::vector<std::filesystem::path> remove_stale_temporaries(const std::filesystem::path& dir);
 
+/// The time now, UTC, in a strftime format: "%Y%m%dT%H%M%SZ" names history entries and sessions,
+/// "%Y-%m-%dT%H:%M:%SZ" is ISO 8601 (records), "%Y-%m-%d %H:%M:%S UTC" is for people.
+std::string utc_now(const char* strftime_format);
+
 /// Reads a whole file; throws std::runtime_error naming the path.
 std::string read_file(const std::filesystem::path& path);
 

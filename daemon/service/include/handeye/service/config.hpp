@@ -80,6 +80,14 @@ struct ProcedureConfig {
   core::Pose flange_T_camera_guess = core::Pose::Identity();
 };
 
+/// A check of the stored result (verify, docs/daemon.md "The check"): its defaults and thresholds.
+struct VerifyConfig {
+  int views = 4;                     ///< views a check takes when the request names none (1-20)
+  double min_separation_m = 0.01;    ///< each apart from every recorded view by this in flange position ...
+  double min_separation_deg = 3.0;   ///< ... or this in orientation
+  double false_alarm_rate = 1e-3;    ///< how often an unchanged cell is called drifted
+};
+
 struct LimitsConfig {
   core::PlanLimits plan;
   double max_speed_m_s = 0.25;
@@ -124,6 +132,7 @@ struct Config {
   vision::MaskSpec mask;
   std::optional<core::Pose> base_T_mask;
   ProcedureConfig procedure;
+  VerifyConfig verify;
   LimitsConfig limits;
   std::filesystem::path state_dir = "/var/lib/handeye";
   std::filesystem::path presets_dir;  ///< where preset NAME.toml files live

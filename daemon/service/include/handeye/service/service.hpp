@@ -152,9 +152,14 @@ class Service {
   void cmd_grab(Call& call);       ///< commands/grab.cpp
   void cmd_calibrate(Call& call);  ///< commands/calibrate.cpp
   void cmd_verify(Call& call);     ///< commands/verify.cpp
-  /// Claims the robot for a calibration or a check (one at a time): "" when claimed, else why not
+  /// Claims the robot for a calibration or a check (one at a time) for the connection `owner`
+  /// (`detached`: its closing does not abort it): the run's motion ticket, or why not in `refused`
   /// ("calibrate: a check (verify) is running").
-  std::string claim_run(const std::string& cmd, bool check);
+  struct Claim {
+    std::string refused;
+    MotionGate::Ticket ticket = 0;
+  };
+  Claim claim_run(const std::string& cmd, bool check, std::uint64_t owner, bool detached);
   /// The daemon's values of the blocking-call rule (robot/blocking.hpp): reads and stops wait four
   /// robot.response_timeout_ms, a move its travel + procedure.settle_ms + 2 s, at most
   /// procedure.move_timeout_ms.
