@@ -157,8 +157,11 @@ StepResult Run::start() {
   if (StepResult stop = grab_and_detect(-1, first, points, reason)) return stop;
   if (!points) return Stop{OutcomeStatus::kMaskNotFound, "mask not found at the start pose: " + reason};
   const core::View v0{state_.start, *points};
-  single_ = core::single_view_pose(v0, s_.mask, s_.camera, reason);
-  if (!single_) return Stop{OutcomeStatus::kMaskNotFound, "start view gives no pose: " + reason};
+  try {
+    single_ = core::single_view_pose(v0, s_.mask, s_.camera);
+  } catch (const core::CalibrationError& e) {
+    return Stop{OutcomeStatus::kMaskNotFound, std::string("start view gives no pose: ") + e.what()};
+  }
   return std::nullopt;
 }
 

@@ -1,39 +1,29 @@
-// The verify command: a check of the stored result on new views (procedure/check.hpp), its record
-// in state_dir/checks.jsonl, and the comparison of a new result with the one it replaces.
+// verify: a check of the stored result on new views (procedure/check.hpp), its record in
+// state_dir/checks.jsonl, and the comparison of a new result with the one it replaces.
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <ctime>
 
+#include "../service_parts.hpp"
 #include "handeye/io/check_history.hpp"
 #include "handeye/io/session.hpp"
 #include "handeye/service/service.hpp"
-#include "service_parts.hpp"
 
 namespace handeye::service {
 
 namespace {
 
 using json = nlohmann::ordered_json;
+using wire::encode;
+using wire::error_line;
 
-constexpr std::size_t kMaxResultBytes = 16u << 20;
+constexpr std::size_t kMaxResultBytes = wire::kMaxStoredResultBytes;
 constexpr std::size_t kMaxSessionBytes = 64u << 20;
 constexpr std::size_t kMaxHistoryBytes = 1u << 20;  // about 2500 checks; the oldest are dropped
 constexpr const char* kHistoryFile = "checks.jsonl";
 constexpr int kMaxCheckViews = 20;
-
-std::string encode(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
-std::string error_line(const std::string& message) { return encode(json{{"ok", false}, {"error", message}}); }
-
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return b;
-}
 
 json figures_json(const core::PredictionCheck& c) {
   json views = json::array();
@@ -50,7 +40,7 @@ json figures_json(const core::PredictionCheck& c) {
 
 io::CheckRecord record_of(const procedure::CheckOutcome& out, const std::string& stamp) {
   io::CheckRecord r;
-  r.time_utc = utc_now();
+  r.time_utc = io::utc_now("%Y-%m-%dT%H:%M:%SZ");
   r.result = stamp;
   if (out.kind != procedure::CheckOutcome::Kind::kChecked || !out.check) {
     r.outcome = out.kind == procedure::CheckOutcome::Kind::kAborted ? "aborted" : "failed";
@@ -77,33 +67,25 @@ io::CheckRecord record_of(const procedure::CheckOutcome& out, const std::string&
 
 }  // namespace
 
-void Service::start_check(const Request& request, const Peer& peer, const Responder& respond) {
-  const json& req = request.body;
-  int views = 4;
+void Service::cmd_verify(Call& call) {
+  const json& req = call.req;
+  const Responder& respond = call.respond;
+  int views = config_.verify.views;
   if (const auto it = req.find("views"); it != req.end()) {
     if (!it->is_number_integer() || it->get<long long>() < 1 || it->get<long long>() > kMaxCheckViews) {
       return respond(error_line("verify: \"views\" must be an integer from 1 to " + std::to_string(kMaxCheckViews)), true);
     }
     views = it->get<int>();
   }
-  if (calibrating_.exchange(true)) {
-    return respond(error_line(verifying_ ? "verify: a check is already running" : "verify: a calibration is running"), true);
-  }
-  verifying_ = true;
-  abort_ = false;
-  const MotionGate::Ticket ticket = gate_.ticket();
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    calibration_owner_ = peer.connection;
-    calibration_detached_ = false;
-    calibration_ticket_ = ticket;
-  }
+  const Claim claim = claim_run(call.cmd, true, call.peer.connection, false);
+  if (!claim.refused.empty()) return respond(error_line(claim.refused), true);
+  const MotionGate::Ticket ticket = claim.ticket;
   respond(encode(json{{"event", "accepted"}, {"check", true}, {"views", views}}), false);
   auto idle = [this] {
     verifying_ = false;
     calibrating_ = false;
   };
-  const bool queued = enqueue({peer.connection, Job::Kind::kCalibration, false, ticket,
+  const bool queued = enqueue({call.peer.connection, Job::Kind::kCalibration, false, ticket,
                                [this, respond, ticket, views, idle] {
                                  try {
                                    run_check_job(respond, ticket, views);
@@ -156,6 +138,9 @@ void Service::run_check_job(const Responder& respond, MotionGate::Ticket ticket,
     procedure::CheckSettings cs;
     cs.procedure = procedure_settings();
     cs.plan.views = views;
+    cs.plan.min_separation_m = config_.verify.min_separation_m;
+    cs.plan.min_separation_deg = config_.verify.min_separation_deg;
+    cs.false_alarm_rate = config_.verify.false_alarm_rate;
     spdlog::info("check of the stored result {} started ({} views)", stamp, views);
     const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);  // after an abort nothing is sent
     out = procedure::run_check(*gated, *camera_, detector_, cs, model, recorded, abort_, [this, &respond](const procedure::Progress& p) {
@@ -244,18 +229,17 @@ std::string Service::stamp_of_stored(const std::string& result_text) const {
   return {};
 }
 
-std::string Service::with_comparison(const std::string& text) const {
+std::optional<Service::Comparison> Service::compare_with_stored(const core::CalibrationResult& result) const {
   try {
     const auto previous = dirs_->root.read_file("result.json", kMaxResultBytes);
-    if (!previous) return text;
+    if (!previous) return std::nullopt;
     const io::StoredResult prev = io::parse_result(*previous, (dirs_->root.path() / "result.json").string());
-    const io::StoredResult cur = io::parse_result(text, "new result");
-    const core::ResultComparison c = core::compare_results(prev.flange_T_camera, prev.stddev.rotation_deg, prev.stddev.translation_m,
-                                                           cur.flange_T_camera, cur.stddev.rotation_deg, cur.stddev.translation_m);
-    return io::with_since_previous(text, c, stamp_of_stored(*previous));
+    return Comparison{core::compare_results(prev.flange_T_camera, prev.stddev.rotation_deg, prev.stddev.translation_m,
+                                            result.flange_T_camera, result.stddev.rotation_deg, result.stddev.translation_m),
+                      stamp_of_stored(*previous)};
   } catch (const std::exception& e) {  // no comparison is no reason to lose the new result
     spdlog::warn("the new result is not compared with the previous one: {}", e.what());
-    return text;
+    return std::nullopt;
   }
 }
 
