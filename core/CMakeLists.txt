@@ -15,6 +15,7 @@ add_library(handeye_core
   src/calibrate.cpp
   src/synthetic.cpp
   src/plan.cpp
+  src/rotation_freedom.cpp
   src/verify.cpp
   src/next_view.cpp
 )

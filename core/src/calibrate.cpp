@@ -299,8 +299,27 @@ LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int
   return out;
 }
 
-void check_rotations(const CalibrationProblem& p, const std::vector<int>& usable) {
-  std::vector<Eigen::Vector3d> axes;
+// What the views cannot determine of flange_T_camera's translation with the mask pose unknown,
+// from their relative rotations (calibrate.hpp): the flange axes and why; none when they rotate
+// about two axes.
+struct Unobservable {
+  CalibrationErrorKind kind = CalibrationErrorKind::kNoRotation;
+  std::vector<int> axes;  // flange x, y, z
+  std::string why;
+};
+
+const char* const kTranslationNames[3] = {"flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz"};
+
+std::string fmt_fixed(double v, int precision) {
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(precision);
+  s << v;
+  return s.str();
+}
+
+Unobservable unobservable_translation(const CalibrationProblem& p, const std::vector<int>& usable) {
+  std::vector<Eigen::Vector3d> axes, flange_axes;  // unit rotation axes: base frame, first view's flange frame
   double max_angle = 0.0;
   for (std::size_t a = 0; a < usable.size(); ++a) {
     for (std::size_t b = a + 1; b < usable.size(); ++b) {
@@ -308,31 +327,112 @@ void check_rotations(const CalibrationProblem& p, const std::vector<int>& usable
       const Eigen::Matrix3d Rb = p.views[usable[b]].base_T_flange.linear();
       const Eigen::Vector3d w = matrix_to_rotation_vector(Ra.transpose() * Rb);
       max_angle = std::max(max_angle, w.norm());
-      if (w.norm() > 2.0 * kDeg) axes.push_back(Ra * w.normalized());  // in the base frame
-    }
-  }
-  if (max_angle < 2.0 * kDeg) {
-    throw CalibrationError(CalibrationErrorKind::kNoRotation,
-                           "the mask pose is unknown (no base_T_mask) and the flange does not rotate between "
-                           "views (largest rotation " + std::to_string(max_angle / kDeg) +
-                               " deg): translations fix the camera's rotation but not its position; add views "
-                               "rotated about two different axes, or teach base_T_mask");
-  }
-  bool two_axes = false;
-  for (std::size_t i = 0; i < axes.size() && !two_axes; ++i) {
-    for (std::size_t j = i + 1; j < axes.size(); ++j) {
-      if (axes[i].cross(axes[j]).norm() > std::sin(5.0 * kDeg)) {
-        two_axes = true;
-        break;
+      if (w.norm() > 2.0 * kDeg) {
+        axes.push_back(Ra * w.normalized());
+        flange_axes.push_back(w.normalized());
       }
     }
   }
-  if (!two_axes) {
-    throw CalibrationError(CalibrationErrorKind::kSingleRotationAxis,
-                           "the mask pose is unknown and every rotation between views is about one axis: the "
-                           "camera position along that axis is not observable; add views rotated about a "
-                           "second axis");
+  Unobservable u;
+  if (max_angle < 2.0 * kDeg) {
+    u.axes = {0, 1, 2};
+    u.why = "the flange does not rotate between views (largest rotation " + fmt_fixed(max_angle / kDeg, 3) +
+            " deg): translations fix the camera's rotation, but its position trades one for one with the mask's";
+    return u;
   }
+  for (std::size_t i = 0; i < axes.size(); ++i) {
+    for (std::size_t j = i + 1; j < axes.size(); ++j) {
+      if (axes[i].cross(axes[j]).norm() > std::sin(5.0 * kDeg)) return {};
+    }
+  }
+  // One axis u (base): R_k^T u is the same flange direction in every view; a move along it is not seen.
+  const Eigen::Vector3d d = p.views[usable.front()].base_T_flange.linear().transpose() * axes.front();
+  int nearest = 0;
+  d.cwiseAbs().maxCoeff(&nearest);
+  u.kind = CalibrationErrorKind::kSingleRotationAxis;
+  u.axes = {nearest};
+  u.why = "every rotation between views is about one axis (flange direction (" + fmt_fixed(d.x(), 2) + ", " +
+          fmt_fixed(d.y(), 2) + ", " + fmt_fixed(d.z(), 2) + ")): the camera's position along it trades one for one "
+          "with the mask's";
+  return u;
+}
+
+// The components to hold (given values), or the refusal naming those not given.
+std::array<std::optional<double>, 3> held_translation(const CalibrationProblem& p, const std::vector<int>& usable,
+                                                      const CalibrationOptions& options, CalibrationResult& result) {
+  std::array<std::optional<double>, 3> held;
+  const Unobservable u = unobservable_translation(p, usable);
+  std::vector<std::string> missing;
+  for (const int i : u.axes) {
+    const auto& given = options.given_flange_translation_m[static_cast<std::size_t>(i)];
+    if (given) {
+      held[static_cast<std::size_t>(i)] = given;
+      result.held.push_back({kTranslationNames[i], *given, "given", u.why});
+    } else {
+      missing.emplace_back(kTranslationNames[i]);
+    }
+  }
+  if (missing.empty()) return held;
+  std::string names;
+  for (const std::string& m : missing) names += (names.empty() ? "" : ", ") + m;
+  throw CalibrationError(u.kind,
+                         "the mask pose is unknown (no base_T_mask) and " + u.why + ": " + names +
+                             (missing.size() > 1 ? " are" : " is") + " not observable; teach base_T_mask, give " +
+                             (missing.size() > 1 ? "their values" : "its value") +
+                             (u.kind == CalibrationErrorKind::kSingleRotationAxis ? ", or add views rotated about a second axis"
+                                                                                  : ", or add views rotated about two different axes"),
+                         missing);
+}
+
+// A X = Z B with flange_T_camera's translation components `held` at their values (the others and
+// the mask pose unknown), for views that cannot determine them: the translation relation
+//   R_A,k t_X + t_A,k = Z_R t_B,k + t_Z
+// is linear in vec(Z_R), the free components of t_X and t_Z; Z_R is the nearest rotation of its
+// solution, R_X the average of R_A,k^T Z_R R_B,k, then the translations again with Z_R.
+std::pair<Pose, Pose> solve_ax_zb_held(const std::vector<Pose>& A, const std::vector<Pose>& B,
+                                       const std::array<std::optional<double>, 3>& held) {
+  std::vector<int> free;
+  Eigen::Vector3d given = Eigen::Vector3d::Zero();
+  for (int i = 0; i < 3; ++i) {
+    if (held[static_cast<std::size_t>(i)]) {
+      given[i] = *held[static_cast<std::size_t>(i)];
+    } else {
+      free.push_back(i);
+    }
+  }
+  const int n = static_cast<int>(A.size()), nf = static_cast<int>(free.size());
+  Eigen::MatrixXd M = Eigen::MatrixXd::Zero(3 * n, 12 + nf);
+  Eigen::VectorXd rhs(3 * n);
+  for (int k = 0; k < n; ++k) {
+    const Eigen::Vector3d b = B[static_cast<std::size_t>(k)].translation();
+    const Eigen::Matrix3d RA = A[static_cast<std::size_t>(k)].linear();
+    for (int j = 0; j < 3; ++j) M.block<3, 3>(3 * k, 3 * j) = b[j] * Eigen::Matrix3d::Identity();  // Z_R b
+    M.block<3, 3>(3 * k, 9) = Eigen::Matrix3d::Identity();
+    for (int f = 0; f < nf; ++f) M.block<3, 1>(3 * k, 12 + f) = -RA.col(free[static_cast<std::size_t>(f)]);
+    rhs.segment<3>(3 * k) = A[static_cast<std::size_t>(k)].translation() + RA * given;
+  }
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(M);
+  if (qr.rank() < M.cols()) {
+    throw CalibrationError(CalibrationErrorKind::kParallelTranslations,
+                           "the mask pose is unknown and the camera positions seen from the mask do not span three "
+                           "dimensions: add views translated towards or away from the mask and sideways");
+  }
+  const Eigen::VectorXd x = qr.solve(rhs);
+  const Eigen::Matrix3d RZ = nearest_rotation(Eigen::Map<const Eigen::Matrix3d>(x.data()));
+  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+  for (int k = 0; k < n; ++k) sum += A[static_cast<std::size_t>(k)].linear().transpose() * RZ * B[static_cast<std::size_t>(k)].linear();
+  const Eigen::Matrix3d RX = nearest_rotation(sum);
+  Eigen::MatrixXd T = Eigen::MatrixXd::Zero(3 * n, 3 + nf);
+  for (int k = 0; k < n; ++k) {
+    const Eigen::Matrix3d RA = A[static_cast<std::size_t>(k)].linear();
+    T.block<3, 3>(3 * k, 0) = Eigen::Matrix3d::Identity();
+    for (int f = 0; f < nf; ++f) T.block<3, 1>(3 * k, 3 + f) = -RA.col(free[static_cast<std::size_t>(f)]);
+    rhs.segment<3>(3 * k) = A[static_cast<std::size_t>(k)].translation() + RA * given - RZ * B[static_cast<std::size_t>(k)].translation();
+  }
+  const Eigen::VectorXd t = T.colPivHouseholderQr().solve(rhs);
+  Eigen::Vector3d tX = given;
+  for (int f = 0; f < nf; ++f) tX[free[static_cast<std::size_t>(f)]] = t[3 + f];
+  return {make_pose(RX, tX), make_pose(RZ, t.head<3>())};
 }
 
 }  // namespace
@@ -437,7 +537,7 @@ std::vector<int> usable_views(const CalibrationProblem& problem, const Calibrati
 // Each view alone, one focal length for all, then A X = Z B (mask unknown) or the average of
 // eq. 18 (mask taught). Returns the views that gave a linear pose.
 std::vector<int> per_view_linear(const CalibrationProblem& problem, const std::vector<int>& usable,
-                                 CalibrationResult& result) {
+                                 const std::array<std::optional<double>, 3>& held, CalibrationResult& result) {
   const bool taught = problem.base_T_mask.has_value();
   // One focal length for all: the median of the views that observe it (robust to a near
   // fronto-parallel view whose estimate is poor), and every view again with it.
@@ -476,10 +576,11 @@ std::vector<int> per_view_linear(const CalibrationProblem& problem, const std::v
     if (A.size() < 3) {
       throw CalibrationError(CalibrationErrorKind::kTooFewViews, "the mask pose is unknown: fewer than 3 views gave a linear pose");
     }
-    const auto [X, Z] = solve_ax_zb(A, B);
+    const bool holding = held[0] || held[1] || held[2];
+    const auto [X, Z] = holding ? solve_ax_zb_held(A, B, held) : solve_ax_zb(A, B);
     result.linear.flange_T_camera = X;
     result.linear.base_T_mask = Z;
-    result.linear.method = "per_view_axzb";
+    result.linear.method = holding ? "per_view_axzb_held" : "per_view_axzb";
   }
   return kept;
 }
@@ -500,7 +601,8 @@ std::vector<int> linear_stage(const CalibrationProblem& problem, const Calibrati
       throw CalibrationError(CalibrationErrorKind::kTooFewViews,
                              "the mask pose is unknown: at least 3 usable views are needed, have " + std::to_string(usable.size()));
     }
-    check_rotations(problem, usable);
+    const std::array<std::optional<double>, 3> held = held_translation(problem, usable, options, result);
+    return per_view_linear(problem, usable, held, result);
   } else if (usable.size() < 2) {
     throw CalibrationError(CalibrationErrorKind::kTooFewViews,
                            "at least 2 usable views are needed (one view cannot tell flange_T_camera from that "
@@ -508,12 +610,15 @@ std::vector<int> linear_stage(const CalibrationProblem& problem, const Calibrati
   } else if (translation_only && group.size() >= 2 && !options.force_per_view_linear) {
     result.linear = virtual_target(problem, group);  // refuses with the reason
   }
-  return per_view_linear(problem, usable, result);
+  return per_view_linear(problem, usable, {}, result);
 }
 
+// The solve's options; flange translation components are held where options.given_flange_translation_m
+// has a value (calibrate() keeps only those the views cannot determine).
 RefineOptions refine_options(const CalibrationOptions& options, bool taught, const CameraModelSpec& spec) {
   RefineOptions ro;
   ro.estimate_mask_pose = !taught;
+  for (std::size_t i = 0; i < 3; ++i) ro.hold_flange_translation[i] = options.given_flange_translation_m[i].has_value();
   ro.intrinsics = spec;
   ro.huber_threshold_px = options.huber_threshold_px;
   ro.noise = options.noise;
@@ -647,6 +752,8 @@ void fill_stddevs(CalibrationResult& result, bool taught) {
   const RefineResult& r = result.refinement;
   for (std::size_t i = 0; i < r.names.size(); ++i) {
     const double v = r.covariance(static_cast<int>(i), static_cast<int>(i));
+    const bool held = std::any_of(result.held.begin(), result.held.end(), [&](const HeldParameter& h) { return h.name == r.names[i]; });
+    if (held) continue;  // not estimated: its stddev is 0 and result.held says so
     if (!(v > 0) || !std::isfinite(v)) {
       throw CalibrationError(CalibrationErrorKind::kNotDetermined,
                              "the views cannot determine " + r.names[i] + " (its variance is " + std::to_string(v) +
@@ -715,12 +822,59 @@ std::optional<CalibrationResult> without_outlier_views(const CalibrationProblem&
 
 }  // namespace
 
+namespace {
+
+// The options the solve runs with: given translation components kept only where held.
+CalibrationOptions solve_options_of(const CalibrationOptions& options, const CalibrationResult& result) {
+  CalibrationOptions o = options;
+  for (std::size_t i = 0; i < 3; ++i) {
+    const bool held = std::any_of(result.held.begin(), result.held.end(),
+                                  [&](const HeldParameter& h) { return h.name == kTranslationNames[i]; });
+    if (!held) o.given_flange_translation_m[i].reset();
+  }
+  return o;
+}
+
+// What was held, given values that were not needed, and views rotating beyond the arm's freedom.
+std::vector<std::string> restriction_notes(const CalibrationProblem& problem, const CalibrationOptions& options,
+                                           const CalibrationResult& result) {
+  std::vector<std::string> notes;
+  for (const HeldParameter& h : result.held) {
+    notes.push_back("held fixed: " + h.name + " = " + fmt_fixed(h.value, 4) + " m (" + h.origin + "; not estimated, no stddev): " +
+                    h.why);
+  }
+  for (std::size_t i = 0; i < 3; ++i) {
+    const auto& g = options.given_flange_translation_m[i];
+    if (!g) continue;
+    const bool held = std::any_of(result.held.begin(), result.held.end(), [&](const HeldParameter& h) { return h.name == kTranslationNames[i]; });
+    if (!held) {
+      notes.push_back(std::string("the given ") + kTranslationNames[i] + " (" + fmt_fixed(*g, 4) +
+                      " m) was not needed: the views determine it, and it is estimated (" +
+                      fmt_fixed(result.flange_T_camera.translation()[static_cast<Eigen::Index>(i)], 4) + " m)");
+    }
+  }
+  double excess = 0.0;
+  for (const int k : result.views_used_index) {
+    excess = std::max(excess, rotation_freedom_excess_deg(problem.views[static_cast<std::size_t>(k)].base_T_flange.linear(),
+                                                          problem.views[static_cast<std::size_t>(result.views_used_index.front())].base_T_flange.linear(),
+                                                          options.rotation));
+  }
+  if (excess > 0.5) {
+    notes.push_back("the views rotate " + fmt_fixed(excess, 2) + " deg beyond what rotation = \"" + to_string(options.rotation) +
+                    "\" allows: check limits.rotation");
+  }
+  return notes;
+}
+
+}  // namespace
+
 CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options) {
   check_problem(problem);
   CalibrationResult result;
   const bool taught = problem.base_T_mask.has_value();
   result.mask_pose_estimated = !taught;
   const std::vector<int> usable = linear_stage(problem, options, usable_views(problem, options, result), result);
+  const CalibrationOptions solve = solve_options_of(options, result);
 
   CalibrationProblem used = problem;
   used.views.clear();
@@ -731,22 +885,22 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
   start.flange_T_camera = result.linear.flange_T_camera;
   start.base_T_mask = result.linear.base_T_mask;
   start.camera = problem.camera;
-  if (options.intrinsics.focal_length != IntrinsicSetting::kHold) start.camera.focal_length_px = result.linear.focal_length_px;
+  if (solve.intrinsics.focal_length != IntrinsicSetting::kHold) start.camera.focal_length_px = result.linear.focal_length_px;
 
-  const std::optional<CameraModelSpec> given = given_model(options);
+  const std::optional<CameraModelSpec> given = given_model(solve);
   if (given) {
-    result.model = given_camera_model(*given, options.intrinsics, options.reuse_model.has_value());
-    const RefineOptions ro = refine_options(options, taught, *given);
-    result.refinement = options.refine ? refine(used, start, ro) : evaluate(used, start, ro);
+    result.model = given_camera_model(*given, solve.intrinsics, solve.reuse_model.has_value());
+    const RefineOptions ro = refine_options(solve, taught, *given);
+    result.refinement = solve.refine ? refine(used, start, ro) : evaluate(used, start, ro);
   } else {
-    ModelSolve m = solve_choosing_model(used, start, options, taught);
+    ModelSolve m = solve_choosing_model(used, start, solve, taught);
     result.model = std::move(m.choice);
     result.refinement = std::move(m.fit);
   }
   // The camera model stays the one the noise model chose: its score weighs each view's pose-like
   // error by its variance, so it judges the intrinsics on what the views show within themselves.
-  choose_weighting(used, options, taught, result);
-  result.refined = options.refine;
+  choose_weighting(used, solve, taught, result);
+  result.refined = solve.refine;
   const RefineResult& r = result.refinement;
   result.flange_T_camera = r.parameters.flange_T_camera;
   result.base_T_mask = r.parameters.base_T_mask;
@@ -765,6 +919,7 @@ CalibrationResult calibrate(const CalibrationProblem& problem, const Calibration
   result.weakest = weakest_direction(result, used);
   result.verdict = verdict_of(result.budget);
   result.notes = operator_notes(result);
+  for (std::string& n : restriction_notes(problem, options, result)) result.notes.push_back(std::move(n));
   return result;
 }
 
@@ -784,7 +939,9 @@ void jackknife(LeaveOneOut& out, const std::vector<Eigen::Matrix<double, 6, 1>>&
   out.jackknife_rotation_deg = se.head<3>();
   out.jackknife_translation_m = se.tail<3>();
   out.jackknife_ratio_rotation = se.head<3>().cwiseQuotient(sd.rotation_deg);
-  out.jackknife_ratio_translation = se.tail<3>().cwiseQuotient(sd.translation_m);
+  for (int a = 0; a < 3; ++a) {
+    out.jackknife_ratio_translation[a] = sd.translation_m[a] > 0 ? se[3 + a] / sd.translation_m[a] : 0.0;  // 0: held
+  }
 }
 
 }  // namespace
@@ -815,7 +972,9 @@ LeaveOneOut leave_one_out(const CalibrationProblem& problem, const CalibrationRe
       v.translation_m = dt.norm();
       for (int a = 0; a < 3; ++a) {
         v.normalised = std::max(v.normalised, std::abs(dw[a]) / full.stddev.rotation_deg[a]);
-        v.normalised = std::max(v.normalised, std::abs(dt[a]) / full.stddev.translation_m[a]);
+        if (full.stddev.translation_m[a] > 0) {  // 0: held (not estimated)
+          v.normalised = std::max(v.normalised, std::abs(dt[a]) / full.stddev.translation_m[a]);
+        }
       }
       Eigen::Matrix<double, 6, 1> f;
       f << dw, dt;

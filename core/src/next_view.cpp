@@ -26,13 +26,26 @@ Pose spun_and_moved(const Pose& base_T_camera, double spin_rad, double dz_m) {
   return p;
 }
 
+/// The start camera turned about the vertical line (base z) through the mask centre.
+Pose turned_about_base_z(const Pose& base_T_camera, const Eigen::Vector3d& centre, double yaw_rad) {
+  Pose turn = Pose::Identity();
+  turn.linear() = axis_rotation(Axis::kZ, yaw_rad);
+  turn.translation() = centre - turn.linear() * centre;
+  return turn * base_T_camera;
+}
+
 /// The camera poses (before spins and distance changes): the start and orbits about the mask
 /// centre at the start distance, looking at it, keeping the start's x axis as far as possible.
 std::vector<Pose> viewpoints(const PlanScene& scene, const CandidateOptions& o) {
   const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
   std::vector<Pose> out = {start_camera};
-  if (!o.allowed.tilt) return out;
   const Eigen::Vector3d centre = mask_centre(scene);
+  if (o.allowed.yaw) {
+    for (const double yaw : {o.yaw_deg, -o.yaw_deg, 0.5 * o.yaw_deg, -0.5 * o.yaw_deg}) {
+      out.push_back(turned_about_base_z(start_camera, centre, yaw * kDeg));
+    }
+  }
+  if (!o.allowed.tilt) return out;
   const Eigen::Vector3d c0 = start_camera.translation();
   const double dist = (centre - c0).norm();
   const Eigen::Vector3d back = (c0 - centre).normalized();
@@ -64,6 +77,15 @@ double gain(const NextView& v, NextViewCriterion criterion) {
 }
 
 }  // namespace
+
+AllowedMotions allowed_motions(RotationFreedom freedom) {
+  switch (freedom) {
+    case RotationFreedom::kFree: return {};
+    case RotationFreedom::kNone: return {false, false, false};
+    case RotationFreedom::kAboutBaseZ: return {false, false, true};
+  }
+  return {false, false, false};
+}
 
 std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions& o) {
   std::vector<double> spins = {0.0};
@@ -127,6 +149,11 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
   parameters_ = {estimate.flange_T_camera, estimate.base_T_mask, estimate.camera};
   options_.estimate_mask_pose = estimate.mask_pose_estimated;
   options_.intrinsics = estimate.model.chosen;
+  for (const HeldParameter& h : estimate.held) {  // held: not in the information (refine.hpp)
+    for (std::size_t i = 0; i < 3; ++i) {
+      if (h.name == std::string("flange_T_camera.t") + "xyz"[i]) options_.hold_flange_translation[i] = true;
+    }
+  }
   const RefineResult& r = estimate.refinement;
   sigma_px_ = r.sigma_px;
   // The flange pose error enters as the solve weighted it: not at all with the pixel-only weighting.
@@ -138,7 +165,10 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
   const int p = static_cast<int>(blocks.empty() ? 0 : blocks.front().rows());
   H_ = Eigen::MatrixXd::Zero(p, p);
   for (const auto& b : blocks) H_ += b;
-  if (p < 6 || Eigen::LLT<Eigen::MatrixXd>(H_).info() != Eigen::Success) {
+  for (int i = 0; i < p; ++i) {
+    if (i < 3 || i > 5 || !options_.hold_flange_translation[static_cast<std::size_t>(i - 3)]) free_.push_back(i);
+  }
+  if (p < 6 || Eigen::LLT<Eigen::MatrixXd>(Eigen::MatrixXd(H_(free_, free_))).info() != Eigen::Success) {
     throw CalibrationError(CalibrationErrorKind::kNotDetermined, "the views so far do not determine the unknowns");
   }
   candidate_ = used;
@@ -149,9 +179,12 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
 }
 
 Matrix6d CovariancePredictor::corner_of(const Eigen::MatrixXd& H) const {
-  const Eigen::LLT<Eigen::MatrixXd> llt(H);
+  const Eigen::LLT<Eigen::MatrixXd> llt(Eigen::MatrixXd(H(free_, free_)));
   if (llt.info() != Eigen::Success) return Matrix6d::Constant(INFINITY);
-  const Eigen::MatrixXd cov = llt.solve(Eigen::MatrixXd::Identity(H.rows(), H.cols()));
+  const auto n = static_cast<Eigen::Index>(free_.size());
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(H.rows(), H.cols());  // held components: 0
+  const Eigen::MatrixXd inverse = llt.solve(Eigen::MatrixXd::Identity(n, n));
+  cov(free_, free_) = inverse;
   return cov.topLeftCorner<6, 6>();
 }
 
@@ -200,6 +233,10 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   bool any = false;
   CandidateOptions candidates = options.candidates;
   if (candidates.distance_range_m <= 0) candidates.distance_range_m = limits.max_distance_from_start_m;
+  const AllowedMotions arm = allowed_motions(limits.rotation);
+  candidates.allowed.tilt = candidates.allowed.tilt && arm.tilt;
+  candidates.allowed.spin = candidates.allowed.spin && arm.spin;
+  candidates.allowed.yaw = candidates.allowed.yaw && arm.yaw;
   for (const Pose& p : view_candidates(live, candidates)) {
     ++out.candidates;
     const PoseCheck c = check_view_pose(p, live, limits, options.margin_px);

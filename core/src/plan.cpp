@@ -17,6 +17,105 @@ std::string fmt(double v, int precision = 3) {
   return s.str();
 }
 
+constexpr double kDeg = M_PI / 180.0;
+
+// The paper's translation pattern along the camera's axes: the start, then single-axis moves, then
+// diagonals, each at the full and half step, alternating signs so that the set spans three
+// directions early.
+std::vector<Eigen::Vector3d> translation_steps(double s) {
+  std::vector<Eigen::Vector3d> steps = {{0, 0, 0}};
+  for (double f : {1.0, 0.5}) {
+    for (const Eigen::Vector3d& d : {Eigen::Vector3d(1, 0, 0), Eigen::Vector3d(0, 1, 0), Eigen::Vector3d(0, 0, 1),
+                                     Eigen::Vector3d(-1, 0, 0), Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)}) {
+      steps.push_back(f * s * d);
+    }
+    for (int sx : {1, -1})
+      for (int sy : {1, -1})
+        for (int sz : {1, -1}) steps.push_back(f * s * Eigen::Vector3d(sx, sy, sz) / std::sqrt(3.0));
+  }
+  return steps;
+}
+
+Eigen::Vector3d mask_centre(const PlanScene& scene) {
+  return scene.base_T_mask *
+         Eigen::Vector3d((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
+}
+
+std::vector<Pose> translation_candidates(const PlanScene& scene, double step_m) {
+  const Eigen::Matrix3d base_R_camera = scene.start_base_T_flange.linear() * scene.flange_T_camera.linear();
+  std::vector<Pose> out;
+  for (const auto& d : translation_steps(step_m)) {
+    Pose p = scene.start_base_T_flange;
+    p.translation() += base_R_camera * d;
+    out.push_back(p);
+  }
+  return out;
+}
+
+// The start turned about the vertical line (base z) through the mask centre by yaw_rad, then moved
+// by step_m along the turned camera's viewing axis.
+Pose turned_about_base_z(const PlanScene& scene, double yaw_rad, double step_m) {
+  const Eigen::Vector3d c = mask_centre(scene);
+  Eigen::Vector3d vertical_point = c;
+  vertical_point.z() = 0.0;  // the line through c along base z
+  Pose turn = Pose::Identity();
+  turn.linear() = axis_rotation(Axis::kZ, yaw_rad);
+  turn.translation() = vertical_point - turn.linear() * vertical_point;
+  Pose p = turn * scene.start_base_T_flange;
+  p.translation() += (p.linear() * scene.flange_T_camera.linear()).col(2) * step_m;
+  return p;
+}
+
+// kAboutBaseZ: the translation steps interleaved with turns about base z (see plan.hpp).
+std::vector<Pose> about_base_z_candidates(const PlanScene& scene, const PlanOptions& options) {
+  const std::vector<Pose> moves = translation_candidates(scene, options.translation_m);
+  const double y = options.yaw_deg * kDeg, s = options.translation_m;
+  const std::vector<Pose> turns = {
+      turned_about_base_z(scene, y, 0.0),         turned_about_base_z(scene, -y, 0.0),
+      turned_about_base_z(scene, 0.5 * y, s),     turned_about_base_z(scene, -0.5 * y, -s),
+      turned_about_base_z(scene, y, -s),          turned_about_base_z(scene, -y, s),
+      turned_about_base_z(scene, 0.5 * y, -s),    turned_about_base_z(scene, -0.5 * y, s),
+      turned_about_base_z(scene, 0.75 * y, 0.0),  turned_about_base_z(scene, -0.75 * y, 0.0)};
+  // start, +x, +y, +z, two turns, -x, -y, -z, then turns and moves alternately.
+  std::vector<Pose> out(moves.begin(), moves.begin() + 4);
+  out.insert(out.end(), turns.begin(), turns.begin() + 2);
+  out.insert(out.end(), moves.begin() + 4, moves.begin() + 7);
+  std::size_t m = 7, t = 2;
+  while (m < moves.size() || t < turns.size()) {
+    if (t < turns.size()) out.push_back(turns[t++]);
+    if (m < moves.size()) out.push_back(moves[m++]);
+  }
+  return out;
+}
+
+// kTilted: orbit the mask centre at the start distance; keep the start spin about the viewing axis.
+std::vector<Pose> tilted_candidates(const PlanScene& scene, const PlanOptions& options) {
+  const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
+  const Eigen::Vector3d centre = mask_centre(scene);
+  const Eigen::Vector3d c0 = start_camera.translation();
+  const double dist = (centre - c0).norm();
+  const Eigen::Vector3d back = (c0 - centre).normalized();  // from the mask to the camera
+  const Eigen::Vector3d x_hint = start_camera.linear().col(0);
+  std::vector<Pose> out = {scene.start_base_T_flange};
+  const int azimuths = 8;
+  for (double tilt_scale : {1.0, 0.5, 1.5}) {
+    const double tilt = options.tilt_deg * tilt_scale * kDeg;
+    for (int a = 0; a < azimuths; ++a) {
+      const double az = 2 * M_PI * (a + (tilt_scale == 1.0 ? 0.0 : 0.5)) / azimuths;
+      const Eigen::Vector3d e1 = back.unitOrthogonal(), e2 = back.cross(e1);
+      const Eigen::Vector3d dir = std::cos(tilt) * back + std::sin(tilt) * (std::cos(az) * e1 + std::sin(az) * e2);
+      const Eigen::Vector3d pos = centre + dist * dir;
+      const Eigen::Vector3d z = (centre - pos).normalized();
+      Eigen::Vector3d x = x_hint - x_hint.dot(z) * z;
+      x.normalize();
+      Eigen::Matrix3d R;
+      R << x, z.cross(x), z;
+      out.push_back(make_pose(R, pos) * scene.flange_T_camera.inverse());
+    }
+  }
+  return out;
+}
+
 }  // namespace
 
 PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, const PlanLimits& limits,
@@ -46,6 +145,12 @@ PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, con
                fmt(limits.max_rotation_from_start_deg, 1) + " deg)";
     return c;
   }
+  const double excess = rotation_freedom_excess_deg(base_T_flange.linear(), scene.start_base_T_flange.linear(), limits.rotation);
+  if (excess > limits.rotation_freedom_tolerance_deg) {
+    c.reason = "flange orientation departs " + fmt(excess, 6) + " deg from what limits.rotation = \"" +
+               to_string(limits.rotation) + "\" allows from the start pose";
+    return c;
+  }
   const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
   for (int r = 0; r < scene.mask.rows; ++r) {
     for (int col = 0; col < scene.mask.cols; ++col) {
@@ -71,53 +176,12 @@ PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, con
 Plan plan_views(const PlanScene& scene, const PlanLimits& limits, const PlanOptions& options) {
   Plan plan;
   std::vector<Pose> candidates;
-  const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
-  const Eigen::Matrix3d base_R_camera = start_camera.linear();
-  if (options.kind == PlanOptions::Kind::kTranslations) {
-    // Steps along the camera's axes: the start, then single-axis moves, then diagonals, each at
-    // the full and half step, alternating signs so that the set spans three directions early.
-    const double s = options.translation_m;
-    std::vector<Eigen::Vector3d> steps = {{0, 0, 0}};
-    for (double f : {1.0, 0.5}) {
-      for (const Eigen::Vector3d& d : {Eigen::Vector3d(1, 0, 0), Eigen::Vector3d(0, 1, 0), Eigen::Vector3d(0, 0, 1),
-                                       Eigen::Vector3d(-1, 0, 0), Eigen::Vector3d(0, -1, 0), Eigen::Vector3d(0, 0, -1)}) {
-        steps.push_back(f * s * d);
-      }
-      for (int sx : {1, -1})
-        for (int sy : {1, -1})
-          for (int sz : {1, -1}) steps.push_back(f * s * Eigen::Vector3d(sx, sy, sz) / std::sqrt(3.0));
-    }
-    for (const auto& d : steps) {
-      Pose p = scene.start_base_T_flange;
-      p.translation() += base_R_camera * d;
-      candidates.push_back(p);
-    }
+  if (limits.rotation == RotationFreedom::kAboutBaseZ) {
+    candidates = about_base_z_candidates(scene, options);
+  } else if (options.kind == PlanOptions::Kind::kTranslations || limits.rotation == RotationFreedom::kNone) {
+    candidates = translation_candidates(scene, options.translation_m);
   } else {
-    // Orbit the mask centre at the start distance; keep the start spin about the viewing axis.
-    const Eigen::Vector3d centre = scene.base_T_mask * Eigen::Vector3d((scene.mask.cols - 1) * scene.mask.pitch_m / 2,
-                                                                       (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
-    const Eigen::Vector3d c0 = start_camera.translation();
-    const double dist = (centre - c0).norm();
-    const Eigen::Vector3d back = (c0 - centre).normalized();  // from the mask to the camera
-    const Eigen::Vector3d x_hint = base_R_camera.col(0);
-    candidates.push_back(scene.start_base_T_flange);
-    const int azimuths = 8;
-    for (double tilt_scale : {1.0, 0.5, 1.5}) {
-      const double tilt = options.tilt_deg * tilt_scale * M_PI / 180.0;
-      for (int a = 0; a < azimuths; ++a) {
-        const double az = 2 * M_PI * (a + (tilt_scale == 1.0 ? 0.0 : 0.5)) / azimuths;
-        const Eigen::Vector3d e1 = back.unitOrthogonal(), e2 = back.cross(e1);
-        const Eigen::Vector3d dir = std::cos(tilt) * back + std::sin(tilt) * (std::cos(az) * e1 + std::sin(az) * e2);
-        const Eigen::Vector3d pos = centre + dist * dir;
-        const Eigen::Vector3d z = (centre - pos).normalized();
-        Eigen::Vector3d x = x_hint - x_hint.dot(z) * z;
-        x.normalize();
-        Eigen::Matrix3d R;
-        R << x, z.cross(x), z;
-        const Pose base_T_camera = make_pose(R, pos);
-        candidates.push_back(base_T_camera * scene.flange_T_camera.inverse());
-      }
-    }
+    candidates = tilted_candidates(scene, options);
   }
   for (const Pose& p : candidates) {
     if (static_cast<int>(plan.base_T_flange.size()) >= options.views) break;

@@ -90,6 +90,9 @@ ReprojectionModel::ReprojectionModel(const CalibrationProblem& problem, const Re
     i_sx_ = next();
     names_.push_back("scale_factor_x");
   }
+  for (int i = 0; i < next(); ++i) {
+    if (i < 3 || i > 5 || !options_.hold_flange_translation[static_cast<std::size_t>(i - 3)]) free_.push_back(i);
+  }
 }
 
 ModelParameters ReprojectionModel::plus(const ModelParameters& base, const Eigen::VectorXd& x) const {
@@ -245,6 +248,30 @@ double objective(const Solve& st, const ModelParameters& p, const std::vector<Po
   return pix / st.sigma2 + prior;
 }
 
+// The Gram blocks of the free unknowns only (held ones removed: RefineOptions).
+ViewGram free_part(const ViewGram& g, const std::vector<int>& free) {
+  ViewGram out = g;
+  out.A = g.A(free, free);
+  out.C = g.C(free, Eigen::all);
+  out.a = g.a(free);
+  return out;
+}
+
+// A vector / matrix of the free unknowns written into the full order, held entries zero.
+Eigen::VectorXd embed(const Eigen::VectorXd& x, const ReprojectionModel& model) {
+  if (!model.holds_any()) return x;
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(model.num_parameters());
+  out(model.free_parameters()) = x;
+  return out;
+}
+Eigen::MatrixXd embed(const Eigen::MatrixXd& m, const ReprojectionModel& model) {
+  if (!model.holds_any()) return m;
+  Eigen::MatrixXd out = Eigen::MatrixXd::Zero(model.num_parameters(), model.num_parameters());
+  out(model.free_parameters(), model.free_parameters()) = m;
+  return out;
+}
+
+// Per view, the Gram blocks of the free unknowns.
 std::vector<ViewGram> grams(const Solve& st, bool weighted) {
   std::vector<ViewGram> out(st.problem.views.size());
   Eigen::MatrixXd buf;
@@ -254,6 +281,7 @@ std::vector<ViewGram> grams(const Solve& st, bool weighted) {
     st.model.linearise(k, st.p, d, weighted ? st.weights(k) : nullptr, buf);
     buf.col(np + 6) -= buf.middleCols(np, 6) * d;  // residual extrapolated to the reported pose
     out[static_cast<std::size_t>(k)] = detail::gram_of(buf, np);
+    if (st.model.holds_any()) out[static_cast<std::size_t>(k)] = free_part(out[static_cast<std::size_t>(k)], st.model.free_parameters());
   }
   return out;
 }
@@ -275,7 +303,7 @@ int levenberg_marquardt(Solve& st, int max_iterations, bool& converged) {
       if (mu > 1e12) break;
       continue;
     }
-    const ModelParameters p = st.model.plus(st.p, sol.d_theta);
+    const ModelParameters p = st.model.plus(st.p, embed(sol.d_theta, st.model));
     const double trial = objective(st, p, sol.delta);
     if (std::isfinite(trial) && trial <= cost) {
       const double gain = cost - trial;
@@ -437,9 +465,9 @@ std::vector<Eigen::VectorXd> residuals_and_folds(RefineResult& r, const Solve& s
     const Eigen::LLT<Eigen::MatrixXd> llt(sol.H - sol.view_H[static_cast<std::size_t>(k)]);
     if (llt.info() == Eigen::Success) {
       const Eigen::VectorXd dtheta = -llt.solve(G - sol.view_g[static_cast<std::size_t>(k)]);
-      loo = (e0 + buf.leftCols(np) * dtheta).squaredNorm();
+      loo = (e0 + buf.leftCols(np) * embed(dtheta, st.model)).squaredNorm();
       deviance = predictive_deviance(g[static_cast<std::size_t>(k)], dtheta, st.sigma2, st.s);
-      folds.push_back(dtheta);
+      folds.push_back(embed(dtheta, st.model));
     }
     r.view_loo_deviance.push_back(deviance);
     r.view_rms_px.push_back(n ? std::sqrt(s2 / n) : 0.0);
@@ -470,8 +498,13 @@ double view_scatter(RefineResult& r, const std::vector<Eigen::VectorXd>& folds) 
   for (const auto& f : folds) r.jackknife_covariance += (f - mean) * (f - mean).transpose();
   r.jackknife_covariance *= (n - 1.0) / n;
   double ratio = 0.0;
-  for (int i = 0; i < 6; ++i) ratio += r.jackknife_covariance(i, i) / r.covariance(i, i) / 6.0;
-  return ratio;
+  int axes = 0;
+  for (int i = 0; i < 6; ++i) {
+    if (!(r.covariance(i, i) > 0)) continue;  // held (RefineOptions::hold_flange_translation)
+    ratio += r.jackknife_covariance(i, i) / r.covariance(i, i);
+    ++axes;
+  }
+  return axes ? ratio / axes : 0.0;
 }
 
 // Fills the result from the solved state: covariance, variances, residuals, leave-one-out.
@@ -487,9 +520,9 @@ RefineResult finish(const Solve& st, const detail::RemlResult& reml, const Varia
                            "the data cannot determine every unknown (" + std::to_string(r.names.size()) +
                                " unknowns: " + r.names.front() + " ...): the reduced information matrix is singular");
   }
-  r.covariance = sol.covariance;
-  r.covariance_noise_model = sol.covariance;
-  r.covariance_from_pose_error = sol.covariance_pose;
+  r.covariance = embed(sol.covariance, st.model);
+  r.covariance_noise_model = r.covariance;
+  r.covariance_from_pose_error = embed(sol.covariance_pose, st.model);
   fill_variances(r, st, reml, plan);
   r.view_scatter_ratio = view_scatter(r, residuals_and_folds(r, st, g, sol));
   // Scaled only when the scatter exceeds what sampling alone gives: a jackknife variance over n
@@ -586,7 +619,7 @@ Eigen::MatrixXd cramer_rao_bound(const CalibrationProblem& problem, const ModelP
   st.s = detail::pose_sigmas(std::pow(flange.rotation_deg * kDeg, 2), std::pow(flange.translation_m, 2));
   const detail::MixedSolution sol = detail::solve_mixed(grams(st, false), st.sigma2, st.s, 0.0, detail::Statistics::kFull);
   if (!sol.ok) return Eigen::MatrixXd::Constant(model.num_parameters(), model.num_parameters(), INFINITY);
-  return sol.covariance;
+  return embed(sol.covariance, model);
 }
 
 std::vector<Eigen::MatrixXd> view_information(const CalibrationProblem& problem, const ModelParameters& parameters,
@@ -597,7 +630,7 @@ std::vector<Eigen::MatrixXd> view_information(const CalibrationProblem& problem,
   const Vector6d s = detail::pose_sigmas(std::pow(flange.rotation_deg * kDeg, 2), std::pow(flange.translation_m, 2));
   std::vector<Eigen::MatrixXd> out;
   out.reserve(problem.views.size());
-  for (const ViewGram& g : grams(st, false)) out.push_back(detail::reduced_information(g, sigma_px * sigma_px, s));
+  for (const ViewGram& g : grams(st, false)) out.push_back(embed(detail::reduced_information(g, sigma_px * sigma_px, s), model));
   return out;
 }
 

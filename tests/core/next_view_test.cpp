@@ -201,12 +201,12 @@ TEST(NextView, CandidatesRespectTheAllowedMotions) {
   const PlanScene scene = plan_scene(cell);
   const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
   CandidateOptions translations;
-  translations.allowed = {false, false};
+  translations.allowed = {false, false, false};
   const auto t = view_candidates(scene, translations);
   ASSERT_GE(t.size(), 9u);
   for (const Pose& p : t) EXPECT_LT(rotation_error_deg(p, scene.start_base_T_flange), 1e-9);
   CandidateOptions spins;
-  spins.allowed = {false, true};
+  spins.allowed = {false, true, false};
   const auto s = view_candidates(scene, spins);
   ASSERT_GT(s.size(), t.size());
   bool spun = false;
@@ -242,7 +242,7 @@ TEST(NextView, DistanceChangesSpanTheirRange) {
     return dz;
   };
   CandidateOptions o;
-  o.allowed = {false, false};
+  o.allowed = {false, false, false};
   o.distance_m = 0.05;
   const std::vector<double> one = along_axis(o);
   ASSERT_EQ(one.size(), 3u);

@@ -17,17 +17,36 @@
 // from the data (model_choice.hpp); an error budget, the weakest direction and a verdict
 // (budget.hpp).
 //
+// Restricted rotation (an arm that only translates, or turns about one vertical axis; plan.hpp
+// RotationFreedom). With the mask pose taught everything is observable (the virtual target, or the
+// per-view average). With it unknown, what the views cannot determine is found from the data, the
+// views' actual relative rotations (not from the configured freedom):
+//  - no rotation (largest below 2 deg): the camera's rotation is observable (the camera sees the
+//    known base translations in its own frame), its translation trades one for one with the
+//    mask's: flange_T_camera.tx, ty, tz are not observable;
+//  - every rotation about one axis u (base frame): a move of the camera by s along the flange
+//    direction R_k^T u (the same in every view) is matched by the mask moving by s along u:
+//    the translation component along the flange axis nearest that direction is not observable
+//    (for a SCARA with its flange z vertical, flange_T_camera.tz).
+// Such a component is refused by name (CalibrationError::parameters(), kinds kNoRotation and
+// kSingleRotationAxis) unless CalibrationOptions::given_flange_translation_m gives it: then the
+// linear start (the translation relation of A X = Z B with the given components) and the
+// refinement hold it at that value, CalibrationResult::held states it, and its stddev is 0 (not
+// estimated), never a figure pretending to be one.
+//
 // Degenerate data is refused with CalibrationError naming what is missing; bad views are skipped
 // with their reason. A result never carries a zero or non-finite stddev for an estimated unknown:
 // such a solve is refused (kNotDetermined).
 #pragma once
 
+#include <array>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "handeye/core/budget.hpp"
 #include "handeye/core/model_choice.hpp"
+#include "handeye/core/rotation_freedom.hpp"
 #include "handeye/core/problem.hpp"
 #include "handeye/core/refine.hpp"
 
@@ -54,6 +73,21 @@ struct CalibrationOptions {
   double outlier_view_min_px = 1.0;
   /// Forces the per-view linear method even where the virtual target applies (for comparison).
   bool force_per_view_linear = false;
+  /// What the arm can do (limits.rotation): the result notes views that rotate beyond it. What is
+  /// observable is decided from the views themselves.
+  RotationFreedom rotation = RotationFreedom::kFree;
+  /// flange_T_camera's translation (flange x, y, z; m) where the views cannot determine it (mask
+  /// pose unknown, no rotation or rotation about one axis only): held at these values and stated
+  /// in the result. A value the views do determine is not used (the result notes it).
+  std::array<std::optional<double>, 3> given_flange_translation_m;
+};
+
+/// An unknown the views could not determine, held at a given value instead of estimated.
+struct HeldParameter {
+  std::string name;    ///< covariance name: "flange_T_camera.tz"
+  double value = 0.0;  ///< m
+  std::string origin;  ///< "given"
+  std::string why;     ///< why the views cannot determine it
 };
 
 /// How the flange pose error entered the estimate's weighting (NoiseModelOptions).
@@ -89,7 +123,7 @@ struct LinearEstimate {
 
 struct StandardDeviations {
   Eigen::Vector3d rotation_deg = Eigen::Vector3d::Zero();   ///< about flange x, y, z
-  Eigen::Vector3d translation_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d translation_m = Eigen::Vector3d::Zero();  ///< 0 for a held component (CalibrationResult::held)
   double focal_length_px = 0.0;                             ///< 0 when held fixed
   std::optional<Eigen::Vector3d> mask_rotation_deg;         ///< about base x, y, z
   std::optional<Eigen::Vector3d> mask_translation_m;
@@ -127,7 +161,9 @@ struct CalibrationResult {
   ErrorBudget budget;
   WeakestDirection weakest;
   Verdict verdict = Verdict::kConsistent;
-  /// The budget, the model choice and the weakest direction in words (budget.hpp).
+  /// Components held at given values because the views cannot determine them (empty: none).
+  std::vector<HeldParameter> held;
+  /// The budget, the model choice, the weakest direction and what was held, in words (budget.hpp).
   std::vector<std::string> notes;
 };
 

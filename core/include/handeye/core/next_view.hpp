@@ -21,8 +21,10 @@
 // views orbiting the mask centre at two tilts in several azimuths (with distance changes; these
 // span the distance from the start the limits allow, as only they separate the principal point
 // from the translation across the viewing axis with the mask taught), each
-// also spun about the viewing axis; AllowedMotions switches the rotations off (the hook for an arm
-// restricted to translations, or to rotations about the viewing axis). Every candidate is checked
+// also spun about the viewing axis, and turns about the vertical line (base z) through the mask
+// centre; AllowedMotions switches each kind of rotation on or off, and choose_next_view keeps only
+// those limits.rotation allows (allowed_motions: kNone none, kAboutBaseZ the turns about base z).
+// Every candidate is checked
 // by check_view_pose (limits, whole-mask visibility with the current estimate); nothing unchecked
 // is ever returned.
 #pragma once
@@ -37,12 +39,13 @@
 namespace handeye::core {
 
 /// What motions the arm may make away from the start pose. Translations are always allowed.
-/// (Configured arm rotation restrictions, when they exist, set these: translation only = neither,
-/// about the viewing axis only = spin.)
 struct AllowedMotions {
   bool tilt = true;  ///< viewing direction changes (orbits about the mask centre)
   bool spin = true;  ///< rotations about the viewing axis
+  bool yaw = true;   ///< rotations about the base's vertical axis (z), through the mask centre
 };
+/// The motions an arm of this rotation freedom can make (kFree: all; kNone: none; kAboutBaseZ: yaw).
+AllowedMotions allowed_motions(RotationFreedom freedom);
 
 struct CandidateOptions {
   double translation_m = 0.04;  ///< lateral step along the camera x, y axes
@@ -53,6 +56,7 @@ struct CandidateOptions {
   double tilt_deg = 20.0;       ///< orbits at half and at the full tilt
   int azimuths = 8;
   double spin_deg = 25.0;       ///< about the viewing axis, both ways
+  double yaw_deg = 25.0;        ///< about base z, both ways, at half and at the full angle
   AllowedMotions allowed;
 };
 
@@ -97,6 +101,7 @@ class CovariancePredictor {
   double sigma_px_ = 0.0;
   FlangePoseSigma flange_;
   Eigen::MatrixXd H_;  // reduced information of the used views
+  std::vector<int> free_;  // the unknowns not held (CalibrationResult::held): their block is inverted
 };
 
 /// Why the chooser returned what it did.
@@ -148,7 +153,8 @@ struct NextView {
 };
 
 /// Chooses the next view. scene gives the start pose, image size and mask; its flange_T_camera,
-/// base_T_mask and camera are replaced by the estimate's for the visibility checks.
+/// base_T_mask and camera are replaced by the estimate's for the visibility checks. The candidates'
+/// motions are those options.candidates.allowed and limits.rotation both allow.
 NextView choose_next_view(const CalibrationProblem& problem, const CalibrationResult& estimate, const PlanScene& scene,
                           const PlanLimits& limits, const NextViewOptions& options);
 

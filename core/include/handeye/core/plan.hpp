@@ -10,6 +10,18 @@
 //    camera's own axes (so that some moves go along the viewing direction), in a pattern of steps.
 //  - kTilted: views orbiting the mask centre at the start distance, tilted by tilt_deg in several
 //    azimuths, looking at the mask centre, with the start pose's spin about the viewing axis.
+//
+// Arms with restricted rotation (PlanLimits::rotation, configured as limits.rotation): a gantry
+// that only translates (kNone) or a SCARA / 4-axis arm that also turns about the base's vertical
+// axis (kAboutBaseZ). check_view_pose refuses any pose whose orientation differs from the start's
+// beyond what the freedom allows, so nothing any planner returns can ask for more; plan_views
+// builds its candidates within the freedom whatever the kind:
+//  - kNone: the translation plan (with the mask unknown the solver then needs the camera's
+//    position given: it is not observable, calibrate.hpp).
+//  - kAboutBaseZ: the translation plan's steps interleaved with turns of the flange about the
+//    vertical line (base z) through the mask centre by +-yaw_deg and +-yaw_deg / 2, at the start
+//    height and a step above and below (the lever arm of those turns gives the camera's position
+//    across the axis; its height along the axis needs the mask taught or a given value).
 #pragma once
 
 #include <Eigen/Core>
@@ -19,6 +31,7 @@
 #include "handeye/core/camera.hpp"
 #include "handeye/core/pose.hpp"
 #include "handeye/core/problem.hpp"
+#include "handeye/core/rotation_freedom.hpp"
 
 namespace handeye::core {
 
@@ -27,6 +40,9 @@ struct PlanLimits {
   Eigen::Vector3d workspace_max_m{1.0, 1.0, 1.0};
   double max_distance_from_start_m = 0.15;
   double max_rotation_from_start_deg = 40.0;
+  RotationFreedom rotation = RotationFreedom::kFree;
+  /// A restricted pose may depart from the freedom by at most this (deg): rounding only.
+  double rotation_freedom_tolerance_deg = 1e-6;
 };
 
 struct PlanScene {
@@ -45,6 +61,7 @@ struct PlanOptions {
   int views = 12;
   double translation_m = 0.04;  ///< largest step along each camera axis
   double tilt_deg = 20.0;
+  double yaw_deg = 25.0;        ///< kAboutBaseZ: the largest turn about base z
   double margin_px = 20.0;      ///< every mask point at least this far inside the image
   /// The procedure's adaptive plan (next_view.hpp): this plan's first views, then each next view
   /// chosen from the live estimate; `views` is then the budget. plan_views ignores it.

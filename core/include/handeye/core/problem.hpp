@@ -5,6 +5,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "handeye/core/camera.hpp"
@@ -48,8 +49,8 @@ enum class CalibrationErrorKind {
   kCollinearPoints,       ///< every usable view has its points on one line
   kParallelTranslations,  ///< translation-only plan whose translations are all parallel
   kPlanarTranslations,    ///< translation-only plan with every translation in the mask plane
-  kNoRotation,            ///< mask pose unknown but the flange never rotates
-  kSingleRotationAxis,    ///< mask pose unknown and every rotation is about one axis
+  kNoRotation,            ///< mask pose unknown but the flange never rotates: flange_T_camera.tx, ty, tz
+  kSingleRotationAxis,    ///< mask pose unknown and every rotation is about one axis: the translation along it
   kMaskBehindCamera,      ///< no consistent solution with the mask in front of the camera
   kNotConverged,          ///< the refinement did not converge
   kNotDetermined,         ///< the data cannot determine an estimated parameter (zero or infinite stddev)
@@ -57,12 +58,17 @@ enum class CalibrationErrorKind {
 
 class CalibrationError : public std::runtime_error {
  public:
-  CalibrationError(CalibrationErrorKind kind, const std::string& what)
-      : std::runtime_error(what), kind_(kind) {}
+  CalibrationError(CalibrationErrorKind kind, const std::string& what, std::vector<std::string> parameters = {})
+      : std::runtime_error(what), kind_(kind), parameters_(std::move(parameters)) {}
   [[nodiscard]] CalibrationErrorKind kind() const { return kind_; }
+  /// The unknowns the views cannot determine, by their covariance names ("flange_T_camera.tz"),
+  /// when the refusal is about observability (kNoRotation, kSingleRotationAxis); the message
+  /// names them too.
+  [[nodiscard]] const std::vector<std::string>& parameters() const { return parameters_; }
 
  private:
   CalibrationErrorKind kind_;
+  std::vector<std::string> parameters_;
 };
 
 }  // namespace handeye::core

@@ -23,6 +23,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
 #include <string>
 #include <vector>
 
@@ -54,6 +55,11 @@ struct RefineOptions {
   int max_reweightings = 8;
   NoiseModelOptions noise;
   int max_iterations = 100;              ///< Levenberg-Marquardt iterations per reweighting
+  /// flange_T_camera's translation components (flange x, y, z) held at the start's values: what
+  /// the views cannot determine, given instead (calibrate.hpp). A held component keeps its name in
+  /// RefineResult::names; its rows and columns of every covariance are zero, and the solve runs on
+  /// the other unknowns only.
+  std::array<bool, 3> hold_flange_translation{false, false, false};
 };
 
 struct ModelParameters {
@@ -120,6 +126,9 @@ class ReprojectionModel {
   [[nodiscard]] int num_parameters() const { return static_cast<int>(names_.size()); }
   [[nodiscard]] const std::vector<std::string>& names() const { return names_; }
   [[nodiscard]] int num_views() const { return static_cast<int>(problem_.views.size()); }
+  /// The indices of the unknowns solved for (all but the held ones), ascending.
+  [[nodiscard]] const std::vector<int>& free_parameters() const { return free_; }
+  [[nodiscard]] bool holds_any() const { return static_cast<int>(free_.size()) < num_parameters(); }
 
   /// The parameters after increment dx (poses on the left, intrinsics added).
   [[nodiscard]] ModelParameters plus(const ModelParameters& p, const Eigen::VectorXd& dx) const;
@@ -137,6 +146,7 @@ class ReprojectionModel {
   const CalibrationProblem& problem_;
   RefineOptions options_;
   std::vector<std::string> names_;
+  std::vector<int> free_;
   int i_f_ = -1, i_mask_ = -1, i_pp_ = -1, i_k1_ = -1, i_k2_ = -1, i_sx_ = -1;
 };
 
