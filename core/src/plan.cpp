@@ -70,12 +70,14 @@ Pose turned_about_base_z(const PlanScene& scene, double yaw_rad, double step_m) 
 std::vector<Pose> about_base_z_candidates(const PlanScene& scene, const PlanOptions& options) {
   const std::vector<Pose> moves = translation_candidates(scene, options.translation_m);
   const double y = options.yaw_deg * kDeg, s = options.translation_m;
+  // Distance changes of twice the step with the turns: with the mask taught they separate the
+  // principal point from the camera's position across its viewing axis (next_view.hpp).
   const std::vector<Pose> turns = {
-      turned_about_base_z(scene, y, 0.0),         turned_about_base_z(scene, -y, 0.0),
-      turned_about_base_z(scene, 0.5 * y, s),     turned_about_base_z(scene, -0.5 * y, -s),
-      turned_about_base_z(scene, y, -s),          turned_about_base_z(scene, -y, s),
-      turned_about_base_z(scene, 0.5 * y, -s),    turned_about_base_z(scene, -0.5 * y, s),
-      turned_about_base_z(scene, 0.75 * y, 0.0),  turned_about_base_z(scene, -0.75 * y, 0.0)};
+      turned_about_base_z(scene, y, 0.0),          turned_about_base_z(scene, -y, 0.0),
+      turned_about_base_z(scene, 0.5 * y, 2 * s),  turned_about_base_z(scene, -0.5 * y, -2 * s),
+      turned_about_base_z(scene, y, -2 * s),       turned_about_base_z(scene, -y, 2 * s),
+      turned_about_base_z(scene, 0.5 * y, -s),     turned_about_base_z(scene, -0.5 * y, s),
+      turned_about_base_z(scene, 0.75 * y, 0.0),   turned_about_base_z(scene, -0.75 * y, 0.0)};
   // start, +x, +y, +z, two turns, -x, -y, -z, then turns and moves alternately.
   std::vector<Pose> out(moves.begin(), moves.begin() + 4);
   out.insert(out.end(), turns.begin(), turns.begin() + 2);
