@@ -608,3 +608,81 @@ TEST(Check, AMovedMountDriftsAndAFaultEndsTheCheckWithNoFurtherMotion) {
   EXPECT_EQ(moves(), before + 1);
   expect_commands_within_limits(rig, s);
 }
+
+// ---- Arms with restricted rotation (limits.rotation) -------------------------------------------
+
+namespace {
+
+// The test's own check of a commanded orientation against the freedom (plain matrix arithmetic):
+// none keeps the start's rotation matrix; about base z keeps base z fixed under the relative
+// rotation. Tolerance: the register map's resolution (1 urad per rotation-vector component, each
+// way: the start is read through the registers too).
+void expect_commands_keep_the_freedom(const Rig& rig, core::RotationFreedom freedom, int* turned = nullptr) {
+  const auto commands = rig.sim->commands();
+  ASSERT_FALSE(commands.empty());
+  const Eigen::Matrix3d start = rig.cell.start_flange().linear();
+  int moves = 0;
+  for (const auto& c : commands) {
+    if (c.kind != sim::CommandRecord::Kind::kMove) continue;
+    ++moves;
+    const Eigen::Matrix3d dR = c.base_T_flange.linear() * start.transpose();  // base frame
+    const double departure = freedom == core::RotationFreedom::kNone
+                                 ? (dR - Eigen::Matrix3d::Identity()).norm()
+                                 : (dR * Eigen::Vector3d::UnitZ() - Eigen::Vector3d::UnitZ()).norm();
+    EXPECT_LT(departure, 1e-5) << core::to_string(freedom) << ", move " << moves;
+    if (turned && core::rotation_error_deg(c.base_T_flange, rig.cell.start_flange()) > 5.0) ++*turned;
+  }
+  EXPECT_GE(moves, 6);
+}
+
+}  // namespace
+
+TEST(MotionSafety, EveryCommandedPoseKeepsTheRotationFreedom) {
+  // A gantry (none) and a SCARA (about z) with the fixed plan, mask taught: every move the
+  // simulated robot received keeps the freedom, and the result holds the truth.
+  for (const auto freedom : {core::RotationFreedom::kNone, core::RotationFreedom::kAboutBaseZ}) {
+    Rig rig{Cell{}};
+    ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+    auto s = settings_for(rig.cell, true);
+    s.limits.rotation = freedom;
+    procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
+    std::atomic<bool> abort{false};
+    const procedure::Outcome out = proc.run(abort);
+    ASSERT_TRUE(out.ok) << core::to_string(freedom) << ": " << out.error;
+    int turned = 0;
+    expect_commands_keep_the_freedom(rig, freedom, &turned);
+    if (freedom == core::RotationFreedom::kAboutBaseZ) {
+      EXPECT_GT(turned, 0);
+    } else {
+      EXPECT_EQ(turned, 0);
+    }
+    expect_commands_within_limits(rig, s);
+    const auto& r = *out.result;
+    EXPECT_TRUE(r.held.empty());
+    EXPECT_LT(core::rotation_error_deg(r.flange_T_camera, rig.cell.flange_T_camera), 0.05) << core::to_string(freedom);
+    EXPECT_LT(core::translation_error_m(r.flange_T_camera, rig.cell.flange_T_camera), 5e-4) << core::to_string(freedom);
+  }
+}
+
+TEST(Procedure, AboutZWithTheMaskUnknownHoldsTheGivenHeightAndSaysSo) {
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  auto s = settings_for(rig.cell, false);
+  s.limits.rotation = core::RotationFreedom::kAboutBaseZ;
+  s.flange_t_camera_given_m[2] = rig.cell.flange_T_camera.translation().z();
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
+  std::atomic<bool> abort{false};
+  const procedure::Outcome out = proc.run(abort);
+  ASSERT_TRUE(out.ok) << out.error;
+  expect_commands_keep_the_freedom(rig, core::RotationFreedom::kAboutBaseZ);
+  const auto& r = *out.result;
+  ASSERT_EQ(r.held.size(), 1u);
+  EXPECT_EQ(r.held[0].name, "flange_T_camera.tz");
+  EXPECT_EQ(r.flange_T_camera.translation().z(), *s.flange_t_camera_given_m[2]);
+  EXPECT_EQ(r.stddev.translation_m.z(), 0.0);
+  bool stated = false;
+  for (const auto& n : r.notes) stated |= n.find("held fixed: flange_T_camera.tz") != std::string::npos;
+  EXPECT_TRUE(stated);
+  EXPECT_LT(core::rotation_error_deg(r.flange_T_camera, rig.cell.flange_T_camera), 0.1);
+}
+

@@ -846,3 +846,40 @@ TEST(ProcedureConfig, PlanAdaptiveIsParsedAndUnknownPlansRefused) {
     EXPECT_NE(std::string(e.what()).find("procedure.plan"), std::string::npos) << e.what();
   }
 }
+
+// Issue 13 item 2: limits.rotation reaches the planner's limits (default "free"); a restricted arm
+// with the mask not taught needs the camera position the views cannot determine, given by the
+// procedure.flange_t_camera_*_m keys, or the configuration is refused naming what is missing.
+TEST(LimitsConfig, RotationFreedomIsParsedAndAnUnobservableSetUpRefused) {
+  const std::string base = "[camera]\nwidth_px = 64\nheight_px = 48\nfocal_length_px = 50\n"
+                           "[mask]\nrows = 3\ncols = 3\npitch_m = 0.02\n";
+  const std::string taught = "[mask.base_T_mask]\ntranslation_m = [0.5, 0, 0]\nquaternion_xyzw = [1, 0, 0, 0]\n";
+  EXPECT_EQ(service::parse_config(base, "h.toml").limits.plan.rotation, core::RotationFreedom::kFree);
+  for (const auto& [text, freedom] : std::vector<std::pair<std::string, core::RotationFreedom>>{
+           {"free", core::RotationFreedom::kFree}, {"none", core::RotationFreedom::kNone}, {"about_z", core::RotationFreedom::kAboutBaseZ}}) {
+    const service::Config c = service::parse_config(base + taught + "[limits]\nrotation = \"" + text + "\"\n", "h.toml");
+    EXPECT_EQ(c.limits.plan.rotation, freedom) << text;
+  }
+  const auto refusal = [&](const std::string& text) {
+    try {
+      (void)service::parse_config(base + text, "h.toml");
+    } catch (const service::ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_NE(refusal("[limits]\nrotation = \"about_y\"\n").find("limits.rotation"), std::string::npos);
+  const std::string none = refusal("[limits]\nrotation = \"none\"\n");
+  EXPECT_NE(none.find("flange_T_camera.tx, ty, tz"), std::string::npos) << none;
+  EXPECT_NE(none.find("procedure.flange_t_camera_x_m"), std::string::npos) << none;
+  const std::string about_z = refusal("[limits]\nrotation = \"about_z\"\n");
+  EXPECT_NE(about_z.find("flange_T_camera.tz"), std::string::npos) << about_z;
+  EXPECT_NE(about_z.find("procedure.flange_t_camera_z_m"), std::string::npos) << about_z;
+  const service::Config given =
+      service::parse_config(base + "[limits]\nrotation = \"about_z\"\n[procedure]\nflange_t_camera_z_m = 0.052\n", "h.toml");
+  EXPECT_FALSE(given.procedure.flange_t_camera_given_m[0].has_value());
+  EXPECT_EQ(given.procedure.flange_t_camera_given_m[2], 0.052);
+  EXPECT_NE(refusal("[limits]\nrotation = \"none\"\n[procedure]\nflange_t_camera_z_m = 0.052\n").find("flange_t_camera_x_m"),
+            std::string::npos);
+  EXPECT_NE(refusal("[procedure]\nflange_t_camera_z_m = 5\n").find("procedure.flange_t_camera_z_m"), std::string::npos);
+}

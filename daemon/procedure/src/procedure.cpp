@@ -296,6 +296,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
         const Stopwatch sw(out.timing.estimate_s);
         try {
           core::CalibrationOptions lopt;
+          lopt.rotation = s_.limits.rotation;
+          lopt.given_flange_translation_m = s_.flange_t_camera_given_m;
           const bool choose = !live_model || problem.views.size() >= next_choice;
           if (!choose) {
             lopt.reuse_model = live_model;
@@ -391,6 +393,8 @@ Outcome CalibrationProcedure::run(const std::atomic<bool>& abort) {
       }
     }
     core::CalibrationOptions copt;
+    copt.rotation = s_.limits.rotation;
+    copt.given_flange_translation_m = s_.flange_t_camera_given_m;
     const Stopwatch solve_sw(out.timing.solve_s);
     core::CalibrationResult result = core::calibrate(problem, copt);
     if (result.reprojection_rms_px > s_.max_reprojection_rms_px) {

@@ -188,6 +188,25 @@ class Table {
   std::set<std::string> seen_;
 };
 
+// limits.rotation "none" or "about_z" with the mask not taught: the views cannot determine the
+// camera's position (none: all of it; about_z: its height along the turn axis, flange z on a SCARA),
+// so the run would move the robot only to be refused (core/calibrate.hpp). Refused here unless
+// the values are given.
+void check_rotation_freedom(const std::string& fname, const Config& c) {
+  if (c.base_T_mask || c.limits.plan.rotation == core::RotationFreedom::kFree) return;
+  const auto& g = c.procedure.flange_t_camera_given_m;
+  if (c.limits.plan.rotation == core::RotationFreedom::kNone && !(g[0] && g[1] && g[2])) {
+    throw ConfigError(fname + ": limits.rotation = \"none\" with mask.base_T_mask not taught: the camera's position on the "
+                      "flange (flange_T_camera.tx, ty, tz) is not observable from views that only translate; teach "
+                      "mask.base_T_mask, or give procedure.flange_t_camera_x_m, _y_m and _z_m");
+  }
+  if (c.limits.plan.rotation == core::RotationFreedom::kAboutBaseZ && !(g[0] || g[1] || g[2])) {
+    throw ConfigError(fname + ": limits.rotation = \"about_z\" with mask.base_T_mask not taught: the camera's height along "
+                      "the turn axis (flange_T_camera.tz when the flange z axis is vertical) is not observable; teach "
+                      "mask.base_T_mask, or give procedure.flange_t_camera_z_m");
+  }
+}
+
 }  // namespace
 
 Config parse_config(const std::string& text, const std::filesystem::path& file) {
@@ -279,6 +298,9 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   if (auto v = lim.vec<3>("workspace_max_m")) c.limits.plan.workspace_max_m = *v;
   lim.number("max_distance_from_start_m", c.limits.plan.max_distance_from_start_m, 0.0, 5.0);
   lim.number("max_rotation_from_start_deg", c.limits.plan.max_rotation_from_start_deg, 0.0, 180.0);
+  std::string rotation = core::to_string(c.limits.plan.rotation);
+  lim.string("rotation", rotation, {"free", "none", "about_z"});
+  c.limits.plan.rotation = *core::rotation_freedom_from_string(rotation);
   lim.number("max_speed_m_s", c.limits.max_speed_m_s, 1e-4, 5.0);
   lim.number("jog_max_step_m", c.limits.jog_max_step_m, 0.0, 1.0);
   lim.number("jog_max_step_deg", c.limits.jog_max_step_deg, 0.0, 90.0);
@@ -308,7 +330,10 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   proc.number("max_reprojection_rms_px", c.procedure.max_reprojection_rms_px, 0.01, 100.0);
   proc.number("max_leave_one_out_sigma", c.procedure.max_leave_one_out_sigma, 0.0, 1000.0);
   if (auto g = proc.pose("flange_T_camera_guess")) c.procedure.flange_T_camera_guess = *g;
+  const char* const given_keys[3] = {"flange_t_camera_x_m", "flange_t_camera_y_m", "flange_t_camera_z_m"};
+  for (std::size_t i = 0; i < 3; ++i) c.procedure.flange_t_camera_given_m[i] = proc.number(given_keys[i], -2.0, 2.0);
   proc.finish();
+  check_rotation_freedom(fname, c);
   if (c.procedure.speed_m_s > c.limits.max_speed_m_s) {
     throw ConfigError(fname + ": procedure.speed_m_s = " + std::to_string(c.procedure.speed_m_s) +
                       ": must not exceed limits.max_speed_m_s (" + std::to_string(c.limits.max_speed_m_s) + ")");

@@ -663,6 +663,7 @@ procedure::ProcedureSettings Service::procedure_settings() const {
   s.plan = config_.procedure.plan;
   s.force_plan_kind = config_.procedure.force_plan_kind;
   s.limits = config_.limits.plan;
+  s.flange_t_camera_given_m = config_.procedure.flange_t_camera_given_m;
   s.speed_m_s = config_.procedure.speed_m_s;
   s.wait = wait_rule();
   s.settle = config_.procedure.settle;

@@ -16,6 +16,7 @@
 // in max_frameless_views views in a row (the next view is not commanded).
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <filesystem>
@@ -45,7 +46,10 @@ struct ProcedureSettings {
   core::Pose flange_T_camera_guess = core::Pose::Identity();  ///< for planning only
   core::PlanOptions plan;               ///< kind is chosen from base_T_mask unless forced
   bool force_plan_kind = false;
-  core::PlanLimits limits;
+  core::PlanLimits limits;             ///< limits.rotation included: the planner never asks for more
+  /// flange_T_camera's translation components held where the views cannot determine them
+  /// (core::CalibrationOptions::given_flange_translation_m; procedure.flange_t_camera_*_m).
+  std::array<std::optional<double>, 3> flange_t_camera_given_m;
   double speed_m_s = 0.05;
   /// How long pose reads, moves and stops are waited for (robot/blocking.hpp states the rule):
   /// reads and stops read_factor x response_timeout, a move its travel + settle + margin, at most

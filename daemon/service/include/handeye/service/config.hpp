@@ -5,6 +5,7 @@
 // with status 78 (EX_CONFIG) before touching the robot.
 #pragma once
 
+#include <array>
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
@@ -78,6 +79,10 @@ struct ProcedureConfig {
   double max_reprojection_rms_px = 3.0;
   double max_leave_one_out_sigma = 3.0;
   core::Pose flange_T_camera_guess = core::Pose::Identity();
+  /// procedure.flange_t_camera_x_m, _y_m, _z_m: flange_T_camera's translation components held at
+  /// these values where the views cannot determine them (limits.rotation "none" or "about_z" with
+  /// the mask not taught; core/calibrate.hpp).
+  std::array<std::optional<double>, 3> flange_t_camera_given_m;
 };
 
 struct LimitsConfig {
