@@ -30,3 +30,8 @@ endif()
 add_executable(adaptive_report adaptive_report.cpp)
 target_link_libraries(adaptive_report PRIVATE handeye::core)
 handeye_set_warnings(adaptive_report)
+
+# Arms with restricted rotation: accuracy and coverage for limits.rotation none / about_z (issue 13).
+add_executable(restricted_report restricted_report.cpp)
+target_link_libraries(restricted_report PRIVATE handeye::core)
+handeye_set_warnings(restricted_report)

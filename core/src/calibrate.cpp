@@ -832,6 +832,12 @@ CalibrationOptions solve_options_of(const CalibrationOptions& options, const Cal
                                   [&](const HeldParameter& h) { return h.name == kTranslationNames[i]; });
     if (!held) o.given_flange_translation_m[i].reset();
   }
+  // Views that never tilt the camera against an unknown mask: a principal point offset looks like a
+  // turn of the camera about its x, y axes, and holding it at a wrong nominal biases the rotation
+  // beyond its stddev (docs/method.md); estimated unless the caller decides.
+  if (!result.held.empty() && o.intrinsics.principal_point == IntrinsicSetting::kChoose) {
+    o.intrinsics.principal_point = IntrinsicSetting::kEstimate;
+  }
   return o;
 }
 
@@ -842,6 +848,10 @@ std::vector<std::string> restriction_notes(const CalibrationProblem& problem, co
   for (const HeldParameter& h : result.held) {
     notes.push_back("held fixed: " + h.name + " = " + fmt_fixed(h.value, 4) + " m (" + h.origin + "; not estimated, no stddev): " +
                     h.why);
+  }
+  if (!result.held.empty() && options.intrinsics.principal_point == IntrinsicSetting::kChoose) {
+    notes.push_back("principal point estimated without a choice: the views never tilt the camera against the unknown mask, "
+                    "so an offset of it would pass for a turn of the camera");
   }
   for (std::size_t i = 0; i < 3; ++i) {
     const auto& g = options.given_flange_translation_m[i];

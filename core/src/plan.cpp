@@ -66,6 +66,19 @@ Pose turned_about_base_z(const PlanScene& scene, double yaw_rad, double step_m) 
   return p;
 }
 
+// kNone: the translation steps with distance changes of twice the step after the single-axis moves
+// (with the mask taught they separate the principal point from the camera's position across its
+// viewing axis: the camera never tilts).
+std::vector<Pose> none_candidates(const PlanScene& scene, double step_m) {
+  std::vector<Pose> out = translation_candidates(scene, step_m);
+  const Eigen::Vector3d viewing = (scene.start_base_T_flange.linear() * scene.flange_T_camera.linear()).col(2);
+  std::vector<Pose> far = {scene.start_base_T_flange, scene.start_base_T_flange};
+  far[0].translation() -= 2 * step_m * viewing;
+  far[1].translation() += 2 * step_m * viewing;
+  out.insert(out.begin() + 7, far.begin(), far.end());
+  return out;
+}
+
 // kAboutBaseZ: the translation steps interleaved with turns about base z (see plan.hpp).
 std::vector<Pose> about_base_z_candidates(const PlanScene& scene, const PlanOptions& options) {
   const std::vector<Pose> moves = translation_candidates(scene, options.translation_m);
@@ -180,7 +193,9 @@ Plan plan_views(const PlanScene& scene, const PlanLimits& limits, const PlanOpti
   std::vector<Pose> candidates;
   if (limits.rotation == RotationFreedom::kAboutBaseZ) {
     candidates = about_base_z_candidates(scene, options);
-  } else if (options.kind == PlanOptions::Kind::kTranslations || limits.rotation == RotationFreedom::kNone) {
+  } else if (limits.rotation == RotationFreedom::kNone) {
+    candidates = none_candidates(scene, options.translation_m);
+  } else if (options.kind == PlanOptions::Kind::kTranslations) {
     candidates = translation_candidates(scene, options.translation_m);
   } else {
     candidates = tilted_candidates(scene, options);

@@ -508,6 +508,13 @@ void trust_json(const core::CalibrationResult& r, json& j) {
                             {"ratio_to_median", w.ratio_to_median}};
   j["verdict"] = core::to_string(r.verdict);
   j["notes"] = r.notes;
+  // What the views could not determine and was held at a given value (issue 13): its stddev is 0.
+  if (!r.held.empty()) {
+    j["held"] = json::array();
+    for (const core::HeldParameter& h : r.held) {
+      j["held"].push_back({{"name", h.name}, {"value_m", h.value}, {"origin", h.origin}, {"why", h.why}});
+    }
+  }
 }
 
 }  // namespace

@@ -288,11 +288,11 @@ TEST(RestrictedSolve, UnknownMaskRefusesWhatTheViewsCannotDetermineByName) {
 TEST(RestrictedSolve, AGivenValueIsHeldAndStated) {
   // about z, mask unknown, the camera height given: held exactly, stated, its stddev 0 (not
   // estimated), the rest estimated with stddevs that cover the truth. Given 2 mm off, the height
-  // stays where it was given (the data cannot move it). The principal point is estimated: with
-  // the mask unknown and the camera never tilted against it, a principal point offset looks like
-  // a turn of the camera about its x, y axes (6 px at f = 1200 px: 0.29 deg), and the model choice's
-  // one-standard-error rule drops it in about 1 of 4 of these scenes, biasing the rotation
-  // (docs/method.md says to estimate it, or teach the mask, on such an arm).
+  // stays where it was given (the data cannot move it). The principal point is estimated without a
+  // choice (calibrate() does so when it holds something): with the mask unknown and the camera never
+  // tilted against it, a principal point offset looks like a turn of the camera about its x, y axes
+  // (6 px at f = 1200 px: 0.29 deg), and the model choice's one-standard-error rule dropped it in 3
+  // of these 12 scenes, biasing the rotation up to 6 stddevs (docs/method.md).
   Eigen::Matrix<double, 6, 1> z2 = Eigen::Matrix<double, 6, 1>::Zero();
   int within3 = 0, n = 0;
   for (std::uint64_t seed = 1; seed <= 12; ++seed) {
@@ -301,7 +301,6 @@ TEST(RestrictedSolve, AGivenValueIsHeldAndStated) {
     const double tz = cell.options().flange_T_camera.translation().z();
     CalibrationOptions opt;
     opt.rotation = RotationFreedom::kAboutBaseZ;
-    opt.intrinsics.principal_point = IntrinsicSetting::kEstimate;
     opt.given_flange_translation_m[2] = tz;
     const CalibrationResult r = calibrate(c.problem, opt);
     ASSERT_EQ(r.held.size(), 1u);
@@ -312,6 +311,7 @@ TEST(RestrictedSolve, AGivenValueIsHeldAndStated) {
     bool stated = false;
     for (const std::string& note : r.notes) stated |= note.find("held fixed: flange_T_camera.tz = ") != std::string::npos;
     EXPECT_TRUE(stated);
+    EXPECT_TRUE(r.model.chosen.principal_point);
     const Eigen::Matrix<double, 6, 1> e = error_of(r.flange_T_camera, cell.options().flange_T_camera);
     const Eigen::Matrix<double, 6, 1> s = stddev_of(r);
     if (std::getenv("RESTRICTED_VERBOSE")) {

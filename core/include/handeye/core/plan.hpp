@@ -16,8 +16,9 @@
 // axis (kAboutBaseZ). check_view_pose refuses any pose whose orientation differs from the start's
 // beyond what the freedom allows, so nothing any planner returns can ask for more; plan_views
 // builds its candidates within the freedom whatever the kind:
-//  - kNone: the translation plan (with the mask unknown the solver then needs the camera's
-//    position given: it is not observable, calibrate.hpp).
+//  - kNone: the translation plan with two distance changes of twice the step after the single-axis
+//    moves (with the mask unknown the solver then needs the camera's position given: it is not
+//    observable, calibrate.hpp).
 //  - kAboutBaseZ: the translation plan's steps interleaved with turns of the flange about the
 //    vertical line (base z) through the mask centre by +-yaw_deg and +-yaw_deg / 2, at the start
 //    height and a step above and below (the lever arm of those turns gives the camera's position
