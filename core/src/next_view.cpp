@@ -80,7 +80,7 @@ double gain(const NextView& v, NextViewCriterion criterion) {
 
 AllowedMotions allowed_motions(RotationFreedom freedom) {
   switch (freedom) {
-    case RotationFreedom::kFree: return {};
+    case RotationFreedom::kFree: return {true, true, false};  // tilts and spins span it: the six-axis candidates as before
     case RotationFreedom::kNone: return {false, false, false};
     case RotationFreedom::kAboutBaseZ: return {false, false, true};
   }

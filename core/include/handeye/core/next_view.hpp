@@ -44,7 +44,8 @@ struct AllowedMotions {
   bool spin = true;  ///< rotations about the viewing axis
   bool yaw = true;   ///< rotations about the base's vertical axis (z), through the mask centre
 };
-/// The motions an arm of this rotation freedom can make (kFree: all; kNone: none; kAboutBaseZ: yaw).
+/// The candidate motions for an arm of this rotation freedom (kFree: tilt and spin, the six-axis
+/// candidates; kNone: none; kAboutBaseZ: yaw).
 AllowedMotions allowed_motions(RotationFreedom freedom);
 
 struct CandidateOptions {
