@@ -297,6 +297,8 @@ StepResult Run::solve() {
   }
   const Stopwatch sw(&out_.timing.solve_s);
   io::SolveOptions so;
+  so.calibration.rotation = s_.limits.rotation;
+  so.calibration.given_flange_translation_m = s_.flange_t_camera_given_m;
   so.leave_one_out = s_.max_leave_one_out_sigma > 0;
   so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
   so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;
@@ -432,6 +434,8 @@ void Run::live_estimate(Progress& p) {
   const Stopwatch sw(&out_.timing.estimate_s);
   try {
     core::CalibrationOptions lopt;
+    lopt.rotation = s_.limits.rotation;
+    lopt.given_flange_translation_m = s_.flange_t_camera_given_m;
     const bool choose = !live_model_ || problem_.views.size() >= next_choice_;
     if (!choose) {
       lopt.reuse_model = live_model_;
