@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -406,6 +407,14 @@ TEST(Procedure, AViewWhoseDetectionFailsIsTakenAgainAtTheEnd) {
 // runs. Asserted on what the simulated robot recorded: every move inside the box, within the
 // distance and rotation from the start, at or under the speed; after an abort, a stop is the last
 // command and no move follows it.
+//
+// The abort comes as soon as the simulated robot has recorded the run's first, second or third
+// move (random): a moment in the run's own progress, not on a clock. It used to come 0.3-1.8 s
+// after the start, and under load (an ASan build beside other builds) the start view alone took
+// longer than that, so aborted runs had not moved yet and the count of runs that moved fell below
+// its bound ("4 of 10 runs moved, 2 aborted"): the verdict depended on the machine's load. Which
+// runs are refused depends on the generated limits alone, so every count below is the same on
+// any machine.
 TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
   std::mt19937_64 rng(2026);
   std::uniform_real_distribution<double> u(0.0, 1.0);
@@ -427,17 +436,28 @@ TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
     s.min_views = 4;
     s.plan.translation_m = 0.02 + 0.03 * u(rng);
     const bool abort_midway = trial % 3 == 2;
-    std::atomic<bool> abort{false};
+    std::atomic<bool> abort{false}, run_over{false};
     std::thread trigger;
     if (abort_midway) {
-      const auto after = std::chrono::milliseconds(300 + static_cast<int>(1500 * u(rng)));
-      trigger = std::thread([&abort, after] {
-        std::this_thread::sleep_for(after);
-        abort = true;
+      const int after_moves = 1 + std::min(2, static_cast<int>(3 * u(rng)));
+      // Watches the recorded commands until the move it waits for, or until the run is over
+      // (a run refused before moving): bounded by the run.
+      trigger = std::thread([&abort, &run_over, &rig, after_moves] {
+        while (!run_over.load()) {
+          const auto recorded = rig.sim->commands();
+          const auto moved = std::count_if(recorded.begin(), recorded.end(),
+                                           [](const sim::CommandRecord& c) { return c.kind == sim::CommandRecord::Kind::kMove; });
+          if (moved >= after_moves) {
+            abort = true;
+            return;
+          }
+          std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        }
       });
     }
     procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
     const procedure::Outcome out = proc.run(abort);
+    run_over = true;
     if (trigger.joinable()) trigger.join();
     const auto commands = rig.sim->commands();
     int moves = 0;
@@ -465,7 +485,15 @@ TEST(MotionSafety, EveryRecordedCommandKeepsTheLimitsOverGeneratedCells) {
       }
       EXPECT_FALSE(moved_after_stop) << "trial " << trial << ": a move after the abort's stop";
     }
-    if (!out.ok && out.error.find("views fit the limits") != std::string::npos) ++refused_runs;
+    const bool refused = !out.ok && out.error.find("views fit the limits") != std::string::npos;
+    if (refused) ++refused_runs;
+    // A run that is not refused moves; one aborted after a recorded move ends aborted.
+    if (!refused) {
+      EXPECT_GT(moves, 0) << "trial " << trial << ": " << out.error;
+    }
+    if (abort_midway && moves > 0) {
+      EXPECT_NE(out.error.find("abort"), std::string::npos) << "trial " << trial << ": " << out.error;
+    }
     runs_with_moves += moves > 0;
   }
   // Not vacuous: the robot moved in most runs, and aborts happened.
