@@ -12,6 +12,12 @@
 # not instrumented; tests/tsan.supp lists the reports from inside them that TSan cannot judge.
 # Warnings are not errors here: GCC's flow warnings (-Wmaybe-uninitialized inside std::regex)
 # misfire on instrumented code; the release build of scripts/test.sh keeps -Werror.
+#
+# The statistical and coverage tests run a quarter of their seeded trials here
+# (HANDEYE_TRIAL_FRACTION=0.25 unless set; tests/support/trials.hpp), with bounds derived from
+# the count they ran: the sanitizers look for memory, undefined-behaviour and thread errors, which
+# a few trials reach as well as many, and the statistics are checked at full size by
+# scripts/test.sh. HANDEYE_TRIAL_FRACTION=1 runs them in full here too.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -20,6 +26,7 @@ jobs=${HANDEYE_JOBS:-$(nproc)}
 # One test per core here: at two per core, beside other builds (load 8-10), the ASan run of
 # MotionSafety.EveryRecordedCommandKeepsTheLimitsOverGeneratedCells aborted 2 of its 10 runs (docs/testing.md).
 test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
+export HANDEYE_TRIAL_FRACTION=${HANDEYE_TRIAL_FRACTION:-0.25}
 say() { echo "sanitize.sh: $*" >&2; }
 # ctest with the longest tests first (scripts/ctest-costs.sh), timed.
 run_ctest() {
@@ -41,7 +48,7 @@ case "$kind" in
     cmake --build "$build" -j "$jobs"
     say "asan: built in $((SECONDS - built_at)) s"
     ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-      run_ctest "$build" asan
+      HANDEYE_SOAK_RUNS=3 run_ctest "$build" asan
     ;;
   thread)
     build=build-tsan

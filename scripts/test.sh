@@ -49,6 +49,9 @@ build=${HANDEYE_BUILD_DIR:-build}
 jobs=${HANDEYE_JOBS:-$(nproc)}
 # One test per core (HANDEYE_TEST_JOBS to change it; docs/testing.md says why not two).
 test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
+# The statistical tests at their full size here, whatever the environment says: this is the stage
+# that checks the statistics (the sanitizer stages run a fraction of the trials; tests/support/trials.hpp).
+export HANDEYE_TRIAL_FRACTION=1
 say "configuring the build (CMake, Release, warnings as errors)..."
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DHANDEYE_WERROR=ON
 say "building everything with $jobs jobs (about 5 minutes on 2 idle cores the first time, seconds after)..."

@@ -11,6 +11,7 @@
 #include "handeye/core/calibrate.hpp"
 #include "handeye/io/session.hpp"
 #include "import_fixtures.hpp"
+#include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye;
 using namespace handeye::cli::importer;
@@ -81,14 +82,17 @@ TEST(ImportConventions, ExactDataFitExactlyAndGiveTheTruth) {
 // Every convention, written with realistic noise, is found again and beats the next distinct
 // reading by the margin; what it leaves is what the noise explains: at least the residual of the
 // true (noise-free) robot poses against the same camera poses, and at most that plus the robot's
-// own error.
+// own error. Under HANDEYE_TRIAL_FRACTION (tests/support/trials.hpp) a part of the conventions,
+// spread over the list, each checked in full (the release suite checks every one).
 TEST(ImportConventions, EveryConventionIsFoundAgainOnTiltedViews) {
   const SceneData d = scene_data(Plan::kTiltedViews, 12, 7);
   std::vector<core::Pose> true_A(d.scene.true_base_T_flange.begin(), d.scene.true_base_T_flange.end());
   const double floor_m = evaluate_consistency(true_A, d.mask_T_camera, d.probe).mask_rms_m;
   ASSERT_GT(floor_m, 1e-6);  // the camera poses are noisy
   double worst_margin = std::numeric_limits<double>::infinity();
-  for (const Convention& truth : every_convention()) {
+  const std::vector<Convention> all = every_convention();
+  const std::vector<Convention> checked = handeye::test::spread(all, handeye::test::trials(static_cast<int>(all.size()), 12));
+  for (const Convention& truth : checked) {
     const std::vector<RawPose> raw = written_in(d, truth);
     const int arity = static_cast<int>(raw.front().rotation.size());
     const ConventionDecision dec = detect_convention(raw, d.mask_T_camera, d.probe, candidate_conventions(arity, false), {});
@@ -100,7 +104,7 @@ TEST(ImportConventions, EveryConventionIsFoundAgainOnTiltedViews) {
     EXPECT_GT(left, 0.8 * floor_m) << truth.describe();
     EXPECT_LT(left, 1.5 * floor_m + 3 * 0.05e-3) << truth.describe();
   }
-  std::cout << "worst margin over " << every_convention().size() << " conventions: " << worst_margin << "\n";
+  std::cout << "worst margin over " << checked.size() << " of " << all.size() << " conventions: " << worst_margin << "\n";
 }
 
 // With the flange never rotating no rotation convention can be told from another: refused with

@@ -16,6 +16,7 @@
 #include "handeye/io/files.hpp"
 #include "handeye/io/session.hpp"
 #include "import_fixtures.hpp"
+#include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye;
 using namespace handeye::cli::importer;
@@ -486,10 +487,14 @@ TEST(ImportFormats, EyeToHandSamplesAreRefusedByTheirProportions) {
 // disagreement (its variance estimated from the data), and its stddevs then cover the error. Over
 // 20 seeded scenes (tracker poses from 0.3 px of pixel noise, no robot error) the errors in units
 // of the reported sigma have an RMS near 1 and cover 2 sigma at about the rate a normal law gives.
+// Fewer scenes under HANDEYE_TRIAL_FRACTION (tests/support/trials.hpp): the bounds, stated at 20,
+// keep their distance from the normal law's figures in units of its sampling stddev (x sqrt(20 / scenes)).
 TEST(ImportFormats, ReconstructedViewsStandardDeviationsCoverTheError) {
+  const int scenes = handeye::test::trials(20, 5);
+  const double wide = handeye::test::widening(20, scenes);
   double z2 = 0.0;
   int within = 0, n = 0;
-  for (std::uint64_t seed = 200; seed < 220; ++seed) {
+  for (std::uint64_t seed = 200; seed < 200 + static_cast<std::uint64_t>(scenes); ++seed) {
     auto o = fixtures::realistic_options(Plan::kTiltedViews, 14, seed);
     o.camera.k1 = 0.0;
     o.flange_translation_noise_m = 0.0;
@@ -516,14 +521,16 @@ TEST(ImportFormats, ReconstructedViewsStandardDeviationsCoverTheError) {
   }
   const double rms = std::sqrt(z2 / n);
   std::cout << "reconstructed views: RMS error / sigma " << rms << ", within 2 sigma " << within << " of " << n << "\n";
-  EXPECT_GT(rms, 0.75);
-  EXPECT_LT(rms, 1.35);
-  EXPECT_GE(within, static_cast<int>(0.88 * n));
+  EXPECT_GT(rms, 1 - 0.25 * wide);
+  EXPECT_LT(rms, 1 + 0.35 * wide);
+  // A normal law puts 95.4 % within 2 sigma; the full test allows 0.88 of n.
+  EXPECT_GE(within, static_cast<int>((0.954 - 0.074 * wide) * n));
 }
 
 // Every rotation form through a file: OpenCV JSON lists written in each (rotation vector and the
 // 12 Euler orders in radians and degrees, both quaternion orders, both matrix layouts), with the
-// units and direction varied, are read back as written.
+// units and direction varied, are read back as written. Under HANDEYE_TRIAL_FRACTION
+// (tests/support/trials.hpp) a part of the 30 forms, spread over the list, each checked in full.
 TEST(ImportFormats, OpenCvJsonInEveryRotationForm) {
   const auto o = fixtures::realistic_options(Plan::kTiltedViews, 10, 32);
   const core::SyntheticScene scene = core::make_synthetic_scene(o);
@@ -535,7 +542,9 @@ TEST(ImportFormats, OpenCvJsonInEveryRotationForm) {
     }
   }
   ASSERT_EQ(forms.size(), 30u);
-  for (std::size_t i = 0; i < forms.size(); ++i) {
+  std::vector<std::size_t> every(forms.size());
+  for (std::size_t i = 0; i < every.size(); ++i) every[i] = i;
+  for (const std::size_t i : handeye::test::spread(every, handeye::test::trials(30, 6))) {
     Convention truth = forms[i];
     truth.length = i % 2 ? LengthUnit::kMillimetres : LengthUnit::kMetres;
     truth.direction = i % 3 ? PoseDirection::kBaseTFlange : PoseDirection::kFlangeTBase;

@@ -4,6 +4,7 @@
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye::core;
 using Plan = SyntheticSceneOptions::Plan;
@@ -60,10 +61,14 @@ TEST(Calibrate, ExactDataGivesTheExactAnswer) {
 
 TEST(Calibrate, NoisyResultsLieWithinTheirOwnUncertainty) {
   // Over many seeds the normalised squared error of the 6 pose components has mean ~6 (chi^2, 6
-  // dof) when the reported standard deviations are right: bounds from both sides.
+  // dof) when the reported standard deviations are right: bounds from both sides. Over 40 seeds
+  // (fewer under HANDEYE_TRIAL_FRACTION, tests/support/trials.hpp) the mean / 6 lies in
+  // (0.5, 1.6): 3 sampling stddevs of it (sqrt(2 / (6 trials)) = 0.091 at 40) and an allowance
+  // for stddevs wrong by a little beyond them; the sampling part grows as 1/sqrt(trials).
+  const int trials = handeye::test::trials(40, 10);
+  const double sampling = 3 * std::sqrt(2.0 / (6.0 * trials)), at_full = 3 * std::sqrt(2.0 / (6.0 * 40));
   for (Plan plan : {Plan::kTranslations, Plan::kTiltedViews}) {
     double sum = 0;
-    const int trials = 40;
     for (int seed = 1; seed <= trials; ++seed) {
       const SyntheticScene s = make_synthetic_scene(scene_options(plan, 0.5, static_cast<std::uint64_t>(seed)));
       const CalibrationResult r = calibrate(s.problem);
@@ -74,8 +79,8 @@ TEST(Calibrate, NoisyResultsLieWithinTheirOwnUncertainty) {
       EXPECT_NEAR(r.reprojection_rms_px, 0.5 * std::sqrt(2.0), 0.1);
     }
     const double mean = sum / trials;
-    EXPECT_GT(mean, 6.0 * 0.5) << "stddevs too large";
-    EXPECT_LT(mean, 6.0 * 1.6) << "stddevs too small";
+    EXPECT_GT(mean, 6.0 * (0.5 - (sampling - at_full))) << "stddevs too large";
+    EXPECT_LT(mean, 6.0 * (1.6 + (sampling - at_full))) << "stddevs too small";
   }
 }
 

@@ -11,6 +11,7 @@
 #include "handeye/core/refine.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye::core;
 using Plan = SyntheticSceneOptions::Plan;
@@ -211,15 +212,17 @@ TEST(VarianceComponents, BelowTheMinimumOfViewsTheDeclaredOrDefaultValueIsUsed) 
 TEST(Accuracy, WithinTheBoundOfThePoseErrorModelAndHonestStddevs) {
   // Pose error declared or not, mask taught (translation plan) or unknown (tilted views), principal
   // point off nominal and distortion in every scene; the camera model is chosen by calibrate().
-  // 4 x 20 trials; the RMS over 80 trials x 3 axes has a relative sampling stddev of about 5 %,
-  // a per-axis error/stddev RMS over 80 trials about 8 %: the bounds are the targets
-  // widened by 3 of those.
+  // 4 x 20 trials (fewer under HANDEYE_TRIAL_FRACTION, tests/support/trials.hpp); the RMS over 80
+  // trials x 3 axes has a relative sampling stddev of about 5 %, a per-axis error/stddev RMS over
+  // 80 trials about 8 %: the bounds are the targets widened by 3 of those, and the
+  // sampling margins grow as sqrt(80 / trials) when fewer run.
+  const int per_cell = handeye::test::trials(20, 5);
   Tally all;
   int noise_model = 0;
   for (Plan plan : {Plan::kTranslations, Plan::kTiltedViews}) {
     for (int level = 0; level < 2; ++level) {
       const double t = level == 0 ? 1e-4 : 3e-4, rdeg = level == 0 ? 0.01 : 0.03;
-      for (int seed = 1; seed <= 20; ++seed) {
+      for (int seed = 1; seed <= per_cell; ++seed) {
         const SyntheticScene s = make_synthetic_scene(realistic(plan, t, rdeg, level == 1, static_cast<std::uint64_t>(100 + seed)));
         const CalibrationResult r = calibrate(s.problem);
         RefineOptions ro;
@@ -234,17 +237,22 @@ TEST(Accuracy, WithinTheBoundOfThePoseErrorModelAndHonestStddevs) {
               "%.3f, 3 sigma %.3f; noise model weighting in %d of %d\n",
               all.rotation_over_bound(), all.translation_over_bound(), all.z_rms(0), all.z_rms(1), all.z_rms(2), all.z_rms(3),
               all.z_rms(4), all.z_rms(5), all.fraction_within(1), all.fraction_within(3), noise_model, all.n);
-  EXPECT_LT(all.rotation_over_bound(), 1.15 * 1.15);
-  EXPECT_LT(all.translation_over_bound(), 1.15 * 1.15);
-  EXPECT_GT(all.rotation_over_bound(), 0.85);
-  EXPECT_GT(all.translation_over_bound(), 0.85);
+  const double wide = handeye::test::widening(80, all.n);
+  const double over = 0.15 * wide;  // 3 relative sampling stddevs of the RMS over all.n x 3 axes
+  EXPECT_LT(all.rotation_over_bound(), (1 + over) * (1 + over));
+  EXPECT_LT(all.translation_over_bound(), (1 + over) * (1 + over));
+  EXPECT_GT(all.rotation_over_bound(), 1 - over);
+  EXPECT_GT(all.translation_over_bound(), 1 - over);
+  const double z = 0.24 * wide;  // 3 relative sampling stddevs of one axis's RMS over all.n
   for (int i = 0; i < 6; ++i) {
-    EXPECT_GT(all.z_rms(i), 0.8 * 0.76) << "axis " << i;
-    EXPECT_LT(all.z_rms(i), 1.25 * 1.24) << "axis " << i;
+    EXPECT_GT(all.z_rms(i), 0.8 * (1 - z)) << "axis " << i;
+    EXPECT_LT(all.z_rms(i), 1.25 * (1 + z)) << "axis " << i;
   }
-  EXPECT_GE(all.fraction_within(3), 0.97);
-  EXPECT_GT(all.fraction_within(1), 0.60);
-  EXPECT_LT(all.fraction_within(1), 0.80);
+  // A normal law puts 99.73 % within 3 sigma and 68.27 % within 1: the margins of the full test
+  // (0.0273 below, 0.0827 below and 0.1173 above) widened by the same factor.
+  EXPECT_GE(all.fraction_within(3), 0.9973 - 0.0273 * wide);
+  EXPECT_GT(all.fraction_within(1), 0.6827 - 0.0827 * wide);
+  EXPECT_LT(all.fraction_within(1), 0.6827 + 0.1173 * wide);
   EXPECT_GE(noise_model, all.n - 2);
 }
 
