@@ -4,7 +4,7 @@ handeye_set_warnings(bench_core)
 
 # The check of a stored result: detection power against the knock size, false alarms (issue 13).
 add_executable(verify_report verify_report.cpp)
-target_link_libraries(verify_report PRIVATE handeye::core)
+target_link_libraries(verify_report PRIVATE handeye::core handeye_build_paths)  # tests/support/synthetic_cells.hpp
 handeye_set_warnings(verify_report)
 
 # The accuracy report compares with OpenCV's hand-eye methods: OpenCV is used here only.
@@ -28,5 +28,5 @@ endif()
 
 # Views to target: fixed plans against the adaptive plan (docs/benchmarks.md).
 add_executable(adaptive_report adaptive_report.cpp)
-target_link_libraries(adaptive_report PRIVATE handeye::core)
+target_link_libraries(adaptive_report PRIVATE handeye::core handeye_build_paths)  # tests/support/synthetic_cells.hpp
 handeye_set_warnings(adaptive_report)

@@ -31,6 +31,7 @@
 #include "handeye/core/next_view.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "synthetic_cells.hpp"  // adaptive_cell, plan_scene: the tests' cell
 
 using namespace handeye::core;
 
@@ -43,10 +44,7 @@ int g_choices = 0;
 constexpr int kBudget = 18;
 constexpr int kMinViews = 6;
 
-struct Noise {
-  double pixel_px = 0.3, flange_t_m = 5e-5, flange_r_deg = 0.005;
-  double pp_x_px = 6.0, pp_y_px = -4.0, k1 = -0.03, k2 = 0.0;
-};
+using Noise = handeye::test::CellNoise;
 
 /// The configuration's default motion limits (config/handeyed.toml).
 PlanLimits limits() {
@@ -56,32 +54,13 @@ PlanLimits limits() {
   return l;
 }
 
+// The flange pose error declared, as a configured cell declares it.
 SyntheticSceneOptions scene(bool taught, std::uint64_t seed, const Noise& n) {
-  SyntheticSceneOptions o;
-  o.mask_pose_taught = taught;
-  o.pixel_noise_px = n.pixel_px;
-  o.flange_translation_noise_m = n.flange_t_m;
-  o.flange_rotation_noise_deg = n.flange_r_deg;
-  o.declare_flange_noise = true;
-  o.principal_point_offset_px = {n.pp_x_px, n.pp_y_px};
-  o.lens_k1 = n.k1;
-  o.lens_k2 = n.k2;
-  o.seed = seed;
-  return o;
+  return handeye::test::adaptive_cell(taught, seed, true, n);
 }
 
-PlanScene plan_scene(const SyntheticCell& cell) {
-  const SyntheticSceneOptions& o = cell.options();
-  PlanScene s;
-  s.start_base_T_flange = cell.start_base_T_flange();
-  s.flange_T_camera = o.flange_T_camera;  // the fixed plan is made with the mounting drawing
-  s.base_T_mask = o.base_T_mask;
-  s.camera = o.camera;
-  s.image_width_px = o.image_width_px;
-  s.image_height_px = o.image_height_px;
-  s.mask = o.mask;
-  return s;
-}
+// The fixed plan is made with the mounting drawing (the true flange_T_camera).
+using handeye::test::plan_scene;
 
 struct Run {
   int views = 0;         ///< views taken
@@ -229,16 +208,17 @@ int main(int argc, char** argv) {
   const int seeds = argc > 1 ? std::atoi(argv[1]) : 8;
   Noise n;
   if (argc > 2) n.pixel_px = std::atof(argv[2]);
-  if (argc > 3) n.flange_t_m = std::atof(argv[3]);
-  if (argc > 4) n.flange_r_deg = std::atof(argv[4]);
-  if (argc > 5) n.pp_x_px = std::atof(argv[5]);
-  if (argc > 6) n.pp_y_px = std::atof(argv[6]);
+  if (argc > 3) n.flange_translation_m = std::atof(argv[3]);
+  if (argc > 4) n.flange_rotation_deg = std::atof(argv[4]);
+  if (argc > 5) n.principal_point_offset_x_px = std::atof(argv[5]);
+  if (argc > 6) n.principal_point_offset_y_px = std::atof(argv[6]);
   if (argc > 7) n.k1 = std::atof(argv[7]);
   if (argc > 8) n.k2 = std::atof(argv[8]);
   std::printf("Views to target, %d seeds; pixel noise %.2f px, flange pose error %.0e m / %.3f deg (declared), principal "
               "point (%.0f, %.0f) px off nominal, k1 %.3f, k2 %.3f; 10 x 10 mask, 20 mm pitch, f = 1200 px, standoff 0.45 m; "
               "limits 0.2 m, 40 deg from the start.\n",
-              seeds, n.pixel_px, n.flange_t_m, n.flange_r_deg, n.pp_x_px, n.pp_y_px, n.k1, n.k2);
+              seeds, n.pixel_px, n.flange_translation_m, n.flange_rotation_deg, n.principal_point_offset_x_px,
+              n.principal_point_offset_y_px, n.k1, n.k2);
   const char* only = std::getenv("ADAPTIVE_SETUP");  // "taught" or "unknown": that table alone
   if (only == nullptr || std::string(only) == "taught") table(true, seeds, n);
   if (only == nullptr || std::string(only) == "unknown") table(false, seeds, n);

@@ -11,26 +11,15 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "handeye/core/verify.hpp"
+#include "synthetic_cells.hpp"  // verify_cell, shared with tests/core/verify_test.cpp
 
 using namespace handeye::core;
 
 namespace {
 
-// The realistic cell of the verify tests: 0.3 px, 0.2 mm / 0.02 deg undeclared flange pose
-// error, the principal point 10 px off, a lens's k1.
-SyntheticSceneOptions cell(SyntheticSceneOptions::Plan plan, std::uint64_t seed, int views) {
-  SyntheticSceneOptions o;
-  o.plan = plan;
-  o.mask_pose_taught = plan == SyntheticSceneOptions::Plan::kTranslations;
-  o.num_views = views;
-  o.pixel_noise_px = 0.3;
-  o.flange_translation_noise_m = 2e-4;
-  o.flange_rotation_noise_deg = 0.02;
-  o.principal_point_offset_px = {8.0, -6.0};
-  o.lens_k1 = -0.04;
-  o.seed = seed;
-  return o;
-}
+// The realistic cell of the verify tests (tests/support/synthetic_cells.hpp): 0.3 px, 0.2 mm /
+// 0.02 deg undeclared flange pose error, the principal point 10 px off, a lens's k1.
+using handeye::test::verify_cell;
 
 struct Knock {
   const char* label;
@@ -56,12 +45,12 @@ int main(int argc, char** argv) {
     std::vector<int> drifted(knocks.size(), 0);
     std::vector<double> rms(knocks.size(), 0.0), expected(knocks.size(), 0.0);
     for (int s = 1; s <= seeds; ++s) {
-      const SyntheticScene cal = make_synthetic_scene(cell(plan, static_cast<std::uint64_t>(s), 15));
+      const SyntheticScene cal = make_synthetic_scene(verify_cell(plan, static_cast<std::uint64_t>(s), 15));
       const StoredModel model = stored_model_of(calibrate(cal.problem));
       for (std::size_t k = 0; k < knocks.size(); ++k) {
         Eigen::Matrix<double, 6, 1> d;
         d << knocks[k].rotation_deg * M_PI / 180.0, knocks[k].translation_mm * 1e-3;
-        SyntheticSceneOptions o = cell(plan, static_cast<std::uint64_t>(s) + 100000, check_views);
+        SyntheticSceneOptions o = verify_cell(plan, static_cast<std::uint64_t>(s) + 100000, check_views);
         o.flange_T_camera = perturb_left(cal.true_flange_T_camera, d);  // about / along the flange axes
         o.base_T_mask = cal.true_base_T_mask;
         const PredictionCheck c = check_prediction(model, cal.problem.mask, make_synthetic_scene(o).problem.views);

@@ -9,38 +9,20 @@
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "synthetic_cells.hpp"  // adaptive_cell, plan_scene
 
 using namespace handeye::core;
 
 namespace {
 
 // Realistic noise: pixel noise, flange pose error (declared or not), principal point off its
-// nominal, lens distortion the nominal camera does not have.
+// nominal, lens distortion the nominal camera does not have (tests/support/synthetic_cells.hpp).
 SyntheticSceneOptions realistic(bool taught, std::uint64_t seed, bool declared = true) {
-  SyntheticSceneOptions o;
-  o.mask_pose_taught = taught;
-  o.pixel_noise_px = 0.3;
-  o.flange_translation_noise_m = 5e-5;
-  o.flange_rotation_noise_deg = 0.005;
-  o.declare_flange_noise = declared;
-  o.principal_point_offset_px = {6.0, -4.0};
-  o.lens_k1 = -0.03;
-  o.seed = seed;
-  return o;
+  return handeye::test::adaptive_cell(taught, seed, declared);
 }
 
-PlanScene plan_scene(const SyntheticCell& cell) {
-  const SyntheticSceneOptions& o = cell.options();
-  PlanScene s;
-  s.start_base_T_flange = cell.start_base_T_flange();
-  s.flange_T_camera = o.flange_T_camera;  // replaced by the estimate where it matters
-  s.base_T_mask = o.base_T_mask;
-  s.camera = o.camera;
-  s.image_width_px = o.image_width_px;
-  s.image_height_px = o.image_height_px;
-  s.mask = o.mask;
-  return s;
-}
+// The true mounting and mask pose, replaced by the estimate where it matters.
+using handeye::test::plan_scene;
 
 Plan fixed_plan(const SyntheticCell& cell, int views) {
   PlanOptions po;

@@ -10,6 +10,8 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "handeye/core/verify.hpp"
+#include "synthetic_cells.hpp"  // verify_cell
+#include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye::core;
 using ScenePlan = SyntheticSceneOptions::Plan;
@@ -17,20 +19,9 @@ using ScenePlan = SyntheticSceneOptions::Plan;
 namespace {
 
 // Realistic noise: 0.3 px, flange pose error 0.2 mm / 0.02 deg (undeclared), the principal point
-// off its nominal value and a real lens's distortion the solver is not told.
-SyntheticSceneOptions cell(ScenePlan plan, std::uint64_t seed, int views) {
-  SyntheticSceneOptions o;
-  o.plan = plan;
-  o.mask_pose_taught = plan == ScenePlan::kTranslations;
-  o.num_views = views;
-  o.pixel_noise_px = 0.3;
-  o.flange_translation_noise_m = 2e-4;
-  o.flange_rotation_noise_deg = 0.02;
-  o.principal_point_offset_px = {8.0, -6.0};
-  o.lens_k1 = -0.04;
-  o.seed = seed;
-  return o;
-}
+// off its nominal value and a real lens's distortion the solver is not told (the cell
+// bench/core/verify_report.cpp reports on).
+using handeye::test::verify_cell;
 
 struct Trial {
   PredictionCheck check;
@@ -39,9 +30,9 @@ struct Trial {
 // Calibrates on one scene, checks on 4 fresh views of the same cell (another seed), whose true
 // flange_T_camera is `knock` * the calibrated cell's.
 Trial trial(ScenePlan plan, std::uint64_t seed, const Pose& knock = Pose::Identity()) {
-  const SyntheticScene cal = make_synthetic_scene(cell(plan, seed, 15));
+  const SyntheticScene cal = make_synthetic_scene(verify_cell(plan, seed, 15));
   const CalibrationResult r = calibrate(cal.problem);
-  SyntheticSceneOptions o = cell(plan, seed + 100000, 4);
+  SyntheticSceneOptions o = verify_cell(plan, seed + 100000, 4);
   o.flange_T_camera = cal.true_flange_T_camera * knock;
   o.base_T_mask = cal.true_base_T_mask;
   const SyntheticScene check = make_synthetic_scene(o);
@@ -54,7 +45,10 @@ TEST(VerifyTest, UnchangedCellHoldsAtTheStatedFalseAlarmRate) {
   for (const ScenePlan plan : {ScenePlan::kTranslations, ScenePlan::kTiltedViews}) {
     int drifted = 0;
     double sum_ratio = 0, sum_mse_ratio = 0;
-    const int trials = 24;
+    // 24 seeds per plan, fewer under HANDEYE_TRIAL_FRACTION (tests/support/trials.hpp): the
+    // bounds on the means below are stated at 24 and widen as sqrt(24 / trials).
+    const int trials = handeye::test::trials(24, 6);
+    const double wide = handeye::test::widening(24, trials);
     for (int s = 1; s <= trials; ++s) {
       const Trial t = trial(plan, static_cast<std::uint64_t>(s));
       EXPECT_EQ(t.check.degrees_of_freedom, 24);
@@ -68,19 +62,20 @@ TEST(VerifyTest, UnchangedCellHoldsAtTheStatedFalseAlarmRate) {
     }
     const double mean_ratio = sum_ratio / trials;
     std::printf("plan %d: %d of %d drifted, mean statistic / dof %.3f\n", static_cast<int>(plan), drifted, trials, mean_ratio);
-    // At 0.1 % a false alarm in 24 trials has probability 2.4 %; two would be 3e-4.
+    // At 0.1 % a false alarm in 24 trials has probability 2.4 %; two would be 3e-4 (fewer trials:
+    // less).
     EXPECT_LE(drifted, 1);
     // Unchanged, the statistic follows chi-square(24): its mean over 24 trials is 1 +- 0.06 (one
     // sd) in units of dof. Bounded on both sides: a covariance too large (a test without power)
     // fails as surely as one too small.
-    EXPECT_GT(mean_ratio, 0.7);
-    EXPECT_LT(mean_ratio, 1.35);
+    EXPECT_GT(mean_ratio, 1 - 0.3 * wide);
+    EXPECT_LT(mean_ratio, 1 + 0.35 * wide);
     // The expected RMS is the measured one's expectation: the mean squared ratio is about 1 (one
     // trial alone varies much: the stored result's own error is one draw shared by its views).
     const double mse_ratio = sum_mse_ratio / trials;
     std::printf("mean (rms / expected rms)^2 %.3f\n", mse_ratio);
-    EXPECT_GT(mse_ratio, 0.7);
-    EXPECT_LT(mse_ratio, 1.4);
+    EXPECT_GT(mse_ratio, 1 - 0.3 * wide);
+    EXPECT_LT(mse_ratio, 1 + 0.4 * wide);
   }
 }
 
@@ -89,8 +84,10 @@ TEST(VerifyTest, MovedCameraMountDrifts) {
   // stored stddevs and the flange pose error.
   const Pose shifted = make_pose(Eigen::Matrix3d::Identity(), Eigen::Vector3d(0.0, 0.0015, 0.0));
   const Pose turned = make_pose(rotation_vector_to_matrix(Eigen::Vector3d(0.3 * M_PI / 180.0, 0, 0)), Eigen::Vector3d::Zero());
+  // Every seed must drift: 6 per plan, fewer under HANDEYE_TRIAL_FRACTION (tests/support/trials.hpp).
+  const int seeds = handeye::test::trials(6, 2);
   for (const ScenePlan plan : {ScenePlan::kTranslations, ScenePlan::kTiltedViews}) {
-    for (int s = 1; s <= 6; ++s) {
+    for (int s = 1; s <= seeds; ++s) {
       for (const Pose& knock : {shifted, turned}) {
         const Trial t = trial(plan, static_cast<std::uint64_t>(s), knock);
         EXPECT_EQ(t.check.verdict, CheckVerdict::kDrifted) << t.check.sentence;
@@ -103,7 +100,7 @@ TEST(VerifyTest, MovedCameraMountDrifts) {
 }
 
 TEST(VerifyTest, RefusesWhatItCannotCheck) {
-  const SyntheticScene cal = make_synthetic_scene(cell(ScenePlan::kTranslations, 3, 15));
+  const SyntheticScene cal = make_synthetic_scene(verify_cell(ScenePlan::kTranslations, 3, 15));
   const StoredModel m = stored_model_of(calibrate(cal.problem));
   EXPECT_THROW(check_prediction(m, cal.problem.mask, {}), std::invalid_argument);
   std::vector<View> few = {cal.problem.views[0]};
@@ -121,7 +118,7 @@ TEST(VerifyTest, RefusesWhatItCannotCheck) {
 }
 
 TEST(VerifyTest, CheckPlanAvoidsRecordedViewsAndKeepsTheLimits) {
-  const SyntheticScene cal = make_synthetic_scene(cell(ScenePlan::kTranslations, 5, 15));
+  const SyntheticScene cal = make_synthetic_scene(verify_cell(ScenePlan::kTranslations, 5, 15));
   PlanScene scene;
   scene.start_base_T_flange = cal.problem.views[0].base_T_flange;
   scene.flange_T_camera = cal.true_flange_T_camera;

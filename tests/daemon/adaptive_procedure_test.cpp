@@ -14,99 +14,56 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "handeye/procedure/procedure.hpp"
+#include "fake_robot.hpp"
+#include "synthetic_cells.hpp"  // adaptive_cell
 
 using namespace handeye;
 
 namespace {
 
-/// Reaches each commanded pose at once (or, with hold, only when released or stopped), reports it
-/// as the cell's view there reports it, and records every move and stop.
-class CellArm final : public robot::Robot {
+/// The cell's view where the robot stands: what the robot reports after each move, and the mask
+/// points the camera sees there.
+class CellView {
  public:
-  explicit CellArm(core::SyntheticCell& cell) : cell_(cell), view_(cell.view_at(cell.start_base_T_flange())) {}
-  void start() override {}
-  void shutdown() override {}
-  [[nodiscard]] robot::LinkStatus status() const override {
+  explicit CellView(core::SyntheticCell& cell) : cell_(cell) {}
+  /// The view at the commanded pose; the flange pose it reports (with the flange pose error).
+  core::Pose arrive(const core::Pose& commanded) {
     std::lock_guard<std::mutex> lock(mutex_);
-    return {held_ ? robot::LinkState::kMoving : robot::LinkState::kReady, "", 0, 0};
-  }
-  void async_read_pose(robot::PoseCallback done) override {
-    robot::FlangeSample s;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      s.base_T_flange = view_.base_T_flange;
-      s.sequence = ++sequence_;
-    }
-    s.heartbeat = s.sequence;
-    s.stamp = robot::Clock::now();
-    done({s, {}});
-  }
-  void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      moves_.push_back(request.base_T_flange);
-      commands_.push_back("move");
-      if (hold_after_ >= 0 && static_cast<int>(moves_.size()) > hold_after_) {
-        held_ = std::move(done);
-        return;
-      }
-      view_ = cell_.view_at(request.base_T_flange);
-    }
-    done({});
-  }
-  void async_stop(robot::StopCallback done) override {
-    robot::MoveCallback held;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      commands_.push_back("stop");
-      held = std::move(held_);
-      held_ = nullptr;
-    }
-    if (held) held({{robot::ErrorCode::kAborted, "stopped on request", 0}, std::chrono::milliseconds(0)});
-    done(robot::Error::none());
-  }
-  /// Moves after the first n are held until a stop.
-  void hold_after(int n) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    hold_after_ = n;
-  }
-  [[nodiscard]] bool holding() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return static_cast<bool>(held_);
+    view_ = cell_.view_at(commanded);
+    return view_.base_T_flange;
   }
   [[nodiscard]] core::View current() const {
     std::lock_guard<std::mutex> lock(mutex_);
     return view_;
-  }
-  [[nodiscard]] std::vector<core::Pose> moves() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return moves_;
-  }
-  [[nodiscard]] std::vector<std::string> commands() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return commands_;
   }
 
  private:
   mutable std::mutex mutex_;
   core::SyntheticCell& cell_;
   core::View view_;
-  std::uint64_t sequence_ = 0;
-  std::vector<core::Pose> moves_;
-  std::vector<std::string> commands_;
-  int hold_after_ = -1;
-  robot::MoveCallback held_;
+};
+
+/// The service tests' recording robot (fake_robot.hpp) in the cell: reaches each commanded pose at
+/// once (or, with hold_after, only when released or stopped) and reports it as the cell's view
+/// there reports it.
+struct CellArm {
+  explicit CellArm(core::SyntheticCell& cell)
+      : view(cell), robot([this](const core::Pose& p) { return view.arrive(p); }, cell.start_base_T_flange()) {}
+  CellArm(const CellArm&) = delete;
+  CellArm& operator=(const CellArm&) = delete;
+  CellView view;
+  fake::Robot robot;
 };
 
 /// Frames that carry their number; the points seen at grab time are kept under it.
 class CellCamera final : public camera::Camera {
  public:
-  explicit CellCamera(const CellArm& arm) : arm_(arm) {}
+  explicit CellCamera(const CellArm& arm) : view_(arm.view) {}
   [[nodiscard]] std::string device() const override { return "cell"; }
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds) override {
     std::lock_guard<std::mutex> lock(mutex_);
     const int id = ++frames_;
-    seen_[id] = arm_.current().points;
+    seen_[id] = view_.current().points;
     vision::Image img;
     img.width = 4;
     img.height = 1;
@@ -128,23 +85,14 @@ class CellCamera final : public camera::Camera {
   }
 
  private:
-  const CellArm& arm_;
+  const CellView& view_;
   std::mutex mutex_;
   int frames_ = 0;
   std::map<int, std::vector<core::PointObservation>> seen_;
 };
 
-core::SyntheticSceneOptions scene(bool taught, std::uint64_t seed) {
-  core::SyntheticSceneOptions o;
-  o.mask_pose_taught = taught;
-  o.pixel_noise_px = 0.3;
-  o.flange_translation_noise_m = 5e-5;
-  o.flange_rotation_noise_deg = 0.005;
-  o.principal_point_offset_px = {6.0, -4.0};
-  o.lens_k1 = -0.03;
-  o.seed = seed;
-  return o;
-}
+// The next-best-view tests' cell (tests/support/synthetic_cells.hpp), the flange pose error undeclared.
+core::SyntheticSceneOptions scene(bool taught, std::uint64_t seed) { return handeye::test::adaptive_cell(taught, seed, false); }
 
 procedure::ProcedureSettings settings(const core::SyntheticCell& cell, bool adaptive) {
   const core::SyntheticSceneOptions& o = cell.options();
@@ -195,10 +143,10 @@ RunResult run(bool taught, std::uint64_t seed, bool adaptive, double target_deg,
   s.target_rotation_deg = target_deg;
   s.target_translation_m = target_m;
   RunResult r;
-  procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s, [&](const procedure::Progress& p) { r.events.push_back(p); });
+  procedure::CalibrationProcedure proc(arm.robot, camera, camera.detector(), s, [&](const procedure::Progress& p) { r.events.push_back(p); });
   std::atomic<bool> abort{false};
   r.out = proc.run(abort);
-  r.moves = arm.moves();
+  r.moves = arm.robot.commanded_poses();
   return r;
 }
 
@@ -214,11 +162,11 @@ TEST(AdaptiveProcedure, EveryCommandKeepsTheLimitsAndTheSessionRecordsThePlan) {
     CellCamera camera(arm);
     const auto s = settings(cell, true);
     std::vector<procedure::Progress> events;
-    procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s, [&](const procedure::Progress& p) { events.push_back(p); });
+    procedure::CalibrationProcedure proc(arm.robot, camera, camera.detector(), s, [&](const procedure::Progress& p) { events.push_back(p); });
     std::atomic<bool> abort{false};
     const procedure::Outcome out = proc.run(abort);
     ASSERT_TRUE(out.ok) << out.error;
-    const auto moves = arm.moves();
+    const auto moves = arm.robot.commanded_poses();
     ASSERT_GE(moves.size(), 6u);
     for (const auto& m : moves) expect_inside(m, cell.start_base_T_flange(), s.limits);
     ASSERT_TRUE(out.session.plan.has_value());
@@ -255,19 +203,19 @@ TEST(AdaptiveProcedure, AnAbortDuringAChosenMoveStopsTheRobot) {
   CellCamera camera(arm);
   auto s = settings(cell, true);
   s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
-  arm.hold_after(6);  // past the 4 seed views: a chosen view's move
+  arm.robot.hold_after(6);  // past the 4 seed views: a chosen view's move
   std::atomic<bool> abort{false};
   std::thread trigger([&] {
     const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-    while (!arm.holding() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    while (!arm.robot.moving() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(2));
     abort = true;
   });
-  procedure::CalibrationProcedure proc(arm, camera, camera.detector(), s);
+  procedure::CalibrationProcedure proc(arm.robot, camera, camera.detector(), s);
   const procedure::Outcome out = proc.run(abort);
   trigger.join();
   EXPECT_FALSE(out.ok);
   EXPECT_NE(out.error.find("aborted during a move (robot stopped)"), std::string::npos) << out.error;
-  const auto commands = arm.commands();
+  const auto commands = arm.robot.commands();
   ASSERT_FALSE(commands.empty());
   EXPECT_EQ(commands.back(), "stop");
   EXPECT_EQ(std::count(commands.begin(), commands.end(), "move"), 7) << "no move after the abort";

@@ -1,6 +1,6 @@
-// A robot and a camera that answer at once and never block, and a configuration for them: the
-// service's unit tests and its request fuzzer (fuzz/fuzz_request.cpp) drive Service::handle with
-// these instead of a controller and a GigE camera.
+// A robot (fake_robot.hpp) and a camera that answer at once and never block, and a configuration
+// for them: the service's unit tests and its request fuzzer (fuzz/fuzz_request.cpp) drive
+// Service::handle with these instead of a controller and a GigE camera.
 #pragma once
 
 #include <filesystem>
@@ -8,116 +8,12 @@
 #include <string>
 #include <vector>
 
+#include "fake_robot.hpp"
 #include "handeye/camera/camera.hpp"
 #include "handeye/procedure/procedure.hpp"
-#include "handeye/robot/robot.hpp"
 #include "handeye/service/config.hpp"
 
 namespace handeye::fake {
-
-/// Reports a fixed pose (the last target), completes every stop at once, and records the moves
-/// and stops it was given. Moves complete at once, or, with hold_moves(true), only when a stop
-/// comes (kAborted) or release() is called: a move in flight that a test can watch being stopped.
-class Robot final : public robot::Robot {
- public:
-  void start() override {}
-  void shutdown() override {}
-  [[nodiscard]] robot::LinkStatus status() const override {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return {held_ ? robot::LinkState::kMoving : robot::LinkState::kReady, "", 0, 0};
-  }
-  [[nodiscard]] robot::SpeedResolution speed_resolution() const override {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return resolution_;
-  }
-  /// The speed step the fake link states (default: continuous).
-  void set_speed_resolution(robot::SpeedResolution r) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    resolution_ = std::move(r);
-  }
-  void async_read_pose(robot::PoseCallback done) override {
-    robot::FlangeSample s;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      s.base_T_flange = pose_;
-      s.sequence = ++sequence_;
-    }
-    s.heartbeat = s.sequence;
-    s.stamp = robot::Clock::now();
-    done({s, {}});
-  }
-  void async_move(const robot::MoveRequest& request, robot::MoveCallback done) override {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      moves_.push_back(request.base_T_flange);
-      commands_.push_back("move");
-      if (hold_) {
-        held_ = std::move(done);
-        target_ = request.base_T_flange;
-        return;
-      }
-      pose_ = request.base_T_flange;
-    }
-    done({});
-  }
-  void async_stop(robot::StopCallback done) override {
-    robot::MoveCallback held;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      ++stops_;
-      commands_.push_back("stop");
-      held = std::move(held_);
-      held_ = nullptr;
-    }
-    if (held) held({{robot::ErrorCode::kAborted, "stopped on request", 0}, std::chrono::milliseconds(0)});
-    done(robot::Error::none());
-  }
-  void hold_moves(bool hold) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    hold_ = hold;
-  }
-  /// Completes the move held, at its target; false if none is held.
-  bool release() {
-    robot::MoveCallback held;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      held = std::move(held_);
-      held_ = nullptr;
-      if (held) pose_ = target_;
-    }
-    if (held) held({});
-    return static_cast<bool>(held);
-  }
-  [[nodiscard]] bool moving() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return static_cast<bool>(held_);
-  }
-  [[nodiscard]] std::size_t moves() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return moves_.size();
-  }
-  [[nodiscard]] int stops() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return stops_;
-  }
-  /// "move" and "stop" in the order received.
-  [[nodiscard]] std::vector<std::string> commands() const {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return commands_;
-  }
-
- private:
-  mutable std::mutex mutex_;
-  core::Pose pose_ = core::make_pose(Eigen::Matrix3d::Identity(), {0.4, 0.0, 0.3});
-  core::Pose target_ = core::Pose::Identity();
-  std::uint64_t sequence_ = 0;
-  std::vector<core::Pose> moves_;
-  std::vector<std::string> commands_;
-  int stops_ = 0;
-  robot::SpeedResolution resolution_;
-  bool hold_ = false;
-  robot::MoveCallback held_;
-};
 
 /// Hands over a grey frame at once (no mask in it); reports the health it is given.
 class Camera final : public camera::Camera {
