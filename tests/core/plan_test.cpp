@@ -7,24 +7,17 @@
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "synthetic_cells.hpp"  // plan_scene
 
 using namespace handeye::core;
 
 namespace {
 
 PlanScene scene_from(const SyntheticSceneOptions& o) {
-  PlanScene s;
-  s.flange_T_camera = o.flange_T_camera;
-  s.base_T_mask = o.base_T_mask;
-  s.camera = o.camera;
-  s.image_width_px = o.image_width_px;
-  s.image_height_px = o.image_height_px;
-  s.mask = o.mask;
   // Start: camera 0.45 m above the mask centre, looking at it.
   const Eigen::Vector3d centre = o.base_T_mask * Eigen::Vector3d(0.09, 0.09, 0);
   const Pose base_T_camera = make_pose(o.base_T_mask.linear(), centre - 0.45 * o.base_T_mask.linear().col(2));
-  s.start_base_T_flange = base_T_camera * o.flange_T_camera.inverse();
-  return s;
+  return handeye::test::plan_scene(o, base_T_camera * o.flange_T_camera.inverse());
 }
 
 // The test's own visibility and limit check: plain pinhole arithmetic, not the planner's code.

@@ -5,8 +5,8 @@
 //   verify_cell     the check of a stored result (tests/core/verify_test.cpp, bench/core/verify_report.cpp)
 //   adaptive_cell   next-best-view planning (tests/core/next_view_test.cpp,
 //                   tests/daemon/adaptive_procedure_test.cpp, bench/core/adaptive_report.cpp)
-//   plan_scene      what a planner is told of a core::SyntheticCell: its start, the true mounting and
-//                   mask pose, camera, image and mask
+//   plan_scene      what a planner is told of a synthetic scene or core::SyntheticCell: its start,
+//                   the true mounting and mask pose, camera, image and mask (also tests/core/plan_test.cpp)
 //
 // Every preset carries realistic noise: pixel noise, flange pose error, the principal point off its
 // nominal value and lens distortion the nominal camera does not have. Header-only (core types only).
@@ -59,12 +59,12 @@ inline core::SyntheticSceneOptions adaptive_cell(bool taught, std::uint64_t seed
   return o;
 }
 
-// The planner's scene of `cell`, with its true flange_T_camera and base_T_mask (the mounting
-// drawing and the taught mask; a caller replaces them by estimates where that matters).
-inline core::PlanScene plan_scene(const core::SyntheticCell& cell) {
-  const core::SyntheticSceneOptions& o = cell.options();
+// The planner's scene of the scene `o` from `start_base_T_flange`, with its true flange_T_camera
+// and base_T_mask (the mounting drawing and the taught mask; a caller replaces them by estimates
+// where that matters).
+inline core::PlanScene plan_scene(const core::SyntheticSceneOptions& o, const core::Pose& start_base_T_flange) {
   core::PlanScene s;
-  s.start_base_T_flange = cell.start_base_T_flange();
+  s.start_base_T_flange = start_base_T_flange;
   s.flange_T_camera = o.flange_T_camera;
   s.base_T_mask = o.base_T_mask;
   s.camera = o.camera;
@@ -72,6 +72,11 @@ inline core::PlanScene plan_scene(const core::SyntheticCell& cell) {
   s.image_height_px = o.image_height_px;
   s.mask = o.mask;
   return s;
+}
+
+// The same of `cell`, from its start.
+inline core::PlanScene plan_scene(const core::SyntheticCell& cell) {
+  return plan_scene(cell.options(), cell.start_base_T_flange());
 }
 
 }  // namespace handeye::test
