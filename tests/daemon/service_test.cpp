@@ -386,6 +386,32 @@ TEST(ServiceJog, ASpeedBelowTheLinksResolutionIsRefusedAtTheRequest) {
   EXPECT_EQ(cell.robot->moves(), 1u);
 }
 
+// Issue 13 item 2: a jog never turns an arm beyond limits.rotation (a gantry: no turn at all; a
+// SCARA: turns about base z only); nothing is sent for a refused step, the allowed ones move.
+TEST(ServiceJog, AStepBeyondTheRotationFreedomIsRefusedAndNothingMoves) {
+  for (const auto freedom : {core::RotationFreedom::kNone, core::RotationFreedom::kAboutBaseZ}) {
+    Replies replies;
+    Cell cell("jog_freedom", [&](service::Config& c) { c.limits.plan.rotation = freedom; });
+    service::Peer peer = unix_peer(0, true);
+    int line = 0;
+    auto jog = [&](const std::string& frame, const std::string& rotation_deg) {
+      cell.service->handle(R"({"cmd": "jog", "frame": ")" + frame + R"(", "translation_m": [0.01, 0, 0], "rotation_deg": )" +
+                               rotation_deg + "}",
+                           peer, replies.responder());
+      return replies.final_line(++line);
+    };
+    const json tilted = jog("base", "[2, 0, 0]");
+    EXPECT_EQ(tilted.value("ok", true), false) << tilted.dump();
+    EXPECT_NE(tilted.value("error", std::string()).find("limits.rotation"), std::string::npos) << tilted.dump();
+    EXPECT_EQ(jog("tool", "[0, 3, 0]").value("ok", true), false);
+    const json turned = jog("base", "[0, 0, 2]");
+    EXPECT_EQ(turned.value("ok", true), freedom == core::RotationFreedom::kAboutBaseZ) << turned.dump();
+    EXPECT_EQ(jog("base", "[0, 0, 0]").value("ok", false), true);
+    cell.service->shutdown();
+    EXPECT_EQ(cell.robot->moves(), freedom == core::RotationFreedom::kAboutBaseZ ? 2u : 1u) << core::to_string(freedom);
+  }
+}
+
 // Issue 12, classes 6 and 9: the new configuration keys and the speed check against the link.
 TEST(CameraAndSpeedConfig, KeysAreValidatedAndSpeedsBelowTheLinksStepRefused) {
   const std::string base = "[camera]\nwidth_px = 64\nheight_px = 48\nfocal_length_px = 50\n"

@@ -6,6 +6,7 @@
 
 #include "../service_parts.hpp"
 #include "handeye/core/rotation.hpp"
+#include "handeye/core/rotation_freedom.hpp"
 #include "handeye/io/pose_json.hpp"
 #include "handeye/service/service.hpp"
 
@@ -88,6 +89,13 @@ void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const
     target.linear() = target.linear() * dR;
   }
   const auto& lim = config_.limits.plan;
+  // An arm restricted to translations (or to turns about base z) is never asked for more.
+  if (const double excess = core::rotation_freedom_excess_deg(target.linear(), from.linear(), lim.rotation);
+      excess > lim.rotation_freedom_tolerance_deg) {
+    return respond(error_line("jog: limits.rotation = \"" + core::to_string(lim.rotation) + "\": the step turns the flange " +
+                              std::to_string(excess) + " deg beyond what the arm can do"),
+                   true);
+  }
   for (int i = 0; i < 3; ++i) {
     if (target.translation()[i] < lim.workspace_min_m[i] || target.translation()[i] > lim.workspace_max_m[i]) {
       return respond(error_line(std::string("jog: target flange ") + "xyz"[i] + " = " + std::to_string(target.translation()[i]) +
