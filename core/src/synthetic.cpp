@@ -39,15 +39,88 @@ Eigen::Matrix3d look_at(const Eigen::Vector3d& from, const Eigen::Vector3d& to, 
   return R;
 }
 
-}  // namespace
+/// The scene's random numbers, drawn in one order (a seed gives the same scene).
+struct Draws {
+  explicit Draws(std::uint64_t seed) : rng(seed) {}
+  std::mt19937_64 rng;
+  std::normal_distribution<double> gauss{0.0, 1.0};
+  std::uniform_real_distribution<double> uni{-1.0, 1.0};
+  std::uniform_real_distribution<double> unit{0.0, 1.0};
+};
 
-SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
-  if (o.num_views < 1) throw std::invalid_argument("synthetic scene: num_views must be >= 1");
-  std::mt19937_64 rng(o.seed);
-  std::normal_distribution<double> gauss(0.0, 1.0);
-  std::uniform_real_distribution<double> uni(-1.0, 1.0);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
+/// The mask centre and axes in the base frame, and the start camera pose looking at the centre.
+struct SceneFrame {
+  Eigen::Vector3d centre, mask_z, mask_x, start_pos;
+  Eigen::Matrix3d spin, start_R;
+};
 
+SceneFrame scene_frame(const SyntheticSceneOptions& o) {
+  SceneFrame f;
+  const Eigen::Vector3d centre_mask((o.mask.cols - 1) * o.mask.pitch_m / 2, (o.mask.rows - 1) * o.mask.pitch_m / 2, 0);
+  f.centre = o.base_T_mask * centre_mask;
+  f.mask_z = o.base_T_mask.linear().col(2);
+  f.mask_x = o.base_T_mask.linear().col(0);
+  f.start_pos = f.centre - o.standoff_m * f.mask_z;
+  f.spin = axis_rotation(Axis::kZ, o.camera_spin_deg * M_PI / 180.0);
+  f.start_R = look_at(f.start_pos, f.centre, f.mask_x) * f.spin;
+  return f;
+}
+
+/// View k's camera pose: the start pose translated (translation plan), or a tilted view of the
+/// mask centre from about the standoff.
+Pose draw_camera_pose(const SyntheticSceneOptions& o, const SceneFrame& f, int k, Draws& d) {
+  if (o.plan == SyntheticSceneOptions::Plan::kTranslations) {
+    Eigen::Vector3d delta = Eigen::Vector3d::Zero();
+    if (k > 0) delta = Eigen::Vector3d(d.uni(d.rng), d.uni(d.rng), d.uni(d.rng)) * o.translation_range_m;
+    return make_pose(f.start_R, f.start_pos + delta);
+  }
+  const double tilt = (k == 0 ? 0.0 : (0.25 + 0.75 * d.unit(d.rng)) * o.max_tilt_deg) * M_PI / 180.0;
+  const double azimuth = 2 * M_PI * d.unit(d.rng);
+  const Eigen::Vector3d away = -f.mask_z;  // from the mask towards the camera side
+  const Eigen::Vector3d e1 = f.mask_x, e2 = away.cross(f.mask_x);
+  const Eigen::Vector3d dir = std::cos(tilt) * away + std::sin(tilt) * (std::cos(azimuth) * e1 + std::sin(azimuth) * e2);
+  const double dist = o.standoff_m * (0.9 + 0.2 * d.unit(d.rng));
+  const Eigen::Vector3d pos = f.centre + dist * dir;
+  const Eigen::Vector3d aim = f.centre + 0.01 * Eigen::Vector3d(d.uni(d.rng), d.uni(d.rng), 0);
+  const Eigen::Matrix3d R = look_at(pos, aim, f.mask_x) * f.spin * axis_rotation(Axis::kZ, 0.5 * d.uni(d.rng));
+  return make_pose(R, pos);
+}
+
+/// The exact view from base_T_camera: every mask point in front of the camera and inside the image.
+View exact_view_at(const SyntheticSceneOptions& o, const CameraModel& camera, const Pose& base_T_camera) {
+  const Pose camera_T_mask = base_T_camera.inverse() * o.base_T_mask;
+  View v;
+  v.base_T_flange = base_T_camera * o.flange_T_camera.inverse();
+  for (int r = 0; r < o.mask.rows; ++r) {
+    for (int c = 0; c < o.mask.cols; ++c) {
+      const Eigen::Vector3d pc = camera_T_mask * o.mask.point_m(r, c);
+      if (pc.z() <= 0) continue;
+      const Eigen::Vector2d px = camera.project(pc);
+      if (px.x() < 0 || px.y() < 0 || px.x() > o.image_width_px - 1 || px.y() > o.image_height_px - 1) continue;
+      v.points.push_back({r, c, px});
+    }
+  }
+  return v;
+}
+
+/// The view as reported: pixel noise, outliers, and the flange pose error.
+View noisy_view_of(const SyntheticSceneOptions& o, const View& exact, Draws& d) {
+  View v = exact;
+  for (auto& p : v.points) p.px += o.pixel_noise_px * Eigen::Vector2d(d.gauss(d.rng), d.gauss(d.rng));
+  for (int i = 0; i < o.outliers_per_view && !v.points.empty(); ++i) {
+    auto& p = v.points[static_cast<std::size_t>(d.unit(d.rng) * static_cast<double>(v.points.size())) % v.points.size()];
+    const double mag = 5.0 + 15.0 * d.unit(d.rng), ang = 2 * M_PI * d.unit(d.rng);
+    p.px += mag * Eigen::Vector2d(std::cos(ang), std::sin(ang));
+  }
+  Eigen::Matrix<double, 6, 1> pose_noise;
+  pose_noise << o.flange_rotation_noise_deg * M_PI / 180.0 * Eigen::Vector3d(d.gauss(d.rng), d.gauss(d.rng), d.gauss(d.rng)),
+      o.flange_translation_noise_m * Eigen::Vector3d(d.gauss(d.rng), d.gauss(d.rng), d.gauss(d.rng));
+  v.base_T_flange = perturb_left(exact.base_T_flange, pose_noise);
+  return v;
+}
+
+/// The scene's truth and its problems, without views.
+SyntheticScene empty_scene(const SyntheticSceneOptions& o) {
   SyntheticScene s;
   s.true_flange_T_camera = o.flange_T_camera;
   s.true_base_T_mask = o.base_T_mask;
@@ -55,7 +128,6 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
   s.true_camera.principal_point_px += o.principal_point_offset_px;
   s.true_camera.k1 += o.lens_k1;
   s.true_camera.k2 += o.lens_k2;
-  const CameraModel& camera = s.true_camera;
   s.problem.camera = o.camera;
   s.problem.mask = o.mask;
   s.problem.image_size_px = Eigen::Vector2i(o.image_width_px, o.image_height_px);
@@ -65,65 +137,25 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
   }
   s.exact = s.problem;
   s.exact.camera = s.true_camera;
+  return s;
+}
 
-  const Eigen::Vector3d centre_mask((o.mask.cols - 1) * o.mask.pitch_m / 2, (o.mask.rows - 1) * o.mask.pitch_m / 2, 0);
-  const Eigen::Vector3d centre = o.base_T_mask * centre_mask;
-  const Eigen::Vector3d mask_z = o.base_T_mask.linear().col(2);
-  const Eigen::Vector3d mask_x = o.base_T_mask.linear().col(0);
-  const Eigen::Vector3d start_pos = centre - o.standoff_m * mask_z;
-  const Eigen::Matrix3d spin = axis_rotation(Axis::kZ, o.camera_spin_deg * M_PI / 180.0);
-  const Eigen::Matrix3d start_R = look_at(start_pos, centre, mask_x) * spin;
+}  // namespace
 
+SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
+  if (o.num_views < 1) throw std::invalid_argument("synthetic scene: num_views must be >= 1");
+  Draws d(o.seed);
+  SyntheticScene s = empty_scene(o);
+  const SceneFrame frame = scene_frame(o);
   int attempts = 0;
   for (int k = 0; k < o.num_views;) {
     if (++attempts > 1000 * o.num_views) throw std::runtime_error("synthetic scene: cannot place views seeing the mask");
-    Pose base_T_camera;
-    if (o.plan == SyntheticSceneOptions::Plan::kTranslations) {
-      Eigen::Vector3d delta = Eigen::Vector3d::Zero();
-      if (k > 0) delta = Eigen::Vector3d(uni(rng), uni(rng), uni(rng)) * o.translation_range_m;
-      base_T_camera = make_pose(start_R, start_pos + delta);
-    } else {
-      const double tilt = (k == 0 ? 0.0 : (0.25 + 0.75 * unit(rng)) * o.max_tilt_deg) * M_PI / 180.0;
-      const double azimuth = 2 * M_PI * unit(rng);
-      const Eigen::Vector3d away = -mask_z;  // from the mask towards the camera side
-      const Eigen::Vector3d e1 = mask_x, e2 = away.cross(mask_x);
-      const Eigen::Vector3d dir = std::cos(tilt) * away + std::sin(tilt) * (std::cos(azimuth) * e1 + std::sin(azimuth) * e2);
-      const double dist = o.standoff_m * (0.9 + 0.2 * unit(rng));
-      const Eigen::Vector3d pos = centre + dist * dir;
-      const Eigen::Vector3d aim = centre + 0.01 * Eigen::Vector3d(uni(rng), uni(rng), 0);
-      const Eigen::Matrix3d R = look_at(pos, aim, mask_x) * spin * axis_rotation(Axis::kZ, 0.5 * uni(rng));
-      base_T_camera = make_pose(R, pos);
-    }
-    const Pose camera_T_mask = base_T_camera.inverse() * o.base_T_mask;
-    View exact_view, noisy_view;
-    exact_view.base_T_flange = base_T_camera * o.flange_T_camera.inverse();
-    int visible = 0;
-    for (int r = 0; r < o.mask.rows; ++r) {
-      for (int c = 0; c < o.mask.cols; ++c) {
-        const Eigen::Vector3d pc = camera_T_mask * o.mask.point_m(r, c);
-        if (pc.z() <= 0) continue;
-        const Eigen::Vector2d px = camera.project(pc);
-        if (px.x() < 0 || px.y() < 0 || px.x() > o.image_width_px - 1 || px.y() > o.image_height_px - 1) continue;
-        exact_view.points.push_back({r, c, px});
-        ++visible;
-      }
-    }
-    if (visible < o.min_visible_fraction * o.mask.rows * o.mask.cols) continue;
-    noisy_view = exact_view;
-    for (auto& p : noisy_view.points) p.px += o.pixel_noise_px * Eigen::Vector2d(gauss(rng), gauss(rng));
-    for (int i = 0; i < o.outliers_per_view && !noisy_view.points.empty(); ++i) {
-      auto& p = noisy_view.points[static_cast<std::size_t>(unit(rng) * static_cast<double>(noisy_view.points.size())) %
-                                  noisy_view.points.size()];
-      const double mag = 5.0 + 15.0 * unit(rng), ang = 2 * M_PI * unit(rng);
-      p.px += mag * Eigen::Vector2d(std::cos(ang), std::sin(ang));
-    }
-    Eigen::Matrix<double, 6, 1> pose_noise;
-    pose_noise << o.flange_rotation_noise_deg * M_PI / 180.0 * Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng)),
-        o.flange_translation_noise_m * Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng));
-    noisy_view.base_T_flange = perturb_left(exact_view.base_T_flange, pose_noise);
-    s.true_base_T_flange.push_back(exact_view.base_T_flange);
-    s.exact.views.push_back(std::move(exact_view));
-    s.problem.views.push_back(std::move(noisy_view));
+    View exact = exact_view_at(o, s.true_camera, draw_camera_pose(o, frame, k, d));
+    if (static_cast<double>(exact.points.size()) < o.min_visible_fraction * o.mask.rows * o.mask.cols) continue;
+    View noisy = noisy_view_of(o, exact, d);
+    s.true_base_T_flange.push_back(exact.base_T_flange);
+    s.exact.views.push_back(std::move(exact));
+    s.problem.views.push_back(std::move(noisy));
     ++k;
   }
   return s;

@@ -98,81 +98,74 @@ StoredModel stored_model_of(const CalibrationResult& r) {
   return m;
 }
 
-PredictionCheck check_prediction(const StoredModel& model, const MaskSpec& mask, const std::vector<View>& views,
-                                 double false_alarm_rate) {
-  check_inputs(model, views, false_alarm_rate);
-  CalibrationProblem problem;
-  problem.camera = model.camera;
-  problem.mask = mask;
-  problem.views = views;
-  if (!model.mask_pose_estimated) problem.base_T_mask = model.base_T_mask;
-  const ReprojectionModel rm(problem, options_for(model));
-  if (rm.names() != model.names) throw std::invalid_argument("check: the stored covariance's unknowns are not in the solver's order");
-  ModelParameters p;
-  p.flange_T_camera = model.flange_T_camera;
-  p.base_T_mask = model.base_T_mask;
-  p.camera = model.camera;
+namespace {
 
-  const int n = static_cast<int>(views.size());
-  const double s2 = model.pixel_sigma_px * model.pixel_sigma_px;
-  const double sr = model.flange.rotation_deg * kDeg, st = model.flange.translation_m;
+/// The noise the check expects: pixel variance and the flange pose error's diagonal (rad^2, m^2).
+struct ExpectedNoise {
+  double s2 = 0;
   Eigen::Matrix<double, 6, 1> sdiag;
-  sdiag << sr * sr, sr * sr, sr * sr, st * st, st * st, st * st;
-  std::vector<ViewTerms> terms(static_cast<std::size_t>(n));
-  PredictionCheck out;
-  out.views = n;
-  out.false_alarm_rate = false_alarm_rate;
-  double sum_e2 = 0, sum_var = 0, sum_mm2 = 0, sum_var_mm = 0;
-  const Pose camera_T_flange = model.flange_T_camera.inverse();
-  for (int k = 0; k < n; ++k) {
-    ViewTerms& t = terms[static_cast<std::size_t>(k)];
-    rm.view(k, p, PoseCorrection::Zero(), t.e, &t.J, &t.B);
-    const Matrix6d BtB = t.B.transpose() * t.B;
-    t.P = -BtB.ldlt().solve(t.B.transpose());
-    const View& v = views[static_cast<std::size_t>(k)];
-    const Pose camera_T_mask = camera_T_flange * v.base_T_flange.inverse() * model.base_T_mask;
-    const int np = static_cast<int>(v.points.size());
-    t.mm_per_px.resize(np);
-    // Sigma_k's diagonal: pixel noise, pose error and the stored uncertainty, per coordinate.
-    const Eigen::MatrixXd JC = t.J * model.covariance;
-    const Eigen::MatrixXd BS = t.B * sdiag.asDiagonal();
-    CheckViewFigures f;
-    f.points = np;
-    double e2 = 0, var = 0, mm2 = 0, var_mm = 0;
-    for (int i = 0; i < np; ++i) {
-      const double z = (camera_T_mask * mask.point_m(v.points[static_cast<std::size_t>(i)].row, v.points[static_cast<std::size_t>(i)].col)).z();
-      t.mm_per_px[i] = 1e3 * z / model.camera.focal_length_px;
-      double pe2 = 0, pvar = 0;
-      for (int c = 0; c < 2; ++c) {
-        const int row = 2 * i + c;
-        pe2 += t.e[row] * t.e[row];
-        pvar += s2 + BS.row(row).dot(t.B.row(row)) + JC.row(row).dot(t.J.row(row));
-      }
-      e2 += pe2;
-      var += pvar;
-      mm2 += pe2 * t.mm_per_px[i] * t.mm_per_px[i];
-      var_mm += pvar * t.mm_per_px[i] * t.mm_per_px[i];
-    }
-    f.rms_px = std::sqrt(e2 / np);
-    f.expected_rms_px = std::sqrt(var / np);
-    f.rms_mm = std::sqrt(mm2 / np);
-    const Eigen::Matrix<double, 6, 1> d = t.P * t.e;
-    f.rotation_deg = d.head<3>() / kDeg;
-    f.translation_mm = d.tail<3>() * 1e3;
-    out.per_view.push_back(f);
-    out.points += np;
-    sum_e2 += e2;
-    sum_var += var;
-    sum_mm2 += mm2;
-    sum_var_mm += var_mm;
-  }
-  out.rms_px = std::sqrt(sum_e2 / out.points);
-  out.expected_rms_px = std::sqrt(sum_var / out.points);
-  out.rms_mm = std::sqrt(sum_mm2 / out.points);
-  out.expected_rms_mm = std::sqrt(sum_var_mm / out.points);
+};
 
+ExpectedNoise expected_noise(const StoredModel& model) {
+  ExpectedNoise n;
+  n.s2 = model.pixel_sigma_px * model.pixel_sigma_px;
+  const double sr = model.flange.rotation_deg * kDeg, st = model.flange.translation_m;
+  n.sdiag << sr * sr, sr * sr, sr * sr, st * st, st * st, st * st;
+  return n;
+}
+
+/// Sums over a view's points (or all views): squared error and its expected value, in px^2 and mm^2.
+struct ErrorSums {
+  double e2 = 0, var = 0, mm2 = 0, var_mm = 0;
+  void add(const ErrorSums& o) {
+    e2 += o.e2;
+    var += o.var;
+    mm2 += o.mm2;
+    var_mm += o.var_mm;
+  }
+};
+
+/// One view's linearisation at the stored model (`t`), its figures, and its sums.
+ErrorSums view_figures(const StoredModel& model, const MaskSpec& mask, const View& v, const ExpectedNoise& noise, ViewTerms& t,
+                       CheckViewFigures& f) {
+  const Matrix6d BtB = t.B.transpose() * t.B;
+  t.P = -BtB.ldlt().solve(t.B.transpose());
+  const Pose camera_T_mask = model.flange_T_camera.inverse() * v.base_T_flange.inverse() * model.base_T_mask;
+  const int np = static_cast<int>(v.points.size());
+  t.mm_per_px.resize(np);
+  // Sigma_k's diagonal: pixel noise, pose error and the stored uncertainty, per coordinate.
+  const Eigen::MatrixXd JC = t.J * model.covariance;
+  const Eigen::MatrixXd BS = t.B * noise.sdiag.asDiagonal();
+  f.points = np;
+  ErrorSums sums;
+  for (int i = 0; i < np; ++i) {
+    const auto& point = v.points[static_cast<std::size_t>(i)];
+    const double z = (camera_T_mask * mask.point_m(point.row, point.col)).z();
+    t.mm_per_px[i] = 1e3 * z / model.camera.focal_length_px;
+    double pe2 = 0, pvar = 0;
+    for (int c = 0; c < 2; ++c) {
+      const int row = 2 * i + c;
+      pe2 += t.e[row] * t.e[row];
+      pvar += noise.s2 + BS.row(row).dot(t.B.row(row)) + JC.row(row).dot(t.J.row(row));
+    }
+    const double mm2_per_px2 = t.mm_per_px[i] * t.mm_per_px[i];
+    sums.add({pe2, pvar, pe2 * mm2_per_px2, pvar * mm2_per_px2});
+  }
+  f.rms_px = std::sqrt(sums.e2 / np);
+  f.expected_rms_px = std::sqrt(sums.var / np);
+  f.rms_mm = std::sqrt(sums.mm2 / np);
+  const Eigen::Matrix<double, 6, 1> d = t.P * t.e;
+  f.rotation_deg = d.head<3>() / kDeg;
+  f.translation_mm = d.tail<3>() * 1e3;
+  return sums;
+}
+
+/// The statistic over the stacked flange corrections d: d^T Cov(d)^-1 d, and the degrees of freedom
+/// of the variance estimate that scales Cov(d) (Satterthwaite).
+void stacked_statistic(const StoredModel& model, const std::vector<ViewTerms>& terms, const ExpectedNoise& noise, PredictionCheck& out) {
   // The stacked d and its covariance: per view P (s2 I) P^T + S (P B = -I), and across views the
   // stored uncertainty (P_k J_k) C (P_l J_l)^T.
+  const int n = static_cast<int>(terms.size());
   const int dim = 6 * n;
   Eigen::VectorXd d(dim);
   Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(dim, dim);
@@ -182,10 +175,10 @@ PredictionCheck check_prediction(const StoredModel& model, const MaskSpec& mask,
   for (int k = 0; k < n; ++k) {
     const ViewTerms& t = terms[static_cast<std::size_t>(k)];
     d.segment<6>(6 * k) = t.P * t.e;
-    part_px.block<6, 6>(6 * k, 6 * k) = s2 * t.P * t.P.transpose();
-    part_r.block<3, 3>(6 * k, 6 * k) = sdiag.head<3>().asDiagonal();
-    part_t.block<3, 3>(6 * k + 3, 6 * k + 3) = sdiag.tail<3>().asDiagonal();
-    cov.block<6, 6>(6 * k, 6 * k) = part_px.block<6, 6>(6 * k, 6 * k) + Matrix6d(sdiag.asDiagonal());
+    part_px.block<6, 6>(6 * k, 6 * k) = noise.s2 * t.P * t.P.transpose();
+    part_r.block<3, 3>(6 * k, 6 * k) = noise.sdiag.head<3>().asDiagonal();
+    part_t.block<3, 3>(6 * k + 3, 6 * k + 3) = noise.sdiag.tail<3>().asDiagonal();
+    cov.block<6, 6>(6 * k, 6 * k) = part_px.block<6, 6>(6 * k, 6 * k) + Matrix6d(noise.sdiag.asDiagonal());
     PJ.middleRows(6 * k, 6) = t.P * t.J;
   }
   cov += PJ * model.covariance * PJ.transpose();
@@ -204,26 +197,76 @@ PredictionCheck check_prediction(const StoredModel& model, const MaskSpec& mask,
     if (r > 0 && std::isfinite(r)) inv_nu += w * w / r;
   }
   out.variance_dof = inv_nu > 0 ? 1.0 / inv_nu : 0.0;
+}
+
+/// The threshold at the false alarm rate (F when the variances were estimated, else chi-square),
+/// the p-value and the verdict.
+void decide(PredictionCheck& out) {
+  const int dim = out.degrees_of_freedom;
   const double t_clamped = std::isfinite(out.statistic) ? std::max(0.0, out.statistic) : 0.0;
   if (out.variance_dof > 0) {
     const boost::math::fisher_f dist(dim, out.variance_dof);
-    out.threshold = dim * boost::math::quantile(boost::math::complement(dist, false_alarm_rate));
+    out.threshold = dim * boost::math::quantile(boost::math::complement(dist, out.false_alarm_rate));
     out.p_value = std::isfinite(out.statistic) ? boost::math::cdf(boost::math::complement(dist, t_clamped / dim)) : 0.0;
   } else {
     const boost::math::chi_squared dist(dim);
-    out.threshold = boost::math::quantile(boost::math::complement(dist, false_alarm_rate));
+    out.threshold = boost::math::quantile(boost::math::complement(dist, out.false_alarm_rate));
     out.p_value = std::isfinite(out.statistic) ? boost::math::cdf(boost::math::complement(dist, t_clamped)) : 0.0;
   }
   out.verdict = std::isfinite(out.statistic) && out.statistic <= out.threshold ? CheckVerdict::kHolds : CheckVerdict::kDrifted;
+}
 
+std::string sentence_of(const PredictionCheck& out) {
+  const int dim = out.degrees_of_freedom;
   const std::string figures = "prediction error " + fixed(out.rms_px, 2) + " px RMS (" + fixed(out.rms_mm, 3) +
                               " mm at the mask) where " + fixed(out.expected_rms_px, 2) + " px (" + fixed(out.expected_rms_mm, 3) +
                               " mm) is expected; statistic " + fixed(out.statistic, 1) + " against " + fixed(out.threshold, 1) +
                               (out.variance_dof > 0 ? " (F, " + std::to_string(dim) + " and " + fixed(out.variance_dof, 0) + " degrees of freedom"
                                                          : " (chi-square, " + std::to_string(dim) + " degrees of freedom") +
                               ", false alarm rate " +
-                              fixed(100 * false_alarm_rate, 2) + " %), " + std::to_string(n) + " views";
-  out.sentence = out.verdict == CheckVerdict::kHolds ? "holds: " + figures : "drifted: recalibrate — " + figures;
+                              fixed(100 * out.false_alarm_rate, 2) + " %), " + std::to_string(out.views) + " views";
+  return out.verdict == CheckVerdict::kHolds ? "holds: " + figures : "drifted: recalibrate — " + figures;
+}
+
+}  // namespace
+
+PredictionCheck check_prediction(const StoredModel& model, const MaskSpec& mask, const std::vector<View>& views,
+                                 double false_alarm_rate) {
+  check_inputs(model, views, false_alarm_rate);
+  CalibrationProblem problem;
+  problem.camera = model.camera;
+  problem.mask = mask;
+  problem.views = views;
+  if (!model.mask_pose_estimated) problem.base_T_mask = model.base_T_mask;
+  const ReprojectionModel rm(problem, options_for(model));
+  if (rm.names() != model.names) throw std::invalid_argument("check: the stored covariance's unknowns are not in the solver's order");
+  ModelParameters p;
+  p.flange_T_camera = model.flange_T_camera;
+  p.base_T_mask = model.base_T_mask;
+  p.camera = model.camera;
+
+  const ExpectedNoise noise = expected_noise(model);
+  const int n = static_cast<int>(views.size());
+  std::vector<ViewTerms> terms(static_cast<std::size_t>(n));
+  PredictionCheck out;
+  out.views = n;
+  out.false_alarm_rate = false_alarm_rate;
+  ErrorSums total;
+  for (int k = 0; k < n; ++k) {
+    ViewTerms& t = terms[static_cast<std::size_t>(k)];
+    rm.view(k, p, PoseCorrection::Zero(), t.e, &t.J, &t.B);
+    CheckViewFigures f;
+    total.add(view_figures(model, mask, views[static_cast<std::size_t>(k)], noise, t, f));
+    out.per_view.push_back(f);
+    out.points += f.points;
+  }
+  out.rms_px = std::sqrt(total.e2 / out.points);
+  out.expected_rms_px = std::sqrt(total.var / out.points);
+  out.rms_mm = std::sqrt(total.mm2 / out.points);
+  out.expected_rms_mm = std::sqrt(total.var_mm / out.points);
+  stacked_statistic(model, terms, noise, out);
+  decide(out);
+  out.sentence = sentence_of(out);
   return out;
 }
 

@@ -520,21 +520,25 @@ void trust_json(const core::CalibrationResult& r, json& j) {
 
 }  // namespace
 
-json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
-  auto session_index = [&](int core_index) {
-    return ctx.session_index.empty() ? core_index : ctx.session_index.at(static_cast<std::size_t>(core_index));
-  };
-  json j;
-  j["format"] = kResultFormat;
-  j["flange_T_camera"] = pose_to_json(r.flange_T_camera, true);
-  j["base_T_mask"] = pose_to_json(r.base_T_mask, false);
-  j["base_T_mask"]["estimated"] = r.mask_pose_estimated;
-  j["camera"]["focal_length_px"] = r.camera.focal_length_px;
-  j["camera"]["principal_point_px"] = vec_json(r.camera.principal_point_px);
-  j["camera"]["radial_distortion_k1_k2"] = {r.camera.k1, r.camera.k2};
-  j["camera"]["scale_factor_x"] = r.camera.scale_factor_x;
-  if (r.camera.pixel_size_m) j["camera"]["pixel_size_m"] = vec_json(*r.camera.pixel_size_m);
-  if (ctx.image_width_px > 0 && ctx.image_height_px > 0) j["camera"]["image_size_px"] = {ctx.image_width_px, ctx.image_height_px};
+namespace {
+
+/// The solver's view index as the session's (the same when the context has no map).
+int session_index_of(const ResultContext& ctx, int core_index) {
+  return ctx.session_index.empty() ? core_index : ctx.session_index.at(static_cast<std::size_t>(core_index));
+}
+
+json camera_json(const core::CalibrationResult& r, const ResultContext& ctx) {
+  json c;
+  c["focal_length_px"] = r.camera.focal_length_px;
+  c["principal_point_px"] = vec_json(r.camera.principal_point_px);
+  c["radial_distortion_k1_k2"] = {r.camera.k1, r.camera.k2};
+  c["scale_factor_x"] = r.camera.scale_factor_x;
+  if (r.camera.pixel_size_m) c["pixel_size_m"] = vec_json(*r.camera.pixel_size_m);
+  if (ctx.image_width_px > 0 && ctx.image_height_px > 0) c["image_size_px"] = {ctx.image_width_px, ctx.image_height_px};
+  return c;
+}
+
+json stddev_json(const core::CalibrationResult& r) {
   json sd;
   sd["rotation_deg"] = vec_json(r.stddev.rotation_deg);
   sd["translation_m"] = vec_json(r.stddev.translation_m);
@@ -547,10 +551,13 @@ json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
     sd["radial_distortion_k1_k2"] = {or_null(r.stddev.k1), or_null(r.stddev.k2)};
   }
   if (r.stddev.scale_factor_x) sd["scale_factor_x"] = *r.stddev.scale_factor_x;
-  j["stddev"] = sd;
+  return sd;
+}
+
+/// flange_T_camera's 6 x 6 block, and every global unknown's covariance named in the solver's
+/// order: what a check of the stored result propagates to its predictions (core/verify.hpp).
+void covariance_json(const core::CalibrationResult& r, json& j) {
   if (auto cov = flange_T_camera_covariance(r.refinement)) j["covariance"]["flange_T_camera"] = vec_json(*cov);
-  // Every global unknown's covariance, named in the solver's order: what a check of the stored
-  // result propagates to its predictions (core/verify.hpp).
   const auto nu = static_cast<Eigen::Index>(r.refinement.names.size());
   if (nu >= 6 && r.refinement.covariance.rows() == nu && r.refinement.covariance.cols() == nu && r.refinement.covariance.allFinite()) {
     json m = json::array();
@@ -558,24 +565,25 @@ json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
       for (Eigen::Index b = 0; b < nu; ++b) m.push_back(r.refinement.covariance(a, b));
     j["covariance"]["unknowns"] = {{"names", r.refinement.names}, {"matrix", m}};
   }
-  j["reprojection_rms_px"] = r.reprojection_rms_px;
-  j["reprojection_rms_reported_poses_px"] = r.refinement.rms_reported_px;
-  j["leave_one_view_out_rms_px"] = r.loo_prediction_rms_px;
-  trust_json(r, j);
-  j["views_used"] = r.views_used;
-  j["points_used"] = r.points_used;
+}
+
+/// views (used, with their RMS) and views_rejected (before and by the solve), by session index.
+void views_json(const core::CalibrationResult& r, const ResultContext& ctx, json& j) {
   json used = json::array();
   for (std::size_t i = 0; i < r.views_used_index.size(); ++i) {
-    used.push_back({{"view", session_index(r.views_used_index[i])},
+    used.push_back({{"view", session_index_of(ctx, r.views_used_index[i])},
                     {"rms_px", i < r.view_rms_px.size() ? r.view_rms_px[i] : 0.0}});
   }
   j["views"] = used;
   json rejected = json::array();
   std::vector<core::ViewRejection> all = ctx.views_rejected_before_solve;
-  for (const auto& v : r.views_rejected) all.push_back({session_index(v.view), v.reason});
+  for (const auto& v : r.views_rejected) all.push_back({session_index_of(ctx, v.view), v.reason});
   std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) { return a.view < b.view; });
   for (const auto& v : all) rejected.push_back({{"view", v.view}, {"reason", v.reason}});
   j["views_rejected"] = rejected;
+}
+
+void stages_json(const core::CalibrationResult& r, json& j) {
   j["stages"]["linear"]["flange_T_camera"] = pose_to_json(r.linear.flange_T_camera, true);
   j["stages"]["linear"]["base_T_mask"] = pose_to_json(r.linear.base_T_mask, false);
   j["stages"]["linear"]["focal_length_px"] = r.linear.focal_length_px;
@@ -585,29 +593,53 @@ json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
   j["solver"]["converged"] = r.refinement.converged;
   j["solver"]["huber_threshold_px"] = r.refinement.huber_threshold_px;
   j["solver"]["residual_sigma_px"] = r.refinement.sigma_px;
-  if (ctx.leave_one_out) {
-    const core::LeaveOneOut& l = *ctx.leave_one_out;
-    auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-    nlohmann::json views = nlohmann::json::array();
-    for (const auto& v : l.views) {
-      nlohmann::json e{{"view", session_index(v.view)}, {"rotation_deg", v.rotation_deg}, {"translation_m", v.translation_m},
-                       {"normalised", finite(v.normalised)}};
-      if (!v.refused.empty()) e["refused"] = v.refused;
-      views.push_back(e);
-    }
-    j["validation"]["leave_one_out"] = {{"max_rotation_deg", l.max_rotation_deg},
-                                        {"max_translation_m", l.max_translation_m},
-                                        {"max_normalised", finite(l.max_normalised)},
-                                        {"worst_view", l.worst_view < 0 ? -1 : session_index(l.worst_view)},
-                                        {"views", views}};
-    if (l.folds_solved >= 3) {
-      j["validation"]["leave_one_out"]["jackknife"] = {{"folds", l.folds_solved},
-                                                       {"rotation_deg", vec_json(l.jackknife_rotation_deg)},
-                                                       {"translation_m", vec_json(l.jackknife_translation_m)},
-                                                       {"ratio_rotation", vec_json(l.jackknife_ratio_rotation)},
-                                                       {"ratio_translation", vec_json(l.jackknife_ratio_translation)}};
-    }
+}
+
+/// validation.leave_one_out: each view's effect when left out, and the jackknife's figures.
+json leave_one_out_json(const core::LeaveOneOut& l, const ResultContext& ctx) {
+  auto finite = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  json views = json::array();
+  for (const auto& v : l.views) {
+    json e{{"view", session_index_of(ctx, v.view)}, {"rotation_deg", v.rotation_deg}, {"translation_m", v.translation_m},
+           {"normalised", finite(v.normalised)}};
+    if (!v.refused.empty()) e["refused"] = v.refused;
+    views.push_back(e);
   }
+  json out = {{"max_rotation_deg", l.max_rotation_deg},
+              {"max_translation_m", l.max_translation_m},
+              {"max_normalised", finite(l.max_normalised)},
+              {"worst_view", l.worst_view < 0 ? -1 : session_index_of(ctx, l.worst_view)},
+              {"views", views}};
+  if (l.folds_solved >= 3) {
+    out["jackknife"] = {{"folds", l.folds_solved},
+                        {"rotation_deg", vec_json(l.jackknife_rotation_deg)},
+                        {"translation_m", vec_json(l.jackknife_translation_m)},
+                        {"ratio_rotation", vec_json(l.jackknife_ratio_rotation)},
+                        {"ratio_translation", vec_json(l.jackknife_ratio_translation)}};
+  }
+  return out;
+}
+
+}  // namespace
+
+json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
+  json j;
+  j["format"] = kResultFormat;
+  j["flange_T_camera"] = pose_to_json(r.flange_T_camera, true);
+  j["base_T_mask"] = pose_to_json(r.base_T_mask, false);
+  j["base_T_mask"]["estimated"] = r.mask_pose_estimated;
+  j["camera"] = camera_json(r, ctx);
+  j["stddev"] = stddev_json(r);
+  covariance_json(r, j);
+  j["reprojection_rms_px"] = r.reprojection_rms_px;
+  j["reprojection_rms_reported_poses_px"] = r.refinement.rms_reported_px;
+  j["leave_one_view_out_rms_px"] = r.loo_prediction_rms_px;
+  trust_json(r, j);
+  j["views_used"] = r.views_used;
+  j["points_used"] = r.points_used;
+  views_json(r, ctx, j);
+  stages_json(r, j);
+  if (ctx.leave_one_out) j["validation"]["leave_one_out"] = leave_one_out_json(*ctx.leave_one_out, ctx);
   return j;
 }
 
