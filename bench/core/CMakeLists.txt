@@ -33,5 +33,5 @@ handeye_set_warnings(adaptive_report)
 
 # Arms with restricted rotation: accuracy and coverage for limits.rotation none / about_z (issue 13).
 add_executable(restricted_report restricted_report.cpp)
-target_link_libraries(restricted_report PRIVATE handeye::core)
+target_link_libraries(restricted_report PRIVATE handeye::core handeye_build_paths)  # tests/support/synthetic_cells.hpp
 handeye_set_warnings(restricted_report)

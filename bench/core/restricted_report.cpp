@@ -17,6 +17,7 @@
 #include "handeye/core/plan.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "synthetic_cells.hpp"  // plan_scene, shared with the tests
 
 using namespace handeye::core;
 
@@ -55,14 +56,7 @@ void run(const Case& c, int seeds) {
   for (int seed = 1; seed <= seeds; ++seed) {
     SyntheticCell cell(realistic(c.taught, static_cast<std::uint64_t>(1000 + seed)));
     const SyntheticSceneOptions& o = cell.options();
-    PlanScene scene;
-    scene.start_base_T_flange = cell.start_base_T_flange();
-    scene.flange_T_camera = o.flange_T_camera;
-    scene.base_T_mask = o.base_T_mask;
-    scene.camera = o.camera;
-    scene.image_width_px = o.image_width_px;
-    scene.image_height_px = o.image_height_px;
-    scene.mask = o.mask;
+    const PlanScene scene = handeye::test::plan_scene(cell);
     PlanLimits limits;
     limits.rotation = c.freedom;
     PlanOptions po;

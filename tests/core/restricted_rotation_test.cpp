@@ -16,8 +16,10 @@
 #include "handeye/core/plan.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "synthetic_cells.hpp"  // plan_scene
 
 using namespace handeye::core;
+using handeye::test::plan_scene;
 
 namespace {
 
@@ -38,19 +40,6 @@ SyntheticSceneOptions realistic(bool taught, std::uint64_t seed, bool declared) 
   o.lens_k1 = -0.03;
   o.seed = seed;
   return o;
-}
-
-PlanScene plan_scene(const SyntheticCell& cell) {
-  const SyntheticSceneOptions& o = cell.options();
-  PlanScene s;
-  s.start_base_T_flange = cell.start_base_T_flange();
-  s.flange_T_camera = o.flange_T_camera;
-  s.base_T_mask = o.base_T_mask;
-  s.camera = o.camera;
-  s.image_width_px = o.image_width_px;
-  s.image_height_px = o.image_height_px;
-  s.mask = o.mask;
-  return s;
 }
 
 PlanLimits limits_for(RotationFreedom freedom) {
