@@ -16,6 +16,7 @@ add_library(handeye_core
   src/synthetic.cpp
   src/plan.cpp
   src/rotation_freedom.cpp
+  src/setup.cpp
   src/verify.cpp
   src/next_view.cpp
 )

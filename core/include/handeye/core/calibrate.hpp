@@ -134,8 +134,11 @@ struct StandardDeviations {
 };
 
 struct CalibrationResult {
-  Pose flange_T_camera = Pose::Identity();
-  Pose base_T_mask = Pose::Identity();
+  /// The problem's set-up. In eye_to_hand the two mounts below are base_T_camera and
+  /// flange_T_mask (setup.hpp names them).
+  Setup setup = Setup::kEyeInHand;
+  Pose flange_T_camera = Pose::Identity();  ///< the camera's mount
+  Pose base_T_mask = Pose::Identity();      ///< the mask's mount
   bool mask_pose_estimated = false;
   CameraModel camera;
   CameraModel nominal_camera;  ///< the problem's camera (the nominal values the model choice starts from)

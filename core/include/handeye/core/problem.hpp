@@ -12,6 +12,7 @@
 #include "handeye/core/mask.hpp"
 #include "handeye/core/noise.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/core/setup.hpp"
 
 namespace handeye::core {
 
@@ -29,9 +30,12 @@ struct View {
 };
 
 struct CalibrationProblem {
+  /// Camera on the flange (eye_in_hand) or fixed in the cell (eye_to_hand): setup.hpp. In
+  /// eye_to_hand, `base_T_mask` holds the taught flange_T_mask (the mask's mount).
+  Setup setup = Setup::kEyeInHand;
   CameraModel camera;                ///< nominal intrinsics; focal_length_px is the initial guess
   MaskSpec mask;                     ///< the solver uses its grid (rows, cols, pitch_m)
-  std::optional<Pose> base_T_mask;   ///< taught mask pose; absent: estimated
+  std::optional<Pose> base_T_mask;   ///< taught mask mount (base_T_mask; flange_T_mask in eye_to_hand); absent: estimated
   std::vector<View> views;
   /// Declared error of the reported flange poses (a datasheet value): a prior for its estimate
   /// (noise.hpp). Absent: estimated from the data alone.
