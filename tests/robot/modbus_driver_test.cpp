@@ -10,6 +10,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include "modbus_relay.hpp"
 #include "robot_test_util.hpp"
 
 using namespace handeye;
@@ -325,6 +326,56 @@ TEST(ModbusDriver, ReconnectBacksOffExponentially) {
   cell->sim->drop_link(0ms);
   ASSERT_TRUE(eventually([&] { auto r = read_pose(*cell->robot); return r.ok(); }));
   EXPECT_EQ(cell->robot->status().reconnects, 1u);
+}
+
+// A reply that comes after its request has timed out (a slow controller) arrives while the driver
+// waits for the answer to its next request (the relay delivers it just then, however loaded the
+// machine). libmodbus reads it as that answer and fails "Invalid data" (its transaction id is not
+// the request's); as the second failure in a row that dropped the link. The driver now discards it
+// with the answer it displaced and sends the request again: the link stays up (one connection, no
+// reconnect), at most the held request fails (with a timeout), and the reads and the move after
+// it get the unit's own registers. Once with the driver idle (the held reply is a pose read's or
+// a status poll's), once during a move (a poll's).
+TEST(ModbusDriver, ALateReplyIsNotTakenForTheNextRequestsAndTheLinkStaysUp) {
+  std::unique_ptr<HoldingRelay> relay;
+  auto cell = make_cell("generic", {}, [&](modbus::ModbusRobotConfig& c) {
+    relay = std::make_unique<HoldingRelay>(c.port);  // c.port: the simulator's
+    c.port = relay->port();
+    c.response_timeout = 1s;  // what a held reply costs, twice: its timeout and the quiet drain after it
+    c.max_consecutive_timeouts = 2;
+  });
+  const double qt = cell->drv_cfg.map.pose[0].quantum_si();
+  ASSERT_TRUE(read_pose(*cell->robot).ok());
+
+  relay->hold_next_reply();
+  const auto first = read_pose(*cell->robot);
+  if (!first.ok()) {
+    EXPECT_EQ(first.error.code, ErrorCode::kTimeout) << first.error.message;
+  }
+  ASSERT_TRUE(eventually([&] { return relay->released_late() == 1; }));
+  for (int i = 0; i < 3; ++i) {
+    const auto r = read_pose(*cell->robot);
+    ASSERT_TRUE(r.ok()) << r.error.message;
+    EXPECT_LE(core::translation_error_m(r.sample->base_T_flange, cell->sim->true_base_T_flange()), quant_bound(qt));
+  }
+
+  // Held once the command is at the unit: a poll of the move's status (a held command would fail
+  // the move with its timeout, as it should).
+  const core::Pose target = offset(home_pose(), {0.03, 0.02, -0.01});
+  auto h = start_move(*cell->robot, request_to(target, 0.05));
+  ASSERT_TRUE(eventually([&] { return cell->sim->commands().size() == 1; }));
+  relay->hold_next_reply();
+  const auto m = finish(h);
+  ASSERT_TRUE(m.ok()) << m.error.message;
+  ASSERT_TRUE(eventually([&] { return relay->released_late() == 2; }));
+  const auto after = read_pose(*cell->robot);
+  ASSERT_TRUE(after.ok()) << after.error.message;
+  EXPECT_LE(core::translation_error_m(after.sample->base_T_flange, target), cell->sim_cfg.in_position_m + 2 * quant_bound(qt));
+  EXPECT_LE(core::translation_error_m(after.sample->base_T_flange, cell->sim->true_base_T_flange()), quant_bound(qt));
+
+  EXPECT_EQ(relay->connections(), 1);
+  EXPECT_EQ(cell->robot->status().reconnects, 0u);
+  EXPECT_EQ(cell->sim->connections_accepted(), 1u);
 }
 
 TEST(ModbusDriver, NothingListeningFailsFastWithTheReason) {

@@ -1,5 +1,6 @@
 #include "transport.hpp"
 
+#include <modbus/modbus-tcp.h>
 #include <modbus/modbus.h>
 #include <spdlog/spdlog.h>
 
@@ -96,6 +97,7 @@ bool Transport::connect() {
     return false;
   }
   consecutive_timeouts_ = 0;
+  late_reply_possible_ = false;
   proven_ = false;  // the backoff resets only once a transaction has succeeded
   link_.set(LinkState::kReady, "", 0);
   spdlog::info("robot[{}]: connected to {}:{}", cfg_.map.name, cfg_.host, cfg_.port);
@@ -134,6 +136,7 @@ Io Transport::io_failure(const std::string& what, Error& err) {
   }
   if (e == ETIMEDOUT || e == EMBBADDATA || e == EMBMDATA || e == EMBBADEXC || e == EMBUNKEXC) {
     if (ctx_ != nullptr) modbus_flush(ctx_);  // drop a late reply so it is not taken for the next
+    late_reply_possible_ = true;              // and again before the next request (it may be later still)
     if (++consecutive_timeouts_ < cfg_.max_consecutive_timeouts) {
       err = {ErrorCode::kTimeout, msg, 0};
       return Io::kProtocol;
@@ -147,6 +150,7 @@ Io Transport::io_failure(const std::string& what, Error& err) {
 // A transaction succeeded: the connection is proven, the backoff starts again from the bottom.
 void Transport::succeeded() {
   consecutive_timeouts_ = 0;
+  late_reply_possible_ = false;  // the unit answers in order: an older reply can no longer come
   if (proven_) return;
   proven_ = true;
   backoff_ = cfg_.backoff_initial;
@@ -154,17 +158,45 @@ void Transport::succeeded() {
   ever_connected_ = true;
 }
 
-Io Transport::read_block(const Block& b, Error& err) {
-  auto& t = image_.table(b.table);
-  const int rc = b.table == Table::kHolding
-                     ? modbus_read_registers(ctx_, b.start, b.count, t.data() + b.start)
-                     : modbus_read_input_registers(ctx_, b.start, b.count, t.data() + b.start);
-  if (rc != b.count) {
+// Reads and discards every reply that comes until none has come for one response timeout (at most
+// kMaxStale of them). True when the connection ended quiet; false, errno set, when it broke.
+bool Transport::drain_stale_replies() {
+  constexpr int kMaxStale = 16;
+  std::uint8_t frame[MODBUS_TCP_MAX_ADU_LENGTH];
+  for (int n = 0; n < kMaxStale; ++n) {
+    if (modbus_receive_confirmation(ctx_, frame) == -1) return errno == ETIMEDOUT;
+    spdlog::warn("robot[{}]: discarded a late reply (one that came after its request had timed out)",
+                 cfg_.map.name);
+  }
+  errno = EMBBADDATA;
+  return false;
+}
+
+// One request and its reply; call() returns libmodbus's count, `expected` on success.
+// A reply whose transaction id is not the request's (EMBBADDATA) is a late answer to an earlier,
+// timed-out request, and the answer to this one comes after it: both are drained and the request
+// is sent once more, so that a late reply costs one response timeout and not the link.
+Io Transport::transact(const std::string& what, const std::function<int()>& call, int expected, Error& err) {
+  if (late_reply_possible_) modbus_flush(ctx_);  // one that came between the requests
+  int rc = call();
+  if (rc == -1 && errno == EMBBADDATA) {
+    if (!drain_stale_replies()) return io_failure(what + " (draining late replies)", err);
+    rc = call();
+  }
+  if (rc != expected) {
     if (rc >= 0) errno = EMBMDATA;
-    return io_failure("reading " + block_text(b), err);
+    return io_failure(what, err);
   }
   succeeded();
   return Io::kOk;
+}
+
+Io Transport::read_block(const Block& b, Error& err) {
+  std::uint16_t* dest = image_.table(b.table).data() + b.start;
+  return transact("reading " + block_text(b), [&] {
+    return b.table == Table::kHolding ? modbus_read_registers(ctx_, b.start, b.count, dest)
+                                      : modbus_read_input_registers(ctx_, b.start, b.count, dest);
+  }, b.count, err);
 }
 
 Io Transport::read(const std::vector<Block>& plan, Error& err) {
@@ -200,15 +232,13 @@ Io Transport::write(const std::vector<RegisterWrite>& values, Error& err) {
       ++it;
     }
     const int n = static_cast<int>(run.size());
-    const int rc = n == 1 ? modbus_write_register(ctx_, start, run[0])
-                          : modbus_write_registers(ctx_, start, n, run.data());
-    if (rc != (n == 1 ? 1 : n)) {
-      if (rc >= 0) errno = EMBMDATA;
-      std::ostringstream os;
-      os << "writing holding registers " << start << "-" << (start + n - 1) << " (" << run_names << ")";
-      return io_failure(os.str(), err);
-    }
-    succeeded();
+    std::ostringstream os;
+    os << "writing holding registers " << start << "-" << (start + n - 1) << " (" << run_names << ")";
+    // Sent again after a late reply (transact): writing the same values twice leaves the same registers.
+    const Io io = transact(os.str(), [&] {
+      return n == 1 ? modbus_write_register(ctx_, start, run[0]) : modbus_write_registers(ctx_, start, n, run.data());
+    }, n, err);
+    if (io != Io::kOk) return io;
   }
   return Io::kOk;
 }

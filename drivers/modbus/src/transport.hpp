@@ -5,8 +5,10 @@
 // transport.cpp.
 //
 // Contract (all calls on the driver's thread, except LinkBoard, which any thread may read):
-// - Every transaction is bounded by response_timeout. A reply that comes too late is flushed so
-//   it is not taken for the next one. A device exception (the unit answered, but refused) is
+// - Every transaction is bounded by response_timeout. A reply that comes too late is never taken
+//   for a later request's: it is flushed when the request fails and again before the next one,
+//   and one that comes while the next is waiting (libmodbus: "Invalid data", its transaction id
+//   not the request's) is discarded with that request's own reply, and the request sent once more. A device exception (the unit answered, but refused) is
 //   Io::kProtocol and leaves the link up; a timeout is Io::kProtocol until
 //   max_consecutive_timeouts of them in a row, then the link is dropped (Io::kLinkDown), as it is
 //   at once on any other failure (broken connection, malformed frame after the timeouts).
@@ -99,6 +101,8 @@ class Transport {
   [[nodiscard]] const RegisterImage& image() const { return image_; }
 
  private:
+  Io transact(const std::string& what, const std::function<int()>& call, int expected, robot::Error& err);
+  bool drain_stale_replies();
   Io io_failure(const std::string& what, robot::Error& err);
   void succeeded();
   void schedule_reconnect(const std::string& why);
@@ -113,6 +117,7 @@ class Transport {
   int consecutive_timeouts_ = 0;
   bool ever_connected_ = false;
   bool proven_ = false;  ///< a transaction succeeded on this connection
+  bool late_reply_possible_ = false;  ///< a transaction failed since the last that succeeded
 };
 
 }  // namespace handeye::modbus::detail
