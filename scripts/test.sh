@@ -47,8 +47,10 @@ say "installing the Debian packages that are missing (the first time: a few minu
 bash scripts/install-deps.sh
 build=${HANDEYE_BUILD_DIR:-build}
 jobs=${HANDEYE_JOBS:-$(nproc)}
-# One test per core (HANDEYE_TEST_JOBS to change it; docs/testing.md says why not two).
-test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
+# Two tests per core (HANDEYE_TEST_JOBS to change it): most tests wait (on the daemon, the
+# simulated robot and camera, bounded timeouts) more than they compute (docs/testing.md, "CI's
+# stages and their time"; scripts/ctest-cpu.sh measures it).
+test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}
 # The statistical tests at their full size here, whatever the environment says: this is the stage
 # that checks the statistics (the sanitizer stages run a fraction of the trials; tests/support/trials.hpp).
 export HANDEYE_TRIAL_FRACTION=1
@@ -102,7 +104,7 @@ fi
 count=$(ctest --test-dir "$build" -N "${ctest_args[@]}" | sed -n 's/^Total Tests: //p')
 for ((run = 1; run <= runs; run++)); do
   if [ "$runs" -gt 1 ]; then echo "test.sh: run $run of $runs"; fi
-  say "running ${count:-the} tests with $test_jobs jobs (the whole suite: about 4 minutes on 2 cores; ctest prints each as it ends)..."
+  say "running ${count:-the} tests with $test_jobs jobs (the whole suite: about 4 minutes on 2 idle cores; ctest prints each as it ends)..."
   started=$SECONDS
   status=0
   bash scripts/ctest-costs.sh restore "$build" release  # the longest tests first
