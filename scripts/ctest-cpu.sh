@@ -16,8 +16,13 @@ if [ "${1:-}" = --wrap ]; then  # one test process: run it, append its figures t
   name=""
   for a in "$@"; do case "$a" in --gtest_filter=*) name=${a#--gtest_filter=} ;; esac; done
   if [ -z "$name" ]; then exec "$@"; fi  # test discovery (--gtest_list_tests): not a test
-  /usr/bin/time -f "%e %U %S" -o "$HANDEYE_CPU_LOG.$$" "$@"
+  # In the background so that a signal to this wrapper (ctest's timeout, Ctrl-C) reaches the test.
+  /usr/bin/time -f "%e %U %S" -o "$HANDEYE_CPU_LOG.$$" "$@" &
+  child=$!
+  trap 'kill -TERM "$child" 2>/dev/null' TERM INT HUP
+  wait "$child"
   status=$?
+  if kill -0 "$child" 2>/dev/null; then wait "$child"; status=$?; fi  # woken by a signal
   # time(1) writes "Command exited with non-zero status N" first when the test fails.
   read -r wall user sys < <(tail -1 "$HANDEYE_CPU_LOG.$$")
   rm -f "$HANDEYE_CPU_LOG.$$"
