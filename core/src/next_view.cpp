@@ -76,7 +76,48 @@ double gain(const NextView& v, NextViewCriterion criterion) {
   return 1.0 - v.score_predicted / v.score_now;
 }
 
+/// The reason a candidate repeats a view already taken or a pose to avoid; empty when it is new.
+std::string repeats(const Pose& p, const CalibrationProblem& problem, const NextViewOptions& o) {
+  const auto close = [&](const Pose& q) {
+    return translation_error_m(p, q) < o.min_separation_m && rotation_error_deg(p, q) < o.min_separation_deg;
+  };
+  for (std::size_t k = 0; k < problem.views.size(); ++k) {
+    if (close(problem.views[k].base_T_flange)) return "repeats view " + std::to_string(k + 1);
+  }
+  for (const Pose& q : o.avoid) {
+    if (close(q)) return "repeats a pose whose view failed";
+  }
+  return {};
+}
+
 }  // namespace
+
+PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px) {
+  PoseCheck c;
+  const MaskSpec& m = scene.mask;
+  const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  for (int r = 0; r < m.rows; ++r) {
+    for (int col = 0; col < m.cols; ++col) {
+      if (r != 0 && r != m.rows - 1 && col != 0 && col != m.cols - 1) continue;  // the border dots bound the image
+      const bool origin = r == 0 && col == 0 && m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0;
+      const double radius = 0.5 * (origin ? m.origin_dot_diameter_m : m.dot_diameter_m);
+      for (int a = 0; a < 8; ++a) {
+        const Eigen::Vector3d edge = m.point_m(r, col) + radius * Eigen::Vector3d(std::cos(a * M_PI / 4), std::sin(a * M_PI / 4), 0);
+        const Eigen::Vector3d q = camera_T_mask * edge;
+        const Eigen::Vector2d px = q.z() > 0 ? scene.camera.project(q) : Eigen::Vector2d(-1e9, -1e9);
+        if (px.x() < margin_px || px.y() < margin_px || px.x() > scene.image_width_px - 1 - margin_px ||
+            px.y() > scene.image_height_px - 1 - margin_px) {
+          c.reason = std::string(origin ? "the origin dot" : "the dot") + " at mask point (" + std::to_string(r) + ", " +
+                     std::to_string(col) + ") would reach outside the image less a " + std::to_string(static_cast<int>(margin_px)) +
+                     " px margin";
+          return c;
+        }
+      }
+    }
+  }
+  c.ok = true;
+  return c;
+}
 
 AllowedMotions allowed_motions(RotationFreedom freedom) {
   switch (freedom) {
@@ -239,8 +280,10 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   candidates.allowed.yaw = candidates.allowed.yaw && arm.yaw;
   for (const Pose& p : view_candidates(live, candidates)) {
     ++out.candidates;
-    const PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
-    if (!c.ok) {
+    PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
+    if (c.ok) c = check_dot_extent(p, live, options.margin_px);
+    if (c.ok) c.reason = repeats(p, problem, options);
+    if (!c.ok || !c.reason.empty()) {
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;
     }

@@ -291,3 +291,87 @@ TEST(NextView, TheAdaptivePlanDoesNotEndBeforeMinViews) {
   EXPECT_EQ(seed.kind, AdaptiveStep::Kind::kSeed);
   EXPECT_LT(translation_error_m(seed.base_T_flange, fixed.base_T_flange[2]), 1e-15);
 }
+
+// Issue 16 (about_z): a pose whose view failed is never chosen again, and no candidate repeats a
+// view already taken (within min_separation_m and min_separation_deg of it), on a free arm and on
+// one that may only turn about base z; every choice still passes the limits.
+TEST(NextView, AFailedPoseAndTheViewsTakenAreNotChosenAgain) {
+  for (const RotationFreedom freedom : {RotationFreedom::kFree, RotationFreedom::kAboutBaseZ}) {
+    SCOPED_TRACE(to_string(freedom));
+    SyntheticCell cell(realistic(true, 41));
+    const CalibrationProblem problem = seeded(cell, 6);
+    const CalibrationResult before = calibrate(problem);
+    PlanLimits l;
+    l.rotation = freedom;
+    l.max_distance_from_start_m = 0.2;
+    l.max_rotation_from_start_deg = 40;
+    NextViewOptions o;
+    std::vector<Pose> failed;
+    for (int round = 0; round < 4; ++round) {
+      o.avoid = failed;
+      const NextView next = choose_next_view(problem, before, plan_scene(cell), l, o);
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << "round " << round << ": " << next.first_rejection;
+      EXPECT_TRUE(inside(next.base_T_flange, cell.start_base_T_flange(), l));
+      EXPECT_LT(rotation_freedom_excess_deg(next.base_T_flange.linear(), cell.start_base_T_flange().linear(), freedom), 1e-6);
+      for (const Pose& f : failed) {
+        EXPECT_FALSE(translation_error_m(next.base_T_flange, f) < o.min_separation_m &&
+                     rotation_error_deg(next.base_T_flange, f) < o.min_separation_deg)
+            << "round " << round << " chose a failed pose again";
+      }
+      for (const View& v : problem.views) {
+        EXPECT_FALSE(translation_error_m(next.base_T_flange, v.base_T_flange) < o.min_separation_m &&
+                     rotation_error_deg(next.base_T_flange, v.base_T_flange) < o.min_separation_deg)
+            << "round " << round << " repeats a view taken";
+      }
+      failed.push_back(next.base_T_flange);
+    }
+    // With repeats allowed and nothing to avoid, the first round's choice is the same pose again:
+    // the avoidance, not chance, moved the later rounds.
+    o.avoid.clear();
+    const NextView again = choose_next_view(problem, before, plan_scene(cell), l, o);
+    ASSERT_EQ(again.status, NextViewStatus::kChosen);
+    EXPECT_LT(translation_error_m(again.base_T_flange, failed.front()), 1e-12);
+  }
+}
+
+// Issue 16 (about_z): the margin covers each dot's edge, the larger origin dot's too. From the
+// start pose, with the margin just inside the nearest dot centre, check_view_pose passes; so does
+// check_dot_extent for points (no diameters), and it refuses 8 mm dots. With the margin a little
+// more than an 8 mm dot's radius further out, 8 mm dots pass and a 24 mm origin dot is refused.
+TEST(NextView, TheMarginCoversTheOriginDotsEdge) {
+  SyntheticCell cell(realistic(true, 42));
+  PlanScene scene = plan_scene(cell);
+  const Pose p = cell.start_base_T_flange();
+  const Pose camera_T_mask = (p * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  // The test's own arithmetic: each dot centre's distance to the nearest image edge, and its depth.
+  const auto edge_distance = [&](int r, int c) {
+    const Eigen::Vector2d px = scene.camera.project(camera_T_mask * scene.mask.point_m(r, c));
+    return std::min({px.x(), px.y(), scene.image_width_px - 1 - px.x(), scene.image_height_px - 1 - px.y()});
+  };
+  double nearest = INFINITY, farthest_depth = 0;
+  for (int r = 0; r < scene.mask.rows; ++r) {
+    for (int c = 0; c < scene.mask.cols; ++c) {
+      nearest = std::min(nearest, edge_distance(r, c));
+      farthest_depth = std::max(farthest_depth, (camera_T_mask * scene.mask.point_m(r, c)).z());
+    }
+  }
+  const double origin = edge_distance(0, 0);
+  const double dot_px = scene.camera.focal_length_px * 0.004 / farthest_depth;  // an 8 mm dot's radius, at least
+  ASSERT_GT(nearest, 3 * dot_px) << "the start view must leave room for the margins below";
+  scene.mask.type = MaskType::kModifiedCircleGrid;
+  double margin = nearest - 1.0;
+  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;  // no diameters: the centres
+  scene.mask.dot_diameter_m = 0.008;
+  EXPECT_FALSE(check_dot_extent(p, scene, margin).ok);
+  // 8 mm dots pass with the margin 1.6 radii further out; a 24 mm origin dot (3 radii) reaches past
+  // it when its centre is within 1.4 radii of the nearest one's distance.
+  margin = nearest - 1.6 * dot_px;
+  ASSERT_LT(origin - 3 * dot_px, margin) << "the origin dot's centre must be near the nearest edge here";
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  scene.mask.origin_dot_diameter_m = 0.024;
+  const PoseCheck dots = check_dot_extent(p, scene, margin);
+  EXPECT_FALSE(dots.ok);
+  EXPECT_NE(dots.reason.find("origin dot"), std::string::npos) << dots.reason;
+  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);  // the centres alone pass
+}

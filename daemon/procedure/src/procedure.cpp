@@ -243,6 +243,7 @@ StepResult Run::visit(int k) {
   std::optional<Points> points;
   if (grabbed) points = steps_.detect(image, reason);
   if (!points) {
+    views_->failed(k);  // the adaptive plan does not choose this pose again
     state_.deferred.push_back(k);
     progress({"retry", k + 1, planned_, used(), reason + " (taken again at the end)", std::nullopt, {}, {}});
     spdlog::warn("view {} of {}: {} (taken again at the end)", k + 1, planned_, reason);

@@ -19,6 +19,10 @@ ViewSequence::ViewSequence(core::Plan fixed, const core::PlanOptions& plan, doub
   if (!adaptive_) poses_ = fixed_.base_T_flange;
 }
 
+void ViewSequence::failed(int k) {
+  if (k >= 0 && k < static_cast<int>(poses_.size())) options_.next.avoid.push_back(poses_[static_cast<std::size_t>(k)]);
+}
+
 int ViewSequence::planned() const { return adaptive_ ? options_.views : static_cast<int>(fixed_.base_T_flange.size()); }
 
 bool ViewSequence::known(int k) const {

@@ -30,6 +30,8 @@ class ViewSequence {
   /// chosen from `live` (null: none); nullopt when the sequence ends, `why` saying why.
   std::optional<core::Pose> pose(int k, const core::CalibrationProblem& problem, const core::CalibrationResult* live,
                                  const core::PlanScene& scene, const core::PlanLimits& limits, std::string& why);
+  /// View k's detection failed (or no frame came): the adaptive plan never chooses its pose again.
+  void failed(int k);
   /// The poses decided so far, in view order (the session's plan).
   [[nodiscard]] const std::vector<core::Pose>& poses() const { return poses_; }
   /// The plan in words, for the "planned" progress event: views planned (or the budget and the

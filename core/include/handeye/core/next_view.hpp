@@ -136,6 +136,14 @@ struct NextViewOptions {
   /// largest scaled stddev, the root of the sum of squares, the geometric mean stddev); less
   /// means more views barely help (the prior on the pose error, a degenerate direction): stop.
   double min_relative_gain = 0.01;
+  /// A candidate within both of these of a view already taken (the problem's views) or of a pose
+  /// in `avoid` is not a new view: the noise model counts a repeat as fresh information, but what
+  /// limits a repeat (model misfit, the view-scatter scale) repeats with it, and a pose whose view
+  /// failed fails again. 0: repeats allowed.
+  double min_separation_m = 0.02;
+  double min_separation_deg = 3.0;
+  /// Poses whose view failed (not detected, no frame): never chosen again.
+  std::vector<Pose> avoid;
 };
 
 struct NextView {
@@ -152,6 +160,12 @@ struct NextView {
   int rejected = 0;                       ///< failed check_view_pose
   std::string first_rejection;            ///< the first failed check's reason
 };
+
+/// Whether every dot of the mask, with its radius (MaskSpec::dot_diameter_m, the origin dot's
+/// origin_dot_diameter_m for a modified circle grid), images at least margin_px inside the image
+/// from base_T_flange with the scene's estimate: check_view_pose checks the dot centres only, and
+/// close up a dot's edge (the origin dot's first) leaves the image before its centre does.
+PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px);
 
 /// Chooses the next view. scene gives the start pose, image size and mask; its flange_T_camera,
 /// base_T_mask and camera are replaced by the estimate's for the visibility checks. The candidates'
