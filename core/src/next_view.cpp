@@ -202,10 +202,10 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
   CalibrationProblem used = problem;
   used.views.clear();
   for (const int k : estimate.views_used_index) used.views.push_back(problem.views[static_cast<std::size_t>(k)]);
-  const std::vector<Eigen::MatrixXd> blocks = view_information(used, parameters_, options_, sigma_px_, flange_);
-  const int p = static_cast<int>(blocks.empty() ? 0 : blocks.front().rows());
+  blocks_ = view_information(used, parameters_, options_, sigma_px_, flange_);
+  const int p = static_cast<int>(blocks_.empty() ? 0 : blocks_.front().rows());
   H_ = Eigen::MatrixXd::Zero(p, p);
-  for (const auto& b : blocks) H_ += b;
+  for (const auto& b : blocks_) H_ += b;
   for (int i = 0; i < p; ++i) {
     if (i < 3 || i > 5 || !options_.hold_flange_translation[static_cast<std::size_t>(i - 3)]) free_.push_back(i);
   }
@@ -231,7 +231,48 @@ Matrix6d CovariancePredictor::corner_of(const Eigen::MatrixXd& H) const {
 
 Matrix6d CovariancePredictor::now() const { return corner_of(H_); }
 
-Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const {
+Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const { return corner_of(H_ + candidate_block(base_T_flange)); }
+
+CovariancePredictor::Scatter CovariancePredictor::expected_scatter() const { return scatter_of(H_, nullptr); }
+
+CovariancePredictor::Scatter CovariancePredictor::expected_scatter(const Pose& base_T_flange) const {
+  const Eigen::MatrixXd b = candidate_block(base_T_flange);
+  return scatter_of(H_ + b, &b);
+}
+
+CovariancePredictor::Scatter CovariancePredictor::scatter_of(const Eigen::MatrixXd& H, const Eigen::MatrixXd* extra) const {
+  Scatter out;
+  const auto n = static_cast<double>(blocks_.size() + (extra ? 1 : 0));
+  if (n < 3) return out;
+  const Eigen::MatrixXd Hf = H(free_, free_);
+  const Eigen::LLT<Eigen::MatrixXd> llt(Hf);
+  if (llt.info() != Eigen::Success) return out;
+  const auto m = static_cast<Eigen::Index>(free_.size());
+  const Eigen::MatrixXd C = llt.solve(Eigen::MatrixXd::Identity(m, m));
+  Eigen::VectorXd jack = Eigen::VectorXd::Zero(m);
+  const auto add = [&](const Eigen::MatrixXd& block) {
+    const Eigen::LLT<Eigen::MatrixXd> drop(Eigen::MatrixXd(Hf - block(free_, free_)));
+    if (drop.info() != Eigen::Success) {  // the view alone determines a direction: unbounded scatter
+      jack.setConstant(INFINITY);
+      return;
+    }
+    jack += (drop.solve(Eigen::MatrixXd::Identity(m, m)) - C).diagonal();
+  };
+  for (const auto& b : blocks_) add(b);
+  if (extra) add(*extra);
+  double ratio = 0.0;
+  int axes = 0;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    if (free_[static_cast<std::size_t>(i)] >= 6 || !(C(i, i) > 0)) continue;  // flange_T_camera's axes only
+    ratio += (n - 1) / n * jack[i] / C(i, i);
+    ++axes;
+  }
+  out.ratio = axes ? ratio / axes : 1.0;
+  if (out.ratio > 1.0 + 2.0 * std::sqrt(2.0 / (n - 1.0))) out.scale = out.ratio;  // refine.cpp finish()
+  return out;
+}
+
+Eigen::MatrixXd CovariancePredictor::candidate_block(const Pose& base_T_flange) const {
   CalibrationProblem c = candidate_;
   View& v = c.views[0];
   v.base_T_flange = base_T_flange;
@@ -239,7 +280,7 @@ Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const {
   // The predicted observations: exactly where the estimate images the mask (residuals zero; only
   // the derivatives matter for the information).
   for (PointObservation& o : v.points) o.px = parameters_.camera.project(camera_T_mask * c.mask.point_m(o.row, o.col));
-  return corner_of(H_ + view_information(c, parameters_, options_, sigma_px_, flange_).front());
+  return view_information(c, parameters_, options_, sigma_px_, flange_).front();
 }
 
 std::string to_string(NextViewStatus status) {
@@ -270,7 +311,8 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   const CovariancePredictor predictor(problem, estimate);
   const Matrix6d cov_now = predictor.now();
   out.now_noise_model = stddev_of(cov_now, options.target);
-  out.score_now = criterion_score(cov_now, options.target, options.criterion);
+  out.scale_now = options.foresee_scatter ? predictor.expected_scatter().scale : 1.0;
+  out.score_now = criterion_score(out.scale_now * cov_now, options.target, options.criterion);
   bool any = false;
   CandidateOptions candidates = options.candidates;
   if (candidates.distance_range_m <= 0) candidates.distance_range_m = limits.max_distance_from_start_m;
@@ -287,12 +329,14 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;
     }
-    const Matrix6d cov = predictor.with_view(p);
+    const double scale = options.foresee_scatter ? predictor.expected_scatter(p).scale : 1.0;
+    const Matrix6d cov = scale * predictor.with_view(p);
     const double score = criterion_score(cov, options.target, options.criterion);
     if (!any || score < out.score_predicted) {
       any = true;
       out.score_predicted = score;
       out.predicted = stddev_of(cov, options.target);
+      out.scale_predicted = scale;
       out.base_T_flange = p;
     }
   }

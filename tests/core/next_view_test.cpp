@@ -75,12 +75,22 @@ TEST(NextView, PredictedStddevsMatchAnActualSolveWithTheChosenView) {
       const NextView next = choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, NextViewOptions{});
       ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status);
       EXPECT_LT(next.predicted.criterion, next.now_noise_model.criterion);
+      const CalibrationProblem seeds = problem;
       problem.views.push_back(cell.view_at(next.base_T_flange));
       const CalibrationResult after = calibrate(problem, model);
       const PredictedStddev actual = stddev_of(after.refinement.covariance_noise_model.topLeftCorner<6, 6>(), {});
+      // The view-scatter ratio the solve finds, against the one foreseen: a jackknife over 7 views
+      // has a relative stddev of about 0.6, so within a factor of 4 either way (measured with the
+      // mask taught: 5.1-5.2 foreseen, 2.1-7.3 found; before the view, where each seed view
+      // carries one translation direction, 2e4-6e4 foreseen and 2e3-4e4 found).
+      const double foreseen = CovariancePredictor(seeds, before).expected_scatter(next.base_T_flange).ratio;
+      EXPECT_GT(foreseen, after.refinement.view_scatter_ratio / 4);
+      EXPECT_LT(foreseen, after.refinement.view_scatter_ratio * 4);
+      // predicted carries the expected covariance scale; the noise-model part is what is compared.
+      const double unscale = 1.0 / std::sqrt(next.scale_predicted);
       for (int i = 0; i < 3; ++i) {
-        const double rr = next.predicted.rotation_deg[i] / actual.rotation_deg[i];
-        const double rt = next.predicted.translation_m[i] / actual.translation_m[i];
+        const double rr = unscale * next.predicted.rotation_deg[i] / actual.rotation_deg[i];
+        const double rt = unscale * next.predicted.translation_m[i] / actual.translation_m[i];
         EXPECT_GT(rr, 0.7) << "rotation axis " << i;
         EXPECT_LT(rr, 1.3) << "rotation axis " << i;
         EXPECT_GT(rt, 0.7) << "translation axis " << i;

@@ -851,22 +851,25 @@ TEST(ServiceCheck, LastCheckAndHistoryErrorsAreReported) {
   fs::remove_all(dir);
 }
 
-// Issue 16: procedure.plan = "adaptive" reaches the procedure through the plan options; auto,
-// translations and tilted are as before, anything else is refused by name.
+// Issue 16: procedure.plan = "adaptive" reaches the procedure through the plan options, and auto
+// (the default) is the adaptive plan; fixed, translations and tilted are the fixed plans, fixed
+// and auto with the kind following the mask; anything else is refused by name.
 TEST(ProcedureConfig, PlanAdaptiveIsParsedAndUnknownPlansRefused) {
   const std::string base = "[camera]\nwidth_px = 64\nheight_px = 48\nfocal_length_px = 50\n"
                            "[mask]\nrows = 3\ncols = 3\npitch_m = 0.02\n";
   const auto plan_of = [&](const std::string& plan) {
     return service::parse_config(base + "[procedure]\nplan = \"" + plan + "\"\n", "h.toml").procedure;
   };
-  EXPECT_FALSE(service::parse_config(base, "h.toml").procedure.plan.adaptive);
-  const auto adaptive = plan_of("adaptive");
-  EXPECT_TRUE(adaptive.plan.adaptive);
-  EXPECT_FALSE(adaptive.force_plan_kind) << "the seed views' kind follows the mask, as with auto";
-  for (const char* fixed : {"auto", "translations", "tilted"}) {
+  EXPECT_TRUE(service::parse_config(base, "h.toml").procedure.plan.adaptive) << "the default is auto: adaptive";
+  for (const char* adaptive_plan : {"adaptive", "auto"}) {
+    const auto adaptive = plan_of(adaptive_plan);
+    EXPECT_TRUE(adaptive.plan.adaptive) << adaptive_plan;
+    EXPECT_FALSE(adaptive.force_plan_kind) << adaptive_plan << ": the seed views' kind follows the mask";
+  }
+  for (const char* fixed : {"fixed", "translations", "tilted"}) {
     const auto p = plan_of(fixed);
     EXPECT_FALSE(p.plan.adaptive) << fixed;
-    EXPECT_EQ(p.force_plan_kind, std::string(fixed) != "auto") << fixed;
+    EXPECT_EQ(p.force_plan_kind, std::string(fixed) != "fixed") << fixed;
   }
   EXPECT_EQ(plan_of("tilted").plan.kind, core::PlanOptions::Kind::kTilted);
   try {

@@ -330,7 +330,7 @@ void read_procedure(const Section& s) {
   const std::string& fname = s.fname;
   Table proc = s.top.table("procedure");
   std::string plan = "auto";
-  proc.string("plan", plan, {"auto", "translations", "tilted", "adaptive"});
+  proc.string("plan", plan, {"auto", "adaptive", "fixed", "translations", "tilted"});
   if (plan == "tilted") c.procedure.plan.kind = core::PlanOptions::Kind::kTilted;
   proc.integer("views", c.procedure.plan.views, 3, 200);
   proc.number("translation_m", c.procedure.plan.translation_m, 0.001, 1.0);
@@ -359,8 +359,9 @@ void read_procedure(const Section& s) {
   }
   c.procedure.plan.kind = plan == "tilted" ? core::PlanOptions::Kind::kTilted : core::PlanOptions::Kind::kTranslations;
   c.procedure.force_plan_kind = plan == "translations" || plan == "tilted";
-  // Adaptive: the seed views' plan kind follows the mask as with auto (core/next_view.hpp).
-  c.procedure.plan.adaptive = plan == "adaptive";
+  // auto is the adaptive plan (it reaches the fixed plans' stddevs in fewer views: docs/benchmarks.md);
+  // its seed views' plan kind, and fixed's, follow the mask (core/next_view.hpp).
+  c.procedure.plan.adaptive = plan == "auto" || plan == "adaptive";
 }
 
 void read_verify(const Section& s) {

@@ -93,8 +93,24 @@ class CovariancePredictor {
   /// estimate. The caller checks the pose (visibility, limits) first.
   [[nodiscard]] Eigen::Matrix<double, 6, 6> with_view(const Pose& base_T_flange) const;
 
+  /// The view-scatter ratio the solver's linearised jackknife is expected to find (refine.cpp
+  /// view_scatter: the mean over flange_T_camera's axes of jackknife / noise-model variance), and
+  /// the covariance scale it would apply (the ratio where it passes the solver's threshold
+  /// 1 + 2 sqrt(2 / (n - 1)), else 1): now, or with the candidate view added. Dropping view k of
+  /// information H_k from H moves the estimate by a vector of expected covariance
+  /// (H - H_k)^-1 - H^-1, so the expected jackknife covariance is (n - 1) / n times their sum over
+  /// the views: H^-1 when every view carries an equal share, more when one view carries much of it.
+  struct Scatter {
+    double ratio = 1.0;
+    double scale = 1.0;
+  };
+  [[nodiscard]] Scatter expected_scatter() const;
+  [[nodiscard]] Scatter expected_scatter(const Pose& base_T_flange) const;
+
  private:
   [[nodiscard]] Eigen::Matrix<double, 6, 6> corner_of(const Eigen::MatrixXd& H) const;
+  [[nodiscard]] Eigen::MatrixXd candidate_block(const Pose& base_T_flange) const;
+  [[nodiscard]] Scatter scatter_of(const Eigen::MatrixXd& H, const Eigen::MatrixXd* extra) const;
 
   CalibrationProblem candidate_;  // one view: the candidate's predicted observations
   ModelParameters parameters_;
@@ -102,6 +118,7 @@ class CovariancePredictor {
   double sigma_px_ = 0.0;
   FlangePoseSigma flange_;
   Eigen::MatrixXd H_;  // reduced information of the used views
+  std::vector<Eigen::MatrixXd> blocks_;  // ... view by view
   std::vector<int> free_;  // the unknowns not held (CalibrationResult::held): their block is inverted
 };
 
@@ -136,6 +153,12 @@ struct NextViewOptions {
   /// largest scaled stddev, the root of the sum of squares, the geometric mean stddev); less
   /// means more views barely help (the prior on the pose error, a degenerate direction): stop.
   double min_relative_gain = 0.01;
+  /// Rank (and judge the gain) on the noise model's covariance times the covariance scale the
+  /// solver's view scatter is expected to apply with the view added (CovariancePredictor::
+  /// expected_scatter): a view that carries most of the information in some direction is
+  /// predicted to shrink the noise-model covariance, but its leave-one-out deviation raises the
+  /// view-scatter scale the reported stddevs carry. false: the noise model's covariance alone.
+  bool foresee_scatter = true;
   /// A candidate within both of these of a view already taken (the problem's views) or of a pose
   /// in `avoid` is not a new view: the noise model counts a repeat as fresh information, but what
   /// limits a repeat (model misfit, the view-scatter scale) repeats with it, and a pose whose view
@@ -154,8 +177,12 @@ struct NextView {
   /// kNoCandidate), after it: the gain is their ratio.
   PredictedStddev now_noise_model;
   PredictedStddev predicted;
-  double score_now = 0.0;        ///< criterion_score of the noise model's covariance now
-  double score_predicted = 0.0;  ///< ... and after the best candidate
+  double score_now = 0.0;        ///< criterion_score of the noise model's covariance now (times scale_now)
+  double score_predicted = 0.0;  ///< ... and after the best candidate (times scale_predicted)
+  /// The expected covariance scales (NextViewOptions::foresee_scatter; 1 without): predicted
+  /// carries scale_predicted, now_noise_model none.
+  double scale_now = 1.0;
+  double scale_predicted = 1.0;
   int candidates = 0;                     ///< generated
   int rejected = 0;                       ///< failed check_view_pose
   std::string first_rejection;            ///< the first failed check's reason
