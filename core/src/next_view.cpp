@@ -76,12 +76,12 @@ double gain(const NextView& v, NextViewCriterion criterion) {
   return 1.0 - v.score_predicted / v.score_now;
 }
 
-/// The reason a candidate repeats a view already taken or a pose to avoid; empty when it is new.
+/// The reason a candidate repeats a pose to avoid (or a view taken, unless repeats are allowed); empty when not.
 std::string repeats(const Pose& p, const CalibrationProblem& problem, const NextViewOptions& o) {
   const auto close = [&](const Pose& q) {
     return translation_error_m(p, q) < o.min_separation_m && rotation_error_deg(p, q) < o.min_separation_deg;
   };
-  for (std::size_t k = 0; k < problem.views.size(); ++k) {
+  for (std::size_t k = 0; !o.repeats_allowed && k < problem.views.size(); ++k) {
     if (close(problem.views[k].base_T_flange)) return "repeats view " + std::to_string(k + 1);
   }
   for (const Pose& q : o.avoid) {

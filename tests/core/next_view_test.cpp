@@ -302,9 +302,9 @@ TEST(NextView, TheAdaptivePlanDoesNotEndBeforeMinViews) {
   EXPECT_LT(translation_error_m(seed.base_T_flange, fixed.base_T_flange[2]), 1e-15);
 }
 
-// Issue 16 (about_z): a pose whose view failed is never chosen again, and no candidate repeats a
-// view already taken (within min_separation_m and min_separation_deg of it), on a free arm and on
-// one that may only turn about base z; every choice still passes the limits.
+// Issue 16 (about_z): a pose whose view failed is never chosen again (within min_separation_m and
+// min_separation_deg of it) and, with repeats refused, no candidate repeats a view already taken,
+// on a free arm and on one that may only turn about base z; every choice still passes the limits.
 TEST(NextView, AFailedPoseAndTheViewsTakenAreNotChosenAgain) {
   for (const RotationFreedom freedom : {RotationFreedom::kFree, RotationFreedom::kAboutBaseZ}) {
     SCOPED_TRACE(to_string(freedom));
@@ -316,6 +316,7 @@ TEST(NextView, AFailedPoseAndTheViewsTakenAreNotChosenAgain) {
     l.max_distance_from_start_m = 0.2;
     l.max_rotation_from_start_deg = 40;
     NextViewOptions o;
+    o.repeats_allowed = false;
     std::vector<Pose> failed;
     for (int round = 0; round < 4; ++round) {
       o.avoid = failed;

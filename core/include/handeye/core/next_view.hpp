@@ -159,14 +159,17 @@ struct NextViewOptions {
   /// predicted to shrink the noise-model covariance, but its leave-one-out deviation raises the
   /// view-scatter scale the reported stddevs carry. false: the noise model's covariance alone.
   bool foresee_scatter = true;
-  /// A candidate within both of these of a view already taken (the problem's views) or of a pose
-  /// in `avoid` is not a new view: the noise model counts a repeat as fresh information, but what
-  /// limits a repeat (model misfit, the view-scatter scale) repeats with it, and a pose whose view
-  /// failed fails again. 0: repeats allowed.
+  /// A candidate within both of these of a pose in `avoid` (a view that failed fails again) and,
+  /// unless repeats_allowed, of a view already taken (the problem's views) is refused.
   double min_separation_m = 0.02;
   double min_separation_deg = 3.0;
   /// Poses whose view failed (not detected, no frame): never chosen again.
   std::vector<Pose> avoid;
+  /// Whether a view already taken may be chosen again. Allowed by default: a repeat averages the
+  /// flange pose error and the pixel noise again, and foresee_scatter already counts what a repeat
+  /// does to the view scatter (measured on adaptive_report: refusing repeats cost the taught mask
+  /// 2 views to 0.01 deg / 0.1 mm and did not help with it unknown).
+  bool repeats_allowed = true;
 };
 
 struct NextView {
