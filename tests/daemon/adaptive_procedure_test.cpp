@@ -259,3 +259,46 @@ TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
                                              << " views in all, fixed " << sum_fixed;
   }
 }
+
+// Issue 16 (about_z): a chosen view whose detection fails is not chosen again: the next chosen
+// pose lies away from it, and the failed pose is commanded once more only as the retake at the end
+// (the procedure's rule for any failed view); on an arm that may only turn about base z and a free
+// one, mask taught.
+TEST(AdaptiveProcedure, AFailedChosenViewIsNotChosenAgain) {
+  for (const core::RotationFreedom freedom : {core::RotationFreedom::kFree, core::RotationFreedom::kAboutBaseZ}) {
+    SCOPED_TRACE(core::to_string(freedom));
+    core::SyntheticCell cell(scene(true, 5));
+    CellArm arm(cell);
+    CellCamera camera(arm);
+    auto s = settings(cell, true);
+    s.limits.rotation = freedom;
+    int detections = 0;
+    const procedure::Detector cell_detector = camera.detector();
+    // The 6th detection (the first is the start's, for planning; then views 1-4 are the seeds): view
+    // 5, the first chosen one, finds no mask.
+    const procedure::Detector detector = [&](const vision::Image& img, const vision::MaskSpec& m, std::string& reason) {
+      if (++detections == 6) {
+        reason = "no mask (the test's failed view)";
+        return std::optional<std::vector<core::PointObservation>>();
+      }
+      return cell_detector(img, m, reason);
+    };
+    procedure::CalibrationProcedure proc(arm.robot, camera, detector, s);
+    std::atomic<bool> abort{false};
+    const procedure::Outcome out = proc.run(abort);
+    ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
+    const auto moves = arm.robot.commanded_poses();
+    ASSERT_GE(moves.size(), 7u);
+    for (const auto& m : moves) expect_inside(m, out.recording.views.front().base_T_flange, s.limits);  // the start as read
+    // View 1 is the start (no move); view k's move is moves[k - 2]: view 5's is moves[3].
+    const core::Pose failed = moves[3];
+    const core::Pose next = moves[4];
+    EXPECT_FALSE(core::translation_error_m(next, failed) < 0.02 && core::rotation_error_deg(next, failed) < 3.0)
+        << "the pose whose view failed was chosen again at once";
+    int commanded = 0;
+    for (std::size_t k = 0; k + 1 < moves.size(); ++k) {  // the last move: the return to the start
+      commanded += core::translation_error_m(moves[k], failed) < 1e-9 && core::rotation_error_deg(moves[k], failed) < 1e-9;
+    }
+    EXPECT_EQ(commanded, 2) << "once as chosen, once as the retake at the end";
+  }
+}
