@@ -9,7 +9,8 @@
 // (next_view.hpp NextViewCriterion); ADAPTIVE_TRACE = 1 prints every live estimate to stderr;
 // ADAPTIVE_SETUP = taught or unknown prints that table alone; ADAPTIVE_FIRST_SEED = n starts the
 // seeds at n (default 1); ADAPTIVE_SCATTER = 0 ranks on the noise model alone (NextViewOptions::foresee_scatter); ADAPTIVE_DISTANCE_RANGE_M sets the candidates' distance range
-// (CandidateOptions::distance_range_m; default: the limits' 0.2 m).
+// (CandidateOptions::distance_range_m; default: the limits' 0.2 m); ADAPTIVE_TILT_DEG and
+// ADAPTIVE_SPIN_DEG the candidates' tilt and spin (default 20 and 25 deg).
 //
 // Each run visits poses one at a time on a SyntheticCell (the robot reaches the commanded pose and
 // reports it with the flange pose error; the true camera has its principal point off the nominal
@@ -106,6 +107,8 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
                                            : NextViewCriterion::kLargestRatio;
   }
   if (const char* d = std::getenv("ADAPTIVE_DISTANCE_RANGE_M")) ao.next.candidates.distance_range_m = std::atof(d);
+  if (const char* t = std::getenv("ADAPTIVE_TILT_DEG")) ao.next.candidates.tilt_deg = std::atof(t);
+  if (const char* t = std::getenv("ADAPTIVE_SPIN_DEG")) ao.next.candidates.spin_deg = std::atof(t);
   if (const char* f = std::getenv("ADAPTIVE_SCATTER")) ao.next.foresee_scatter = std::string(f) != "0";
   CalibrationProblem problem = cell.empty_problem();
   std::optional<CalibrationResult> live;

@@ -364,6 +364,10 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   if (!seeding && estimate != nullptr && estimate->refined) {
     try {
       NextViewOptions next = options.next;
+      // The view-scatter scale is transient: it matters for the stddevs the run may stop on (from
+      // min_views on); before, the noise model's covariance is the better guide to what later
+      // views can reach.
+      next.foresee_scatter = next.foresee_scatter && views_taken + 1 >= options.min_views;
       if (views_taken < options.min_views) {
         // Too few views to end: targets scaled alike (the ranking is unchanged), no gain too small.
         next.target.rotation_deg *= 1e-9;

@@ -201,8 +201,21 @@ core::Pose pose_of(const json& p) {
 
 bool wait_for_log(const fs::path& log, const std::string& text);  // below, with the TCP helpers
 
+// Lines added to the simulator's configuration's [procedure] section (a plan, targets).
+void add_procedure_lines(const fs::path& config, const std::string& lines) {
+  std::string text = io::read_file(config);
+  const auto at = text.find("[procedure]\n");
+  ASSERT_NE(at, std::string::npos) << text;
+  text.insert(at + std::string("[procedure]\n").size(), lines);
+  io::write_file_atomic(config, text);
+}
+
 // The whole procedure through the processes; checks the result and what the robot was told.
-void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false) {
+// procedure_lines: added to the configuration's [procedure] (none: the default plan, auto, which
+// is the adaptive plan). Returns the views the stored result used (0 on a failure).
+int calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, const std::string& procedure_lines = "") {
+  int views_used = 0;
+  [&] {
   const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
   std::vector<std::string> sim_args = {HANDEYE_SIM_PATH, "--port", "0", "--map",
                                        std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
@@ -217,6 +230,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   Process sim(sim_args, dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   generous_timing(dir / "handeyed.toml");
+  if (!procedure_lines.empty()) add_procedure_lines(dir / "handeyed.toml", procedure_lines);
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                           dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
@@ -330,14 +344,33 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
     EXPECT_LE(c["speed_m_s"].get<double>(), cfg.limits.max_speed_m_s + 1e-9);
   }
   EXPECT_GE(moves, 6);
+  views_used = result["views_used"].get<int>();
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+  }();
+  return views_used;
 }
 
 }  // namespace
 
+// The default plan (auto: adaptive) with rendered images, against the simulator's truth.
 TEST(System, TaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, true); }
 
 TEST(System, UnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false); }
+
+// Issue 16: views to a target through the processes (rendered images, the simulator's truth),
+// the adaptive plan against the fixed one (plan = "fixed"), mask taught. The target, 0.015 deg
+// and 0.2 mm, lies below what the fixed plan's first views reach and above its 18-view stddevs on
+// this cell. Both runs check their result against the truth (calibrate_cell); the adaptive plan
+// must get there in fewer views.
+TEST(System, TheAdaptivePlanReachesTheTargetInFewerViewsThanTheFixedPlan) {
+  const std::string target = "target_rotation_deg = 0.015\ntarget_translation_m = 0.0002\n";
+  const int adaptive = calibrate_cell(false, false, false, "plan = \"adaptive\"\n" + target);
+  const int fixed = calibrate_cell(false, false, false, "plan = \"fixed\"\n" + target);
+  std::printf("views to 0.015 deg, 0.2 mm through handeye-sim: adaptive %d, fixed %d\n", adaptive, fixed);
+  ASSERT_GT(adaptive, 0);
+  ASSERT_GT(fixed, 0);
+  EXPECT_LT(adaptive, fixed);
+}
 
 // The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).
 TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true); }
