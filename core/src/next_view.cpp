@@ -311,7 +311,12 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   const CovariancePredictor predictor(problem, estimate);
   const Matrix6d cov_now = predictor.now();
   out.now_noise_model = stddev_of(cov_now, options.target);
-  out.scale_now = options.foresee_scatter ? predictor.expected_scatter().scale : 1.0;
+  // The foreseen scale ranks only where it is a smooth guide: not while single views still carry
+  // whole directions alone (the taught mask's seed translations: ratios of 1e3-1e5), where the
+  // ranking would chase the threshold rather than the stddevs.
+  const CovariancePredictor::Scatter scatter_now = predictor.expected_scatter();
+  const bool foresee = options.foresee_scatter && scatter_now.ratio < options.max_foreseen_ratio;
+  out.scale_now = foresee ? scatter_now.scale : 1.0;
   out.score_now = criterion_score(out.scale_now * cov_now, options.target, options.criterion);
   bool any = false;
   CandidateOptions candidates = options.candidates;
@@ -329,7 +334,7 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;
     }
-    const double scale = options.foresee_scatter ? predictor.expected_scatter(p).scale : 1.0;
+    const double scale = foresee ? predictor.expected_scatter(p).scale : 1.0;
     const Matrix6d cov = scale * predictor.with_view(p);
     const double score = criterion_score(cov, options.target, options.criterion);
     if (!any || score < out.score_predicted) {
@@ -364,10 +369,6 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   if (!seeding && estimate != nullptr && estimate->refined) {
     try {
       NextViewOptions next = options.next;
-      // The view-scatter scale is transient: it matters for the stddevs the run may stop on (from
-      // min_views on); before, the noise model's covariance is the better guide to what later
-      // views can reach.
-      next.foresee_scatter = next.foresee_scatter && views_taken + 1 >= options.min_views;
       if (views_taken < options.min_views) {
         // Too few views to end: targets scaled alike (the ranking is unchanged), no gain too small.
         next.target.rotation_deg *= 1e-9;

@@ -159,6 +159,9 @@ struct NextViewOptions {
   /// predicted to shrink the noise-model covariance, but its leave-one-out deviation raises the
   /// view-scatter scale the reported stddevs carry. false: the noise model's covariance alone.
   bool foresee_scatter = true;
+  /// ... while the foreseen ratio of the views so far is below this (above it single views carry
+  /// whole directions alone, as the taught mask's seed translations do, and the noise model ranks).
+  double max_foreseen_ratio = 10.0;
   /// A candidate within both of these of a pose in `avoid` (a view that failed fails again) and,
   /// unless repeats_allowed, of a view already taken (the problem's views) is refused.
   double min_separation_m = 0.02;
