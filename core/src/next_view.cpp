@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "handeye/core/rotation.hpp"
@@ -92,18 +93,73 @@ std::string repeats(const Pose& p, const CalibrationProblem& problem, const Next
 
 }  // namespace
 
+namespace {
+
+/// Dot (r, c)'s edge, 8 points, in the camera frame.
+std::array<Eigen::Vector3d, 8> dot_edge(const MaskSpec& m, const Pose& camera_T_mask, int r, int c, double radius) {
+  std::array<Eigen::Vector3d, 8> e;
+  for (int a = 0; a < 8; ++a) {
+    e[static_cast<std::size_t>(a)] =
+        camera_T_mask * (m.point_m(r, c) + radius * Eigen::Vector3d(std::cos(a * M_PI / 4), std::sin(a * M_PI / 4), 0));
+  }
+  return e;
+}
+
+/// The imaged area (px^2) of a dot's edge polygon; 0 when part of it is behind the camera.
+double imaged_area(const PlanScene& scene, const std::array<Eigen::Vector3d, 8>& edge) {
+  std::array<Eigen::Vector2d, 8> px;
+  for (std::size_t a = 0; a < 8; ++a) {
+    if (!(edge[a].z() > 0)) return 0.0;
+    px[a] = scene.camera.project(edge[a]);
+  }
+  double twice = 0.0;
+  for (std::size_t a = 0; a < 8; ++a) twice += px[a].x() * px[(a + 1) % 8].y() - px[(a + 1) % 8].x() * px[a].y();
+  return 0.5 * std::abs(twice);
+}
+
+/// A modified circle grid's origin dot must image distinctly larger than every other dot: the
+/// detector (vision labelling.cpp label_modified) needs it 1.6 x the median dot's area and every
+/// other dot below the mean of the two; here with a safety factor of 1.25 on each, since blur and
+/// the threshold change the areas it measures.
+PoseCheck origin_dot_distinct(const PlanScene& scene, const Pose& camera_T_mask) {
+  PoseCheck c;
+  const MaskSpec& m = scene.mask;
+  std::vector<double> areas;
+  for (int r = 0; r < m.rows; ++r) {
+    for (int col = 0; col < m.cols; ++col) {
+      if (r == 0 && col == 0) continue;
+      areas.push_back(imaged_area(scene, dot_edge(m, camera_T_mask, r, col, 0.5 * m.dot_diameter_m)));
+    }
+  }
+  const double origin = imaged_area(scene, dot_edge(m, camera_T_mask, 0, 0, 0.5 * m.origin_dot_diameter_m));
+  std::vector<double> sorted = areas;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  const double largest = *std::max_element(areas.begin(), areas.end());
+  constexpr double kSafety = 1.25;
+  if (origin < kSafety * 1.6 * median || kSafety * largest > 0.5 * (origin + median)) {
+    c.reason = "the origin dot would image at " + std::to_string(static_cast<int>(origin)) + " px^2 against " +
+               std::to_string(static_cast<int>(largest)) + " px^2 for the largest other dot (median " +
+               std::to_string(static_cast<int>(median)) + "): not distinctly larger, the detector could not tell the origin";
+    return c;
+  }
+  c.ok = true;
+  return c;
+}
+
+}  // namespace
+
 PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px) {
   PoseCheck c;
   const MaskSpec& m = scene.mask;
   const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  const bool modified = m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0 && m.dot_diameter_m > 0;
   for (int r = 0; r < m.rows; ++r) {
     for (int col = 0; col < m.cols; ++col) {
       if (r != 0 && r != m.rows - 1 && col != 0 && col != m.cols - 1) continue;  // the border dots bound the image
       const bool origin = r == 0 && col == 0 && m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0;
       const double radius = 0.5 * (origin ? m.origin_dot_diameter_m : m.dot_diameter_m);
-      for (int a = 0; a < 8; ++a) {
-        const Eigen::Vector3d edge = m.point_m(r, col) + radius * Eigen::Vector3d(std::cos(a * M_PI / 4), std::sin(a * M_PI / 4), 0);
-        const Eigen::Vector3d q = camera_T_mask * edge;
+      for (const Eigen::Vector3d& q : dot_edge(m, camera_T_mask, r, col, radius)) {
         const Eigen::Vector2d px = q.z() > 0 ? scene.camera.project(q) : Eigen::Vector2d(-1e9, -1e9);
         if (px.x() < margin_px || px.y() < margin_px || px.x() > scene.image_width_px - 1 - margin_px ||
             px.y() > scene.image_height_px - 1 - margin_px) {
@@ -115,6 +171,7 @@ PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, do
       }
     }
   }
+  if (modified) return origin_dot_distinct(scene, camera_T_mask);
   c.ok = true;
   return c;
 }
@@ -369,11 +426,15 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   if (!seeding && estimate != nullptr && estimate->refined) {
     try {
       NextViewOptions next = options.next;
-      if (views_taken < options.min_views) {
+      if (static_cast<int>(problem.views.size()) < options.min_views) {  // good views: a failed one does not count
         // Too few views to end: targets scaled alike (the ranking is unchanged), no gain too small.
         next.target.rotation_deg *= 1e-9;
         next.target.translation_m *= 1e-9;
         next.min_relative_gain = -INFINITY;
+      }
+      if (!options.stop_at_target) {  // no target configured: the units rank, they do not end the plan
+        next.target.rotation_deg *= 1e-9;
+        next.target.translation_m *= 1e-9;
       }
       step.choice = choose_next_view(problem, *estimate, scene, limits, next);
       if (step.choice.status == NextViewStatus::kChosen) {

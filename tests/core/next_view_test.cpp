@@ -386,3 +386,39 @@ TEST(NextView, TheMarginCoversTheOriginDotsEdge) {
   EXPECT_NE(dots.reason.find("origin dot"), std::string::npos) << dots.reason;
   EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);  // the centres alone pass
 }
+
+// Issue 16 (handeye-sim, adaptive plan): the detector needs a modified circle grid's origin dot
+// distinctly larger than every other dot in the image; the chooser refuses a pose where it would
+// not be. Head-on from the start a 13 mm origin dot among 8 mm dots (2.6 x the area) passes; one
+// of 9 mm (1.3 x) does not; and the check follows the perspective, not the nominal sizes.
+TEST(NextView, TheOriginDotMustImageDistinctlyLarger) {
+  SyntheticCell cell(realistic(true, 43));
+  PlanScene scene = plan_scene(cell);
+  scene.mask.type = MaskType::kModifiedCircleGrid;
+  scene.mask.dot_diameter_m = 0.008;
+  const Pose p = cell.start_base_T_flange();
+  const double margin = 5.0;
+  scene.mask.origin_dot_diameter_m = 0.013;
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  scene.mask.origin_dot_diameter_m = 0.009;
+  const PoseCheck small = check_dot_extent(p, scene, margin);
+  EXPECT_FALSE(small.ok);
+  EXPECT_NE(small.reason.find("not distinctly larger"), std::string::npos) << small.reason;
+  // An 11.5 mm origin dot (2.07 x the area, just above the 2 x the check needs) passes head-on;
+  // tilting the mask plane 35 deg about its y axis through its centre passes when the origin side
+  // comes nearer and is refused when it goes farther.
+  scene.mask.origin_dot_diameter_m = 0.0115;
+  ASSERT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  const Eigen::Vector3d centre((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
+  for (const double angle_deg : {35.0, -35.0}) {
+    PlanScene turned = scene;
+    Pose tilt = Pose::Identity();
+    tilt.linear() = axis_rotation(Axis::kY, angle_deg * M_PI / 180);
+    tilt.translation() = centre - tilt.linear() * centre;
+    turned.base_T_mask = scene.base_T_mask * tilt;
+    const Pose camera_T_mask = (p * turned.flange_T_camera).inverse() * turned.base_T_mask;
+    const bool origin_far = (camera_T_mask * turned.mask.point_m(0, 0)).z() >
+                            (camera_T_mask * turned.mask.point_m(0, turned.mask.cols - 1)).z();
+    EXPECT_EQ(check_dot_extent(p, turned, margin).ok, !origin_far) << angle_deg << " deg: " << check_dot_extent(p, turned, margin).reason;
+  }
+}

@@ -16,6 +16,7 @@ ViewSequence::ViewSequence(core::Plan fixed, const core::PlanOptions& plan, doub
   // No target: the chooser still needs units to weigh rotation against translation.
   if (target_rotation_deg > 0) options_.next.target.rotation_deg = target_rotation_deg;
   if (target_translation_m > 0) options_.next.target.translation_m = target_translation_m;
+  options_.stop_at_target = target_rotation_deg > 0 || target_translation_m > 0;
   if (!adaptive_) poses_ = fixed_.base_T_flange;
 }
 

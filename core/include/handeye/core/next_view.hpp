@@ -197,7 +197,10 @@ struct NextView {
 /// Whether every dot of the mask, with its radius (MaskSpec::dot_diameter_m, the origin dot's
 /// origin_dot_diameter_m for a modified circle grid), images at least margin_px inside the image
 /// from base_T_flange with the scene's estimate: check_view_pose checks the dot centres only, and
-/// close up a dot's edge (the origin dot's first) leaves the image before its centre does.
+/// close up a dot's edge (the origin dot's first) leaves the image before its centre does. For a
+/// modified circle grid with both diameters known, also whether the origin dot images distinctly
+/// larger than every other dot (close up and tilted, a near dot can image as large as the far
+/// origin dot, and the detector refuses the view as ambiguous).
 PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px);
 
 /// Chooses the next view. scene gives the start pose, image size and mask; its flange_T_camera,
@@ -219,6 +222,9 @@ struct AdaptiveOptions {
   /// Below this many views the plan does not end on the target or on a small gain (a calibration
   /// needs them: procedure.min_views); the best candidate is taken all the same.
   int min_views = 6;
+  /// Whether next.target ends the plan (kTargetMet). false: no target is configured, next.target
+  /// only gives the units the criterion weighs rotation against translation in.
+  bool stop_at_target = true;
   NextViewOptions next;
 };
 
