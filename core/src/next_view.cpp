@@ -1,6 +1,7 @@
 #include "handeye/core/next_view.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -94,6 +95,33 @@ std::string repeats(const Pose& p, const CalibrationProblem& problem, const Next
 }  // namespace
 
 namespace {
+
+/// With the mask taught the linear start is the paper's virtual target over the views at one
+/// flange orientation (calibrate.cpp virtual_target): their translations must span two
+/// directions. The final validation solves again without each view, so it must still hold with
+/// any one of the views at the start orientation left out.
+bool linear_start_survives_any_view_left_out(const CalibrationProblem& problem) {
+  if (problem.views.empty()) return false;
+  const Pose& start = problem.views.front().base_T_flange;
+  std::vector<Eigen::Vector3d> t;
+  for (const View& v : problem.views) {
+    if (rotation_error_deg(v.base_T_flange, start) < CalibrationOptions{}.same_orientation_tolerance_deg) {
+      t.push_back(v.base_T_flange.translation());
+    }
+  }
+  for (std::size_t out = 0; out < t.size(); ++out) {
+    std::vector<Eigen::Vector3d> rest;
+    for (std::size_t k = 0; k < t.size(); ++k) {
+      if (k != out) rest.push_back(t[k]);
+    }
+    if (rest.size() < 3) return false;
+    Eigen::MatrixXd D(3, static_cast<Eigen::Index>(rest.size() - 1));
+    for (std::size_t k = 1; k < rest.size(); ++k) D.col(static_cast<Eigen::Index>(k - 1)) = rest[k] - rest[0];
+    const Eigen::VectorXd sv = Eigen::JacobiSVD<Eigen::MatrixXd>(D).singularValues();
+    if (sv.size() < 2 || !(sv[1] >= 0.05 * sv[0])) return false;  // calibrate.cpp refuses below 0.02
+  }
+  return true;
+}
 
 /// Dot (r, c)'s edge, 8 points, in the camera frame.
 std::array<Eigen::Vector3d, 8> dot_edge(const MaskSpec& m, const Pose& camera_T_mask, int r, int c, double radius) {
@@ -382,7 +410,9 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   candidates.allowed.tilt = candidates.allowed.tilt && arm.tilt;
   candidates.allowed.spin = candidates.allowed.spin && arm.spin;
   candidates.allowed.yaw = candidates.allowed.yaw && arm.yaw;
+  const Pose& start = scene.start_base_T_flange;
   for (const Pose& p : view_candidates(live, candidates)) {
+    if (options.start_orientation_only && rotation_error_deg(p, start) > 1e-6) continue;
     ++out.candidates;
     PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
     if (c.ok) c = check_dot_extent(p, live, options.margin_px);
@@ -432,6 +462,9 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
         next.target.translation_m *= 1e-9;
         next.min_relative_gain = -INFINITY;
       }
+      // Taught mask: views at the start orientation until the linear start survives any one view
+      // left out (the final validation's leave-one-out solves need it).
+      next.start_orientation_only = !estimate->mask_pose_estimated && !linear_start_survives_any_view_left_out(problem);
       if (!options.stop_at_target) {  // no target configured: the units rank, they do not end the plan
         next.target.rotation_deg *= 1e-9;
         next.target.translation_m *= 1e-9;

@@ -422,3 +422,38 @@ TEST(NextView, TheOriginDotMustImageDistinctlyLarger) {
     EXPECT_EQ(check_dot_extent(p, turned, margin).ok, !origin_far) << angle_deg << " deg: " << check_dot_extent(p, turned, margin).reason;
   }
 }
+
+// Issue 16 (handeye-sim, a target set): with the mask taught, the final validation solves again
+// without each view, and the linear start (the virtual target over the views at the start
+// orientation) needs their translations in two directions. Views at the start, 4 cm along the
+// camera's +x and -x and 4 cm towards the mask: without the last the rest are parallel, so the
+// chooser stays at the start orientation (a turned view would not help the linear start), on six
+// seeds, and its view moves off the x line.
+TEST(NextView, TheTaughtMasksLinearStartSurvivesAnyViewLeftOut) {
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    SyntheticCell cell(realistic(true, seed));
+    const PlanScene scene = plan_scene(cell);
+    const Pose start = cell.start_base_T_flange();
+    const Eigen::Matrix3d base_R_camera = start.linear() * scene.flange_T_camera.linear();
+    CalibrationProblem problem = cell.empty_problem();
+    for (const Eigen::Vector3d& d : {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(0.04, 0, 0), Eigen::Vector3d(-0.04, 0, 0),
+                                     Eigen::Vector3d(0, 0, 0.04)}) {
+      Pose p = start;
+      p.translation() += base_R_camera * d;
+      problem.views.push_back(cell.view_at(p));
+    }
+    PlanLimits l;
+    l.max_distance_from_start_m = 0.2;
+    l.max_rotation_from_start_deg = 40;
+    const Plan fixed = fixed_plan(cell, 18);
+    const CalibrationResult estimate = calibrate(problem);
+    const AdaptiveStep step = adaptive_step(fixed, 4, problem, &estimate, scene, l, AdaptiveOptions{});
+    ASSERT_EQ(step.kind, AdaptiveStep::Kind::kChosen);
+    EXPECT_LT(rotation_error_deg(step.base_T_flange, start), 1e-6) << "the chosen view turns away";
+    // The test's own arithmetic: the chosen view's translation leaves two directions without +z.
+    const Eigen::Vector3d dx = base_R_camera.col(0);
+    const Eigen::Vector3d chosen = step.base_T_flange.translation() - start.translation();
+    EXPECT_GT((chosen - chosen.dot(dx) * dx).norm(), 0.005) << "the chosen view moves only along x";
+  }
+}

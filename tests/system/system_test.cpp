@@ -212,9 +212,14 @@ void add_procedure_lines(const fs::path& config, const std::string& lines) {
 
 // The whole procedure through the processes; checks the result and what the robot was told.
 // procedure_lines: added to the configuration's [procedure] (none: the default plan, auto, which
-// is the adaptive plan). Returns the views the stored result used (0 on a failure).
-int calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, const std::string& procedure_lines = "") {
-  int views_used = 0;
+// is the adaptive plan). Returns the views the stored result used and its largest stddevs (views
+// 0 on a failure).
+struct CellRun {
+  int views = 0;
+  double stddev_deg = 0.0, stddev_m = 0.0;
+};
+CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, const std::string& procedure_lines = "") {
+  CellRun out;
   [&] {
   const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
   std::vector<std::string> sim_args = {HANDEYE_SIM_PATH, "--port", "0", "--map",
@@ -344,10 +349,14 @@ int calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false,
     EXPECT_LE(c["speed_m_s"].get<double>(), cfg.limits.max_speed_m_s + 1e-9);
   }
   EXPECT_GE(moves, 6);
-  views_used = result["views_used"].get<int>();
+  out.views = result["views_used"].get<int>();
+  for (int i = 0; i < 3; ++i) {
+    out.stddev_deg = std::max(out.stddev_deg, result["stddev"]["rotation_deg"][i].get<double>());
+    out.stddev_m = std::max(out.stddev_m, result["stddev"]["translation_m"][i].get<double>());
+  }
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
   }();
-  return views_used;
+  return out;
 }
 
 }  // namespace
@@ -358,18 +367,23 @@ TEST(System, TaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, true
 TEST(System, UnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false); }
 
 // Issue 16: views to a target through the processes (rendered images, the simulator's truth),
-// the adaptive plan against the fixed one (plan = "fixed"), mask taught. The target, 0.015 deg
-// and 0.2 mm, lies below what the fixed plan's first views reach and above its 18-view stddevs on
-// this cell. Both runs check their result against the truth (calibrate_cell); the adaptive plan
-// must get there in fewer views.
-TEST(System, TheAdaptivePlanReachesTheTargetInFewerViewsThanTheFixedPlan) {
-  const std::string target = "target_rotation_deg = 0.015\ntarget_translation_m = 0.0002\n";
-  const int adaptive = calibrate_cell(false, false, false, "plan = \"adaptive\"\n" + target);
-  const int fixed = calibrate_cell(false, false, false, "plan = \"fixed\"\n" + target);
-  std::printf("views to 0.015 deg, 0.2 mm through handeye-sim: adaptive %d, fixed %d\n", adaptive, fixed);
-  ASSERT_GT(adaptive, 0);
-  ASSERT_GT(fixed, 0);
-  EXPECT_LT(adaptive, fixed);
+// mask taught: the fixed plan's 18-view stddevs (plan = "fixed", no target) as the target, 5 %
+// above, and the adaptive plan's views to it (the target then set). Both runs check their result
+// against the truth (calibrate_cell); the adaptive plan must get there in at most half the views.
+TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
+  const CellRun fixed = calibrate_cell(false, false, false, "plan = \"fixed\"\n");
+  ASSERT_GT(fixed.views, 0);
+  char target[160];
+  std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
+                1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
+  const CellRun adaptive = calibrate_cell(false, false, false, target);
+  std::printf("through handeye-sim: fixed %d views to %.4f deg, %.4f mm; adaptive %d views to 1.05 x those\n", fixed.views,
+              fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views);
+  ASSERT_GT(adaptive.views, 0);
+  // The stored result is solved again (the model chosen afresh): within 20 % of the target the live estimate met.
+  EXPECT_LE(adaptive.stddev_deg, 1.2 * 1.05 * fixed.stddev_deg);
+  EXPECT_LE(adaptive.stddev_m, 1.2 * 1.05 * fixed.stddev_m);
+  EXPECT_LE(2 * adaptive.views, fixed.views);
 }
 
 // The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).

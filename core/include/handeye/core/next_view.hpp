@@ -173,6 +173,10 @@ struct NextViewOptions {
   /// does to the view scatter (measured on adaptive_report: refusing repeats cost the taught mask
   /// 2 views to 0.01 deg / 0.1 mm and did not help with it unknown).
   bool repeats_allowed = true;
+  /// Only candidates at the start orientation (adaptive_step sets it with the mask taught until
+  /// the linear start, the virtual target over the views at one orientation, survives any one
+  /// view left out, as the final validation's leave-one-out solves need).
+  bool start_orientation_only = false;
 };
 
 struct NextView {
