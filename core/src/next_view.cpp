@@ -1,7 +1,9 @@
 #include "handeye/core/next_view.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/SVD>
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "handeye/core/rotation.hpp"
@@ -76,7 +78,131 @@ double gain(const NextView& v, NextViewCriterion criterion) {
   return 1.0 - v.score_predicted / v.score_now;
 }
 
+/// The reason a candidate repeats a pose to avoid (or a view taken, unless repeats are allowed); empty when not.
+std::string repeats(const Pose& p, const CalibrationProblem& problem, const NextViewOptions& o) {
+  const auto close = [&](const Pose& q) {
+    return translation_error_m(p, q) < o.min_separation_m && rotation_error_deg(p, q) < o.min_separation_deg;
+  };
+  for (std::size_t k = 0; !o.repeats_allowed && k < problem.views.size(); ++k) {
+    if (close(problem.views[k].base_T_flange)) return "repeats view " + std::to_string(k + 1);
+  }
+  for (const Pose& q : o.avoid) {
+    if (close(q)) return "repeats a pose whose view failed";
+  }
+  return {};
+}
+
 }  // namespace
+
+namespace {
+
+/// With the mask taught the linear start is the paper's virtual target over the views at one
+/// flange orientation (calibrate.cpp virtual_target): their translations must span two
+/// directions. The final validation solves again without each view, so it must still hold with
+/// any one of the views at the start orientation left out.
+bool linear_start_survives_any_view_left_out(const CalibrationProblem& problem) {
+  if (problem.views.empty()) return false;
+  const Pose& start = problem.views.front().base_T_flange;
+  std::vector<Eigen::Vector3d> t;
+  for (const View& v : problem.views) {
+    if (rotation_error_deg(v.base_T_flange, start) < CalibrationOptions{}.same_orientation_tolerance_deg) {
+      t.push_back(v.base_T_flange.translation());
+    }
+  }
+  for (std::size_t out = 0; out < t.size(); ++out) {
+    std::vector<Eigen::Vector3d> rest;
+    for (std::size_t k = 0; k < t.size(); ++k) {
+      if (k != out) rest.push_back(t[k]);
+    }
+    if (rest.size() < 3) return false;
+    Eigen::MatrixXd D(3, static_cast<Eigen::Index>(rest.size() - 1));
+    for (std::size_t k = 1; k < rest.size(); ++k) D.col(static_cast<Eigen::Index>(k - 1)) = rest[k] - rest[0];
+    const Eigen::VectorXd sv = Eigen::JacobiSVD<Eigen::MatrixXd>(D).singularValues();
+    if (sv.size() < 2 || !(sv[1] >= 0.05 * sv[0])) return false;  // calibrate.cpp refuses below 0.02
+  }
+  return true;
+}
+
+/// Dot (r, c)'s edge, 8 points, in the camera frame.
+std::array<Eigen::Vector3d, 8> dot_edge(const MaskSpec& m, const Pose& camera_T_mask, int r, int c, double radius) {
+  std::array<Eigen::Vector3d, 8> e;
+  for (int a = 0; a < 8; ++a) {
+    e[static_cast<std::size_t>(a)] =
+        camera_T_mask * (m.point_m(r, c) + radius * Eigen::Vector3d(std::cos(a * M_PI / 4), std::sin(a * M_PI / 4), 0));
+  }
+  return e;
+}
+
+/// The imaged area (px^2) of a dot's edge polygon; 0 when part of it is behind the camera.
+double imaged_area(const PlanScene& scene, const std::array<Eigen::Vector3d, 8>& edge) {
+  std::array<Eigen::Vector2d, 8> px;
+  for (std::size_t a = 0; a < 8; ++a) {
+    if (!(edge[a].z() > 0)) return 0.0;
+    px[a] = scene.camera.project(edge[a]);
+  }
+  double twice = 0.0;
+  for (std::size_t a = 0; a < 8; ++a) twice += px[a].x() * px[(a + 1) % 8].y() - px[(a + 1) % 8].x() * px[a].y();
+  return 0.5 * std::abs(twice);
+}
+
+/// A modified circle grid's origin dot must image distinctly larger than every other dot: the
+/// detector (vision labelling.cpp label_modified) needs it 1.6 x the median dot's area and every
+/// other dot below the mean of the two; here with a safety factor of 1.25 on each, since blur and
+/// the threshold change the areas it measures.
+PoseCheck origin_dot_distinct(const PlanScene& scene, const Pose& camera_T_mask) {
+  PoseCheck c;
+  const MaskSpec& m = scene.mask;
+  std::vector<double> areas;
+  for (int r = 0; r < m.rows; ++r) {
+    for (int col = 0; col < m.cols; ++col) {
+      if (r == 0 && col == 0) continue;
+      areas.push_back(imaged_area(scene, dot_edge(m, camera_T_mask, r, col, 0.5 * m.dot_diameter_m)));
+    }
+  }
+  const double origin = imaged_area(scene, dot_edge(m, camera_T_mask, 0, 0, 0.5 * m.origin_dot_diameter_m));
+  std::vector<double> sorted = areas;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  const double largest = *std::max_element(areas.begin(), areas.end());
+  constexpr double kSafety = 1.25;
+  if (origin < kSafety * 1.6 * median || kSafety * largest > 0.5 * (origin + median)) {
+    c.reason = "the origin dot would image at " + std::to_string(static_cast<int>(origin)) + " px^2 against " +
+               std::to_string(static_cast<int>(largest)) + " px^2 for the largest other dot (median " +
+               std::to_string(static_cast<int>(median)) + "): not distinctly larger, the detector could not tell the origin";
+    return c;
+  }
+  c.ok = true;
+  return c;
+}
+
+}  // namespace
+
+PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px) {
+  PoseCheck c;
+  const MaskSpec& m = scene.mask;
+  const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  const bool modified = m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0 && m.dot_diameter_m > 0;
+  for (int r = 0; r < m.rows; ++r) {
+    for (int col = 0; col < m.cols; ++col) {
+      if (r != 0 && r != m.rows - 1 && col != 0 && col != m.cols - 1) continue;  // the border dots bound the image
+      const bool origin = r == 0 && col == 0 && m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0;
+      const double radius = 0.5 * (origin ? m.origin_dot_diameter_m : m.dot_diameter_m);
+      for (const Eigen::Vector3d& q : dot_edge(m, camera_T_mask, r, col, radius)) {
+        const Eigen::Vector2d px = q.z() > 0 ? scene.camera.project(q) : Eigen::Vector2d(-1e9, -1e9);
+        if (px.x() < margin_px || px.y() < margin_px || px.x() > scene.image_width_px - 1 - margin_px ||
+            px.y() > scene.image_height_px - 1 - margin_px) {
+          c.reason = std::string(origin ? "the origin dot" : "the dot") + " at mask point (" + std::to_string(r) + ", " +
+                     std::to_string(col) + ") would reach outside the image less a " + std::to_string(static_cast<int>(margin_px)) +
+                     " px margin";
+          return c;
+        }
+      }
+    }
+  }
+  if (modified) return origin_dot_distinct(scene, camera_T_mask);
+  c.ok = true;
+  return c;
+}
 
 AllowedMotions allowed_motions(RotationFreedom freedom) {
   switch (freedom) {
@@ -161,10 +287,10 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
   CalibrationProblem used = problem;
   used.views.clear();
   for (const int k : estimate.views_used_index) used.views.push_back(problem.views[static_cast<std::size_t>(k)]);
-  const std::vector<Eigen::MatrixXd> blocks = view_information(used, parameters_, options_, sigma_px_, flange_);
-  const int p = static_cast<int>(blocks.empty() ? 0 : blocks.front().rows());
+  blocks_ = view_information(used, parameters_, options_, sigma_px_, flange_);
+  const int p = static_cast<int>(blocks_.empty() ? 0 : blocks_.front().rows());
   H_ = Eigen::MatrixXd::Zero(p, p);
-  for (const auto& b : blocks) H_ += b;
+  for (const auto& b : blocks_) H_ += b;
   for (int i = 0; i < p; ++i) {
     if (i < 3 || i > 5 || !options_.hold_flange_translation[static_cast<std::size_t>(i - 3)]) free_.push_back(i);
   }
@@ -190,7 +316,48 @@ Matrix6d CovariancePredictor::corner_of(const Eigen::MatrixXd& H) const {
 
 Matrix6d CovariancePredictor::now() const { return corner_of(H_); }
 
-Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const {
+Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const { return corner_of(H_ + candidate_block(base_T_flange)); }
+
+CovariancePredictor::Scatter CovariancePredictor::expected_scatter() const { return scatter_of(H_, nullptr); }
+
+CovariancePredictor::Scatter CovariancePredictor::expected_scatter(const Pose& base_T_flange) const {
+  const Eigen::MatrixXd b = candidate_block(base_T_flange);
+  return scatter_of(H_ + b, &b);
+}
+
+CovariancePredictor::Scatter CovariancePredictor::scatter_of(const Eigen::MatrixXd& H, const Eigen::MatrixXd* extra) const {
+  Scatter out;
+  const auto n = static_cast<double>(blocks_.size() + (extra ? 1 : 0));
+  if (n < 3) return out;
+  const Eigen::MatrixXd Hf = H(free_, free_);
+  const Eigen::LLT<Eigen::MatrixXd> llt(Hf);
+  if (llt.info() != Eigen::Success) return out;
+  const auto m = static_cast<Eigen::Index>(free_.size());
+  const Eigen::MatrixXd C = llt.solve(Eigen::MatrixXd::Identity(m, m));
+  Eigen::VectorXd jack = Eigen::VectorXd::Zero(m);
+  const auto add = [&](const Eigen::MatrixXd& block) {
+    const Eigen::LLT<Eigen::MatrixXd> drop(Eigen::MatrixXd(Hf - block(free_, free_)));
+    if (drop.info() != Eigen::Success) {  // the view alone determines a direction: unbounded scatter
+      jack.setConstant(INFINITY);
+      return;
+    }
+    jack += (drop.solve(Eigen::MatrixXd::Identity(m, m)) - C).diagonal();
+  };
+  for (const auto& b : blocks_) add(b);
+  if (extra) add(*extra);
+  double ratio = 0.0;
+  int axes = 0;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    if (free_[static_cast<std::size_t>(i)] >= 6 || !(C(i, i) > 0)) continue;  // flange_T_camera's axes only
+    ratio += (n - 1) / n * jack[i] / C(i, i);
+    ++axes;
+  }
+  out.ratio = axes ? ratio / axes : 1.0;
+  if (out.ratio > 1.0 + 2.0 * std::sqrt(2.0 / (n - 1.0))) out.scale = out.ratio;  // refine.cpp finish()
+  return out;
+}
+
+Eigen::MatrixXd CovariancePredictor::candidate_block(const Pose& base_T_flange) const {
   CalibrationProblem c = candidate_;
   View& v = c.views[0];
   v.base_T_flange = base_T_flange;
@@ -198,7 +365,7 @@ Matrix6d CovariancePredictor::with_view(const Pose& base_T_flange) const {
   // The predicted observations: exactly where the estimate images the mask (residuals zero; only
   // the derivatives matter for the information).
   for (PointObservation& o : v.points) o.px = parameters_.camera.project(camera_T_mask * c.mask.point_m(o.row, o.col));
-  return corner_of(H_ + view_information(c, parameters_, options_, sigma_px_, flange_).front());
+  return view_information(c, parameters_, options_, sigma_px_, flange_).front();
 }
 
 std::string to_string(NextViewStatus status) {
@@ -229,7 +396,13 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   const CovariancePredictor predictor(problem, estimate);
   const Matrix6d cov_now = predictor.now();
   out.now_noise_model = stddev_of(cov_now, options.target);
-  out.score_now = criterion_score(cov_now, options.target, options.criterion);
+  // The foreseen scale ranks only where it is a smooth guide: not while single views still carry
+  // whole directions alone (the taught mask's seed translations: ratios of 1e3-1e5), where the
+  // ranking would chase the threshold rather than the stddevs.
+  const CovariancePredictor::Scatter scatter_now = predictor.expected_scatter();
+  const bool foresee = options.foresee_scatter && scatter_now.ratio < options.max_foreseen_ratio;
+  out.scale_now = foresee ? scatter_now.scale : 1.0;
+  out.score_now = criterion_score(out.scale_now * cov_now, options.target, options.criterion);
   bool any = false;
   CandidateOptions candidates = options.candidates;
   if (candidates.distance_range_m <= 0) candidates.distance_range_m = limits.max_distance_from_start_m;
@@ -237,19 +410,25 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   candidates.allowed.tilt = candidates.allowed.tilt && arm.tilt;
   candidates.allowed.spin = candidates.allowed.spin && arm.spin;
   candidates.allowed.yaw = candidates.allowed.yaw && arm.yaw;
+  const Pose& start = scene.start_base_T_flange;
   for (const Pose& p : view_candidates(live, candidates)) {
+    if (options.start_orientation_only && rotation_error_deg(p, start) > 1e-6) continue;
     ++out.candidates;
-    const PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
-    if (!c.ok) {
+    PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
+    if (c.ok) c = check_dot_extent(p, live, options.margin_px);
+    if (c.ok) c.reason = repeats(p, problem, options);
+    if (!c.ok || !c.reason.empty()) {
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;
     }
-    const Matrix6d cov = predictor.with_view(p);
+    const double scale = foresee ? predictor.expected_scatter(p).scale : 1.0;
+    const Matrix6d cov = scale * predictor.with_view(p);
     const double score = criterion_score(cov, options.target, options.criterion);
     if (!any || score < out.score_predicted) {
       any = true;
       out.score_predicted = score;
       out.predicted = stddev_of(cov, options.target);
+      out.scale_predicted = scale;
       out.base_T_flange = p;
     }
   }
@@ -277,11 +456,18 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   if (!seeding && estimate != nullptr && estimate->refined) {
     try {
       NextViewOptions next = options.next;
-      if (views_taken < options.min_views) {
+      if (static_cast<int>(problem.views.size()) < options.min_views) {  // good views: a failed one does not count
         // Too few views to end: targets scaled alike (the ranking is unchanged), no gain too small.
         next.target.rotation_deg *= 1e-9;
         next.target.translation_m *= 1e-9;
         next.min_relative_gain = -INFINITY;
+      }
+      // Taught mask: views at the start orientation until the linear start survives any one view
+      // left out (the final validation's leave-one-out solves need it).
+      next.start_orientation_only = !estimate->mask_pose_estimated && !linear_start_survives_any_view_left_out(problem);
+      if (!options.stop_at_target) {  // no target configured: the units rank, they do not end the plan
+        next.target.rotation_deg *= 1e-9;
+        next.target.translation_m *= 1e-9;
       }
       step.choice = choose_next_view(problem, *estimate, scene, limits, next);
       if (step.choice.status == NextViewStatus::kChosen) {

@@ -75,12 +75,22 @@ TEST(NextView, PredictedStddevsMatchAnActualSolveWithTheChosenView) {
       const NextView next = choose_next_view(problem, before, plan_scene(cell), PlanLimits{}, NextViewOptions{});
       ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status);
       EXPECT_LT(next.predicted.criterion, next.now_noise_model.criterion);
+      const CalibrationProblem seeds = problem;
       problem.views.push_back(cell.view_at(next.base_T_flange));
       const CalibrationResult after = calibrate(problem, model);
       const PredictedStddev actual = stddev_of(after.refinement.covariance_noise_model.topLeftCorner<6, 6>(), {});
+      // The view-scatter ratio the solve finds, against the one foreseen: a jackknife over 7 views
+      // has a relative stddev of about 0.6, so within a factor of 4 either way (measured with the
+      // mask taught: 5.1-5.2 foreseen, 2.1-7.3 found; before the view, where each seed view
+      // carries one translation direction, 2e4-6e4 foreseen and 2e3-4e4 found).
+      const double foreseen = CovariancePredictor(seeds, before).expected_scatter(next.base_T_flange).ratio;
+      EXPECT_GT(foreseen, after.refinement.view_scatter_ratio / 4);
+      EXPECT_LT(foreseen, after.refinement.view_scatter_ratio * 4);
+      // predicted carries the expected covariance scale; the noise-model part is what is compared.
+      const double unscale = 1.0 / std::sqrt(next.scale_predicted);
       for (int i = 0; i < 3; ++i) {
-        const double rr = next.predicted.rotation_deg[i] / actual.rotation_deg[i];
-        const double rt = next.predicted.translation_m[i] / actual.translation_m[i];
+        const double rr = unscale * next.predicted.rotation_deg[i] / actual.rotation_deg[i];
+        const double rt = unscale * next.predicted.translation_m[i] / actual.translation_m[i];
         EXPECT_GT(rr, 0.7) << "rotation axis " << i;
         EXPECT_LT(rr, 1.3) << "rotation axis " << i;
         EXPECT_GT(rt, 0.7) << "translation axis " << i;
@@ -290,4 +300,160 @@ TEST(NextView, TheAdaptivePlanDoesNotEndBeforeMinViews) {
   const AdaptiveStep seed = adaptive_step(fixed, 2, problem, &estimate, plan_scene(cell), PlanLimits{}, o);
   EXPECT_EQ(seed.kind, AdaptiveStep::Kind::kSeed);
   EXPECT_LT(translation_error_m(seed.base_T_flange, fixed.base_T_flange[2]), 1e-15);
+}
+
+// Issue 16 (about_z): a pose whose view failed is never chosen again (within min_separation_m and
+// min_separation_deg of it) and, with repeats refused, no candidate repeats a view already taken,
+// on a free arm and on one that may only turn about base z; every choice still passes the limits.
+TEST(NextView, AFailedPoseAndTheViewsTakenAreNotChosenAgain) {
+  for (const RotationFreedom freedom : {RotationFreedom::kFree, RotationFreedom::kAboutBaseZ}) {
+    SCOPED_TRACE(to_string(freedom));
+    SyntheticCell cell(realistic(true, 41));
+    const CalibrationProblem problem = seeded(cell, 6);
+    const CalibrationResult before = calibrate(problem);
+    PlanLimits l;
+    l.rotation = freedom;
+    l.max_distance_from_start_m = 0.2;
+    l.max_rotation_from_start_deg = 40;
+    NextViewOptions o;
+    o.repeats_allowed = false;
+    std::vector<Pose> failed;
+    for (int round = 0; round < 4; ++round) {
+      o.avoid = failed;
+      const NextView next = choose_next_view(problem, before, plan_scene(cell), l, o);
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << "round " << round << ": " << next.first_rejection;
+      EXPECT_TRUE(inside(next.base_T_flange, cell.start_base_T_flange(), l));
+      EXPECT_LT(rotation_freedom_excess_deg(next.base_T_flange.linear(), cell.start_base_T_flange().linear(), freedom), 1e-6);
+      for (const Pose& f : failed) {
+        EXPECT_FALSE(translation_error_m(next.base_T_flange, f) < o.min_separation_m &&
+                     rotation_error_deg(next.base_T_flange, f) < o.min_separation_deg)
+            << "round " << round << " chose a failed pose again";
+      }
+      for (const View& v : problem.views) {
+        EXPECT_FALSE(translation_error_m(next.base_T_flange, v.base_T_flange) < o.min_separation_m &&
+                     rotation_error_deg(next.base_T_flange, v.base_T_flange) < o.min_separation_deg)
+            << "round " << round << " repeats a view taken";
+      }
+      failed.push_back(next.base_T_flange);
+    }
+    // With repeats allowed and nothing to avoid, the first round's choice is the same pose again:
+    // the avoidance, not chance, moved the later rounds.
+    o.avoid.clear();
+    const NextView again = choose_next_view(problem, before, plan_scene(cell), l, o);
+    ASSERT_EQ(again.status, NextViewStatus::kChosen);
+    EXPECT_LT(translation_error_m(again.base_T_flange, failed.front()), 1e-12);
+  }
+}
+
+// Issue 16 (about_z): the margin covers each dot's edge, the larger origin dot's too. From the
+// start pose, with the margin just inside the nearest dot centre, check_view_pose passes; so does
+// check_dot_extent for points (no diameters), and it refuses 8 mm dots. With the margin a little
+// more than an 8 mm dot's radius further out, 8 mm dots pass and a 24 mm origin dot is refused.
+TEST(NextView, TheMarginCoversTheOriginDotsEdge) {
+  SyntheticCell cell(realistic(true, 42));
+  PlanScene scene = plan_scene(cell);
+  const Pose p = cell.start_base_T_flange();
+  const Pose camera_T_mask = (p * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  // The test's own arithmetic: each dot centre's distance to the nearest image edge, and its depth.
+  const auto edge_distance = [&](int r, int c) {
+    const Eigen::Vector2d px = scene.camera.project(camera_T_mask * scene.mask.point_m(r, c));
+    return std::min({px.x(), px.y(), scene.image_width_px - 1 - px.x(), scene.image_height_px - 1 - px.y()});
+  };
+  double nearest = INFINITY, farthest_depth = 0;
+  for (int r = 0; r < scene.mask.rows; ++r) {
+    for (int c = 0; c < scene.mask.cols; ++c) {
+      nearest = std::min(nearest, edge_distance(r, c));
+      farthest_depth = std::max(farthest_depth, (camera_T_mask * scene.mask.point_m(r, c)).z());
+    }
+  }
+  const double origin = edge_distance(0, 0);
+  const double dot_px = scene.camera.focal_length_px * 0.004 / farthest_depth;  // an 8 mm dot's radius, at least
+  ASSERT_GT(nearest, 3 * dot_px) << "the start view must leave room for the margins below";
+  scene.mask.type = MaskType::kModifiedCircleGrid;
+  double margin = nearest - 1.0;
+  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;  // no diameters: the centres
+  scene.mask.dot_diameter_m = 0.008;
+  EXPECT_FALSE(check_dot_extent(p, scene, margin).ok);
+  // 8 mm dots pass with the margin 1.6 radii further out; a 24 mm origin dot (3 radii) reaches past
+  // it when its centre is within 1.4 radii of the nearest one's distance.
+  margin = nearest - 1.6 * dot_px;
+  ASSERT_LT(origin - 3 * dot_px, margin) << "the origin dot's centre must be near the nearest edge here";
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  scene.mask.origin_dot_diameter_m = 0.024;
+  const PoseCheck dots = check_dot_extent(p, scene, margin);
+  EXPECT_FALSE(dots.ok);
+  EXPECT_NE(dots.reason.find("origin dot"), std::string::npos) << dots.reason;
+  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);  // the centres alone pass
+}
+
+// Issue 16 (handeye-sim, adaptive plan): the detector needs a modified circle grid's origin dot
+// distinctly larger than every other dot in the image; the chooser refuses a pose where it would
+// not be. Head-on from the start a 13 mm origin dot among 8 mm dots (2.6 x the area) passes; one
+// of 9 mm (1.3 x) does not; and the check follows the perspective, not the nominal sizes.
+TEST(NextView, TheOriginDotMustImageDistinctlyLarger) {
+  SyntheticCell cell(realistic(true, 43));
+  PlanScene scene = plan_scene(cell);
+  scene.mask.type = MaskType::kModifiedCircleGrid;
+  scene.mask.dot_diameter_m = 0.008;
+  const Pose p = cell.start_base_T_flange();
+  const double margin = 5.0;
+  scene.mask.origin_dot_diameter_m = 0.013;
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  scene.mask.origin_dot_diameter_m = 0.009;
+  const PoseCheck small = check_dot_extent(p, scene, margin);
+  EXPECT_FALSE(small.ok);
+  EXPECT_NE(small.reason.find("not distinctly larger"), std::string::npos) << small.reason;
+  // An 11.5 mm origin dot (2.07 x the area, just above the 2 x the check needs) passes head-on;
+  // tilting the mask plane 35 deg about its y axis through its centre passes when the origin side
+  // comes nearer and is refused when it goes farther.
+  scene.mask.origin_dot_diameter_m = 0.0115;
+  ASSERT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  const Eigen::Vector3d centre((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
+  for (const double angle_deg : {35.0, -35.0}) {
+    PlanScene turned = scene;
+    Pose tilt = Pose::Identity();
+    tilt.linear() = axis_rotation(Axis::kY, angle_deg * M_PI / 180);
+    tilt.translation() = centre - tilt.linear() * centre;
+    turned.base_T_mask = scene.base_T_mask * tilt;
+    const Pose camera_T_mask = (p * turned.flange_T_camera).inverse() * turned.base_T_mask;
+    const bool origin_far = (camera_T_mask * turned.mask.point_m(0, 0)).z() >
+                            (camera_T_mask * turned.mask.point_m(0, turned.mask.cols - 1)).z();
+    EXPECT_EQ(check_dot_extent(p, turned, margin).ok, !origin_far) << angle_deg << " deg: " << check_dot_extent(p, turned, margin).reason;
+  }
+}
+
+// Issue 16 (handeye-sim, a target set): with the mask taught, the final validation solves again
+// without each view, and the linear start (the virtual target over the views at the start
+// orientation) needs their translations in two directions. Views at the start, 4 cm along the
+// camera's +x and -x and 4 cm towards the mask: without the last the rest are parallel, so the
+// chooser stays at the start orientation (a turned view would not help the linear start), on six
+// seeds, and its view moves off the x line.
+TEST(NextView, TheTaughtMasksLinearStartSurvivesAnyViewLeftOut) {
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    SyntheticCell cell(realistic(true, seed));
+    const PlanScene scene = plan_scene(cell);
+    const Pose start = cell.start_base_T_flange();
+    const Eigen::Matrix3d base_R_camera = start.linear() * scene.flange_T_camera.linear();
+    CalibrationProblem problem = cell.empty_problem();
+    for (const Eigen::Vector3d& d : {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(0.04, 0, 0), Eigen::Vector3d(-0.04, 0, 0),
+                                     Eigen::Vector3d(0, 0, 0.04)}) {
+      Pose p = start;
+      p.translation() += base_R_camera * d;
+      problem.views.push_back(cell.view_at(p));
+    }
+    PlanLimits l;
+    l.max_distance_from_start_m = 0.2;
+    l.max_rotation_from_start_deg = 40;
+    const Plan fixed = fixed_plan(cell, 18);
+    const CalibrationResult estimate = calibrate(problem);
+    const AdaptiveStep step = adaptive_step(fixed, 4, problem, &estimate, scene, l, AdaptiveOptions{});
+    ASSERT_EQ(step.kind, AdaptiveStep::Kind::kChosen);
+    EXPECT_LT(rotation_error_deg(step.base_T_flange, start), 1e-6) << "the chosen view turns away";
+    // The test's own arithmetic: the chosen view's translation leaves two directions without +z.
+    const Eigen::Vector3d dx = base_R_camera.col(0);
+    const Eigen::Vector3d chosen = step.base_T_flange.translation() - start.translation();
+    EXPECT_GT((chosen - chosen.dot(dx) * dx).norm(), 0.005) << "the chosen view moves only along x";
+  }
 }

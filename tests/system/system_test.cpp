@@ -201,8 +201,26 @@ core::Pose pose_of(const json& p) {
 
 bool wait_for_log(const fs::path& log, const std::string& text);  // below, with the TCP helpers
 
+// Lines added to the simulator's configuration's [procedure] section (a plan, targets).
+void add_procedure_lines(const fs::path& config, const std::string& lines) {
+  std::string text = io::read_file(config);
+  const auto at = text.find("[procedure]\n");
+  ASSERT_NE(at, std::string::npos) << text;
+  text.insert(at + std::string("[procedure]\n").size(), lines);
+  io::write_file_atomic(config, text);
+}
+
 // The whole procedure through the processes; checks the result and what the robot was told.
-void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false) {
+// procedure_lines: added to the configuration's [procedure] (none: the default plan, auto, which
+// is the adaptive plan). Returns the views the stored result used and its largest stddevs (views
+// 0 on a failure).
+struct CellRun {
+  int views = 0;
+  double stddev_deg = 0.0, stddev_m = 0.0;
+};
+CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, const std::string& procedure_lines = "") {
+  CellRun out;
+  [&] {
   const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
   std::vector<std::string> sim_args = {HANDEYE_SIM_PATH, "--port", "0", "--map",
                                        std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
@@ -217,6 +235,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   Process sim(sim_args, dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   generous_timing(dir / "handeyed.toml");
+  if (!procedure_lines.empty()) add_procedure_lines(dir / "handeyed.toml", procedure_lines);
   auto daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()},
                                           dir / "handeyed.log");
   ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
@@ -330,14 +349,42 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
     EXPECT_LE(c["speed_m_s"].get<double>(), cfg.limits.max_speed_m_s + 1e-9);
   }
   EXPECT_GE(moves, 6);
+  out.views = result["views_used"].get<int>();
+  for (int i = 0; i < 3; ++i) {
+    out.stddev_deg = std::max(out.stddev_deg, result["stddev"]["rotation_deg"][i].get<double>());
+    out.stddev_m = std::max(out.stddev_m, result["stddev"]["translation_m"][i].get<double>());
+  }
   if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+  }();
+  return out;
 }
 
 }  // namespace
 
+// The default plan (auto: adaptive) with rendered images, against the simulator's truth.
 TEST(System, TaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, true); }
 
 TEST(System, UnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false); }
+
+// Issue 16: views to a target through the processes (rendered images, the simulator's truth),
+// mask taught: the fixed plan's 18-view stddevs (plan = "fixed", no target) as the target, 5 %
+// above, and the adaptive plan's views to it (the target then set). Both runs check their result
+// against the truth (calibrate_cell); the adaptive plan must get there in at most half the views.
+TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
+  const CellRun fixed = calibrate_cell(false, false, false, "plan = \"fixed\"\n");
+  ASSERT_GT(fixed.views, 0);
+  char target[160];
+  std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
+                1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
+  const CellRun adaptive = calibrate_cell(false, false, false, target);
+  std::printf("through handeye-sim: fixed %d views to %.4f deg, %.4f mm; adaptive %d views to 1.05 x those\n", fixed.views,
+              fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views);
+  ASSERT_GT(adaptive.views, 0);
+  // The stored result is solved again (the model chosen afresh): within 20 % of the target the live estimate met.
+  EXPECT_LE(adaptive.stddev_deg, 1.2 * 1.05 * fixed.stddev_deg);
+  EXPECT_LE(adaptive.stddev_m, 1.2 * 1.05 * fixed.stddev_m);
+  EXPECT_LE(2 * adaptive.views, fixed.views);
+}
 
 // The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).
 TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true); }

@@ -93,8 +93,24 @@ class CovariancePredictor {
   /// estimate. The caller checks the pose (visibility, limits) first.
   [[nodiscard]] Eigen::Matrix<double, 6, 6> with_view(const Pose& base_T_flange) const;
 
+  /// The view-scatter ratio the solver's linearised jackknife is expected to find (refine.cpp
+  /// view_scatter: the mean over flange_T_camera's axes of jackknife / noise-model variance), and
+  /// the covariance scale it would apply (the ratio where it passes the solver's threshold
+  /// 1 + 2 sqrt(2 / (n - 1)), else 1): now, or with the candidate view added. Dropping view k of
+  /// information H_k from H moves the estimate by a vector of expected covariance
+  /// (H - H_k)^-1 - H^-1, so the expected jackknife covariance is (n - 1) / n times their sum over
+  /// the views: H^-1 when every view carries an equal share, more when one view carries much of it.
+  struct Scatter {
+    double ratio = 1.0;
+    double scale = 1.0;
+  };
+  [[nodiscard]] Scatter expected_scatter() const;
+  [[nodiscard]] Scatter expected_scatter(const Pose& base_T_flange) const;
+
  private:
   [[nodiscard]] Eigen::Matrix<double, 6, 6> corner_of(const Eigen::MatrixXd& H) const;
+  [[nodiscard]] Eigen::MatrixXd candidate_block(const Pose& base_T_flange) const;
+  [[nodiscard]] Scatter scatter_of(const Eigen::MatrixXd& H, const Eigen::MatrixXd* extra) const;
 
   CalibrationProblem candidate_;  // one view: the candidate's predicted observations
   ModelParameters parameters_;
@@ -102,6 +118,7 @@ class CovariancePredictor {
   double sigma_px_ = 0.0;
   FlangePoseSigma flange_;
   Eigen::MatrixXd H_;  // reduced information of the used views
+  std::vector<Eigen::MatrixXd> blocks_;  // ... view by view
   std::vector<int> free_;  // the unknowns not held (CalibrationResult::held): their block is inverted
 };
 
@@ -136,6 +153,30 @@ struct NextViewOptions {
   /// largest scaled stddev, the root of the sum of squares, the geometric mean stddev); less
   /// means more views barely help (the prior on the pose error, a degenerate direction): stop.
   double min_relative_gain = 0.01;
+  /// Rank (and judge the gain) on the noise model's covariance times the covariance scale the
+  /// solver's view scatter is expected to apply with the view added (CovariancePredictor::
+  /// expected_scatter): a view that carries most of the information in some direction is
+  /// predicted to shrink the noise-model covariance, but its leave-one-out deviation raises the
+  /// view-scatter scale the reported stddevs carry. false: the noise model's covariance alone.
+  bool foresee_scatter = true;
+  /// ... while the foreseen ratio of the views so far is below this (above it single views carry
+  /// whole directions alone, as the taught mask's seed translations do, and the noise model ranks).
+  double max_foreseen_ratio = 10.0;
+  /// A candidate within both of these of a pose in `avoid` (a view that failed fails again) and,
+  /// unless repeats_allowed, of a view already taken (the problem's views) is refused.
+  double min_separation_m = 0.02;
+  double min_separation_deg = 3.0;
+  /// Poses whose view failed (not detected, no frame): never chosen again.
+  std::vector<Pose> avoid;
+  /// Whether a view already taken may be chosen again. Allowed by default: a repeat averages the
+  /// flange pose error and the pixel noise again, and foresee_scatter already counts what a repeat
+  /// does to the view scatter (measured on adaptive_report: refusing repeats cost the taught mask
+  /// 2 views to 0.01 deg / 0.1 mm and did not help with it unknown).
+  bool repeats_allowed = true;
+  /// Only candidates at the start orientation (adaptive_step sets it with the mask taught until
+  /// the linear start, the virtual target over the views at one orientation, survives any one
+  /// view left out, as the final validation's leave-one-out solves need).
+  bool start_orientation_only = false;
 };
 
 struct NextView {
@@ -146,12 +187,25 @@ struct NextView {
   /// kNoCandidate), after it: the gain is their ratio.
   PredictedStddev now_noise_model;
   PredictedStddev predicted;
-  double score_now = 0.0;        ///< criterion_score of the noise model's covariance now
-  double score_predicted = 0.0;  ///< ... and after the best candidate
+  double score_now = 0.0;        ///< criterion_score of the noise model's covariance now (times scale_now)
+  double score_predicted = 0.0;  ///< ... and after the best candidate (times scale_predicted)
+  /// The expected covariance scales (NextViewOptions::foresee_scatter; 1 without): predicted
+  /// carries scale_predicted, now_noise_model none.
+  double scale_now = 1.0;
+  double scale_predicted = 1.0;
   int candidates = 0;                     ///< generated
   int rejected = 0;                       ///< failed check_view_pose
   std::string first_rejection;            ///< the first failed check's reason
 };
+
+/// Whether every dot of the mask, with its radius (MaskSpec::dot_diameter_m, the origin dot's
+/// origin_dot_diameter_m for a modified circle grid), images at least margin_px inside the image
+/// from base_T_flange with the scene's estimate: check_view_pose checks the dot centres only, and
+/// close up a dot's edge (the origin dot's first) leaves the image before its centre does. For a
+/// modified circle grid with both diameters known, also whether the origin dot images distinctly
+/// larger than every other dot (close up and tilted, a near dot can image as large as the far
+/// origin dot, and the detector refuses the view as ambiguous).
+PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px);
 
 /// Chooses the next view. scene gives the start pose, image size and mask; its flange_T_camera,
 /// base_T_mask and camera are replaced by the estimate's for the visibility checks. The candidates'
@@ -172,6 +226,9 @@ struct AdaptiveOptions {
   /// Below this many views the plan does not end on the target or on a small gain (a calibration
   /// needs them: procedure.min_views); the best candidate is taken all the same.
   int min_views = 6;
+  /// Whether next.target ends the plan (kTargetMet). false: no target is configured, next.target
+  /// only gives the units the criterion weighs rotation against translation in.
+  bool stop_at_target = true;
   NextViewOptions next;
 };
 
