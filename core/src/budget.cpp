@@ -124,10 +124,15 @@ WeakestDirection weakest_direction(const CalibrationResult& result, const Calibr
   double dist = 0;
   const Eigen::Vector3d centre((used.mask.cols - 1) * used.mask.pitch_m / 2, (used.mask.rows - 1) * used.mask.pitch_m / 2, 0);
   for (const View& v : used.views) {
-    dist += ((v.base_T_flange * result.flange_T_camera).translation() - result.base_T_mask * centre).norm();
+    if (result.setup == Setup::kEyeToHand) {
+      dist += (camera_T_mask_of(result.setup, v.base_T_flange, result.flange_T_camera, result.base_T_mask) * centre).norm();
+    } else {
+      dist += ((v.base_T_flange * result.flange_T_camera).translation() - result.base_T_mask * centre).norm();
+    }
   }
   w.working_distance_m = used.views.empty() ? 0.0 : dist / static_cast<double>(used.views.size());
-  const Eigen::Matrix3d Rt = result.flange_T_camera.linear().transpose();  // flange axes -> camera axes
+  // The mount's axes (flange; base in eye_to_hand) -> camera axes.
+  const Eigen::Matrix3d Rt = result.flange_T_camera.linear().transpose();
   std::vector<double> effects;
   for (const auto kind : {WeakestDirection::Kind::kRotation, WeakestDirection::Kind::kTranslation}) {
     const int at = kind == WeakestDirection::Kind::kRotation ? 0 : 3;
@@ -227,7 +232,7 @@ std::string intrinsic_note(const IntrinsicChoice& c, const CalibrationResult& r,
   }
   if (c.reason == ChoiceReason::kConfounded) {
     return name + " held at its nominal value: these views cannot tell it from " + c.confounded_with +
-           "; if it is off its nominal value, flange_T_camera is biased: add views tilted in other directions";
+           "; if it is off its nominal value, " + camera_mount_name(r.setup) + " is biased: add views tilted in other directions";
   }
   if (c.reason == ChoiceReason::kTooFewViews) return name + " held at its nominal value: too few views to estimate it";
   return {};

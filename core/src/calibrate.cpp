@@ -290,7 +290,7 @@ LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int
   if (!(t.min_depth_m > 0)) {
     throw CalibrationError(CalibrationErrorKind::kMaskBehindCamera,
                            "the linear solution puts mask points behind the camera (depth " +
-                               std::to_string(t.min_depth_m) + " m): check base_T_mask and the point labels");
+                               std::to_string(t.min_depth_m) + " m): check " + mask_mount_name(p.setup) + " and the point labels");
   }
   LinearEstimate out;
   out.flange_T_camera = ref.inverse() * make_pose(e.world_R_camera, t.world_t_camera);
@@ -300,16 +300,38 @@ LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int
   return out;
 }
 
-// What the views cannot determine of flange_T_camera's translation with the mask pose unknown,
-// from their relative rotations (calibrate.hpp): the flange axes and why; none when they rotate
-// about two axes.
+// What the views cannot determine of the flange-mounted transform's translation (flange_T_camera;
+// flange_T_mask in eye_to_hand) with the mask pose unknown, from their relative rotations
+// (calibrate.hpp): the flange axes and why; none when they rotate about two axes.
 struct Unobservable {
   CalibrationErrorKind kind = CalibrationErrorKind::kNoRotation;
   std::vector<int> axes;  // flange x, y, z
   std::string why;
 };
 
-const char* const kTranslationNames[3] = {"flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz"};
+// The transform carried by the flange: the camera (eye_in_hand) or the mask (eye_to_hand). Its
+// translation is what CalibrationOptions::given_flange_translation_m gives.
+std::string flange_mount_name(Setup setup) {
+  return setup == Setup::kEyeToHand ? mask_mount_name(setup) : camera_mount_name(setup);
+}
+std::string translation_name(Setup setup, std::size_t axis) {
+  return flange_mount_name(setup) + (axis == 0 ? ".tx" : axis == 1 ? ".ty" : ".tz");
+}
+
+// The robot's base_R_flange of view k of a problem in the linear stage's eye-in-hand form.
+Eigen::Matrix3d flange_rotation(const CalibrationProblem& p, int k) {
+  const Eigen::Matrix3d A = p.views[static_cast<std::size_t>(k)].base_T_flange.linear();
+  return p.setup == Setup::kEyeToHand ? Eigen::Matrix3d(A.transpose()) : A;
+}
+
+// The problem in the eye-in-hand form of its calibration equation (setup.hpp eye_in_hand_form):
+// what the linear stage solves. Its setup stays, for the names.
+CalibrationProblem linear_form(const CalibrationProblem& problem) {
+  if (problem.setup != Setup::kEyeToHand) return problem;
+  CalibrationProblem p = problem;
+  for (View& v : p.views) v.base_T_flange = eye_in_hand_form(problem.setup, v.base_T_flange);
+  return p;
+}
 
 std::string fmt_fixed(double v, int precision) {
   std::ostringstream s;
@@ -324,8 +346,8 @@ Unobservable unobservable_translation(const CalibrationProblem& p, const std::ve
   double max_angle = 0.0;
   for (std::size_t a = 0; a < usable.size(); ++a) {
     for (std::size_t b = a + 1; b < usable.size(); ++b) {
-      const Eigen::Matrix3d Ra = p.views[usable[a]].base_T_flange.linear();
-      const Eigen::Matrix3d Rb = p.views[usable[b]].base_T_flange.linear();
+      const Eigen::Matrix3d Ra = flange_rotation(p, usable[a]);
+      const Eigen::Matrix3d Rb = flange_rotation(p, usable[b]);
       const Eigen::Vector3d w = matrix_to_rotation_vector(Ra.transpose() * Rb);
       max_angle = std::max(max_angle, w.norm());
       if (w.norm() > 2.0 * kDeg) {
@@ -335,10 +357,13 @@ Unobservable unobservable_translation(const CalibrationProblem& p, const std::ve
     }
   }
   Unobservable u;
+  const bool to_hand = p.setup == Setup::kEyeToHand;
+  const std::string trade = to_hand ? "the mask's position on the flange trades one for one with the camera's in the cell"
+                                    : "the camera's position trades one for one with the mask's";
   if (max_angle < 2.0 * kDeg) {
     u.axes = {0, 1, 2};
     u.why = "the flange does not rotate between views (largest rotation " + fmt_fixed(max_angle / kDeg, 3) +
-            " deg): translations fix the camera's rotation, but its position trades one for one with the mask's";
+            " deg): translations fix the camera's rotation, but " + trade;
     return u;
   }
   for (std::size_t i = 0; i < axes.size(); ++i) {
@@ -347,14 +372,15 @@ Unobservable unobservable_translation(const CalibrationProblem& p, const std::ve
     }
   }
   // One axis u (base): R_k^T u is the same flange direction in every view; a move along it is not seen.
-  const Eigen::Vector3d d = p.views[usable.front()].base_T_flange.linear().transpose() * axes.front();
+  const Eigen::Vector3d d = flange_rotation(p, usable.front()).transpose() * axes.front();
   int nearest = 0;
   d.cwiseAbs().maxCoeff(&nearest);
   u.kind = CalibrationErrorKind::kSingleRotationAxis;
   u.axes = {nearest};
   u.why = "every rotation between views is about one axis (flange direction (" + fmt_fixed(d.x(), 2) + ", " +
-          fmt_fixed(d.y(), 2) + ", " + fmt_fixed(d.z(), 2) + ")): the camera's position along it trades one for one "
-          "with the mask's";
+          fmt_fixed(d.y(), 2) + ", " + fmt_fixed(d.z(), 2) + ")): " +
+          (to_hand ? std::string("the mask's position on the flange along it trades one for one with the camera's along the axis")
+                   : std::string("the camera's position along it trades one for one with the mask's"));
   return u;
 }
 
@@ -368,30 +394,33 @@ std::array<std::optional<double>, 3> held_translation(const CalibrationProblem& 
     const auto& given = options.given_flange_translation_m[static_cast<std::size_t>(i)];
     if (given) {
       held[static_cast<std::size_t>(i)] = given;
-      result.held.push_back({kTranslationNames[i], *given, "given", u.why});
+      result.held.push_back({translation_name(p.setup, static_cast<std::size_t>(i)), *given, "given", u.why});
     } else {
-      missing.emplace_back(kTranslationNames[i]);
+      missing.emplace_back(translation_name(p.setup, static_cast<std::size_t>(i)));
     }
   }
   if (missing.empty()) return held;
   std::string names;
   for (const std::string& m : missing) names += (names.empty() ? "" : ", ") + m;
+  const std::string mask = mask_mount_name(p.setup);
   throw CalibrationError(u.kind,
-                         "the mask pose is unknown (no base_T_mask) and " + u.why + ": " + names +
-                             (missing.size() > 1 ? " are" : " is") + " not observable; teach base_T_mask, give " +
+                         "the mask pose is unknown (no " + mask + ") and " + u.why + ": " + names +
+                             (missing.size() > 1 ? " are" : " is") + " not observable; teach " + mask + ", give " +
                              (missing.size() > 1 ? "their values" : "its value") +
                              (u.kind == CalibrationErrorKind::kSingleRotationAxis ? ", or add views rotated about a second axis"
                                                                                   : ", or add views rotated about two different axes"),
                          missing);
 }
 
-// A X = Z B with flange_T_camera's translation components `held` at their values (the others and
-// the mask pose unknown), for views that cannot determine them: the translation relation
+// A X = Z B with the translation components `held` at their values (the others and the mask
+// pose unknown), for views that cannot determine them: X's (eye_in_hand, flange_T_camera) or, with
+// on_z, Z's (the eye-in-hand form of eye_to_hand: flange_T_mask). The translation relation
 //   R_A,k t_X + t_A,k = Z_R t_B,k + t_Z
-// is linear in vec(Z_R), the free components of t_X and t_Z; Z_R is the nearest rotation of its
-// solution, R_X the average of R_A,k^T Z_R R_B,k, then the translations again with Z_R.
+// is linear in vec(Z_R), the free translation (t_Z, or t_X with on_z) and the held one's free
+// components; Z_R is the nearest rotation of its solution, R_X the average of R_A,k^T Z_R R_B,k,
+// then the translations again with Z_R.
 std::pair<Pose, Pose> solve_ax_zb_held(const std::vector<Pose>& A, const std::vector<Pose>& B,
-                                       const std::array<std::optional<double>, 3>& held) {
+                                       const std::array<std::optional<double>, 3>& held, bool on_z) {
   std::vector<int> free;
   Eigen::Vector3d given = Eigen::Vector3d::Zero();
   for (int i = 0; i < 3; ++i) {
@@ -402,21 +431,31 @@ std::pair<Pose, Pose> solve_ax_zb_held(const std::vector<Pose>& A, const std::ve
     }
   }
   const int n = static_cast<int>(A.size()), nf = static_cast<int>(free.size());
+  // Per view: the coefficients of the whole translation (t_Z; t_X with on_z), of the held one's
+  // free components, and the right-hand side without the Z_R t_B term.
+  auto other = [&](const Eigen::Matrix3d& RA) -> Eigen::Matrix3d { return on_z ? Eigen::Matrix3d(-RA) : Eigen::Matrix3d::Identity(); };
+  auto held_col = [&](const Eigen::Matrix3d& RA, int f) -> Eigen::Vector3d {
+    return on_z ? Eigen::Vector3d(Eigen::Vector3d::Unit(free[static_cast<std::size_t>(f)])) : Eigen::Vector3d(-RA.col(free[static_cast<std::size_t>(f)]));
+  };
+  auto rhs_of = [&](const Pose& Ak) -> Eigen::Vector3d {
+    return on_z ? Eigen::Vector3d(Ak.translation() - given) : Eigen::Vector3d(Ak.translation() + Ak.linear() * given);
+  };
   Eigen::MatrixXd M = Eigen::MatrixXd::Zero(3 * n, 12 + nf);
   Eigen::VectorXd rhs(3 * n);
   for (int k = 0; k < n; ++k) {
     const Eigen::Vector3d b = B[static_cast<std::size_t>(k)].translation();
     const Eigen::Matrix3d RA = A[static_cast<std::size_t>(k)].linear();
     for (int j = 0; j < 3; ++j) M.block<3, 3>(3 * k, 3 * j) = b[j] * Eigen::Matrix3d::Identity();  // Z_R b
-    M.block<3, 3>(3 * k, 9) = Eigen::Matrix3d::Identity();
-    for (int f = 0; f < nf; ++f) M.block<3, 1>(3 * k, 12 + f) = -RA.col(free[static_cast<std::size_t>(f)]);
-    rhs.segment<3>(3 * k) = A[static_cast<std::size_t>(k)].translation() + RA * given;
+    M.block<3, 3>(3 * k, 9) = other(RA);
+    for (int f = 0; f < nf; ++f) M.block<3, 1>(3 * k, 12 + f) = held_col(RA, f);
+    rhs.segment<3>(3 * k) = rhs_of(A[static_cast<std::size_t>(k)]);
   }
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(M);
   if (qr.rank() < M.cols()) {
     throw CalibrationError(CalibrationErrorKind::kParallelTranslations,
-                           "the mask pose is unknown and the camera positions seen from the mask do not span three "
-                           "dimensions: add views translated towards or away from the mask and sideways");
+                           std::string("the mask pose is unknown and the ") + (on_z ? "mask positions seen from the camera" : "camera positions seen from the mask") +
+                               " do not span three dimensions: add views translated towards or away from the " +
+                               (on_z ? "camera" : "mask") + " and sideways");
   }
   const Eigen::VectorXd x = qr.solve(rhs);
   const Eigen::Matrix3d RZ = nearest_rotation(Eigen::Map<const Eigen::Matrix3d>(x.data()));
@@ -426,14 +465,16 @@ std::pair<Pose, Pose> solve_ax_zb_held(const std::vector<Pose>& A, const std::ve
   Eigen::MatrixXd T = Eigen::MatrixXd::Zero(3 * n, 3 + nf);
   for (int k = 0; k < n; ++k) {
     const Eigen::Matrix3d RA = A[static_cast<std::size_t>(k)].linear();
-    T.block<3, 3>(3 * k, 0) = Eigen::Matrix3d::Identity();
-    for (int f = 0; f < nf; ++f) T.block<3, 1>(3 * k, 3 + f) = -RA.col(free[static_cast<std::size_t>(f)]);
-    rhs.segment<3>(3 * k) = A[static_cast<std::size_t>(k)].translation() + RA * given - RZ * B[static_cast<std::size_t>(k)].translation();
+    T.block<3, 3>(3 * k, 0) = other(RA);
+    for (int f = 0; f < nf; ++f) T.block<3, 1>(3 * k, 3 + f) = held_col(RA, f);
+    rhs.segment<3>(3 * k) = rhs_of(A[static_cast<std::size_t>(k)]) - RZ * B[static_cast<std::size_t>(k)].translation();
   }
   const Eigen::VectorXd t = T.colPivHouseholderQr().solve(rhs);
-  Eigen::Vector3d tX = given;
-  for (int f = 0; f < nf; ++f) tX[free[static_cast<std::size_t>(f)]] = t[3 + f];
-  return {make_pose(RX, tX), make_pose(RZ, t.head<3>())};
+  Eigen::Vector3d t_held = given;
+  for (int f = 0; f < nf; ++f) t_held[free[static_cast<std::size_t>(f)]] = t[3 + f];
+  const Eigen::Vector3d t_other = t.head<3>();
+  if (on_z) return {make_pose(RX, t_other), make_pose(RZ, t_held)};
+  return {make_pose(RX, t_held), make_pose(RZ, t_other)};
 }
 
 }  // namespace
@@ -572,7 +613,7 @@ std::vector<int> per_view_linear(const CalibrationProblem& problem, const std::v
       throw CalibrationError(CalibrationErrorKind::kTooFewViews, "the mask pose is unknown: fewer than 3 views gave a linear pose");
     }
     const bool holding = held[0] || held[1] || held[2];
-    const auto [X, Z] = holding ? solve_ax_zb_held(A, B, held) : solve_ax_zb(A, B);
+    const auto [X, Z] = holding ? solve_ax_zb_held(A, B, held, problem.setup == Setup::kEyeToHand) : solve_ax_zb(A, B);
     result.linear.flange_T_camera = X;
     result.linear.base_T_mask = Z;
     result.linear.method = holding ? "per_view_axzb_held" : "per_view_axzb";
@@ -600,8 +641,8 @@ std::vector<int> linear_stage(const CalibrationProblem& problem, const Calibrati
     return per_view_linear(problem, usable, held, result);
   } else if (usable.size() < 2) {
     throw CalibrationError(CalibrationErrorKind::kTooFewViews,
-                           "at least 2 usable views are needed (one view cannot tell flange_T_camera from that "
-                           "view's own robot pose error), have " + std::to_string(usable.size()));
+                           "at least 2 usable views are needed (one view cannot tell " + camera_mount_name(problem.setup) +
+                               " from that view's own robot pose error), have " + std::to_string(usable.size()));
   } else if (translation_only && group.size() >= 2 && !options.force_per_view_linear) {
     result.linear = virtual_target(problem, group);  // refuses with the reason
   }
@@ -766,12 +807,13 @@ void fill_stddevs(CalibrationResult& result, bool taught) {
   };
   StandardDeviations& s = result.stddev;
   s = {};
-  s.rotation_deg = sd3("flange_T_camera.", "rx", "ry", "rz") / kDeg;
-  s.translation_m = sd3("flange_T_camera.", "tx", "ty", "tz");
+  const std::string camera = camera_mount_name(result.setup) + ".", mask = mask_mount_name(result.setup) + ".";
+  s.rotation_deg = sd3(camera, "rx", "ry", "rz") / kDeg;
+  s.translation_m = sd3(camera, "tx", "ty", "tz");
   s.focal_length_px = sd("focal_length_px");
   if (!taught) {
-    s.mask_rotation_deg = sd3("base_T_mask.", "rx", "ry", "rz") / kDeg;
-    s.mask_translation_m = sd3("base_T_mask.", "tx", "ty", "tz");
+    s.mask_rotation_deg = sd3(mask, "rx", "ry", "rz") / kDeg;
+    s.mask_translation_m = sd3(mask, "tx", "ty", "tz");
   }
   const CameraModelSpec& m = result.model.chosen;
   if (m.principal_point) s.principal_point_px = Eigen::Vector2d(sd("principal_point_px.x"), sd("principal_point_px.y"));
@@ -824,7 +866,7 @@ CalibrationOptions solve_options_of(const CalibrationOptions& options, const Cal
   CalibrationOptions o = options;
   for (std::size_t i = 0; i < 3; ++i) {
     const bool held = std::any_of(result.held.begin(), result.held.end(),
-                                  [&](const HeldParameter& h) { return h.name == kTranslationNames[i]; });
+                                  [&](const HeldParameter& h) { return h.name == translation_name(result.setup, i); });
     if (!held) o.given_flange_translation_m[i].reset();
   }
   // Views that never tilt the camera against an unknown mask: a principal point offset looks like a
@@ -851,11 +893,12 @@ std::vector<std::string> restriction_notes(const CalibrationProblem& problem, co
   for (std::size_t i = 0; i < 3; ++i) {
     const auto& g = options.given_flange_translation_m[i];
     if (!g) continue;
-    const bool held = std::any_of(result.held.begin(), result.held.end(), [&](const HeldParameter& h) { return h.name == kTranslationNames[i]; });
+    const std::string name = translation_name(result.setup, i);
+    const bool held = std::any_of(result.held.begin(), result.held.end(), [&](const HeldParameter& h) { return h.name == name; });
+    const Pose& mount = result.setup == Setup::kEyeToHand ? result.base_T_mask : result.flange_T_camera;
     if (!held) {
-      notes.push_back(std::string("the given ") + kTranslationNames[i] + " (" + fmt_fixed(*g, 4) +
-                      " m) was not needed: the views determine it, and it is estimated (" +
-                      fmt_fixed(result.flange_T_camera.translation()[static_cast<Eigen::Index>(i)], 4) + " m)");
+      notes.push_back("the given " + name + " (" + fmt_fixed(*g, 4) + " m) was not needed: the views determine it, and it is estimated (" +
+                      fmt_fixed(mount.translation()[static_cast<Eigen::Index>(i)], 4) + " m)");
     }
   }
   double excess = 0.0;
@@ -876,9 +919,10 @@ std::vector<std::string> restriction_notes(const CalibrationProblem& problem, co
 CalibrationResult calibrate(const CalibrationProblem& problem, const CalibrationOptions& options) {
   check_problem(problem);
   CalibrationResult result;
+  result.setup = problem.setup;
   const bool taught = problem.base_T_mask.has_value();
   result.mask_pose_estimated = !taught;
-  const std::vector<int> usable = linear_stage(problem, options, usable_views(problem, options, result), result);
+  const std::vector<int> usable = linear_stage(linear_form(problem), options, usable_views(problem, options, result), result);
   const CalibrationOptions solve = solve_options_of(options, result);
 
   CalibrationProblem used = problem;

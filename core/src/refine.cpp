@@ -61,8 +61,8 @@ Eigen::Matrix3d left_jacobian(const Eigen::Vector3d& w) {
 
 ReprojectionModel::ReprojectionModel(const CalibrationProblem& problem, const RefineOptions& options)
     : problem_(problem), options_(options) {
-  names_ = {"flange_T_camera.rx", "flange_T_camera.ry", "flange_T_camera.rz",
-            "flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz"};
+  const std::string camera_mount = camera_mount_name(problem.setup), mask_mount = mask_mount_name(problem.setup);
+  for (const char* n : {"rx", "ry", "rz", "tx", "ty", "tz"}) names_.push_back(camera_mount + "." + n);
   auto next = [&] { return static_cast<int>(names_.size()); };
   const CameraModelSpec& m = options_.intrinsics;
   if (m.focal_length) {
@@ -71,7 +71,7 @@ ReprojectionModel::ReprojectionModel(const CalibrationProblem& problem, const Re
   }
   if (options_.estimate_mask_pose) {
     i_mask_ = next();
-    for (const char* n : {"rx", "ry", "rz", "tx", "ty", "tz"}) names_.push_back(std::string("base_T_mask.") + n);
+    for (const char* n : {"rx", "ry", "rz", "tx", "ty", "tz"}) names_.push_back(mask_mount + "." + n);
   }
   if (m.principal_point) {
     i_pp_ = next();
@@ -90,8 +90,12 @@ ReprojectionModel::ReprojectionModel(const CalibrationProblem& problem, const Re
     i_sx_ = next();
     names_.push_back("scale_factor_x");
   }
+  // The held translation is the flange-mounted transform's: the camera's (eye_in_hand) or the mask's.
+  // (In eye_to_hand with the mask taught there is nothing to hold.)
+  const int held_at = problem.setup != Setup::kEyeToHand ? 3 : i_mask_ >= 0 ? i_mask_ + 3 : -1;
   for (int i = 0; i < next(); ++i) {
-    if (i < 3 || i > 5 || !options_.hold_flange_translation[static_cast<std::size_t>(i - 3)]) free_.push_back(i);
+    const bool in_block = held_at >= 0 && i >= held_at && i < held_at + 3;
+    if (!in_block || !options_.hold_flange_translation[static_cast<std::size_t>(i - held_at)]) free_.push_back(i);
   }
 }
 
@@ -113,11 +117,14 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
   const int np = num_parameters();
   const int n = static_cast<int>(v.points.size());
   out.setZero(2 * n, np + 7);
+  // The chain camera <- X <- V <- Z (mask points): V = inv(base_T_flange) in eye_in_hand, base_T_flange
+  // in eye_to_hand; the correction always on the robot's reported base_T_flange (noise.hpp).
+  const bool to_hand = problem_.setup == Setup::kEyeToHand;
   const Pose base_T_flange = perturb_left(v.base_T_flange, delta);
-  const Pose flange_T_base = base_T_flange.inverse();
+  const Pose chain = to_hand ? base_T_flange : Pose(base_T_flange.inverse());
   const Eigen::Matrix3d RXt = p.flange_T_camera.linear().transpose();
   const Eigen::Vector3d tX = p.flange_T_camera.translation();
-  const Eigen::Matrix3d RXt_RAt = RXt * flange_T_base.linear();
+  const Eigen::Matrix3d RXt_RAt = RXt * chain.linear();
   const Eigen::Vector3d tA = base_T_flange.translation();
   const Eigen::Matrix3d Jl = left_jacobian(delta.head<3>());
   const CameraModel& cam = p.camera;
@@ -127,8 +134,8 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
     const PointObservation& o = v.points[static_cast<std::size_t>(i)];
     const Eigen::Vector3d P = problem_.mask.point_m(o.row, o.col);
     const Eigen::Vector3d RZP = p.base_T_mask.linear() * P;
-    const Eigen::Vector3d b = RZP + p.base_T_mask.translation();  // in the base frame
-    const Eigen::Vector3d q = flange_T_base * b;                     // in the flange frame
+    const Eigen::Vector3d b = RZP + p.base_T_mask.translation();  // in the mask mount's frame (base; flange in eye_to_hand)
+    const Eigen::Vector3d q = chain * b;                             // in the camera mount's frame
     const Eigen::Vector3d pc = RXt * (q - tX);                       // in the camera frame
     const int row = 2 * i;
     const double sw = w ? std::sqrt(w[i]) : 1.0;
@@ -173,9 +180,15 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
       out(row + 1, i_k2_) = sw * f * yn * r2 * r2;
     }
     if (i_sx_ >= 0) out(row, i_sx_) = sw * aspect / cam.scale_factor_x * f * d * xn;  // u = cx + aspect f d xn
-    // The view's pose correction: q = R_A^T (b - t_A) with R_A <- exp(Jl dw) R_A, t_A <- t_A + dt.
-    out.block<2, 3>(row, np) = Db * skew(b - tA) * Jl;
-    out.block<2, 3>(row, np + 3) = -Db;
+    // The view's pose correction, R_A <- exp(Jl dw) R_A, t_A <- t_A + dt: eye_in_hand q = R_A^T (b - t_A),
+    // eye_to_hand q = R_A b + t_A (the rotation error turns the mask about the flange origin).
+    if (to_hand) {
+      out.block<2, 3>(row, np) = -Dq * skew(q - tA) * Jl;
+      out.block<2, 3>(row, np + 3) = Dq;
+    } else {
+      out.block<2, 3>(row, np) = Db * skew(b - tA) * Jl;
+      out.block<2, 3>(row, np + 3) = -Db;
+    }
     out.block<2, 1>(row, np + 6) = sw * (cam.project(pc) - o.px);
   }
 }
@@ -226,7 +239,7 @@ struct Solve {
 void view_residuals(const CalibrationProblem& problem, int k, const ModelParameters& p, const PoseCorrection& delta,
                     std::vector<Eigen::Vector2d>& out) {
   const View& v = problem.views[static_cast<std::size_t>(k)];
-  const Pose camera_T_mask = p.flange_T_camera.inverse() * perturb_left(v.base_T_flange, delta).inverse() * p.base_T_mask;
+  const Pose camera_T_mask = camera_T_mask_of(problem.setup, perturb_left(v.base_T_flange, delta), p.flange_T_camera, p.base_T_mask);
   out.resize(v.points.size());
   for (std::size_t i = 0; i < v.points.size(); ++i) {
     const Eigen::Vector3d pc = camera_T_mask * problem.mask.point_m(v.points[i].row, v.points[i].col);

@@ -22,4 +22,13 @@ std::string camera_mount_name(Setup setup) {
 
 std::string mask_mount_name(Setup setup) { return setup == Setup::kEyeToHand ? "flange_T_mask" : "base_T_mask"; }
 
+Pose camera_T_mask_of(Setup setup, const Pose& base_T_flange, const Pose& camera_mount, const Pose& mask_mount) {
+  if (setup == Setup::kEyeToHand) return camera_mount.inverse() * base_T_flange * mask_mount;
+  return camera_mount.inverse() * base_T_flange.inverse() * mask_mount;
+}
+
+Pose eye_in_hand_form(Setup setup, const Pose& base_T_flange) {
+  return setup == Setup::kEyeToHand ? Pose(base_T_flange.inverse()) : base_T_flange;
+}
+
 }  // namespace handeye::core

@@ -27,6 +27,25 @@ Pose SyntheticSceneOptions::default_base_T_mask() {
                    Eigen::Vector3d(0.55, -0.12, 0.02));
 }
 
+Pose SyntheticSceneOptions::default_base_T_camera() {
+  // Above the working volume, looking down (camera z = -base z), turned a little about its axis.
+  return make_pose(axis_rotation(Axis::kX, M_PI) * euler_to_matrix(Eigen::Vector3d(20.0, 3.0, -2.0) * M_PI / 180.0, kIntrinsicZYX),
+                   Eigen::Vector3d(0.70, 0.20, 1.30));
+}
+
+Pose SyntheticSceneOptions::default_flange_T_mask() {
+  // On the flange face, off its axis, z into the flange.
+  return make_pose(axis_rotation(Axis::kX, M_PI) * axis_rotation(Axis::kZ, 0.4), Eigen::Vector3d(0.03, -0.02, 0.06));
+}
+
+SyntheticSceneOptions SyntheticSceneOptions::eye_to_hand() {
+  SyntheticSceneOptions o;
+  o.setup = Setup::kEyeToHand;
+  o.flange_T_camera = default_base_T_camera();
+  o.base_T_mask = default_flange_T_mask();
+  return o;
+}
+
 namespace {
 
 Eigen::Matrix3d look_at(const Eigen::Vector3d& from, const Eigen::Vector3d& to, const Eigen::Vector3d& x_hint) {
@@ -86,11 +105,28 @@ Pose draw_camera_pose(const SyntheticSceneOptions& o, const SceneFrame& f, int k
   return make_pose(R, pos);
 }
 
-/// The exact view from base_T_camera: every mask point in front of the camera and inside the image.
-View exact_view_at(const SyntheticSceneOptions& o, const CameraModel& camera, const Pose& base_T_camera) {
-  const Pose camera_T_mask = base_T_camera.inverse() * o.base_T_mask;
+/// The scene in which the plan's camera poses are drawn: the options themselves (eye_in_hand), or,
+/// in eye_to_hand, the same with the mask at the eye-in-hand default pose (only camera_T_mask is
+/// taken from it).
+SyntheticSceneOptions drawing_scene(const SyntheticSceneOptions& o) {
+  SyntheticSceneOptions d = o;
+  if (o.setup == Setup::kEyeToHand) d.base_T_mask = SyntheticSceneOptions::default_base_T_mask();
+  return d;
+}
+
+/// The flange pose that gives the camera pose `drawn` of the drawing scene.
+Pose flange_pose_of(const SyntheticSceneOptions& o, const SyntheticSceneOptions& drawing, const Pose& drawn) {
+  if (o.setup != Setup::kEyeToHand) return drawn * o.flange_T_camera.inverse();
+  return o.flange_T_camera * drawn.inverse() * drawing.base_T_mask * o.base_T_mask.inverse();
+}
+
+/// The exact view from the camera pose `drawn` of the drawing scene: every mask point in front of
+/// the camera and inside the image.
+View exact_view_at(const SyntheticSceneOptions& o, const SyntheticSceneOptions& drawing, const CameraModel& camera,
+                   const Pose& drawn) {
+  const Pose camera_T_mask = drawn.inverse() * drawing.base_T_mask;
   View v;
-  v.base_T_flange = base_T_camera * o.flange_T_camera.inverse();
+  v.base_T_flange = flange_pose_of(o, drawing, drawn);
   for (int r = 0; r < o.mask.rows; ++r) {
     for (int c = 0; c < o.mask.cols; ++c) {
       const Eigen::Vector3d pc = camera_T_mask * o.mask.point_m(r, c);
@@ -128,6 +164,7 @@ SyntheticScene empty_scene(const SyntheticSceneOptions& o) {
   s.true_camera.principal_point_px += o.principal_point_offset_px;
   s.true_camera.k1 += o.lens_k1;
   s.true_camera.k2 += o.lens_k2;
+  s.problem.setup = o.setup;
   s.problem.camera = o.camera;
   s.problem.mask = o.mask;
   s.problem.image_size_px = Eigen::Vector2i(o.image_width_px, o.image_height_px);
@@ -146,11 +183,12 @@ SyntheticScene make_synthetic_scene(const SyntheticSceneOptions& o) {
   if (o.num_views < 1) throw std::invalid_argument("synthetic scene: num_views must be >= 1");
   Draws d(o.seed);
   SyntheticScene s = empty_scene(o);
-  const SceneFrame frame = scene_frame(o);
+  const SyntheticSceneOptions drawing = drawing_scene(o);
+  const SceneFrame frame = scene_frame(drawing);
   int attempts = 0;
   for (int k = 0; k < o.num_views;) {
     if (++attempts > 1000 * o.num_views) throw std::runtime_error("synthetic scene: cannot place views seeing the mask");
-    View exact = exact_view_at(o, s.true_camera, draw_camera_pose(o, frame, k, d));
+    View exact = exact_view_at(o, drawing, s.true_camera, draw_camera_pose(drawing, frame, k, d));
     if (static_cast<double>(exact.points.size()) < o.min_visible_fraction * o.mask.rows * o.mask.cols) continue;
     View noisy = noisy_view_of(o, exact, d);
     s.true_base_T_flange.push_back(exact.base_T_flange);
@@ -168,6 +206,11 @@ SyntheticCell::SyntheticCell(const SyntheticSceneOptions& options) : o_(options)
 }
 
 Pose SyntheticCell::start_base_T_flange() const {
+  if (o_.setup == Setup::kEyeToHand) {
+    const SyntheticSceneOptions drawing = drawing_scene(o_);
+    const SceneFrame f = scene_frame(drawing);
+    return flange_pose_of(o_, drawing, make_pose(f.start_R, f.start_pos));
+  }
   const Eigen::Vector3d centre = o_.base_T_mask * Eigen::Vector3d((o_.mask.cols - 1) * o_.mask.pitch_m / 2,
                                                                   (o_.mask.rows - 1) * o_.mask.pitch_m / 2, 0);
   const Eigen::Vector3d start_pos = centre - o_.standoff_m * o_.base_T_mask.linear().col(2);
@@ -178,6 +221,7 @@ Pose SyntheticCell::start_base_T_flange() const {
 
 CalibrationProblem SyntheticCell::empty_problem() const {
   CalibrationProblem p;
+  p.setup = o_.setup;
   p.camera = o_.camera;
   p.mask = o_.mask;
   p.image_size_px = Eigen::Vector2i(o_.image_width_px, o_.image_height_px);
@@ -189,7 +233,8 @@ CalibrationProblem SyntheticCell::empty_problem() const {
 View SyntheticCell::view_at(const Pose& commanded) {
   std::normal_distribution<double> gauss(0.0, 1.0);
   View v;
-  const Pose camera_T_mask = (commanded * o_.flange_T_camera).inverse() * o_.base_T_mask;
+  const Pose camera_T_mask = o_.setup == Setup::kEyeToHand ? camera_T_mask_of(o_.setup, commanded, o_.flange_T_camera, o_.base_T_mask)
+                                                          : Pose((commanded * o_.flange_T_camera).inverse() * o_.base_T_mask);
   for (int r = 0; r < o_.mask.rows; ++r) {
     for (int c = 0; c < o_.mask.cols; ++c) {
       const Eigen::Vector3d pc = camera_T_mask * o_.mask.point_m(r, c);

@@ -36,7 +36,7 @@ bool has(const std::vector<std::string>& names, const std::string& n) {
 // The refinement's options that give `names` (the stored covariance's order).
 RefineOptions options_for(const StoredModel& m) {
   RefineOptions o;
-  o.estimate_mask_pose = has(m.names, "base_T_mask.rx");
+  o.estimate_mask_pose = has(m.names, mask_mount_name(m.setup) + ".rx");
   o.intrinsics.focal_length = has(m.names, "focal_length_px");
   o.intrinsics.principal_point = has(m.names, "principal_point_px.x");
   o.intrinsics.k1 = has(m.names, "k1");
@@ -82,6 +82,7 @@ std::string to_string(CheckVerdict verdict) { return verdict == CheckVerdict::kH
 
 StoredModel stored_model_of(const CalibrationResult& r) {
   StoredModel m;
+  m.setup = r.setup;
   m.flange_T_camera = r.flange_T_camera;
   m.base_T_mask = r.base_T_mask;
   m.mask_pose_estimated = r.mask_pose_estimated;
@@ -130,7 +131,7 @@ ErrorSums view_figures(const StoredModel& model, const MaskSpec& mask, const Vie
                        CheckViewFigures& f) {
   const Matrix6d BtB = t.B.transpose() * t.B;
   t.P = -BtB.ldlt().solve(t.B.transpose());
-  const Pose camera_T_mask = model.flange_T_camera.inverse() * v.base_T_flange.inverse() * model.base_T_mask;
+  const Pose camera_T_mask = camera_T_mask_of(model.setup, v.base_T_flange, model.flange_T_camera, model.base_T_mask);
   const int np = static_cast<int>(v.points.size());
   t.mm_per_px.resize(np);
   // Sigma_k's diagonal: pixel noise, pose error and the stored uncertainty, per coordinate.
@@ -234,6 +235,7 @@ PredictionCheck check_prediction(const StoredModel& model, const MaskSpec& mask,
                                  double false_alarm_rate) {
   check_inputs(model, views, false_alarm_rate);
   CalibrationProblem problem;
+  problem.setup = model.setup;
   problem.camera = model.camera;
   problem.mask = mask;
   problem.views = views;

@@ -34,6 +34,20 @@
 // refinement hold it at that value, CalibrationResult::held states it, and its stddev is 0 (not
 // estimated), never a figure pretending to be one.
 //
+// Eye-to-hand (CalibrationProblem::setup = kEyeToHand; setup.hpp): the camera fixed in the cell,
+// the mask on the flange,
+//   base_T_camera * camera_T_mask_k = base_T_flange_k * flange_T_mask.
+// With P_k = inv(base_T_flange_k) this is the equation above with X = base_T_camera in place of
+// flange_T_camera and Z = flange_T_mask in place of base_T_mask, and pure flange translations stay
+// pure translations of P: the linear stage (virtual target, per view, A X = Z B) runs unchanged on
+// P. The refinement keeps each view's pose correction on the real base_T_flange (refine.hpp), so
+// the robot's pose error keeps its model. The result's flange_T_camera / base_T_mask hold
+// base_T_camera / flange_T_mask, its covariance names are "base_T_camera.rx" ... "flange_T_mask.tz",
+// and the messages name them. Restricted rotation: the unobservable translation is the flange-
+// mounted transform's, flange_T_mask's (the mask's offset on the flange: for a SCARA its height
+// along the flange axis, flange_T_mask.tz; it trades with the camera's height in the cell), and
+// given_flange_translation_m gives flange_T_mask's translation (flange x, y, z).
+//
 // Degenerate data is refused with CalibrationError naming what is missing; bad views are skipped
 // with their reason. A result never carries a zero or non-finite stddev for an estimated unknown:
 // such a solve is refused (kNotDetermined).
@@ -76,15 +90,16 @@ struct CalibrationOptions {
   /// What the arm can do (limits.rotation): the result notes views that rotate beyond it. What is
   /// observable is decided from the views themselves.
   RotationFreedom rotation = RotationFreedom::kFree;
-  /// flange_T_camera's translation (flange x, y, z; m) where the views cannot determine it (mask
-  /// pose unknown, no rotation or rotation about one axis only): held at these values and stated
-  /// in the result. A value the views do determine is not used (the result notes it).
+  /// The translation (flange x, y, z; m) of what the flange carries, flange_T_camera's (eye_in_hand)
+  /// or flange_T_mask's (eye_to_hand), where the views cannot determine it (mask pose unknown, no
+  /// rotation or rotation about one axis only): held at these values and stated in the result. A
+  /// value the views do determine is not used (the result notes it).
   std::array<std::optional<double>, 3> given_flange_translation_m;
 };
 
 /// An unknown the views could not determine, held at a given value instead of estimated.
 struct HeldParameter {
-  std::string name;    ///< covariance name: "flange_T_camera.tz"
+  std::string name;    ///< covariance name: "flange_T_camera.tz" ("flange_T_mask.tz" in eye_to_hand)
   double value = 0.0;  ///< m
   std::string origin;  ///< "given"
   std::string why;     ///< why the views cannot determine it
@@ -121,6 +136,8 @@ struct LinearEstimate {
   std::string method;  ///< "virtual_target", "per_view", "per_view_axzb"
 };
 
+/// Of the camera's and the mask's mounts; rotations about the mount's reference axes: flange (camera)
+/// and base (mask) in eye_in_hand, base (camera) and flange (mask) in eye_to_hand.
 struct StandardDeviations {
   Eigen::Vector3d rotation_deg = Eigen::Vector3d::Zero();   ///< about flange x, y, z
   Eigen::Vector3d translation_m = Eigen::Vector3d::Zero();  ///< 0 for a held component (CalibrationResult::held)

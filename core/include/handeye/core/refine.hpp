@@ -17,6 +17,15 @@
 // standard deviations) are about the axes of the pose's reference frame: the flange frame for
 // flange_T_camera, the base frame for base_T_mask.
 //
+// Eye-to-hand (CalibrationProblem::setup, setup.hpp): the two mounts are base_T_camera (in the
+// flange_T_camera slot of ModelParameters, rotation deviations about the base axes) and
+// flange_T_mask (the base_T_mask slot, about the flange axes), and a point is predicted at
+//   camera_T_mask_k = base_T_camera^-1 * perturb_left(base_T_flange_k, delta_k) * flange_T_mask.
+// The correction stays on the robot's reported base_T_flange with the same prior S: a rotation
+// error of the flange turns the mask about the flange origin, which is not what the same error of
+// the inverted pose would do (that would couple the rotation into the translation through the
+// flange's ~1 m lever arm from the base origin). Names: "base_T_camera.rx", "flange_T_mask.tz".
+//
 // Robust loss: Huber on each point's pixel distance, by iteratively reweighted least squares.
 // Variances: sigma_px^2, s_r^2, s_t^2 by restricted maximum likelihood on the linearised model
 // between reweightings (noise.hpp says when they are declared or defaulted instead).
@@ -55,8 +64,9 @@ struct RefineOptions {
   int max_reweightings = 8;
   NoiseModelOptions noise;
   int max_iterations = 100;              ///< Levenberg-Marquardt iterations per reweighting
-  /// flange_T_camera's translation components (flange x, y, z) held at the start's values: what
-  /// the views cannot determine, given instead (calibrate.hpp). A held component keeps its name in
+  /// The flange-mounted transform's translation components (flange x, y, z) held at the start's
+  /// values: flange_T_camera's (eye_in_hand), flange_T_mask's (eye_to_hand, with the mask pose
+  /// estimated); what the views cannot determine, given instead (calibrate.hpp). A held component keeps its name in
   /// RefineResult::names; its rows and columns of every covariance are zero, and the solve runs on
   /// the other unknowns only.
   std::array<bool, 3> hold_flange_translation{false, false, false};

@@ -13,6 +13,8 @@
 #include <optional>
 #include <string>
 
+#include "handeye/core/pose.hpp"
+
 namespace handeye::core {
 
 enum class Setup {
@@ -28,5 +30,19 @@ std::optional<Setup> setup_from_string(const std::string& text);
 std::string camera_mount_name(Setup setup);
 /// The mask's mount: "base_T_mask" (eye_in_hand), "flange_T_mask" (eye_to_hand).
 std::string mask_mount_name(Setup setup);
+
+/// The one formula for where the mask is seen from: camera_T_mask of a view at base_T_flange, the
+/// camera's mount and the mask's mount as above.
+///   eye_in_hand:  inv(flange_T_camera) * inv(base_T_flange) * base_T_mask
+///   eye_to_hand:  inv(base_T_camera)   * base_T_flange      * flange_T_mask
+Pose camera_T_mask_of(Setup setup, const Pose& base_T_flange, const Pose& camera_mount, const Pose& mask_mount);
+
+/// The flange pose in the eye-in-hand form of the calibration equation: base_T_flange itself
+/// (eye_in_hand), its inverse (eye_to_hand). With it, eye_to_hand's
+///   inv(base_T_camera) * base_T_flange * flange_T_mask
+/// reads as eye_in_hand's inv(X) * inv(P) * Z with P = inv(base_T_flange), X = base_T_camera and
+/// Z = flange_T_mask: the linear stage and A X = Z B run unchanged on it. (The robot's pose error
+/// does not carry over as simply: refine.hpp keeps it on the real base_T_flange.)
+Pose eye_in_hand_form(Setup setup, const Pose& base_T_flange);
 
 }  // namespace handeye::core

@@ -10,6 +10,17 @@
 // to its distortion. Each reported flange pose is the true one perturbed on the left by a
 // Gaussian 6-vector (noise.hpp): exactly the estimator's model. Deterministic for a given seed
 // (std::mt19937_64).
+//
+// Eye-to-hand (setup = kEyeToHand, SyntheticSceneOptions::eye_to_hand() for a cell): the camera is
+// fixed in the cell, the mask rides on the flange. `flange_T_camera` then holds base_T_camera and
+// `base_T_mask` flange_T_mask (the two mounts, as in the problem and the result: setup.hpp). Each
+// view's camera_T_mask is drawn exactly as the eye-in-hand plan draws it (the mask translated in a
+// box in front of the camera, or tilted up to max_tilt_deg against the line of sight, at about
+// standoff_m), and the flange pose is the one that puts the mask there:
+//   base_T_flange_k = base_T_camera * camera_T_mask_k * flange_T_mask^-1.
+// The translation plan keeps one flange orientation (pure translations of the flange). The flange
+// pose error is the robot's, on base_T_flange as above: with the default cell the flange is about
+// 1.1 m from the base origin, the lever arm its rotation error acts through in the inverted pose.
 #pragma once
 
 #include <cstdint>
@@ -17,6 +28,7 @@
 #include <vector>
 
 #include "handeye/core/problem.hpp"
+#include "handeye/core/setup.hpp"
 
 namespace handeye::core {
 
@@ -44,18 +56,25 @@ struct SyntheticSceneOptions {
   bool mask_pose_taught = true;       ///< whether problem.base_T_mask is filled in
   double min_visible_fraction = 0.8;  ///< views seeing fewer of the mask's points are redrawn
   std::uint64_t seed = 1;
-  Pose flange_T_camera = default_flange_T_camera();
-  Pose base_T_mask = default_base_T_mask();
+  Setup setup = Setup::kEyeInHand;
+  Pose flange_T_camera = default_flange_T_camera();  ///< the camera's mount (base_T_camera in eye_to_hand)
+  Pose base_T_mask = default_base_T_mask();          ///< the mask's mount (flange_T_mask in eye_to_hand)
 
   static CameraModel default_camera();
   static Pose default_flange_T_camera();
   static Pose default_base_T_mask();
+  /// Eye-to-hand defaults: a camera 1.3 m above the base plane looking down, a mask 6 cm off the
+  /// flange face.
+  static Pose default_base_T_camera();
+  static Pose default_flange_T_mask();
+  /// The default options with setup = kEyeToHand and the two eye-to-hand mounts above.
+  static SyntheticSceneOptions eye_to_hand();
 };
 
 struct SyntheticScene {
   CalibrationProblem problem;          ///< what the solver sees (noisy)
-  Pose true_flange_T_camera;
-  Pose true_base_T_mask;
+  Pose true_flange_T_camera;           ///< the camera's mount (base_T_camera in eye_to_hand)
+  Pose true_base_T_mask;               ///< the mask's mount (flange_T_mask in eye_to_hand)
   CameraModel true_camera;            ///< the camera the points were imaged with
   std::vector<Pose> true_base_T_flange;
   CalibrationProblem exact;            ///< the same views without any noise
@@ -71,7 +90,8 @@ class SyntheticCell {
  public:
   explicit SyntheticCell(const SyntheticSceneOptions& options);
 
-  /// The start pose of make_synthetic_scene: the camera standoff_m above the mask centre.
+  /// The start pose of make_synthetic_scene: the camera standoff_m above the mask centre (eye_to_hand:
+  /// the mask standoff_m in front of the camera, facing it).
   [[nodiscard]] Pose start_base_T_flange() const;
   /// What a solver is given before any view: nominal camera, mask, taught pose, declared noise.
   [[nodiscard]] CalibrationProblem empty_problem() const;

@@ -41,12 +41,14 @@ struct CalibrationResult;
 
 /// What a check predicts from: a stored result's estimate, its noise model and its uncertainty.
 struct StoredModel {
-  Pose flange_T_camera = Pose::Identity();
-  Pose base_T_mask = Pose::Identity();
+  /// The result's set-up; in eye_to_hand the two mounts below are base_T_camera and flange_T_mask.
+  Setup setup = Setup::kEyeInHand;
+  Pose flange_T_camera = Pose::Identity();  ///< the camera's mount
+  Pose base_T_mask = Pose::Identity();      ///< the mask's mount
   bool mask_pose_estimated = false;
   CameraModel camera;
   /// The global unknowns, named and ordered as ReprojectionModel::names() (refine.hpp): the first six
-  /// are flange_T_camera's; the others say which intrinsics and whether the mask pose were estimated.
+  /// are the camera mount's; the others say which intrinsics and whether the mask pose were estimated.
   std::vector<std::string> names;
   Eigen::MatrixXd covariance;  ///< of the global unknowns, in `names` order (rad, m, px)
   double pixel_sigma_px = 0.0;
