@@ -359,7 +359,7 @@ Unobservable unobservable_translation(const CalibrationProblem& p, const std::ve
   Unobservable u;
   const bool to_hand = p.setup == Setup::kEyeToHand;
   const std::string trade = to_hand ? "the mask's position on the flange trades one for one with the camera's in the cell"
-                                    : "the camera's position trades one for one with the mask's";
+                                    : "its position trades one for one with the mask's";
   if (max_angle < 2.0 * kDeg) {
     u.axes = {0, 1, 2};
     u.why = "the flange does not rotate between views (largest rotation " + fmt_fixed(max_angle / kDeg, 3) +

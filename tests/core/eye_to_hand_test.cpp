@@ -14,10 +14,11 @@
 #include "handeye/core/calibrate.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "handeye/core/verify.hpp"
 #include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye::core;
-using Plan = SyntheticSceneOptions::Plan;
+using ScenePlan = SyntheticSceneOptions::Plan;
 
 namespace {
 
@@ -34,10 +35,10 @@ std::string format(const Vector6& v) {
   return out;
 }
 
-SyntheticSceneOptions cell(Plan plan, double pixel_px, std::uint64_t seed) {
+SyntheticSceneOptions cell(ScenePlan plan, double pixel_px, std::uint64_t seed) {
   SyntheticSceneOptions o = SyntheticSceneOptions::eye_to_hand();
   o.plan = plan;
-  o.mask_pose_taught = plan == Plan::kTranslations;
+  o.mask_pose_taught = plan == ScenePlan::kTranslations;
   o.pixel_noise_px = pixel_px;
   o.seed = seed;
   return o;
@@ -63,7 +64,7 @@ double lever_arm_m(const SyntheticScene& s) {
 }  // namespace
 
 TEST(EyeToHandScene, ViewsSeeTheMaskCarriedByTheFlange) {
-  const SyntheticScene s = make_synthetic_scene(cell(Plan::kTiltedViews, 0.0, 3));
+  const SyntheticScene s = make_synthetic_scene(cell(ScenePlan::kTiltedViews, 0.0, 3));
   ASSERT_EQ(s.problem.setup, Setup::kEyeToHand);
   ASSERT_EQ(s.exact.views.size(), 15u);
   for (std::size_t k = 0; k < s.exact.views.size(); ++k) {
@@ -79,18 +80,18 @@ TEST(EyeToHandScene, ViewsSeeTheMaskCarriedByTheFlange) {
   EXPECT_GT(lever_arm_m(s), 0.9);
   EXPECT_LT(lever_arm_m(s), 1.4);
   // The translation plan keeps one flange orientation.
-  const SyntheticScene t = make_synthetic_scene(cell(Plan::kTranslations, 0.0, 3));
+  const SyntheticScene t = make_synthetic_scene(cell(ScenePlan::kTranslations, 0.0, 3));
   for (const Pose& p : t.true_base_T_flange) EXPECT_LT(rotation_error_deg(p, t.true_base_T_flange.front()), 1e-9);
 }
 
 TEST(EyeToHand, ExactDataGivesTheExactAnswer) {
-  for (const Plan plan : {Plan::kTranslations, Plan::kTiltedViews}) {
+  for (const ScenePlan plan : {ScenePlan::kTranslations, ScenePlan::kTiltedViews}) {
     const SyntheticScene s = make_synthetic_scene(cell(plan, 0.0, 7));
     CalibrationProblem exact = s.exact;
     exact.camera = s.problem.camera;
     const CalibrationResult r = calibrate(exact);
     EXPECT_EQ(r.setup, Setup::kEyeToHand);
-    EXPECT_EQ(r.linear.method, plan == Plan::kTranslations ? "virtual_target" : "per_view_axzb");
+    EXPECT_EQ(r.linear.method, plan == ScenePlan::kTranslations ? "virtual_target" : "per_view_axzb");
     EXPECT_LT(rotation_error_deg(r.linear.flange_T_camera, s.true_flange_T_camera), 1e-6);
     EXPECT_LT(translation_error_m(r.linear.flange_T_camera, s.true_flange_T_camera), 1e-7);
     EXPECT_LT(rotation_error_deg(r.flange_T_camera, s.true_flange_T_camera), 1e-7);
@@ -98,7 +99,7 @@ TEST(EyeToHand, ExactDataGivesTheExactAnswer) {
     EXPECT_LT(rotation_error_deg(r.base_T_mask, s.true_base_T_mask), 1e-7);
     EXPECT_LT(translation_error_m(r.base_T_mask, s.true_base_T_mask), 1e-8);
     EXPECT_NEAR(r.camera.focal_length_px, s.true_camera.focal_length_px, 1e-5);
-    EXPECT_EQ(r.mask_pose_estimated, plan == Plan::kTiltedViews);
+    EXPECT_EQ(r.mask_pose_estimated, plan == ScenePlan::kTiltedViews);
     ASSERT_GE(r.refinement.names.size(), 7u);
     EXPECT_EQ(r.refinement.names[0], "base_T_camera.rx");
     EXPECT_EQ(r.refinement.names[5], "base_T_camera.tz");
@@ -117,7 +118,7 @@ TEST(EyeToHand, AnalyticJacobianMatchesCentralDifferences) {
   // The pose correction stays on the robot's base_T_flange: its Jacobian through the chain
   // inv(base_T_camera) * base_T_flange * flange_T_mask, checked numerically at a correction away
   // from 0 and with the mask pose and the intrinsics estimated.
-  auto o = cell(Plan::kTiltedViews, 0.2, 13);
+  auto o = cell(ScenePlan::kTiltedViews, 0.2, 13);
   o.camera.k1 = -0.1;
   o.camera.k2 = 0.02;
   const SyntheticScene s = make_synthetic_scene(o);
@@ -167,7 +168,7 @@ namespace {
 // translation error.
 constexpr double kPixelPx = 0.2, kFlangeT = 5e-5, kFlangeRdeg = 0.01;
 
-SyntheticSceneOptions robot_noise(Plan plan, std::uint64_t seed, bool declared) {
+SyntheticSceneOptions robot_noise(ScenePlan plan, std::uint64_t seed, bool declared) {
   SyntheticSceneOptions o = cell(plan, kPixelPx, seed);
   o.flange_translation_noise_m = kFlangeT;
   o.flange_rotation_noise_deg = kFlangeRdeg;
@@ -213,7 +214,7 @@ TEST(EyeToHand, StandardDeviationsCoverTheErrorWithTheRobotsPoseError) {
   shortcut_opt.noise.scale_to_view_scatter = false;
   const double lo = 6.0 * (1.0 - 0.25 * widen), hi = 6.0 * (1.0 + 0.4 * widen);
   const double lo1 = 1.0 - 0.55 * widen, hi1 = 1.0 + 0.8 * widen;
-  for (const Plan plan : {Plan::kTranslations, Plan::kTiltedViews}) {
+  for (const ScenePlan plan : {ScenePlan::kTranslations, ScenePlan::kTiltedViews}) {
     Vector6 undeclared = Vector6::Zero(), declared = Vector6::Zero(), shortcut = Vector6::Zero();
     double mask = 0, scale = 0;
     for (int seed = 1; seed <= n; ++seed) {
@@ -232,7 +233,7 @@ TEST(EyeToHand, StandardDeviationsCoverTheErrorWithTheRobotsPoseError) {
     undeclared /= n;
     declared /= n;
     shortcut /= n;
-    const std::string what = plan == Plan::kTranslations ? "taught mask" : "unknown mask";
+    const std::string what = plan == ScenePlan::kTranslations ? "taught mask" : "unknown mask";
     for (const Vector6* v : {&undeclared, &declared}) {
       EXPECT_GT(v->sum(), lo) << what;
       EXPECT_LT(v->sum(), hi) << what;
@@ -240,7 +241,7 @@ TEST(EyeToHand, StandardDeviationsCoverTheErrorWithTheRobotsPoseError) {
       EXPECT_LT(v->maxCoeff(), hi1) << what << ": " << v->transpose();
     }
     EXPECT_LT(scale / n, 1.0 + 0.3 * widen) << what;
-    if (plan == Plan::kTiltedViews) {
+    if (plan == ScenePlan::kTiltedViews) {
       EXPECT_GT(mask / n, lo) << what;
       EXPECT_LT(mask / n, hi) << what;
     }
@@ -262,7 +263,7 @@ TEST(EyeToHand, RealisticNoiseWithTheCameraModelChosen) {
   double sum = 0;
   int pp_estimated = 0;
   for (int seed = 1; seed <= n; ++seed) {
-    SyntheticSceneOptions o = robot_noise(Plan::kTiltedViews, static_cast<std::uint64_t>(100 + seed), false);
+    SyntheticSceneOptions o = robot_noise(ScenePlan::kTiltedViews, static_cast<std::uint64_t>(100 + seed), false);
     o.pixel_noise_px = 0.3;
     o.principal_point_offset_px = {6.0, -4.0};
     o.lens_k1 = -0.03;
@@ -287,7 +288,7 @@ namespace {
 // An arm that cannot rotate freely, in the eye-to-hand cell: the flange translated in a box and
 // (about_z) turned about the base's vertical axis up to 20 deg, each view imaged by the cell.
 CalibrationProblem restricted_problem(bool about_z, bool taught, std::uint64_t seed, SyntheticScene& truth_out) {
-  SyntheticSceneOptions o = robot_noise(Plan::kTranslations, seed, false);
+  SyntheticSceneOptions o = robot_noise(ScenePlan::kTranslations, seed, false);
   o.mask_pose_taught = taught;
   SyntheticCell c(o);
   truth_out = make_synthetic_scene(o);  // the truth and the cell's start (views replaced below)
@@ -333,7 +334,7 @@ TEST(EyeToHandRefuses, WhatTheViewsCannotDetermineByItsName) {
     }
   }
   {  // taught mask, every translation along one line: the virtual target has one direction only
-    SyntheticSceneOptions o = cell(Plan::kTranslations, 0.2, 5);
+    SyntheticSceneOptions o = cell(ScenePlan::kTranslations, 0.2, 5);
     SyntheticCell c(o);
     CalibrationProblem p = c.empty_problem();
     for (int k = 0; k < 8; ++k) {
@@ -409,4 +410,39 @@ TEST(EyeToHandRestricted, TaughtMaskNeedsNoRotation) {
   EXPECT_TRUE(r.held.empty());
   EXPECT_EQ(r.linear.method, "virtual_target");
   EXPECT_LT(camera_error2_per_axis(r, truth).maxCoeff(), 4.5 * 4.5);
+}
+
+TEST(EyeToHand, LeaveOneOutAndTheCheckOfAStoredResult) {
+  // Leave-one-out re-solves the eye-to-hand problem without each view: every fold solves, and a
+  // fold moves base_T_camera by about sigma / sqrt(n - 1) per axis (well under 3 sigma here). The
+  // check of a stored result predicts views it did not use: an unchanged cell holds (false alarm
+  // rate 1e-3 per check), a camera knocked by 2 mm in the cell (about 20 of its stddevs) drifts.
+  SyntheticSceneOptions o = robot_noise(ScenePlan::kTiltedViews, 21, false);
+  o.num_views = 10;
+  const SyntheticScene cal = make_synthetic_scene(o);
+  CalibrationOptions opt;
+  opt.reuse_model = CameraModelSpec{};
+  const CalibrationResult r = calibrate(cal.problem, opt);
+  const LeaveOneOut loo = leave_one_out(cal.problem, r, opt);
+  EXPECT_EQ(loo.folds_solved, 10);
+  EXPECT_LT(loo.max_normalised, 3.0);
+  EXPECT_GT(loo.max_normalised, 0.0);
+  for (int i = 0; i < 3; ++i) {  // the jackknife agrees with the stddevs within its own sampling error
+    EXPECT_GT(loo.jackknife_ratio_translation[i], 0.3);
+    EXPECT_LT(loo.jackknife_ratio_translation[i], 3.0);
+  }
+
+  SyntheticSceneOptions later = o;
+  later.seed = 22;
+  later.num_views = 4;
+  const SyntheticScene unchanged = make_synthetic_scene(later);
+  const StoredModel stored = stored_model_of(r);
+  EXPECT_EQ(stored.setup, Setup::kEyeToHand);
+  const PredictionCheck holds = check_prediction(stored, cal.problem.mask, unchanged.problem.views);
+  EXPECT_EQ(holds.verdict, CheckVerdict::kHolds) << holds.statistic << " against " << holds.threshold;
+  EXPECT_LT(holds.rms_px, 3.0 * holds.expected_rms_px);
+  later.flange_T_camera.translation() += Eigen::Vector3d(0.002, 0.0, 0.0);
+  const SyntheticScene knocked = make_synthetic_scene(later);
+  const PredictionCheck drifted = check_prediction(stored, cal.problem.mask, knocked.problem.views);
+  EXPECT_EQ(drifted.verdict, CheckVerdict::kDrifted) << drifted.statistic << " against " << drifted.threshold;
 }
