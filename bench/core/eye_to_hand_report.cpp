@@ -58,6 +58,7 @@ SyntheticSceneOptions scene(Plan plan, const Noise& n, int seed) {
 
 struct Row {
   Acc linear, refined, mask;
+  Acc given_intrinsics;  // ours with the true intrinsics held, as OpenCV's solvePnP gets them
   std::map<std::string, Acc> opencv;
   double bound_r = 0, bound_t = 0;  // summed traces (rad^2, m^2)
   Eigen::Matrix<double, 6, 1> z2 = Eigen::Matrix<double, 6, 1>::Zero();
@@ -100,6 +101,13 @@ void trial(Row& row, Plan plan, const Noise& n, int seed) {
   row.bound_r += C.topLeftCorner<3, 3>().trace();
   row.bound_t += C.block<3, 3>(3, 3).trace();
   if (plan != Plan::kTiltedViews) return;  // OpenCV's methods need rotations
+  CalibrationProblem same = s.problem;
+  same.camera = s.true_camera;
+  CalibrationOptions held;
+  held.intrinsics = {IntrinsicSetting::kHold, IntrinsicSetting::kHold, IntrinsicSetting::kHold, IntrinsicSetting::kHold,
+                     IntrinsicSetting::kHold};
+  const CalibrationResult h = calibrate(same, held);
+  row.given_intrinsics.add(rotation_error_deg(h.flange_T_camera, X), 1e3 * translation_error_m(h.flange_T_camera, X), 0);
   for (const auto& [name, pose] : opencv_methods(s)) {
     row.opencv[name].add(rotation_error_deg(pose, X), 1e3 * translation_error_m(pose, X), 0);
   }
@@ -179,11 +187,14 @@ void realistic_table(int trials, std::vector<std::pair<std::string, Row>>& openc
 void opencv_table(const std::vector<std::pair<std::string, Row>>& rows) {
   std::printf("\nEye-to-hand, unknown mask, tilted views: the same observations through OpenCV 4.6 (per-view solvePnP with "
               "the true intrinsics, then calibrateHandEye on the inverted flange poses, or calibrateRobotWorldHandEye with "
-              "the robot base as its gripper). RMS rotation (deg) / translation (mm) errors of base_T_camera.\n\n");
-  std::printf("| noise | ours (refined) | Tsai | Park | Horaud | Andreff | Daniilidis | Shah | Li | ours / best OpenCV (rot, tr) |\n");
-  std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
+              "the robot base as its gripper). RMS rotation (deg) / translation (mm) errors of base_T_camera. \"ours\": "
+              "the solver estimating its intrinsics from the nominal camera (the tables above); \"ours, given\": the solver "
+              "given the true intrinsics and holding them, as OpenCV's solvePnP is.\n\n");
+  std::printf("| noise | ours | ours, given | Tsai | Park | Horaud | Andreff | Daniilidis | Shah | Li | ours / best OpenCV (rot, tr) | ours, given / best OpenCV (rot, tr) |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& [label, row] : rows) {
-    std::printf("| %s | %.5f / %.4f |", label.c_str(), row.refined.rot(), row.refined.tr());
+    std::printf("| %s | %.5f / %.4f | %.5f / %.4f |", label.c_str(), row.refined.rot(), row.refined.tr(), row.given_intrinsics.rot(),
+                row.given_intrinsics.tr());
     double best_rot = 1e9, best_tr = 1e9;
     for (const char* name : kOpenCv) {
       const Acc& a = row.opencv.at(name);
@@ -191,7 +202,8 @@ void opencv_table(const std::vector<std::pair<std::string, Row>>& rows) {
       best_rot = std::min(best_rot, a.rot());
       best_tr = std::min(best_tr, a.tr());
     }
-    std::printf(" %.2f, %.2f |\n", row.refined.rot() / best_rot, row.refined.tr() / best_tr);
+    std::printf(" %.2f, %.2f | %.2f, %.2f |\n", row.refined.rot() / best_rot, row.refined.tr() / best_tr,
+                row.given_intrinsics.rot() / best_rot, row.given_intrinsics.tr() / best_tr);
   }
 }
 
