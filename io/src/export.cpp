@@ -54,12 +54,25 @@ std::string covariance_note(const Covariance& c) {
                 : "diagonal only, from the standard deviations (this result does not record their correlations)";
 }
 
+// What the exports carry: the camera's mount, flange_T_camera (eye_in_hand) or base_T_camera
+// (eye_to_hand), with its parent frame.
+struct Mount {
+  std::string name;    ///< setup.hpp's camera_mount_name
+  std::string parent;  ///< the configured frame the camera hangs from (flange or base)
+  std::string parent_kind;  ///< "flange" or "base", for the words
+};
+
+Mount camera_mount(const StoredResult& r, const ExportFrames& f) {
+  const bool on_hand = r.setup == core::Setup::kEyeInHand;
+  return {core::camera_mount_name(r.setup), on_hand ? f.flange : f.base, on_hand ? "flange" : "base"};
+}
+
 // One line: translation and rotation stddevs in mm and deg.
-std::string stddev_line(const StoredResult& r) {
+std::string stddev_line(const StoredResult& r, const Mount& m) {
   const Eigen::Vector3d t = r.stddev.translation_m * 1e3;
   const Eigen::Vector3d w = r.stddev.rotation_deg;
   return "standard deviations: translation x y z " + fixed(t.x(), 4) + " " + fixed(t.y(), 4) + " " + fixed(t.z(), 4) +
-         " mm, rotation about flange x y z " + fixed(w.x(), 5) + " " + fixed(w.y(), 5) + " " + fixed(w.z(), 5) + " deg";
+         " mm, rotation about " + m.parent_kind + " x y z " + fixed(w.x(), 5) + " " + fixed(w.y(), 5) + " " + fixed(w.z(), 5) + " deg";
 }
 
 void emit_seq(YAML::Emitter& e, const double* v, int n) {
@@ -98,14 +111,15 @@ ExportFormat parse_export_format(const std::string& name) {
   throw std::invalid_argument("format \"" + name + "\": must be json, ros, urdf or opencv");
 }
 
-std::string default_export_name(ExportFormat format) {
+std::string default_export_name(ExportFormat format, core::Setup setup) {
+  const std::string stem = core::camera_mount_name(setup);
   switch (format) {
-    case ExportFormat::kJson: return "flange_T_camera.json";
-    case ExportFormat::kRos: return "flange_T_camera.yaml";
-    case ExportFormat::kUrdf: return "flange_T_camera.urdf";
-    case ExportFormat::kOpenCv: return "flange_T_camera_opencv.yaml";
+    case ExportFormat::kJson: return stem + ".json";
+    case ExportFormat::kRos: return stem + ".yaml";
+    case ExportFormat::kUrdf: return stem + ".urdf";
+    case ExportFormat::kOpenCv: return stem + "_opencv.yaml";
   }
-  return "flange_T_camera";
+  return stem;
 }
 
 std::string frame_name_problem(const std::string& name) {
@@ -124,13 +138,16 @@ std::string to_ros_yaml(const StoredResult& r, const ExportFrames& f) {
   const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(r.flange_T_camera.linear());
   const Eigen::Vector3d t = r.flange_T_camera.translation();
   const Covariance cov = covariance_of(r);
+  const Mount m = camera_mount(r, f);
   YAML::Emitter e;
   e.SetDoublePrecision(15);
-  e << YAML::Comment("flange_T_camera from handeye (" + r.file + "): the camera frame \"" + f.camera +
-                     "\" in the flange frame \"" + f.flange + "\"");
+  // easy_handeye's transformation goes from robot_effector_frame (eye on hand) or robot_base_frame
+  // (eye on base) to tracking_base_frame, the camera.
+  e << YAML::Comment(m.name + " from handeye (" + r.file + "): the camera frame \"" + f.camera + "\" in the " + m.parent_kind +
+                     " frame \"" + m.parent + "\"");
   e << YAML::BeginMap;
   e << YAML::Key << "parameters" << YAML::Value << YAML::BeginMap;
-  e << YAML::Key << "eye_on_hand" << YAML::Value << true;
+  e << YAML::Key << "eye_on_hand" << YAML::Value << (r.setup == core::Setup::kEyeInHand);
   e << YAML::Key << "robot_base_frame" << YAML::Value << f.base;
   e << YAML::Key << "robot_effector_frame" << YAML::Value << f.flange;
   e << YAML::Key << "tracking_base_frame" << YAML::Value << f.camera;
@@ -141,8 +158,8 @@ std::string to_ros_yaml(const StoredResult& r, const ExportFrames& f) {
   const double values[7] = {t.x(), t.y(), t.z(), q[0], q[1], q[2], q[3]};
   for (int i = 0; i < 7; ++i) e << YAML::Key << keys[i] << YAML::Value << values[i];
   e << YAML::EndMap;
-  e << YAML::Newline << YAML::Comment("Row-major 6 x 6 over x, y, z (m) and rotation about the flange x, y, z axes (rad), "
-                                      "as geometry_msgs/PoseWithCovariance: " + covariance_note(cov));
+  e << YAML::Newline << YAML::Comment("Row-major 6 x 6 over x, y, z (m) and rotation about the " + m.parent_kind +
+                                      " x, y, z axes (rad), as geometry_msgs/PoseWithCovariance: " + covariance_note(cov));
   e << YAML::Key << "covariance" << YAML::Value;
   emit_seq(e, cov.m.data(), 36);  // symmetric: column-major storage reads the same row-major
   e << YAML::Key << "stddev" << YAML::Value << YAML::BeginMap;
@@ -158,27 +175,29 @@ std::string to_ros_yaml(const StoredResult& r, const ExportFrames& f) {
 std::string to_urdf(const StoredResult& r, const ExportFrames& f) {
   const Eigen::Vector3d rpy = core::matrix_to_euler(r.flange_T_camera.linear(), core::kFixedXYZ);
   const Eigen::Vector3d t = r.flange_T_camera.translation();
+  const Mount m = camera_mount(r, f);
   tinyxml2::XMLDocument doc;
   doc.InsertEndChild(doc.NewDeclaration());
-  const std::string note = " flange_T_camera from handeye (" + r.file + "). Copy the camera link and the joint into the robot's "
-                           "description. " + stddev_line(r) + " (1 sigma; URDF has no place for them). ";
+  const std::string where = r.setup == core::Setup::kEyeInHand ? "the robot's description" : "the cell's description (the camera is fixed to the robot's base frame)";
+  const std::string note = " " + m.name + " from handeye (" + r.file + "). Copy the camera link and the joint into " + where + ". " +
+                           stddev_line(r, m) + " (1 sigma; URDF has no place for them). ";
   std::string comment = note;  // "--" may not appear in an XML comment
   for (std::size_t i = comment.find("--"); i != std::string::npos; i = comment.find("--", i)) comment.replace(i, 2, "- ");
   doc.InsertEndChild(doc.NewComment(comment.c_str()));
   tinyxml2::XMLElement* robot = doc.NewElement("robot");
-  robot->SetAttribute("name", ("handeye_" + f.flange + "_T_" + f.camera).c_str());
+  robot->SetAttribute("name", ("handeye_" + m.parent + "_T_" + f.camera).c_str());
   doc.InsertEndChild(robot);
-  for (const std::string* link : {&f.flange, &f.camera}) {
+  for (const std::string* link : {&m.parent, &f.camera}) {
     tinyxml2::XMLElement* l = doc.NewElement("link");
     l->SetAttribute("name", link->c_str());
     robot->InsertEndChild(l);
   }
   tinyxml2::XMLElement* joint = doc.NewElement("joint");
-  joint->SetAttribute("name", (f.flange + "_to_" + f.camera).c_str());
+  joint->SetAttribute("name", (m.parent + "_to_" + f.camera).c_str());
   joint->SetAttribute("type", "fixed");
   robot->InsertEndChild(joint);
   tinyxml2::XMLElement* parent = doc.NewElement("parent");
-  parent->SetAttribute("link", f.flange.c_str());
+  parent->SetAttribute("link", m.parent.c_str());
   joint->InsertEndChild(parent);
   tinyxml2::XMLElement* child = doc.NewElement("child");
   child->SetAttribute("link", f.camera.c_str());
@@ -194,6 +213,7 @@ std::string to_urdf(const StoredResult& r, const ExportFrames& f) {
 
 std::string to_opencv_yaml(const StoredResult& r, const ExportFrames& f) {
   const Covariance cov = covariance_of(r);
+  const Mount m = camera_mount(r, f);
   const core::CameraModel& cam = r.camera;
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   K(0, 0) = cam.focal_length_px * cam.aspect();
@@ -205,12 +225,13 @@ std::string to_opencv_yaml(const StoredResult& r, const ExportFrames& f) {
   YAML::Emitter e;
   e.SetDoublePrecision(15);
   e << YAML::BeginDoc;
-  e << YAML::Comment("flange_T_camera from handeye (" + r.file + "): the camera frame \"" + f.camera +
-                     "\" in the flange frame \"" + f.flange + "\"; the intrinsics it was solved with");
+  e << YAML::Comment(m.name + " from handeye (" + r.file + "): the camera frame \"" + f.camera + "\" in the " + m.parent_kind +
+                     " frame \"" + m.parent + "\"; the intrinsics it was solved with");
   e << YAML::BeginMap;
-  e << YAML::Key << "flange_frame" << YAML::Value << f.flange;
+  e << YAML::Key << "setup" << YAML::Value << core::to_string(r.setup);
+  e << YAML::Key << m.parent_kind + "_frame" << YAML::Value << m.parent;
   e << YAML::Key << "camera_frame" << YAML::Value << f.camera;
-  emit_cv_matrix(e, "flange_T_camera", r.flange_T_camera.matrix());
+  emit_cv_matrix(e, m.name, r.flange_T_camera.matrix());
   emit_cv_matrix(e, "camera_matrix", K);
   emit_cv_matrix(e, "dist_coeffs", dist);
   if (r.image_width_px > 0 && r.image_height_px > 0) {
@@ -219,9 +240,9 @@ std::string to_opencv_yaml(const StoredResult& r, const ExportFrames& f) {
   } else {
     e << YAML::Newline << YAML::Comment("image size: not recorded in this result");
   }
-  e << YAML::Newline << YAML::Comment("Covariance of flange_T_camera, row-major 6 x 6 over x, y, z (m) and rotation about the "
-                                      "flange x, y, z axes (rad): " + covariance_note(cov));
-  emit_cv_matrix(e, "flange_T_camera_covariance", cov.m);
+  e << YAML::Newline << YAML::Comment("Covariance of " + m.name + ", row-major 6 x 6 over x, y, z (m) and rotation about the " +
+                                      m.parent_kind + " x, y, z axes (rad): " + covariance_note(cov));
+  emit_cv_matrix(e, m.name + "_covariance", cov.m);
   emit_cv_matrix(e, "stddev_translation_m", Eigen::Matrix<double, 3, 1>(r.stddev.translation_m));
   emit_cv_matrix(e, "stddev_rotation_deg", Eigen::Matrix<double, 3, 1>(r.stddev.rotation_deg));
   e << YAML::Key << "stddev_focal_length_px" << YAML::Value << r.stddev.focal_length_px;

@@ -181,12 +181,14 @@ json vec_json(const Eigen::VectorXd& v) {
 // The 6 x 6 covariance of flange_T_camera (translation x y z in m, then rotation about the flange
 // x y z axes in rad, the left perturbation of the stddevs), row-major; nullopt when the refinement
 // did not name those parameters (linear only).
-std::optional<Eigen::VectorXd> flange_T_camera_covariance(const core::RefineResult& r) {
-  static const char* kNames[6] = {"flange_T_camera.tx", "flange_T_camera.ty", "flange_T_camera.tz",
-                                  "flange_T_camera.rx", "flange_T_camera.ry", "flange_T_camera.rz"};
+std::optional<Eigen::VectorXd> camera_mount_covariance(const core::RefineResult& r, core::Setup setup) {
+  // The refinement names the camera's mount as setup.hpp does; a solver that keeps the
+  // eye-in-hand names for both set-ups is read too.
+  static const char* kAxes[6] = {".tx", ".ty", ".tz", ".rx", ".ry", ".rz"};
   int index[6];
   for (int a = 0; a < 6; ++a) {
-    const auto it = std::find(r.names.begin(), r.names.end(), kNames[a]);
+    auto it = std::find(r.names.begin(), r.names.end(), core::camera_mount_name(setup) + kAxes[a]);
+    if (it == r.names.end()) it = std::find(r.names.begin(), r.names.end(), std::string("flange_T_camera") + kAxes[a]);
     if (it == r.names.end() || static_cast<int>(r.names.size()) != r.covariance.rows()) return std::nullopt;
     index[a] = static_cast<int>(it - r.names.begin());
   }
@@ -235,8 +237,23 @@ void parse_camera(const Node& cam, Session& s) {
   if (cam.has("scale_factor_x")) s.camera.scale_factor_x = cam["scale_factor_x"].in_range(kMinScaleFactorX, kMaxScaleFactorX, "");
 }
 
+core::Setup parse_setup(const Node& n) {
+  const std::string text = n.string();
+  const auto setup = core::setup_from_string(text);
+  if (!setup) n.fail("unknown setup \"" + text + "\" (eye_in_hand or eye_to_hand)");
+  return *setup;
+}
+
 void parse_mask(const Node& mask, Session& s) {
-  mask.only_keys({"type", "rows", "cols", "pitch_m", "dot_diameter_m", "origin_dot_diameter_m", "base_T_mask"});
+  // The taught mount's key follows the set-up (base_T_mask, or flange_T_mask in eye_to_hand): the
+  // other one is refused by only_keys, by name.
+  const std::string mount = core::mask_mount_name(s.setup);
+  const std::string other = core::mask_mount_name(s.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand);
+  if (mask.has(other.c_str())) {
+    mask[other.c_str()].fail("not a key of a " + core::to_string(s.setup) + " session: its taught mask pose is mask." + mount +
+                             " (setup = \"" + core::to_string(s.setup) + "\")");
+  }
+  mask.only_keys({"type", "rows", "cols", "pitch_m", "dot_diameter_m", "origin_dot_diameter_m", mount.c_str()});
   const std::string type = mask["type"].string();
   try {
     s.mask.type = core::parse_mask_type(type);
@@ -251,7 +268,7 @@ void parse_mask(const Node& mask, Session& s) {
   if (mask.has("origin_dot_diameter_m")) {
     s.mask.origin_dot_diameter_m = mask["origin_dot_diameter_m"].in_range(0.0, 2.0 * s.mask.pitch_m, "m");
   }
-  if (mask.has("base_T_mask")) s.base_T_mask = mask["base_T_mask"].pose();
+  if (mask.has(mount.c_str())) s.base_T_mask = mask[mount.c_str()].pose();
 }
 
 // One detected point: its label inside the mask, its pixel inside the image (with a margin).
@@ -316,13 +333,14 @@ Session parse_session(const std::string& text, const std::filesystem::path& file
     throw InputError(file_name, "", std::string("not valid JSON: ") + e.what());
   }
   Node root(doc, "", file_name);
-  root.only_keys({"format", "camera", "mask", "views", "flange_pose_sigma", "plan", "comment"});
+  root.only_keys({"format", "setup", "camera", "mask", "views", "flange_pose_sigma", "plan", "comment"});
   const std::string format = root["format"].string();
   if (format != kSessionFormat) {
     root["format"].fail("unsupported format \"" + format + "\" (this version reads \"" + kSessionFormat + "\")");
   }
   Session s;
   s.file = file;
+  if (root.has("setup")) s.setup = parse_setup(root["setup"]);
   parse_camera(root["camera"], s);
   parse_mask(root["mask"], s);
   if (root.has("flange_pose_sigma")) {
@@ -417,6 +435,7 @@ Session load_session(const std::filesystem::path& dir_or_file) {
 std::string session_to_json(const Session& s) {
   json j;
   j["format"] = kSessionFormat;
+  if (s.setup != core::Setup::kEyeInHand) j["setup"] = core::to_string(s.setup);  // absent: eye_in_hand (older readers read it)
   j["camera"]["image_size_px"] = {s.image_width_px, s.image_height_px};
   j["camera"]["principal_point_px"] = vec_json(s.camera.principal_point_px);
   j["camera"]["focal_length_px"] = s.camera.focal_length_px;
@@ -428,7 +447,7 @@ std::string session_to_json(const Session& s) {
   j["mask"]["pitch_m"] = s.mask.pitch_m;
   if (s.mask.dot_diameter_m > 0) j["mask"]["dot_diameter_m"] = s.mask.dot_diameter_m;
   if (s.mask.origin_dot_diameter_m > 0) j["mask"]["origin_dot_diameter_m"] = s.mask.origin_dot_diameter_m;
-  if (s.base_T_mask) j["mask"]["base_T_mask"] = pose_to_json(*s.base_T_mask, false);
+  if (s.base_T_mask) j["mask"][core::mask_mount_name(s.setup)] = pose_to_json(*s.base_T_mask, false);
   if (s.flange_translation_sigma_m > 0 || s.flange_rotation_sigma_deg > 0) {
     j["flange_pose_sigma"] = {{"translation_m", s.flange_translation_sigma_m}, {"rotation_deg", s.flange_rotation_sigma_deg}};
   }
@@ -543,8 +562,9 @@ json stddev_json(const core::CalibrationResult& r) {
   sd["rotation_deg"] = vec_json(r.stddev.rotation_deg);
   sd["translation_m"] = vec_json(r.stddev.translation_m);
   sd["focal_length_px"] = r.stddev.focal_length_px;
-  if (r.stddev.mask_rotation_deg) sd["base_T_mask"]["rotation_deg"] = vec_json(*r.stddev.mask_rotation_deg);
-  if (r.stddev.mask_translation_m) sd["base_T_mask"]["translation_m"] = vec_json(*r.stddev.mask_translation_m);
+  const std::string mask = core::mask_mount_name(r.setup);
+  if (r.stddev.mask_rotation_deg) sd[mask]["rotation_deg"] = vec_json(*r.stddev.mask_rotation_deg);
+  if (r.stddev.mask_translation_m) sd[mask]["translation_m"] = vec_json(*r.stddev.mask_translation_m);
   if (r.stddev.principal_point_px) sd["principal_point_px"] = vec_json(*r.stddev.principal_point_px);
   if (r.stddev.k1 || r.stddev.k2) {
     auto or_null = [](const std::optional<double>& v) { return v ? json(*v) : json(nullptr); };
@@ -557,7 +577,7 @@ json stddev_json(const core::CalibrationResult& r) {
 /// flange_T_camera's 6 x 6 block, and every global unknown's covariance named in the solver's
 /// order: what a check of the stored result propagates to its predictions (core/verify.hpp).
 void covariance_json(const core::CalibrationResult& r, json& j) {
-  if (auto cov = flange_T_camera_covariance(r.refinement)) j["covariance"]["flange_T_camera"] = vec_json(*cov);
+  if (auto cov = camera_mount_covariance(r.refinement, r.setup)) j["covariance"][core::camera_mount_name(r.setup)] = vec_json(*cov);
   const auto nu = static_cast<Eigen::Index>(r.refinement.names.size());
   if (nu >= 6 && r.refinement.covariance.rows() == nu && r.refinement.covariance.cols() == nu && r.refinement.covariance.allFinite()) {
     json m = json::array();
@@ -584,8 +604,8 @@ void views_json(const core::CalibrationResult& r, const ResultContext& ctx, json
 }
 
 void stages_json(const core::CalibrationResult& r, json& j) {
-  j["stages"]["linear"]["flange_T_camera"] = pose_to_json(r.linear.flange_T_camera, true);
-  j["stages"]["linear"]["base_T_mask"] = pose_to_json(r.linear.base_T_mask, false);
+  j["stages"]["linear"][core::camera_mount_name(r.setup)] = pose_to_json(r.linear.flange_T_camera, true);
+  j["stages"]["linear"][core::mask_mount_name(r.setup)] = pose_to_json(r.linear.base_T_mask, false);
   j["stages"]["linear"]["focal_length_px"] = r.linear.focal_length_px;
   j["stages"]["linear"]["method"] = r.linear.method;
   j["stages"]["refined"] = r.refined;
@@ -625,9 +645,11 @@ json leave_one_out_json(const core::LeaveOneOut& l, const ResultContext& ctx) {
 json result_json(const core::CalibrationResult& r, const ResultContext& ctx) {
   json j;
   j["format"] = kResultFormat;
-  j["flange_T_camera"] = pose_to_json(r.flange_T_camera, true);
-  j["base_T_mask"] = pose_to_json(r.base_T_mask, false);
-  j["base_T_mask"]["estimated"] = r.mask_pose_estimated;
+  j["setup"] = core::to_string(r.setup);
+  const std::string camera = core::camera_mount_name(r.setup), mask = core::mask_mount_name(r.setup);
+  j[camera] = pose_to_json(r.flange_T_camera, true);
+  j[mask] = pose_to_json(r.base_T_mask, false);
+  j[mask]["estimated"] = r.mask_pose_estimated;
   j["camera"] = camera_json(r, ctx);
   j["stddev"] = stddev_json(r);
   covariance_json(r, j);
@@ -669,6 +691,7 @@ std::string result_to_json(const core::CalibrationResult& r, const ResultContext
 
 SessionProblem session_problem(const Session& session, const ViewDetector& detector) {
   SessionProblem sp;
+  sp.problem.setup = session.setup;
   sp.problem.camera = session.camera;
   sp.problem.mask = session.mask;
   sp.problem.base_T_mask = session.base_T_mask;
@@ -737,12 +760,13 @@ core::Pose pose_with_extras(const json& j, const std::string& path, const std::s
   return Node(copy, path, file).pose();
 }
 
-void read_stddev(const Node& sd, core::StandardDeviations& s) {
+void read_stddev(const Node& sd, core::Setup setup, core::StandardDeviations& s) {
   s.rotation_deg = sd["rotation_deg"].vec<3>();
   s.translation_m = sd["translation_m"].vec<3>();
   if (sd.has("focal_length_px")) s.focal_length_px = sd["focal_length_px"].number();
-  if (sd.has("base_T_mask")) {
-    const Node m = sd["base_T_mask"];
+  const std::string mask = core::mask_mount_name(setup);
+  if (sd.has(mask.c_str())) {
+    const Node m = sd[mask.c_str()];
     if (m.has("rotation_deg")) s.mask_rotation_deg = m["rotation_deg"].vec<3>();
     if (m.has("translation_m")) s.mask_translation_m = m["translation_m"].vec<3>();
   }
@@ -821,8 +845,9 @@ void read_stages(const json& doc, const Node& root, StoredResult& r) {
     if (st.has("linear")) {
       const Node lin = st["linear"];
       core::LinearEstimate e;
-      e.flange_T_camera = lin["flange_T_camera"].pose();
-      if (lin.has("base_T_mask")) e.base_T_mask = lin["base_T_mask"].pose();
+      const std::string camera = core::camera_mount_name(r.setup), mask = core::mask_mount_name(r.setup);
+      e.flange_T_camera = lin[camera.c_str()].pose();
+      if (lin.has(mask.c_str())) e.base_T_mask = lin[mask.c_str()].pose();
       if (lin.has("focal_length_px")) e.focal_length_px = lin["focal_length_px"].number();
       if (lin.has("method")) e.method = lin["method"].string();
       r.linear = e;
@@ -862,7 +887,7 @@ void read_sections(const json& doc, StoredResult& r) {
   if (!r.jackknife && loo && loo->is_object() && loo->contains("jackknife")) {
     r.jackknife = section((*loo)["jackknife"], "validation.leave_one_out.jackknife");
   }
-  static const std::set<std::string> known{"format", "flange_T_camera", "base_T_mask", "camera", "stddev", "covariance",
+  static const std::set<std::string> known{"format", "setup", "flange_T_camera", "base_T_mask", "base_T_camera", "flange_T_mask", "camera", "stddev", "covariance",
                                            "reprojection_rms_px", "views_used", "points_used", "views", "views_rejected",
                                            "stages", "solver", "validation", "error_budget", "verdict", "weakest_direction",
                                            "notes", "noise", "jackknife"};
@@ -888,14 +913,16 @@ StoredResult parse_result(const std::string& text, const std::string& file) {
   }
   StoredResult r;
   r.file = file;
-  r.flange_T_camera = root["flange_T_camera"].pose();
-  const Node mask = root["base_T_mask"];
-  r.base_T_mask = pose_with_extras(doc["base_T_mask"], "base_T_mask", file, {"estimated"});
+  if (root.has("setup")) r.setup = parse_setup(root["setup"]);  // absent: written before eye_to_hand
+  const std::string camera = core::camera_mount_name(r.setup), mask_key = core::mask_mount_name(r.setup);
+  r.flange_T_camera = root[camera.c_str()].pose();
+  const Node mask = root[mask_key.c_str()];
+  r.base_T_mask = pose_with_extras(doc[mask_key], mask_key, file, {"estimated"});
   if (mask.has("estimated")) r.mask_pose_estimated = mask["estimated"].boolean();
   read_camera(root["camera"], r);
-  read_stddev(root["stddev"], r.stddev);
-  if (doc.contains("covariance") && doc["covariance"].is_object() && doc["covariance"].contains("flange_T_camera")) {
-    const Node c = root["covariance"]["flange_T_camera"];
+  read_stddev(root["stddev"], r.setup, r.stddev);
+  if (doc.contains("covariance") && doc["covariance"].is_object() && doc["covariance"].contains(camera)) {
+    const Node c = root["covariance"][camera.c_str()];
     if (!c.is_array() || c.size() != 36) c.fail("expected an array of 36 numbers (6 x 6, row-major)");
     Eigen::Matrix<double, 6, 6> m;
     for (int i = 0; i < 36; ++i) m(i / 6, i % 6) = c.at(static_cast<std::size_t>(i)).number();

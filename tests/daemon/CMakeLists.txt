@@ -8,7 +8,7 @@ endif()
 # camera that never block (fake_cell.hpp, shared with fuzz/fuzz_request.cpp).
 if(TARGET handeye_service)
   handeye_add_test(daemon_tests
-    SOURCES service_test.cpp export_command_test.cpp
+    SOURCES service_test.cpp export_command_test.cpp setup_config_test.cpp
     LIBS handeye::service handeye::io nlohmann_json::nlohmann_json
     LABELS unit)
 endif()

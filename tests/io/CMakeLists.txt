@@ -1,5 +1,5 @@
 handeye_add_test(io_tests
-  SOURCES session_test.cpp solve_test.cpp solve_command_test.cpp result_test.cpp real_data_solve_test.cpp check_history_test.cpp
+  SOURCES session_test.cpp eye_to_hand_files_test.cpp solve_test.cpp solve_command_test.cpp result_test.cpp real_data_solve_test.cpp check_history_test.cpp
   LIBS handeye::io handeye::cli nlohmann_json::nlohmann_json
   LABELS unit)
 add_dependencies(io_tests handeyectl)

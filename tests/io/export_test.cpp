@@ -231,3 +231,97 @@ TEST(Exports, JsonIsTheStoredTextAndAMalformedResultNamesTheFile) {
   EXPECT_EQ(io::default_export_name(io::ExportFormat::kRos), "flange_T_camera.yaml");
   EXPECT_NE(io::default_export_name(io::ExportFormat::kOpenCv), io::default_export_name(io::ExportFormat::kRos));
 }
+
+// Eye-to-hand (issue 13): the camera hangs from the base. Every export carries base_T_camera with
+// the base frame as its parent, and the ROS file says eye_on_hand: false.
+namespace {
+
+io::StoredResult eye_to_hand_result() {
+  nlohmann::json j = nlohmann::json::parse(solved_result_json());
+  // The same numbers under the eye_to_hand names: base_T_camera is a pose a metre from the base.
+  Eigen::Isometry3d base_T_camera = Eigen::Isometry3d::Identity();
+  base_T_camera.linear() = Eigen::AngleAxisd(0.7, Eigen::Vector3d(0.2, -1.0, 0.4).normalized()).toRotationMatrix();
+  base_T_camera.translation() = Eigen::Vector3d(0.9, -0.25, 1.1);
+  const Eigen::Quaterniond q(base_T_camera.linear());
+  j["setup"] = "eye_to_hand";
+  j["base_T_camera"] = {{"translation_m", {0.9, -0.25, 1.1}}, {"quaternion_xyzw", {q.x(), q.y(), q.z(), q.w()}}};
+  j.erase("flange_T_camera");
+  j["flange_T_mask"] = j["base_T_mask"];
+  j.erase("base_T_mask");
+  j["covariance"]["base_T_camera"] = j["covariance"]["flange_T_camera"];
+  j["covariance"].erase("flange_T_camera");
+  j["stages"]["linear"]["base_T_camera"] = j["stages"]["linear"]["flange_T_camera"];
+  j["stages"]["linear"]["flange_T_mask"] = j["stages"]["linear"]["base_T_mask"];
+  j["stages"]["linear"].erase("flange_T_camera");
+  j["stages"]["linear"].erase("base_T_mask");
+  io::StoredResult r = io::parse_result(j.dump(), "result.json");
+  EXPECT_EQ(r.setup, core::Setup::kEyeToHand);
+  EXPECT_LT((r.flange_T_camera.matrix() - base_T_camera.matrix()).cwiseAbs().maxCoeff(), 1e-12);
+  return r;
+}
+
+}  // namespace
+
+TEST(ExportsEyeToHand, RosSaysEyeOnBaseAndCarriesBaseTCameraFromTheBaseFrame) {
+  const io::StoredResult r = eye_to_hand_result();
+  const YAML::Node y = YAML::Load(io::to_ros_yaml(r, cell_frames()));
+  EXPECT_FALSE(y["parameters"]["eye_on_hand"].as<bool>());
+  EXPECT_EQ(y["parameters"]["robot_base_frame"].as<std::string>(), "ur_base_link");
+  EXPECT_EQ(y["parameters"]["robot_effector_frame"].as<std::string>(), "tool0");
+  EXPECT_EQ(y["parameters"]["tracking_base_frame"].as<std::string>(), "wrist_camera_optical_frame");
+  EXPECT_EQ(y["parameters"]["tracking_marker_frame"].as<std::string>(), "calib_board");
+  const YAML::Node t = y["transformation"];
+  const Eigen::Quaterniond q(t["qw"].as<double>(), t["qx"].as<double>(), t["qy"].as<double>(), t["qz"].as<double>());
+  EXPECT_LT(core::rotation_angle_between(q.toRotationMatrix(), r.flange_T_camera.linear()), 1e-12);
+  EXPECT_NEAR(t["x"].as<double>(), 0.9, 1e-14);
+  EXPECT_NEAR(t["y"].as<double>(), -0.25, 1e-14);
+  EXPECT_NEAR(t["z"].as<double>(), 1.1, 1e-14);
+  ASSERT_EQ(y["covariance"].as<std::vector<double>>().size(), 36u);
+  EXPECT_NEAR(y["covariance"].as<std::vector<double>>()[0], (*r.flange_T_camera_covariance)(0, 0), 1e-12 * (*r.flange_T_camera_covariance)(0, 0));
+}
+
+TEST(ExportsEyeToHand, UrdfJoinsTheCameraToTheBaseLink) {
+  const io::StoredResult r = eye_to_hand_result();
+  const std::string urdf = io::to_urdf(r, cell_frames());
+  tinyxml2::XMLDocument doc;
+  ASSERT_EQ(doc.Parse(urdf.c_str()), tinyxml2::XML_SUCCESS) << urdf;
+  const tinyxml2::XMLElement* robot = doc.FirstChildElement("robot");
+  ASSERT_NE(robot, nullptr);
+  std::vector<std::string> links;
+  for (auto* l = robot->FirstChildElement("link"); l; l = l->NextSiblingElement("link")) links.push_back(l->Attribute("name"));
+  EXPECT_EQ(links, (std::vector<std::string>{"ur_base_link", "wrist_camera_optical_frame"}));
+  const tinyxml2::XMLElement* joint = robot->FirstChildElement("joint");
+  ASSERT_NE(joint, nullptr);
+  EXPECT_STREQ(joint->FirstChildElement("parent")->Attribute("link"), "ur_base_link");
+  EXPECT_STREQ(joint->FirstChildElement("child")->Attribute("link"), "wrist_camera_optical_frame");
+  const auto xyz = numbers(joint->FirstChildElement("origin")->Attribute("xyz"));
+  const auto rpy = numbers(joint->FirstChildElement("origin")->Attribute("rpy"));
+  ASSERT_EQ(xyz.size(), 3u);
+  ASSERT_EQ(rpy.size(), 3u);
+  EXPECT_NEAR(xyz[0], 0.9, 1e-15);
+  EXPECT_NEAR(xyz[2], 1.1, 1e-15);
+  EXPECT_LT(core::rotation_angle_between(urdf_rpy(rpy[0], rpy[1], rpy[2]), r.flange_T_camera.linear()), 1e-12);
+  EXPECT_NE(urdf.find("base_T_camera from handeye"), std::string::npos) << urdf;
+}
+
+TEST(ExportsEyeToHand, OpenCvCarriesBaseTCameraAndTheBaseFrame) {
+  const io::StoredResult r = eye_to_hand_result();
+  const std::string yaml = io::to_opencv_yaml(r, cell_frames());
+  cv::FileStorage fs(yaml, cv::FileStorage::READ | cv::FileStorage::MEMORY);
+  ASSERT_TRUE(fs.isOpened()) << yaml;
+  EXPECT_EQ(static_cast<std::string>(fs["setup"]), "eye_to_hand");
+  EXPECT_EQ(static_cast<std::string>(fs["base_frame"]), "ur_base_link");
+  EXPECT_TRUE(fs["flange_T_camera"].empty());
+  EXPECT_TRUE(fs["flange_frame"].empty());
+  cv::Mat T, cov;
+  fs["base_T_camera"] >> T;
+  fs["base_T_camera_covariance"] >> cov;
+  ASSERT_EQ(T.rows, 4);
+  ASSERT_EQ(cov.rows, 6);
+  EXPECT_NEAR(T.at<double>(0, 3), 0.9, 1e-15);
+  EXPECT_NEAR(T.at<double>(2, 3), 1.1, 1e-15);
+  for (int i = 0; i < 3; ++i)
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(T.at<double>(i, k), r.flange_T_camera.linear()(i, k), 1e-12);
+  EXPECT_EQ(io::default_export_name(io::ExportFormat::kOpenCv, core::Setup::kEyeToHand), "base_T_camera_opencv.yaml");
+  EXPECT_EQ(io::default_export_name(io::ExportFormat::kRos, core::Setup::kEyeToHand), "base_T_camera.yaml");
+}

@@ -121,10 +121,11 @@ std::string poses_section(const Page& p) {
 }
 
 std::string exports_section(const Page& p) {
+  const std::string& parent = p.r.setup == core::Setup::kEyeInHand ? p.in->frames.flange : p.in->frames.base;
   std::string s = "<section id=\"exports\"><h2>Exports</h2><p>As <code>handeyectl export --format F</code> writes them, with the frame "
-                  "names " + esc(p.in->frames.flange) + " (parent) and " + esc(p.in->frames.camera) + " (child).</p>";
+                  "names " + esc(parent) + " (parent) and " + esc(p.in->frames.camera) + " (child).</p>";
   for (const io::ExportFormat f : {io::ExportFormat::kRos, io::ExportFormat::kUrdf, io::ExportFormat::kOpenCv}) {
-    s += "<h3>" + esc(io::default_export_name(f)) + "</h3>";
+    s += "<h3>" + esc(io::default_export_name(f, p.r.setup)) + "</h3>";
     try {
       s += "<pre>" + esc(io::export_result(p.in->result_json, p.in->result_name, f, p.in->frames)) + "</pre>";
     } catch (const std::exception& e) {

@@ -194,6 +194,13 @@ class Table {
 // the values are given.
 void check_rotation_freedom(const std::string& fname, const Config& c) {
   if (c.base_T_mask || c.limits.plan.rotation == core::RotationFreedom::kFree) return;
+  if (c.setup == core::Setup::kEyeToHand) {
+    // The camera's mount is base_T_camera: the held values (procedure.flange_t_camera_*) are the
+    // eye-in-hand camera's; a restricted eye_to_hand cell needs the mask taught.
+    throw ConfigError(fname + ": limits.rotation = \"" + core::to_string(c.limits.plan.rotation) + "\" with setup = \"eye_to_hand\" "
+                      "and mask.flange_T_mask not taught: the views cannot determine the whole of base_T_camera and "
+                      "flange_T_mask; teach mask.flange_T_mask");
+  }
   const auto& g = c.procedure.flange_t_camera_given_m;
   if (c.limits.plan.rotation == core::RotationFreedom::kNone && !(g[0] && g[1] && g[2])) {
     throw ConfigError(fname + ": limits.rotation = \"none\" with mask.base_T_mask not taught: the camera's position on the "
@@ -292,7 +299,14 @@ void read_mask(const Section& s) {
   mask.number("pitch_m", c.mask.pitch_m, 1e-4, 10.0);
   mask.number("dot_diameter_m", c.mask.dot_diameter_m, 0.0, 10.0);
   mask.number("origin_dot_diameter_m", c.mask.origin_dot_diameter_m, 0.0, 10.0);
-  c.base_T_mask = mask.pose("base_T_mask");
+  // The taught mask pose is the mask's mount: base_T_mask, or flange_T_mask in eye_to_hand (the
+  // other key is refused by name).
+  const std::string mount = core::mask_mount_name(c.setup);
+  const std::string other = core::mask_mount_name(c.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand);
+  if (mask.get(other)) {
+    mask.fail(other, "", "not a key with setup = \"" + core::to_string(c.setup) + "\": the taught mask pose is mask." + mount);
+  }
+  c.base_T_mask = mask.pose(mount);
   mask.finish();
   if (c.mask.rows == 0 || c.mask.cols == 0 || c.mask.pitch_m == 0) throw ConfigError(fname + ": mask.rows, mask.cols, mask.pitch_m: required");
   try {
@@ -476,6 +490,9 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   const std::filesystem::path base = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
   Table top(&root, "", fname);
   const Section sec{top, c, base, fname};
+  std::string setup = core::to_string(c.setup);  // top-level: where the camera is (before any table)
+  top.string("setup", setup, {"eye_in_hand", "eye_to_hand"});
+  c.setup = *core::setup_from_string(setup);
   read_robot(sec);
   read_camera(sec);
   read_mask(sec);

@@ -82,6 +82,9 @@ struct SessionPlan {
 /// read recordings from files without the daemon; the procedure builds one and hands it over.
 struct Recording {
   std::filesystem::path file;            ///< the session.json read
+  /// Camera on the flange (eye_in_hand, the default: key `setup` absent) or fixed in the cell
+  /// (eye_to_hand: the mask rides on the flange).
+  core::Setup setup = core::Setup::kEyeInHand;
   int image_width_px = 0;
   int image_height_px = 0;
   core::CameraModel camera;              ///< focal_length_px is the initial guess
@@ -89,6 +92,8 @@ struct Recording {
   /// origin_dot_diameter_m: 0 when not recorded, what the perspective bias correction of a
   /// replay's detection needs). The polarity is not recorded (kAuto).
   core::MaskSpec mask;
+  /// The taught mask mount: base_T_mask (key mask.base_T_mask) in eye_in_hand, flange_T_mask (key
+  /// mask.flange_T_mask) in eye_to_hand; absent: estimated.
   std::optional<core::Pose> base_T_mask;
   /// Noise of the reported flange poses (optional key flange_pose_sigma), per axis.
   double flange_translation_sigma_m = 0.0;
@@ -183,15 +188,18 @@ struct UnknownsCovariance {
 /// of a result file reads it through parse_result.
 struct StoredResult {
   std::string file;                        ///< the file read (for messages)
-  core::Pose flange_T_camera = core::Pose::Identity();
-  core::Pose base_T_mask = core::Pose::Identity();
+  /// Key `setup` (absent in files written before eye_to_hand: eye_in_hand). In eye_to_hand the
+  /// file's keys are base_T_camera and flange_T_mask; they are read into the two mounts below.
+  core::Setup setup = core::Setup::kEyeInHand;
+  core::Pose flange_T_camera = core::Pose::Identity();  ///< the camera's mount (base_T_camera in eye_to_hand)
+  core::Pose base_T_mask = core::Pose::Identity();      ///< the mask's mount (flange_T_mask in eye_to_hand)
   bool mask_pose_estimated = false;
   core::CameraModel camera;                ///< after the solve (pixel_size_m when recorded)
   int image_width_px = 0;                  ///< camera.image_size_px; 0 when not recorded
   int image_height_px = 0;
   core::StandardDeviations stddev;
-  /// covariance.flange_T_camera: translation x y z (m) then rotation about the flange x y z axes
-  /// (rad); absent in results of a linear-only solve and in older files.
+  /// covariance.flange_T_camera (covariance.base_T_camera in eye_to_hand): translation x y z (m)
+  /// then rotation about the mount's x y z axes (rad); absent in results of a linear-only solve and in older files.
   std::optional<Eigen::Matrix<double, 6, 6>> flange_T_camera_covariance;
   /// covariance.unknowns: every global unknown's, named in the solver's order (refine.hpp); absent
   /// in results of a linear-only solve and in files written before issue 13.

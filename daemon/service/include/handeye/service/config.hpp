@@ -16,6 +16,7 @@
 #include "handeye/core/camera.hpp"
 #include "handeye/core/plan.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/core/setup.hpp"
 #include "handeye/io/export.hpp"
 #include "handeye/robot/robot.hpp"
 #include "handeye/vision/mask.hpp"
@@ -132,9 +133,13 @@ struct ExportLimits {
 };
 
 struct Config {
+  /// Top-level `setup`: camera on the flange ("eye_in_hand", the default) or fixed in the cell
+  /// looking at a mask the flange carries ("eye_to_hand").
+  core::Setup setup = core::Setup::kEyeInHand;
   RobotConfig robot;
   CameraConfig camera;
   vision::MaskSpec mask;
+  /// The taught mask mount: mask.base_T_mask, or mask.flange_T_mask in eye_to_hand; absent: estimated.
   std::optional<core::Pose> base_T_mask;
   ProcedureConfig procedure;
   VerifyConfig verify;
