@@ -36,13 +36,28 @@ std::vector<Eigen::Vector3d> translation_steps(double s) {
   return steps;
 }
 
+bool eye_to_hand(const PlanScene& scene) { return scene.setup == Setup::kEyeToHand; }
+
+// The mask in the base frame with the flange at the start (eye_to_hand: carried by the flange).
+Pose start_base_T_mask(const PlanScene& scene) {
+  return eye_to_hand(scene) ? Pose(scene.start_base_T_flange * scene.base_T_mask) : scene.base_T_mask;
+}
+
+// The camera's orientation in the base frame with the flange at the start (eye_to_hand: fixed).
+Eigen::Matrix3d start_base_R_camera(const PlanScene& scene) {
+  return eye_to_hand(scene) ? Eigen::Matrix3d(scene.flange_T_camera.linear())
+                            : Eigen::Matrix3d(scene.start_base_T_flange.linear() * scene.flange_T_camera.linear());
+}
+
 Eigen::Vector3d mask_centre(const PlanScene& scene) {
-  return scene.base_T_mask *
+  return start_base_T_mask(scene) *
          Eigen::Vector3d((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
 }
 
 std::vector<Pose> translation_candidates(const PlanScene& scene, double step_m) {
-  const Eigen::Matrix3d base_R_camera = scene.start_base_T_flange.linear() * scene.flange_T_camera.linear();
+  // Eye-in-hand the camera moves along its own axes; eye-to-hand the mask moves along the fixed
+  // camera's axes: in both the flange translates by base_R_camera * d, its orientation kept.
+  const Eigen::Matrix3d base_R_camera = start_base_R_camera(scene);
   std::vector<Pose> out;
   for (const auto& d : translation_steps(step_m)) {
     Pose p = scene.start_base_T_flange;
@@ -62,7 +77,10 @@ Pose turned_about_base_z(const PlanScene& scene, double yaw_rad, double step_m) 
   turn.linear() = axis_rotation(Axis::kZ, yaw_rad);
   turn.translation() = vertical_point - turn.linear() * vertical_point;
   Pose p = turn * scene.start_base_T_flange;
-  p.translation() += (p.linear() * scene.flange_T_camera.linear()).col(2) * step_m;
+  // Along the viewing axis: the turned camera's (eye_in_hand), the fixed camera's (eye_to_hand).
+  const Eigen::Vector3d viewing = eye_to_hand(scene) ? Eigen::Vector3d(scene.flange_T_camera.linear().col(2))
+                                                     : Eigen::Vector3d((p.linear() * scene.flange_T_camera.linear()).col(2));
+  p.translation() += viewing * step_m;
   return p;
 }
 
@@ -71,7 +89,7 @@ Pose turned_about_base_z(const PlanScene& scene, double yaw_rad, double step_m) 
 // viewing axis: the camera never tilts).
 std::vector<Pose> none_candidates(const PlanScene& scene, double step_m) {
   std::vector<Pose> out = translation_candidates(scene, step_m);
-  const Eigen::Vector3d viewing = (scene.start_base_T_flange.linear() * scene.flange_T_camera.linear()).col(2);
+  const Eigen::Vector3d viewing = start_base_R_camera(scene).col(2);
   std::vector<Pose> far = {scene.start_base_T_flange, scene.start_base_T_flange};
   far[0].translation() -= 2 * step_m * viewing;
   far[1].translation() += 2 * step_m * viewing;
@@ -103,8 +121,32 @@ std::vector<Pose> about_base_z_candidates(const PlanScene& scene, const PlanOpti
   return out;
 }
 
+// kTilted, eye_to_hand: the mask the flange carries turned about its centre by the tilt about axes
+// across the line of sight from the fixed camera, in the same azimuths and tilt scales as the
+// eye-in-hand orbit (the same views relative to the camera).
+std::vector<Pose> tilted_mask_candidates(const PlanScene& scene, const PlanOptions& options) {
+  const Eigen::Vector3d centre = mask_centre(scene);
+  const Eigen::Vector3d sight = (centre - scene.flange_T_camera.translation()).normalized();  // camera to mask
+  const Eigen::Vector3d e1 = sight.unitOrthogonal(), e2 = sight.cross(e1);
+  std::vector<Pose> out = {scene.start_base_T_flange};
+  const int azimuths = 8;
+  for (double tilt_scale : {1.0, 0.5, 1.5}) {
+    const double tilt = options.tilt_deg * tilt_scale * kDeg;
+    for (int a = 0; a < azimuths; ++a) {
+      const double az = 2 * M_PI * (a + (tilt_scale == 1.0 ? 0.0 : 0.5)) / azimuths;
+      const Eigen::Vector3d axis = std::cos(az) * e1 + std::sin(az) * e2;
+      Pose turn = Pose::Identity();
+      turn.linear() = Eigen::AngleAxisd(tilt, axis).toRotationMatrix();
+      turn.translation() = centre - turn.linear() * centre;
+      out.push_back(turn * scene.start_base_T_flange);
+    }
+  }
+  return out;
+}
+
 // kTilted: orbit the mask centre at the start distance; keep the start spin about the viewing axis.
 std::vector<Pose> tilted_candidates(const PlanScene& scene, const PlanOptions& options) {
+  if (eye_to_hand(scene)) return tilted_mask_candidates(scene, options);
   const Pose start_camera = scene.start_base_T_flange * scene.flange_T_camera;
   const Eigen::Vector3d centre = mask_centre(scene);
   const Eigen::Vector3d c0 = start_camera.translation();
@@ -132,6 +174,11 @@ std::vector<Pose> tilted_candidates(const PlanScene& scene, const PlanOptions& o
 }
 
 }  // namespace
+
+Pose predicted_camera_T_mask(const PlanScene& scene, const Pose& base_T_flange) {
+  if (eye_to_hand(scene)) return scene.flange_T_camera.inverse() * base_T_flange * scene.base_T_mask;
+  return (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+}
 
 PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, const PlanLimits& limits,
                           double margin_px) {
@@ -166,7 +213,7 @@ PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, con
                to_string(limits.rotation) + "\" allows from the start pose";
     return c;
   }
-  const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  const Pose camera_T_mask = predicted_camera_T_mask(scene, base_T_flange);
   for (int r = 0; r < scene.mask.rows; ++r) {
     for (int col = 0; col < scene.mask.cols; ++col) {
       const Eigen::Vector3d p = camera_T_mask * scene.mask.point_m(r, col);

@@ -327,8 +327,9 @@ std::string read_file(const std::filesystem::path& path) {
 std::string truth_to_json(const Truth& t) {
   nlohmann::ordered_json j;
   j["format"] = "handeye-truth/1";
-  j["flange_T_camera"] = pose_to_json(t.flange_T_camera);
-  j["base_T_mask"] = pose_to_json(t.base_T_mask);
+  j["setup"] = core::to_string(t.setup);
+  j[core::camera_mount_name(t.setup)] = pose_to_json(t.flange_T_camera);
+  j[core::mask_mount_name(t.setup)] = pose_to_json(t.base_T_mask);
   j["camera"]["focal_length_px"] = t.camera.focal_length_px;
   j["camera"]["principal_point_px"] = {t.camera.principal_point_px.x(), t.camera.principal_point_px.y()};
   j["pixel_noise_px"] = t.pixel_noise_px;
@@ -347,8 +348,13 @@ Truth parse_truth(const std::string& text, const std::filesystem::path& file) {
         throw InputError(file.string(), e.key().empty() ? std::string(key) : std::string(key) + "." + e.key(), e.problem());
       }
     };
-    t.flange_T_camera = pose("flange_T_camera");
-    t.base_T_mask = pose("base_T_mask");
+    if (j.contains("setup")) {
+      const auto setup = core::setup_from_string(j.at("setup").get<std::string>());
+      if (!setup) throw InputError(file.string(), "setup", "expected \"eye_in_hand\" or \"eye_to_hand\"");
+      t.setup = *setup;
+    }
+    t.flange_T_camera = pose(core::camera_mount_name(t.setup).c_str());
+    t.base_T_mask = pose(core::mask_mount_name(t.setup).c_str());
     t.camera.focal_length_px = j.at("camera").at("focal_length_px").get<double>();
     const auto pp = j.at("camera").at("principal_point_px").get<std::vector<double>>();
     if (pp.size() != 2) throw InputError(file.string(), "camera.principal_point_px", "expected 2 numbers");

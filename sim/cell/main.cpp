@@ -77,6 +77,8 @@ struct Options {
   bool render_on_trigger = false;
   std::vector<double> knock;
   std::string record_file;
+  std::string setup = "eye_in_hand";
+  [[nodiscard]] core::Setup cell_setup() const { return *core::setup_from_string(setup); }
   [[nodiscard]] bool can_link() const { return link == "can"; }
 };
 
@@ -90,6 +92,10 @@ void add_link_options(CLI::App& app, Options& o) {
   app.add_option("--truth", o.truth_file, "Write the ground truth here (handeye-truth/1)");
   app.add_option("--lifetime", o.lifetime_s, "Stop by itself after this many seconds")->check(CLI::Range(1.0, 86400.0));
   app.add_option("--record", o.record_file, "At exit, write every command the robot received here (JSON)");
+  app.add_option("--setup", o.setup,
+                 "eye_in_hand: the camera on the flange looks at a mask on the table; eye_to_hand: a camera fixed in the "
+                 "cell looks at a mask the flange carries")
+      ->check(CLI::IsMember({"eye_in_hand", "eye_to_hand"}));
 }
 
 void add_error_options(CLI::App& app, Options& o) {
@@ -113,7 +119,8 @@ void add_error_options(CLI::App& app, Options& o) {
   app.add_flag("--render-on-trigger", o.render_on_trigger,
                "Render each frame when it is triggered, never ahead while the arm rests (a frame then costs a render)");
   app.add_option("--knock", o.knock,
-                 "The camera mount knocked: the true flange_T_camera moved by rx ry rz (deg, about the flange axes) and tx ty tz (mm) "
+                 "The camera mount knocked: the true flange_T_camera (base_T_camera with --setup eye_to_hand) moved by rx ry rz "
+                 "(deg, about the mount's axes) and tx ty tz (mm) "
                  "from the cell's (the written configuration and the truth file say where it now is)")
       ->expected(6);
 }
@@ -121,7 +128,7 @@ void add_error_options(CLI::App& app, Options& o) {
 void add_config_options(CLI::App& app, Options& o) {
   app.add_option("--daemon-config", o.daemon_config, "Write a handeyed configuration for this cell here");
   app.add_option("--state-dir", o.state_dir, "state_dir of that configuration");
-  app.add_flag("--unknown-mask", o.unknown_mask, "In that configuration, leave base_T_mask out (tilted plan)");
+  app.add_flag("--unknown-mask", o.unknown_mask, "In that configuration, leave the mask's pose (base_T_mask, flange_T_mask) out (tilted plan)");
   app.add_option("--views", o.views, "In that configuration, procedure.views (default 18, 24 with --unknown-mask)")->check(CLI::Range(3, 200));
 }
 
@@ -131,20 +138,50 @@ struct Failure {
   int status;
 };
 
-/// The cell: mask on the table, camera on the flange looking down at it from 0.35 m.
+/// The cell. eye_in_hand: mask on the table, camera on the flange looking down at it from 0.35 m.
+/// eye_to_hand: a camera fixed above the table looking down, the mask on the flange turned up
+/// towards it, 0.35 m below it at the start.
 struct Cell {
-  core::Pose mounted;          ///< the mount as drawn (the start pose and the guess derive from it)
-  core::Pose flange_T_camera;  ///< the true mount (mounted, knocked when asked)
-  core::Pose base_T_mask;
+  core::Setup setup = core::Setup::kEyeInHand;
+  core::Pose mounted;          ///< the camera's mount as drawn (the start pose and the guess derive from it)
+  core::Pose flange_T_camera;  ///< the true camera mount (mounted, knocked when asked): base_T_camera in eye_to_hand
+  core::Pose base_T_mask;      ///< the mask's mount: flange_T_mask in eye_to_hand
   core::Pose start_base_T_flange;
+  /// What the camera sees with the flange at base_T_flange.
+  [[nodiscard]] core::Pose camera_T_mask(const core::Pose& base_T_flange) const {
+    if (setup == core::Setup::kEyeToHand) return flange_T_camera.inverse() * base_T_flange * base_T_mask;
+    return (base_T_flange * flange_T_camera).inverse() * base_T_mask;
+  }
 };
 
-Cell make_cell(const std::vector<double>& knock) {
+Eigen::Matrix<double, 6, 1> knock_of(const std::vector<double>& knock) {
+  Eigen::Matrix<double, 6, 1> d = Eigen::Matrix<double, 6, 1>::Zero();
+  for (std::size_t i = 0; i < knock.size(); ++i) d[static_cast<Eigen::Index>(i)] = i < 3 ? knock[i] * M_PI / 180 : knock[i] * 1e-3;
+  return d;
+}
+
+/// The eye_to_hand cell: the camera 0.85 m above the base's xy plane looking down; the mask on the
+/// flange 45 mm out along the flange's z axis, its face (its -z side) turned away from the flange.
+/// At the start the camera sees it as the eye_in_hand camera sees its mask.
+Cell make_eye_to_hand_cell(const std::vector<double>& knock) {
+  Cell cell;
+  cell.setup = core::Setup::kEyeToHand;
+  cell.mounted = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, 0.25) *
+                                     core::axis_rotation(core::Axis::kY, 3.0 * M_PI / 180),
+                                 {0.55, 0.05, 0.85});
+  cell.flange_T_camera = core::perturb_left(cell.mounted, knock_of(knock));
+  cell.base_T_mask = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, -0.4), {0.012, -0.018, 0.045});
+  const core::Pose start_camera_T_mask = core::make_pose(Eigen::Matrix3d::Identity(), {-0.08, -0.06, 0.35});
+  cell.start_base_T_flange = cell.mounted * start_camera_T_mask * cell.base_T_mask.inverse();
+  return cell;
+}
+
+Cell make_cell(const std::vector<double>& knock, core::Setup setup) {
+  if (setup == core::Setup::kEyeToHand) return make_eye_to_hand_cell(knock);
   Cell cell;
   cell.mounted = core::make_pose(
       core::euler_to_matrix(Eigen::Vector3d(91.0, 2.0, -1.5) * M_PI / 180, core::kIntrinsicZYX), {0.035, -0.02, 0.075});
-  Eigen::Matrix<double, 6, 1> knock_delta = Eigen::Matrix<double, 6, 1>::Zero();
-  for (std::size_t i = 0; i < knock.size(); ++i) knock_delta[static_cast<Eigen::Index>(i)] = i < 3 ? knock[i] * M_PI / 180 : knock[i] * 1e-3;
+  const Eigen::Matrix<double, 6, 1> knock_delta = knock_of(knock);
   // The cell's start pose and the configuration's guess stay those of the mount before the knock
   // (the robot is where it was, the camera is not).
   cell.flange_T_camera = core::perturb_left(cell.mounted, knock_delta);
@@ -277,9 +314,7 @@ class CellCamera {
   }
 
  private:
-  [[nodiscard]] core::Pose at(const core::Pose& base_T_flange) const {
-    return (base_T_flange * cell_.flange_T_camera).inverse() * cell_.base_T_mask;
-  }
+  [[nodiscard]] core::Pose at(const core::Pose& base_T_flange) const { return cell_.camera_T_mask(base_T_flange); }
   [[nodiscard]] vision::Image render(const core::Pose& camera_T_mask, std::uint64_t frame_seed) const {
     sim::RenderSettings s = rs_;
     s.seed = frame_seed;
@@ -295,6 +330,7 @@ class CellCamera {
 
 void write_truth(const std::string& file, const Cell& cell) {
   io::Truth t;
+  t.setup = cell.setup;
   t.flange_T_camera = cell.flange_T_camera;
   t.base_T_mask = cell.base_T_mask;
   t.camera.focal_length_px = 1000.0;
@@ -340,14 +376,15 @@ void write_daemon_config(const Options& o, const Cell& cell, int port, const sim
   const core::Pose guess =
       core::perturb_left(cell.mounted, (Eigen::Matrix<double, 6, 1>() << 0.0, 0.02, 0.025, 0.004, -0.003, 0.0).finished());
   std::ostringstream c;
-  c << "# handeyed configuration for the simulated cell (written by handeye-sim)\n" << robot_section(o, port);
+  c << "# handeyed configuration for the simulated cell (written by handeye-sim)\nsetup = \"" << core::to_string(cell.setup) << "\"\n"
+    << robot_section(o, port);
   c << "[camera]\nkind = \"gige\"\naddress = \"" << o.camera_address << "\"\ntrigger = \"software\"\nwidth_px = " << rs.width_px << "\nheight_px = " << rs.height_px
     << "\nfocal_length_px = 980.0  # the lens's nominal value; the calibration estimates it\nprincipal_point_px = [511.5, 383.5]\n\n"
     << "[mask]\ntype = \"modified_circle_grid\"\nrows = 7\ncols = 9\npitch_m = 0.02\ndot_diameter_m = 0.008\norigin_dot_diameter_m = 0.013\n";
-  if (!o.unknown_mask) c << "base_T_mask = " << toml_pose(cell.base_T_mask) << "\n";
+  if (!o.unknown_mask) c << core::mask_mount_name(cell.setup) << " = " << toml_pose(cell.base_T_mask) << "\n";
   c << "\n[procedure]\nviews = " << (o.views > 0 ? o.views : o.unknown_mask ? 24 : 18) << "\ntranslation_m = 0.07\ntilt_deg = 25\nspeed_m_s = 0.2\nsettle_ms = 100\nmin_views = "
     << (o.views > 0 ? std::min(6, o.views) : 6) << "\n"
-    << "flange_T_camera_guess = " << toml_pose(guess) << "\n\n"
+    << core::camera_mount_name(cell.setup) << "_guess = " << toml_pose(guess) << "\n\n"
     << "[limits]\nworkspace_min_m = " << toml_vector(st - Eigen::Vector3d(0.35, 0.35, 0.35)) << "\nworkspace_max_m = "
     << toml_vector(st + Eigen::Vector3d(0.35, 0.35, 0.35)) << "\nmax_distance_from_start_m = 0.3\nmax_rotation_from_start_deg = 40\nmax_speed_m_s = 0.25\n\n"
     << "[storage]\nstate_dir = \"" << o.state_dir << "\"\n\n[control]\nsocket = \"control.sock\"\n";
@@ -380,7 +417,7 @@ void announce(const Options& o, int port) {
 
 /// Runs the cell until a signal, its lifetime or the robot's end; then writes the record.
 int run_cell(const Options& o) {
-  const Cell cell = make_cell(o.knock);
+  const Cell cell = make_cell(o.knock, o.cell_setup());
   CellRobot robot(o, robot_config(o, cell));
   {
     CellCamera camera(o, cell, robot);

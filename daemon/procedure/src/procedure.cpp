@@ -70,6 +70,7 @@ class Run {
  private:
   StepResult start();
   StepResult plan();
+  void start_scene();
   StepResult visit_planned();
   StepResult visit(int k);
   StepResult retake_deferred();
@@ -113,6 +114,7 @@ class Run {
 Outcome Run::run() {
   const auto started = Clock::now();
   io::Recording& rec = out_.recording;
+  rec.setup = s_.setup;
   rec.image_width_px = s_.image_width_px;
   rec.image_height_px = s_.image_height_px;
   rec.camera = s_.camera;
@@ -165,6 +167,24 @@ StepResult Run::start() {
   return std::nullopt;
 }
 
+// The mounts the plan starts from: the taught mask and the start view give the camera's mount
+// (eq. 18); without it, the camera mount's guess and the start view give the mask's.
+//   eye_in_hand: base_T_mask   = start * flange_T_camera * camera_T_mask
+//   eye_to_hand: base_T_camera = start * flange_T_mask * mask_T_camera
+void Run::start_scene() {
+  const core::Pose& mask_T_camera = single_->mask_T_camera;
+  const bool to_hand = s_.setup == core::Setup::kEyeToHand;
+  if (s_.base_T_mask) {
+    scene_.base_T_mask = *s_.base_T_mask;
+    scene_.flange_T_camera = to_hand ? core::Pose(state_.start * *s_.base_T_mask * mask_T_camera)
+                                     : core::Pose(state_.start.inverse() * *s_.base_T_mask * mask_T_camera);
+  } else {
+    scene_.flange_T_camera = s_.flange_T_camera_guess;
+    scene_.base_T_mask = to_hand ? core::Pose(state_.start.inverse() * s_.flange_T_camera_guess * mask_T_camera.inverse())
+                                 : core::Pose(state_.start * s_.flange_T_camera_guess * mask_T_camera.inverse());
+  }
+}
+
 // The scene from the start view (and the taught mask, when there is one) and the views planned in it.
 StepResult Run::plan() {
   state_.step = RunState::Step::kPlan;
@@ -175,16 +195,12 @@ StepResult Run::plan() {
   scene_.image_height_px = s_.image_height_px;
   scene_.mask = s_.mask;
   plan_options_ = s_.plan;
-  if (s_.base_T_mask) {
-    scene_.base_T_mask = *s_.base_T_mask;
-    // One view and the taught mask give a first flange_T_camera (eq. 18).
-    scene_.flange_T_camera = state_.start.inverse() * *s_.base_T_mask * single_->mask_T_camera;
-    if (!s_.force_plan_kind) plan_options_.kind = core::PlanOptions::Kind::kTranslations;
-  } else {
-    scene_.flange_T_camera = s_.flange_T_camera_guess;
-    scene_.base_T_mask = state_.start * s_.flange_T_camera_guess * single_->mask_T_camera.inverse();
-    if (!s_.force_plan_kind) plan_options_.kind = core::PlanOptions::Kind::kTilted;
+  if (plan_options_.adaptive && s_.setup == core::Setup::kEyeToHand) {
+    return Stop{OutcomeStatus::kPlanRefused, "the adaptive plan is not available with setup = eye_to_hand (translations or tilted)"};
   }
+  scene_.setup = s_.setup;
+  start_scene();
+  if (!s_.force_plan_kind) plan_options_.kind = s_.base_T_mask ? core::PlanOptions::Kind::kTranslations : core::PlanOptions::Kind::kTilted;
   const core::Plan plan = core::plan_views(scene_, s_.limits, plan_options_);
   const int fixed_views = static_cast<int>(plan.base_T_flange.size());
   views_.emplace(plan, plan_options_, s_.target_rotation_deg, s_.target_translation_m, s_.min_views);

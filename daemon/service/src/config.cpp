@@ -359,7 +359,16 @@ void read_procedure(const Section& s) {
   proc.number("target_translation_m", c.procedure.target_translation_m, 0.0, 0.1);
   proc.number("max_reprojection_rms_px", c.procedure.max_reprojection_rms_px, 0.01, 100.0);
   proc.number("max_leave_one_out_sigma", c.procedure.max_leave_one_out_sigma, 0.0, 1000.0);
-  if (auto g = proc.pose("flange_T_camera_guess")) c.procedure.flange_T_camera_guess = *g;
+  // The camera mount's guess, for planning: flange_T_camera_guess, or base_T_camera_guess in
+  // eye_to_hand (the other key is refused by name).
+  const std::string guess = core::camera_mount_name(c.setup) + "_guess";
+  const std::string other_guess =
+      core::camera_mount_name(c.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand) + "_guess";
+  if (proc.get(other_guess)) proc.fail(other_guess, "", "not a key with setup = \"" + core::to_string(c.setup) + "\": the guess is procedure." + guess);
+  if (auto g = proc.pose(guess)) c.procedure.flange_T_camera_guess = *g;
+  if (plan == "adaptive" && c.setup == core::Setup::kEyeToHand) {
+    proc.fail("plan", "\"adaptive\"", "not available with setup = \"eye_to_hand\" yet (auto, translations or tilted)");
+  }
   const char* const given_keys[3] = {"flange_t_camera_x_m", "flange_t_camera_y_m", "flange_t_camera_z_m"};
   for (std::size_t i = 0; i < 3; ++i) c.procedure.flange_t_camera_given_m[i] = proc.number(given_keys[i], -2.0, 2.0);
   proc.finish();

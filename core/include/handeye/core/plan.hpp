@@ -11,6 +11,13 @@
 //  - kTilted: views orbiting the mask centre at the start distance, tilted by tilt_deg in several
 //    azimuths, looking at the mask centre, with the start pose's spin about the viewing axis.
 //
+// Eye-to-hand (PlanScene::setup): the camera is fixed and the flange carries the mask, so the same
+// plans move the mask instead: kTranslations moves the flange (its orientation kept) along the
+// fixed camera's axes; kTilted turns the mask about its own centre by tilt_deg about axes across
+// the line of sight (the same views relative to the camera, at the same distance); the restricted
+// plans move along, and turn about base z through, the mask centre the same way. Every limit is
+// checked on the flange poses these give, and the visibility on the mask the flange carries.
+//
 // Arms with restricted rotation (PlanLimits::rotation, configured as limits.rotation): a gantry
 // that only translates (kNone) or a SCARA / 4-axis arm that also turns about the base's vertical
 // axis (kAboutBaseZ). check_view_pose refuses any pose whose orientation differs from the start's
@@ -47,9 +54,13 @@ struct PlanLimits {
 };
 
 struct PlanScene {
+  /// eye_in_hand: the two mounts below are flange_T_camera and base_T_mask; eye_to_hand:
+  /// base_T_camera and flange_T_mask (setup.hpp), and the flange carries the mask in front of the
+  /// fixed camera.
+  Setup setup = Setup::kEyeInHand;
   Pose start_base_T_flange = Pose::Identity();
-  Pose flange_T_camera = Pose::Identity();  ///< current estimate
-  Pose base_T_mask = Pose::Identity();      ///< current estimate
+  Pose flange_T_camera = Pose::Identity();  ///< current estimate of the camera's mount
+  Pose base_T_mask = Pose::Identity();      ///< current estimate of the mask's mount
   CameraModel camera;
   int image_width_px = 0;
   int image_height_px = 0;
@@ -73,6 +84,11 @@ struct PoseCheck {
   bool ok = false;
   std::string reason;  ///< why not, naming the limit or the point
 };
+
+/// Where the scene puts the mask in the camera with the flange at base_T_flange:
+/// eye_in_hand inv(base_T_flange * flange_T_camera) * base_T_mask, eye_to_hand
+/// inv(base_T_camera) * base_T_flange * flange_T_mask.
+Pose predicted_camera_T_mask(const PlanScene& scene, const Pose& base_T_flange);
 
 /// Checks one flange pose against the limits and the mask's predicted visibility.
 PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, const PlanLimits& limits,

@@ -96,6 +96,7 @@ procedure::ProcedureSettings Service::procedure_settings() const {
   s.image_width_px = config_.camera.width_px;
   s.image_height_px = config_.camera.height_px;
   s.mask = config_.mask;
+  s.setup = config_.setup;
   s.base_T_mask = config_.base_T_mask;
   s.flange_T_camera_guess = config_.procedure.flange_T_camera_guess;
   s.flange_t_camera_given_m = config_.procedure.flange_t_camera_given_m;

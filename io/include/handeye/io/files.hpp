@@ -13,6 +13,7 @@
 
 #include "handeye/core/camera.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/core/setup.hpp"
 
 namespace handeye::io {
 
@@ -116,11 +117,14 @@ std::string utc_now(const char* strftime_format);
 std::string read_file(const std::filesystem::path& path);
 
 /// Ground truth of a simulated cell, "handeye-truth/1".
+/// Key `setup` (absent: eye_in_hand); in eye_to_hand the mounts are written and read as
+/// base_T_camera and flange_T_mask (setup.hpp), held in the two fields below.
 struct Truth {
-  core::Pose flange_T_camera = core::Pose::Identity();
-  core::Pose base_T_mask = core::Pose::Identity();
+  core::Pose flange_T_camera = core::Pose::Identity();  ///< the camera's mount
+  core::Pose base_T_mask = core::Pose::Identity();      ///< the mask's mount
   core::CameraModel camera;
   double pixel_noise_px = 0.0;
+  core::Setup setup = core::Setup::kEyeInHand;
 };
 std::string truth_to_json(const Truth& truth);
 Truth parse_truth(const std::string& text, const std::filesystem::path& file);

@@ -46,6 +46,9 @@
 namespace handeye::procedure {
 
 struct ProcedureSettings {
+  /// eye_in_hand, or eye_to_hand: then base_T_mask below holds the taught flange_T_mask and
+  /// flange_T_camera_guess the base_T_camera guess (setup.hpp's mounts).
+  core::Setup setup = core::Setup::kEyeInHand;
   core::CameraModel camera;             ///< intrinsics guess (principal point held, f estimated)
   int image_width_px = 0;
   int image_height_px = 0;

@@ -79,6 +79,8 @@ struct ProcedureConfig {
   double target_translation_m = 0.0;
   double max_reprojection_rms_px = 3.0;
   double max_leave_one_out_sigma = 3.0;
+  /// procedure.flange_T_camera_guess (procedure.base_T_camera_guess in eye_to_hand): the camera
+  /// mount's guess, for planning with the mask not taught.
   core::Pose flange_T_camera_guess = core::Pose::Identity();
   /// procedure.flange_t_camera_x_m, _y_m, _z_m: flange_T_camera's translation components held at
   /// these values where the views cannot determine them (limits.rotation "none" or "about_z" with
