@@ -27,13 +27,16 @@ namespace {
 // An in-process camera that renders what the simulated robot's camera sees right now.
 class RenderedCamera final : public camera::Camera {
  public:
+  /// X, Z: the camera's and the mask's mounts (eye_to_hand: base_T_camera, flange_T_mask).
   RenderedCamera(const sim::SimRobot& robot, core::Pose flange_T_camera, core::Pose base_T_mask,
-                 sim::RenderSettings settings)
-      : robot_(robot), X_(flange_T_camera), Z_(base_T_mask), settings_(std::move(settings)) {}
+                 sim::RenderSettings settings, core::Setup setup = core::Setup::kEyeInHand)
+      : robot_(robot), X_(flange_T_camera), Z_(base_T_mask), settings_(std::move(settings)), setup_(setup) {}
   std::string device() const override { return "sim-render"; }
   vision::Image grab(std::int64_t not_before_ns, std::chrono::milliseconds) override {
     const std::int64_t now = camera::system_now_ns();
-    const core::Pose camera_T_mask = (robot_.true_base_T_flange() * X_).inverse() * Z_;
+    const core::Pose flange = robot_.true_base_T_flange();
+    const core::Pose camera_T_mask = setup_ == core::Setup::kEyeToHand ? core::Pose(X_.inverse() * flange * Z_)
+                                                                       : core::Pose((flange * X_).inverse() * Z_);
     settings_.seed++;
     vision::Image img = sim::render_mask(settings_, camera_T_mask).image;
     img.timestamp_ns = std::max(now, not_before_ns);
@@ -46,20 +49,37 @@ class RenderedCamera final : public camera::Camera {
   const sim::SimRobot& robot_;
   core::Pose X_, Z_;
   sim::RenderSettings settings_;
+  core::Setup setup_;
 };
 
 struct Cell {
+  core::Setup setup = core::Setup::kEyeInHand;  ///< eye_to_hand: the mounts below are base_T_camera, flange_T_mask
   core::Pose flange_T_camera = core::make_pose(
       core::euler_to_matrix(Eigen::Vector3d(91.0, 2.0, -1.5) * M_PI / 180, core::kIntrinsicZYX), {0.035, -0.02, 0.075});
   core::Pose base_T_mask = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, 0.2),
                                            {0.5, 0.05, 0.0});
   vision::MaskSpec mask{vision::MaskType::kModifiedCircleGrid, 7, 9, 0.02, 0.008, 0.013, vision::Polarity::kAuto};
   core::Pose start_flange() const {
+    if (setup == core::Setup::kEyeToHand) {  // the mask 0.35 m in front of the camera, seen as below
+      return flange_T_camera * core::make_pose(Eigen::Matrix3d::Identity(), {-0.08, -0.06, 0.35}) * base_T_mask.inverse();
+    }
     const Eigen::Vector3d centre = base_T_mask * Eigen::Vector3d(0.08, 0.06, 0);
     const core::Pose base_T_camera = core::make_pose(base_T_mask.linear(), centre - 0.35 * base_T_mask.linear().col(2));
     return base_T_camera * flange_T_camera.inverse();
   }
 };
+
+// The eye-to-hand cell: a camera fixed 0.85 m up looking down, the mask on the flange 45 mm out,
+// its face turned away from the flange (as handeye-sim --setup eye_to_hand builds it).
+Cell eye_to_hand_cell() {
+  Cell c;
+  c.setup = core::Setup::kEyeToHand;
+  c.flange_T_camera = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, 0.25) *
+                                          core::axis_rotation(core::Axis::kY, 3.0 * M_PI / 180),
+                                      {0.55, 0.05, 0.85});
+  c.base_T_mask = core::make_pose(core::axis_rotation(core::Axis::kX, M_PI) * core::axis_rotation(core::Axis::kZ, -0.4), {0.012, -0.018, 0.045});
+  return c;
+}
 
 sim::RenderSettings render_settings(const Cell& cell) {
   sim::RenderSettings r;
@@ -74,6 +94,7 @@ sim::RenderSettings render_settings(const Cell& cell) {
 
 procedure::ProcedureSettings settings_for(const Cell& cell, bool taught) {
   procedure::ProcedureSettings s;
+  s.setup = cell.setup;
   s.camera.focal_length_px = 980.0;  // a guess 2 % off
   s.camera.principal_point_px = {511.5, 383.5};
   s.image_width_px = 1024;
@@ -135,7 +156,7 @@ struct Rig {
     rc.map.heartbeat_stale_ms = 5000;
     robot = std::make_unique<modbus::ModbusRobot>(rc);
     robot->start();
-    camera = std::make_unique<RenderedCamera>(*sim, cell.flange_T_camera, cell.base_T_mask, render_settings(cell));
+    camera = std::make_unique<RenderedCamera>(*sim, cell.flange_T_camera, cell.base_T_mask, render_settings(cell), cell.setup);
     (void)eventually([&] { return robot->status().state == robot::LinkState::kReady; });  // asserted by each test
   }
   ~Rig() {
@@ -752,3 +773,95 @@ TEST(Procedure, AboutZWithTheMaskUnknownHoldsTheGivenHeightAndSaysSo) {
   EXPECT_LT(core::rotation_error_deg(r.flange_T_camera, rig.cell.flange_T_camera), 0.1);
 }
 
+
+// Eye-to-hand (issue 13): the flange carries the mask in front of the fixed camera. Every planned
+// view must show the whole mask to the renderer (the planner's prediction checked against an
+// independent projection), every commanded pose keeps the limits, and an abort stops the robot.
+namespace {
+
+procedure::Outcome run_eye_to_hand(Rig& rig, const procedure::ProcedureSettings& s) {
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
+  std::atomic<bool> abort{false};
+  return proc.run(abort);
+}
+
+void expect_every_planned_view_seen(const procedure::Outcome& out, const procedure::ProcedureSettings& s) {
+  EXPECT_EQ(out.recording.setup, core::Setup::kEyeToHand);
+  ASSERT_TRUE(out.recording.plan.has_value());
+  EXPECT_GE(out.recording.plan->base_T_flange.size(), static_cast<std::size_t>(s.min_views));
+  EXPECT_EQ(out.recording.views.size(), out.recording.plan->base_T_flange.size()) << out.message;
+  EXPECT_TRUE(out.recording.refused.empty()) << (out.recording.refused.empty() ? "" : out.recording.refused.front().reason);
+  for (const auto& v : out.recording.views) {
+    ASSERT_TRUE(v.points.has_value());
+    EXPECT_EQ(v.points->size(), static_cast<std::size_t>(s.mask.rows * s.mask.cols));  // the whole mask detected
+  }
+}
+
+}  // namespace
+
+TEST(EyeToHandProcedure, TaughtMaskTranslationsMoveTheMaskInFrontOfTheCameraWithinTheLimits) {
+  Rig rig{eye_to_hand_cell()};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  const auto s = settings_for(rig.cell, true);
+  const procedure::Outcome out = run_eye_to_hand(rig, s);
+  EXPECT_NE(out.status, procedure::OutcomeStatus::kRobotFault) << out.message;
+  EXPECT_NE(out.status, procedure::OutcomeStatus::kPlanRefused) << out.message;
+  EXPECT_EQ(out.recording.plan->kind, "translations");
+  expect_every_planned_view_seen(out, s);
+  // The translation plan never turns the flange: every view's orientation is the start's.
+  for (const auto& v : out.recording.views) EXPECT_LT(core::rotation_error_deg(v.base_T_flange, rig.cell.start_flange()), 0.05);
+  expect_commands_within_limits(rig, s);
+  EXPECT_LT(core::translation_error_m(rig.sim->true_base_T_flange(), rig.cell.start_flange()), 1e-3);
+}
+
+TEST(EyeToHandProcedure, UnknownMaskTiltsTheMaskWithinTheRotationLimit) {
+  Rig rig{eye_to_hand_cell()};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  auto s = settings_for(rig.cell, false);
+  const procedure::Outcome out = run_eye_to_hand(rig, s);
+  EXPECT_NE(out.status, procedure::OutcomeStatus::kRobotFault) << out.message;
+  EXPECT_NE(out.status, procedure::OutcomeStatus::kPlanRefused) << out.message;
+  EXPECT_EQ(out.recording.plan->kind, "tilted");
+  expect_every_planned_view_seen(out, s);
+  double largest_turn = 0;
+  for (const auto& v : out.recording.views) largest_turn = std::max(largest_turn, core::rotation_error_deg(v.base_T_flange, rig.cell.start_flange()));
+  EXPECT_GT(largest_turn, 0.5 * s.plan.tilt_deg);  // the mask was tilted, not only moved
+  expect_commands_within_limits(rig, s);
+}
+
+TEST(EyeToHandProcedure, AbortDuringAMoveStopsTheRobot) {
+  Rig rig{eye_to_hand_cell()};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  auto s = settings_for(rig.cell, true);
+  rig.sim->set_speed_factor(0.001);
+  s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
+  std::atomic<bool> abort{false};
+  std::thread trigger([&] {
+    (void)eventually([&] { return rig.sim->moving(); });
+    abort = true;
+  });
+  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
+  const procedure::Outcome out = proc.run(abort);
+  trigger.join();
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kAborted) << out.message;
+  int moves = 0, stops = 0;
+  for (const auto& c : rig.sim->commands()) {
+    moves += c.kind == sim::CommandRecord::Kind::kMove;
+    stops += c.kind == sim::CommandRecord::Kind::kStop;
+  }
+  EXPECT_EQ(moves, 1);
+  EXPECT_EQ(stops, 1);
+  EXPECT_TRUE(eventually([&] { return !rig.sim->moving(); })) << "the stop did not take effect";
+  expect_commands_within_limits(rig, s);
+}
+
+TEST(EyeToHandProcedure, TheAdaptivePlanIsRefusedBeforeAnyMotion) {
+  Rig rig{eye_to_hand_cell()};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  auto s = settings_for(rig.cell, true);
+  s.plan.adaptive = true;
+  const procedure::Outcome out = run_eye_to_hand(rig, s);
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kPlanRefused) << out.message;
+  EXPECT_NE(out.message.find("eye_to_hand"), std::string::npos) << out.message;
+  for (const auto& c : rig.sim->commands()) EXPECT_NE(c.kind, sim::CommandRecord::Kind::kMove);
+}
