@@ -175,11 +175,6 @@ std::vector<Pose> tilted_candidates(const PlanScene& scene, const PlanOptions& o
 
 }  // namespace
 
-Pose predicted_camera_T_mask(const PlanScene& scene, const Pose& base_T_flange) {
-  if (eye_to_hand(scene)) return scene.flange_T_camera.inverse() * base_T_flange * scene.base_T_mask;
-  return (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
-}
-
 PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, const PlanLimits& limits,
                           double margin_px) {
   PoseCheck c;
@@ -213,7 +208,7 @@ PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, con
                to_string(limits.rotation) + "\" allows from the start pose";
     return c;
   }
-  const Pose camera_T_mask = predicted_camera_T_mask(scene, base_T_flange);
+  const Pose camera_T_mask = camera_T_mask_of(scene.setup, base_T_flange, scene.flange_T_camera, scene.base_T_mask);
   for (int r = 0; r < scene.mask.rows; ++r) {
     for (int col = 0; col < scene.mask.cols; ++col) {
       const Eigen::Vector3d p = camera_T_mask * scene.mask.point_m(r, col);

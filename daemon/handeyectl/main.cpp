@@ -85,6 +85,8 @@ struct OfflineCommands {
     m->add_option("--views", sim.views, "Number of views")->check(CLI::Range(1, 1000));
     m->add_option("--spin", sim.camera_spin_deg, "Camera spin about its axis at the start pose (deg)");
     m->add_option("--seed", sim.seed, "Random seed");
+    m->add_option("--setup", sim.setup, "eye_in_hand (camera on the flange) or eye_to_hand (camera fixed, mask on the flange)")
+        ->check(CLI::IsMember({"eye_in_hand", "eye_to_hand"}));
   }
 
   void add_detect(CLI::App& app) {

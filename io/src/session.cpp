@@ -951,6 +951,7 @@ StoredResult parse_result(const std::string& text, const std::string& file) {
 
 core::StoredModel stored_model(const StoredResult& r) {
   core::StoredModel m;
+  m.setup = r.setup;
   m.flange_T_camera = r.flange_T_camera;
   m.base_T_mask = r.base_T_mask;
   m.mask_pose_estimated = r.mask_pose_estimated;

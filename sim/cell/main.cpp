@@ -149,8 +149,7 @@ struct Cell {
   core::Pose start_base_T_flange;
   /// What the camera sees with the flange at base_T_flange.
   [[nodiscard]] core::Pose camera_T_mask(const core::Pose& base_T_flange) const {
-    if (setup == core::Setup::kEyeToHand) return flange_T_camera.inverse() * base_T_flange * base_T_mask;
-    return (base_T_flange * flange_T_camera).inverse() * base_T_mask;
+    return core::camera_T_mask_of(setup, base_T_flange, flange_T_camera, base_T_mask);
   }
 };
 

@@ -262,3 +262,46 @@ TEST(HandeyectlProgram, AnImageNamingAFifoIsRefusedWithoutHanging) {
   EXPECT_NE(out.find("views[0].image: " + (dir / "frame.png").string() + " is a FIFO, not a regular file"), std::string::npos) << out;
   std::filesystem::remove_all(dir);
 }
+
+// handeyectl simulate --setup eye_to_hand writes an eye_to_hand session and truth; solve reads it
+// and the result names base_T_camera and flange_T_mask, within its stddevs of the truth.
+TEST(SolveCommand, EyeToHandSimulatedSessionSolvesWithinItsUncertainty) {
+  for (const std::string plan : {"translations", "tilted"}) {
+    const auto dir = fresh_dir("solve_e2h_" + plan);
+    cli::SimulateArgs sim;
+    sim.directory = dir;
+    sim.plan = plan;
+    sim.setup = "eye_to_hand";
+    sim.pixel_noise_px = 0.3;
+    sim.seed = 23;
+    std::ostringstream out, err;
+    ASSERT_EQ(cli::run_simulate(sim, out, err), 0) << err.str();
+    const json session = json::parse(io::read_file(dir / "session.json"));
+    EXPECT_EQ(session["setup"], "eye_to_hand");
+    EXPECT_EQ(session["mask"].contains("flange_T_mask"), plan == "translations");
+    cli::SolveArgs args;
+    args.session = dir;
+    args.output = dir / "result.json";
+    std::ostringstream rout, rerr;
+    ASSERT_EQ(cli::run_solve(args, rout, rerr), 0) << rerr.str();
+    const json r = json::parse(rout.str());
+    EXPECT_EQ(r["setup"], "eye_to_hand");
+    ASSERT_TRUE(r.contains("base_T_camera"));
+    EXPECT_FALSE(r.contains("flange_T_camera"));
+    const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
+    EXPECT_EQ(truth.setup, core::Setup::kEyeToHand);
+    for (int i = 0; i < 3; ++i) {
+      const double est = r["base_T_camera"]["translation_m"][i];
+      const double sd = r["stddev"]["translation_m"][i];
+      EXPECT_GT(sd, 0.0);
+      EXPECT_LT(std::abs(est - truth.flange_T_camera.translation()[i]), 4 * sd) << plan << " axis " << i;
+    }
+    EXPECT_EQ(r["flange_T_mask"]["estimated"].get<bool>(), plan == "tilted");
+    // --truth compares the same mount: its table is titled base_T_camera.
+    args.truth = dir / "truth.json";
+    std::ostringstream tout, terr;
+    ASSERT_EQ(cli::run_solve(args, tout, terr), 0) << terr.str();
+    EXPECT_NE(terr.str().find("base_T_camera"), std::string::npos) << terr.str();
+    std::filesystem::remove_all(dir);
+  }
+}

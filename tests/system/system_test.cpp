@@ -202,14 +202,19 @@ core::Pose pose_of(const json& p) {
 bool wait_for_log(const fs::path& log, const std::string& text);  // below, with the TCP helpers
 
 // The whole procedure through the processes; checks the result and what the robot was told.
-void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false) {
-  const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
+// eye_to_hand: a fixed camera, the mask on the flange (handeye-sim --setup); the files name the
+// mounts base_T_camera and flange_T_mask.
+void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, core::Setup setup = core::Setup::kEyeInHand) {
+  const bool to_hand = setup == core::Setup::kEyeToHand;
+  const std::string camera_key = core::camera_mount_name(setup), mask_key = core::mask_mount_name(setup);
+  const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : "") + (to_hand ? "_e2h" : ""));
   std::vector<std::string> sim_args = {HANDEYE_SIM_PATH, "--port", "0", "--map",
                                        std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                                        "--truth", (dir / "truth.json").string(), "--daemon-config",
                                        (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
                                        "--lifetime", "240"};
   if (unknown_mask) sim_args.push_back("--unknown-mask");
+  if (to_hand) sim_args.insert(sim_args.end(), {"--setup", "eye_to_hand"});
   if (can_link) {
     for (const std::string a : {"--link", "can", "--can-socket"}) sim_args.push_back(a);
     sim_args.push_back((dir / "can.sock").string());
@@ -237,7 +242,9 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
 
   const json result = json::parse(io::read_file(dir / "state" / "result.json"));
   const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
-  const core::Pose X = pose_of(result["flange_T_camera"]);
+  EXPECT_EQ(result.value("setup", ""), core::to_string(setup));
+  EXPECT_EQ(truth.setup, setup);
+  const core::Pose X = pose_of(result[camera_key]);
   const double rot_err = core::rotation_error_deg(X, truth.flange_T_camera);
   const double tr_err = core::translation_error_m(X, truth.flange_T_camera);
   if (can_link) {
@@ -246,8 +253,8 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
     EXPECT_NE(io::read_file(dir / "handeyed.log").find("unix:" + (dir / "can.sock").string()), std::string::npos)
         << "the daemon's log does not name the CAN link";
   }
-  std::printf("%s%s mask: rotation error %.4f deg, translation error %.3f mm, %d views, RMS %.3f px\n",
-              can_link ? "CAN, " : "", unknown_mask ? "unknown" : "taught", rot_err, tr_err * 1e3, result["views_used"].get<int>(),
+  std::printf("%s%s%s mask: rotation error %.4f deg, translation error %.3f mm, %d views, RMS %.3f px\n",
+              to_hand ? "eye_to_hand, " : "", can_link ? "CAN, " : "", unknown_mask ? "unknown" : "taught", rot_err, tr_err * 1e3, result["views_used"].get<int>(),
               result["reprojection_rms_px"].get<double>());
   EXPECT_LT(rot_err, 0.05);
   EXPECT_LT(tr_err, 3e-4);
@@ -260,7 +267,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
     EXPECT_LE(std::abs(dt[i]), 4 * result["stddev"]["translation_m"][i].get<double>()) << "translation axis " << i;
     EXPECT_LE(std::abs(dw[i]), 4 * result["stddev"]["rotation_deg"][i].get<double>()) << "rotation axis " << i;
   }
-  EXPECT_EQ(result["base_T_mask"]["estimated"].get<bool>(), unknown_mask);
+  EXPECT_EQ(result[mask_key]["estimated"].get<bool>(), unknown_mask);
   // Leave-one-out stability was checked: one entry per used view, every one under the limit.
   const json& loo = result["validation"]["leave_one_out"];
   ASSERT_TRUE(loo.is_object()) << result.dump();
@@ -279,7 +286,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   const CmdRun replay = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + session_dir.string() + " 2>/dev/null'");
   ASSERT_EQ(replay.status, 0) << replay.out;
   const json replayed = json::parse(replay.out);
-  const core::Pose Xr = pose_of(replayed["flange_T_camera"]);
+  const core::Pose Xr = pose_of(replayed[camera_key]);
   EXPECT_LT(core::translation_error_m(Xr, X), 1e-9);
   EXPECT_LT(core::rotation_error_deg(Xr, X), 1e-7);
   EXPECT_EQ(replayed["views_used"], result["views_used"]);
@@ -295,7 +302,7 @@ void calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false
   io::write_file_atomic(session_dir / "images_only.json", images_only.dump(2));
   const CmdRun from_images = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + (session_dir / "images_only.json").string() + " 2>/dev/null'");
   ASSERT_EQ(from_images.status, 0) << from_images.out;
-  const core::Pose Xi = pose_of(json::parse(from_images.out)["flange_T_camera"]);
+  const core::Pose Xi = pose_of(json::parse(from_images.out)[camera_key]);
   EXPECT_LT(core::translation_error_m(Xi, X), 1e-9);
   EXPECT_LT(core::rotation_error_deg(Xi, X), 1e-7);
 
@@ -341,6 +348,11 @@ TEST(System, UnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, fals
 
 // The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).
 TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true); }
+
+// Eye-to-hand (issue 13): the camera fixed above the table, the mask carried by the flange.
+TEST(System, EyeToHandTaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, false, false, core::Setup::kEyeToHand); }
+TEST(System, EyeToHandTaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true, core::Setup::kEyeToHand); }
+TEST(System, EyeToHandUnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false, false, core::Setup::kEyeToHand); }
 
 TEST(System, InvalidConfigurationIsRefusedWithStatus78) {
   const fs::path dir = fresh_dir("badconfig");

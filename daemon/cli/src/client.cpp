@@ -284,8 +284,11 @@ std::string describe_line(const std::string& line) {
   if (ev == "done") {
     if (!j.value("ok", false)) return "calibration failed: " + j.value("error", std::string("?"));
     const auto& r = j["result"];
-    const Eigen::Vector3d t = io::pose_from_json(r["flange_T_camera"]).translation();
-    s << std::setprecision(3) << "calibration stored: flange_T_camera t = (" << t[0] * 1e3 << ", " << t[1] * 1e3 << ", "
+    // The camera's mount by the result's set-up (flange_T_camera, base_T_camera in eye_to_hand).
+    const auto setup = core::setup_from_string(r.value("setup", std::string("eye_in_hand")));
+    const std::string mount = core::camera_mount_name(setup.value_or(core::Setup::kEyeInHand));
+    const Eigen::Vector3d t = io::pose_from_json(r[mount]).translation();
+    s << std::setprecision(3) << "calibration stored: " << mount << " t = (" << t[0] * 1e3 << ", " << t[1] * 1e3 << ", "
       << t[2] * 1e3 << ") mm, reprojection RMS "
       << r["reprojection_rms_px"].get<double>() << " px, " << r["views_used"].get<int>() << " views";
     return s.str();
@@ -306,6 +309,11 @@ int run_compare(const std::filesystem::path& result, const std::filesystem::path
     err << "handeyectl compare: " << e.what() << "\n";
     return 65;
   }
+  if (r.setup != t.setup) {
+    err << "handeyectl compare: " << result.string() << " is " << core::to_string(r.setup) << ", " << truth_file.string() << " "
+        << core::to_string(t.setup) << ": not the same cell\n";
+    return 65;
+  }
   try {
     const core::Pose& X = r.flange_T_camera;
     const Eigen::Vector3d sdt = r.stddev.translation_m;
@@ -314,7 +322,9 @@ int run_compare(const std::filesystem::path& result, const std::filesystem::path
     const Eigen::Vector3d w =
         core::matrix_to_rotation_vector(X.linear() * t.flange_T_camera.linear().transpose()) * 180.0 / M_PI;
     std::ostringstream s;
-    s << std::fixed << "flange_T_camera        estimated        truth        error      3-sigma\n";
+    std::string title = core::camera_mount_name(r.setup);
+    title.resize(23, ' ');
+    s << std::fixed << title << "estimated        truth        error      3-sigma\n";
     const char* axis = "xyz";
     bool inside = true;
     for (int i = 0; i < 3; ++i) {

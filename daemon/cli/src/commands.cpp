@@ -23,7 +23,14 @@ void print_comparison(const core::CalibrationResult& r, const io::Truth& t, std:
                                                             t.flange_T_camera.linear().transpose()) * 180.0 / M_PI;
   std::ostringstream s;
   s << std::fixed;
-  s << "flange_T_camera            estimated                     truth                         error        3-sigma\n";
+  if (r.setup != t.setup) {
+    s << "the result is " << core::to_string(r.setup) << ", the truth " << core::to_string(t.setup) << ": not compared\n";
+    err << s.str();
+    return;
+  }
+  std::string title = core::camera_mount_name(r.setup);
+  title.resize(27, ' ');
+  s << title << "estimated                     truth                         error        3-sigma\n";
   const Eigen::Vector3d te = r.flange_T_camera.translation(), tt = t.flange_T_camera.translation();
   const char* axis[3] = {"x", "y", "z"};
   for (int i = 0; i < 3; ++i) {
@@ -128,7 +135,13 @@ int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
 }
 
 int run_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err) {
-  core::SyntheticSceneOptions o;
+  const auto setup = core::setup_from_string(args.setup);
+  if (!setup) {
+    err << "handeyectl simulate: --setup: unknown setup \"" << args.setup << "\" (eye_in_hand or eye_to_hand)\n";
+    return kExitUsage;
+  }
+  // eye_to_hand: a camera fixed above the table, the mask on the flange (core/synthetic.hpp).
+  core::SyntheticSceneOptions o = *setup == core::Setup::kEyeToHand ? core::SyntheticSceneOptions::eye_to_hand() : core::SyntheticSceneOptions{};
   if (args.plan == "translations") {
     o.plan = core::SyntheticSceneOptions::Plan::kTranslations;
     o.mask_pose_taught = true;
@@ -149,6 +162,7 @@ int run_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err)
   o.seed = args.seed;
   const core::SyntheticScene scene = core::make_synthetic_scene(o);
   io::Session s;
+  s.setup = o.setup;
   s.file = args.directory / "session.json";
   s.image_width_px = o.image_width_px;
   s.image_height_px = o.image_height_px;
@@ -157,7 +171,7 @@ int run_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err)
   s.mask.type = core::MaskType::kDotGrid;
   s.base_T_mask = scene.problem.base_T_mask;
   s.views = io::recorded_views(scene.problem.views);
-  io::Truth t{scene.true_flange_T_camera, scene.true_base_T_mask, scene.true_camera, o.pixel_noise_px};
+  io::Truth t{scene.true_flange_T_camera, scene.true_base_T_mask, scene.true_camera, o.pixel_noise_px, o.setup};
   try {
     std::filesystem::create_directories(args.directory);
     io::write_file_atomic(s.file, io::session_to_json(s));
@@ -167,7 +181,7 @@ int run_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err)
     return kExitCantCreate;
   }
   out << "wrote " << s.file.string() << " (" << s.views.size() << " views, plan " << args.plan << ", noise "
-      << args.pixel_noise_px << " px) and " << (args.directory / "truth.json").string() << "\n";
+      << args.pixel_noise_px << " px, " << core::to_string(o.setup) << ") and " << (args.directory / "truth.json").string() << "\n";
   return kExitOk;
 }
 

@@ -85,11 +85,6 @@ struct PoseCheck {
   std::string reason;  ///< why not, naming the limit or the point
 };
 
-/// Where the scene puts the mask in the camera with the flange at base_T_flange:
-/// eye_in_hand inv(base_T_flange * flange_T_camera) * base_T_mask, eye_to_hand
-/// inv(base_T_camera) * base_T_flange * flange_T_mask.
-Pose predicted_camera_T_mask(const PlanScene& scene, const Pose& base_T_flange);
-
 /// Checks one flange pose against the limits and the mask's predicted visibility.
 PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, const PlanLimits& limits,
                           double margin_px);

@@ -84,6 +84,7 @@ int run_report(const ReportArgs& args, std::ostream& out, std::ostream& err);
 struct SimulateArgs {
   std::filesystem::path directory;      ///< written: session.json and truth.json
   std::string plan = "translations";    ///< "translations" (taught mask) or "tilted" (unknown mask)
+  std::string setup = "eye_in_hand";    ///< or "eye_to_hand": a fixed camera, the mask on the flange
   double pixel_noise_px = 0.3;
   int views = 15;
   double camera_spin_deg = 0.0;
