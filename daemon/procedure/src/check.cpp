@@ -12,6 +12,7 @@ namespace {
 
 core::PlanScene scene_at(const core::Pose& start, const ProcedureSettings& s, const core::StoredModel& model) {
   core::PlanScene scene;
+  scene.setup = model.setup;
   scene.start_base_T_flange = start;
   scene.flange_T_camera = model.flange_T_camera;
   scene.base_T_mask = model.base_T_mask;

@@ -43,7 +43,7 @@ void compute_pictures(Page& p) {
     pic.session_index = static_cast<int>(k);
     if (const auto it = rejected.find(pic.session_index); it != rejected.end()) pic.rejected = it->second;
     if (const auto it = problem_index.find(pic.session_index); it != problem_index.end()) {
-      pic.residuals = view_residuals(p.sp->problem.views[it->second], s.mask, p.r.flange_T_camera, p.r.base_T_mask, camera);
+      pic.residuals = view_residuals(p.sp->problem.views[it->second], s.mask, p.r.flange_T_camera, p.r.base_T_mask, camera, p.r.setup);
     }
     if (const auto image = view_image(p, k, pic.image_problem)) {
       try {

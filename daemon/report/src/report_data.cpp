@@ -44,8 +44,8 @@ std::vector<ConvergenceStep> convergence(const core::CalibrationProblem& problem
 }
 
 ViewResiduals view_residuals(const core::View& view, const core::MaskSpec& mask, const core::Pose& flange_T_camera,
-                             const core::Pose& base_T_mask, const core::CameraModel& camera) {
-  const core::Pose camera_T_mask = (view.base_T_flange * flange_T_camera).inverse() * base_T_mask;
+                             const core::Pose& base_T_mask, const core::CameraModel& camera, core::Setup setup) {
+  const core::Pose camera_T_mask = core::camera_T_mask_of(setup, view.base_T_flange, flange_T_camera, base_T_mask);
   ViewResiduals out;
   double sum = 0.0;
   for (const core::PointObservation& p : view.points) {

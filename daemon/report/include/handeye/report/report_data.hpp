@@ -52,7 +52,8 @@ struct ViewResiduals {
   int behind_camera = 0;              ///< points the result puts behind the camera (not in `points`)
 };
 
+/// flange_T_camera, base_T_mask: the two mounts of `setup` (base_T_camera, flange_T_mask in eye_to_hand).
 ViewResiduals view_residuals(const core::View& view, const core::MaskSpec& mask, const core::Pose& flange_T_camera,
-                             const core::Pose& base_T_mask, const core::CameraModel& camera);
+                             const core::Pose& base_T_mask, const core::CameraModel& camera, core::Setup setup = core::Setup::kEyeInHand);
 
 }  // namespace handeye::report
