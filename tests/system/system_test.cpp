@@ -211,23 +211,29 @@ void add_procedure_lines(const fs::path& config, const std::string& lines) {
 }
 
 // The whole procedure through the processes; checks the result and what the robot was told.
+// eye_to_hand: a fixed camera, the mask on the flange (handeye-sim --setup); the files name the
+// mounts base_T_camera and flange_T_mask.
 // procedure_lines: added to the configuration's [procedure] (none: the default plan, auto, which
-// is the adaptive plan). Returns the views the stored result used and its largest stddevs (views
-// 0 on a failure).
+// is the adaptive plan in eye_in_hand and the fixed plan in eye_to_hand). Returns the views the
+// stored result used and its largest stddevs (views 0 on a failure).
 struct CellRun {
   int views = 0;
   double stddev_deg = 0.0, stddev_m = 0.0;
 };
-CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, const std::string& procedure_lines = "") {
+CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = false, core::Setup setup = core::Setup::kEyeInHand,
+                       const std::string& procedure_lines = "") {
   CellRun out;
   [&] {
-  const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : ""));
+  const bool to_hand = setup == core::Setup::kEyeToHand;
+  const std::string camera_key = core::camera_mount_name(setup), mask_key = core::mask_mount_name(setup);
+  const fs::path dir = fresh_dir(std::string(unknown_mask ? "unknown" : "taught") + (can_link ? "_can" : "") + (to_hand ? "_e2h" : ""));
   std::vector<std::string> sim_args = {HANDEYE_SIM_PATH, "--port", "0", "--map",
                                        std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                                        "--truth", (dir / "truth.json").string(), "--daemon-config",
                                        (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
                                        "--lifetime", "240"};
   if (unknown_mask) sim_args.push_back("--unknown-mask");
+  if (to_hand) sim_args.insert(sim_args.end(), {"--setup", "eye_to_hand"});
   if (can_link) {
     for (const std::string a : {"--link", "can", "--can-socket"}) sim_args.push_back(a);
     sim_args.push_back((dir / "can.sock").string());
@@ -256,7 +262,9 @@ CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = fa
 
   const json result = json::parse(io::read_file(dir / "state" / "result.json"));
   const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
-  const core::Pose X = pose_of(result["flange_T_camera"]);
+  EXPECT_EQ(result.value("setup", ""), core::to_string(setup));
+  EXPECT_EQ(truth.setup, setup);
+  const core::Pose X = pose_of(result[camera_key]);
   const double rot_err = core::rotation_error_deg(X, truth.flange_T_camera);
   const double tr_err = core::translation_error_m(X, truth.flange_T_camera);
   if (can_link) {
@@ -265,8 +273,8 @@ CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = fa
     EXPECT_NE(io::read_file(dir / "handeyed.log").find("unix:" + (dir / "can.sock").string()), std::string::npos)
         << "the daemon's log does not name the CAN link";
   }
-  std::printf("%s%s mask: rotation error %.4f deg, translation error %.3f mm, %d views, RMS %.3f px\n",
-              can_link ? "CAN, " : "", unknown_mask ? "unknown" : "taught", rot_err, tr_err * 1e3, result["views_used"].get<int>(),
+  std::printf("%s%s%s mask: rotation error %.4f deg, translation error %.3f mm, %d views, RMS %.3f px\n",
+              to_hand ? "eye_to_hand, " : "", can_link ? "CAN, " : "", unknown_mask ? "unknown" : "taught", rot_err, tr_err * 1e3, result["views_used"].get<int>(),
               result["reprojection_rms_px"].get<double>());
   EXPECT_LT(rot_err, 0.05);
   EXPECT_LT(tr_err, 3e-4);
@@ -279,7 +287,7 @@ CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = fa
     EXPECT_LE(std::abs(dt[i]), 4 * result["stddev"]["translation_m"][i].get<double>()) << "translation axis " << i;
     EXPECT_LE(std::abs(dw[i]), 4 * result["stddev"]["rotation_deg"][i].get<double>()) << "rotation axis " << i;
   }
-  EXPECT_EQ(result["base_T_mask"]["estimated"].get<bool>(), unknown_mask);
+  EXPECT_EQ(result[mask_key]["estimated"].get<bool>(), unknown_mask);
   // Leave-one-out stability was checked: one entry per used view, every one under the limit.
   const json& loo = result["validation"]["leave_one_out"];
   ASSERT_TRUE(loo.is_object()) << result.dump();
@@ -298,7 +306,7 @@ CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = fa
   const CmdRun replay = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + session_dir.string() + " 2>/dev/null'");
   ASSERT_EQ(replay.status, 0) << replay.out;
   const json replayed = json::parse(replay.out);
-  const core::Pose Xr = pose_of(replayed["flange_T_camera"]);
+  const core::Pose Xr = pose_of(replayed[camera_key]);
   EXPECT_LT(core::translation_error_m(Xr, X), 1e-9);
   EXPECT_LT(core::rotation_error_deg(Xr, X), 1e-7);
   EXPECT_EQ(replayed["views_used"], result["views_used"]);
@@ -314,7 +322,7 @@ CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = fa
   io::write_file_atomic(session_dir / "images_only.json", images_only.dump(2));
   const CmdRun from_images = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + (session_dir / "images_only.json").string() + " 2>/dev/null'");
   ASSERT_EQ(from_images.status, 0) << from_images.out;
-  const core::Pose Xi = pose_of(json::parse(from_images.out)["flange_T_camera"]);
+  const core::Pose Xi = pose_of(json::parse(from_images.out)[camera_key]);
   EXPECT_LT(core::translation_error_m(Xi, X), 1e-9);
   EXPECT_LT(core::rotation_error_deg(Xi, X), 1e-7);
 
@@ -366,17 +374,20 @@ TEST(System, TaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, true
 
 TEST(System, UnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false); }
 
+// The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).
+TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true); }
+
 // Issue 16: views to a target through the processes (rendered images, the simulator's truth),
 // mask taught: the fixed plan's 18-view stddevs (plan = "fixed", no target) as the target, 5 %
 // above, and the adaptive plan's views to it (the target then set). Both runs check their result
 // against the truth (calibrate_cell); the adaptive plan must get there in at most half the views.
 TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
-  const CellRun fixed = calibrate_cell(false, false, false, "plan = \"fixed\"\n");
+  const CellRun fixed = calibrate_cell(false, false, false, core::Setup::kEyeInHand, "plan = \"fixed\"\n");
   ASSERT_GT(fixed.views, 0);
   char target[160];
   std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
                 1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
-  const CellRun adaptive = calibrate_cell(false, false, false, target);
+  const CellRun adaptive = calibrate_cell(false, false, false, core::Setup::kEyeInHand, target);
   std::printf("through handeye-sim: fixed %d views to %.4f deg, %.4f mm; adaptive %d views to 1.05 x those\n", fixed.views,
               fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views);
   ASSERT_GT(adaptive.views, 0);
@@ -386,8 +397,10 @@ TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
   EXPECT_LE(2 * adaptive.views, fixed.views);
 }
 
-// The same procedure with the robot on the CAN link (PiPER frames over the simulator's seam socket).
-TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true); }
+// Eye-to-hand (issue 13): the camera fixed above the table, the mask carried by the flange.
+TEST(System, EyeToHandTaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, false, false, core::Setup::kEyeToHand); }
+TEST(System, EyeToHandTaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true, core::Setup::kEyeToHand); }
+TEST(System, EyeToHandUnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false, false, core::Setup::kEyeToHand); }
 
 TEST(System, InvalidConfigurationIsRefusedWithStatus78) {
   const fs::path dir = fresh_dir("badconfig");

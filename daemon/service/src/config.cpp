@@ -194,6 +194,13 @@ class Table {
 // the values are given.
 void check_rotation_freedom(const std::string& fname, const Config& c) {
   if (c.base_T_mask || c.limits.plan.rotation == core::RotationFreedom::kFree) return;
+  if (c.setup == core::Setup::kEyeToHand) {
+    // The camera's mount is base_T_camera: the held values (procedure.flange_t_camera_*) are the
+    // eye-in-hand camera's; a restricted eye_to_hand cell needs the mask taught.
+    throw ConfigError(fname + ": limits.rotation = \"" + core::to_string(c.limits.plan.rotation) + "\" with setup = \"eye_to_hand\" "
+                      "and mask.flange_T_mask not taught: the views cannot determine the whole of base_T_camera and "
+                      "flange_T_mask; teach mask.flange_T_mask");
+  }
   const auto& g = c.procedure.flange_t_camera_given_m;
   if (c.limits.plan.rotation == core::RotationFreedom::kNone && !(g[0] && g[1] && g[2])) {
     throw ConfigError(fname + ": limits.rotation = \"none\" with mask.base_T_mask not taught: the camera's position on the "
@@ -292,7 +299,14 @@ void read_mask(const Section& s) {
   mask.number("pitch_m", c.mask.pitch_m, 1e-4, 10.0);
   mask.number("dot_diameter_m", c.mask.dot_diameter_m, 0.0, 10.0);
   mask.number("origin_dot_diameter_m", c.mask.origin_dot_diameter_m, 0.0, 10.0);
-  c.base_T_mask = mask.pose("base_T_mask");
+  // The taught mask pose is the mask's mount: base_T_mask, or flange_T_mask in eye_to_hand (the
+  // other key is refused by name).
+  const std::string mount = core::mask_mount_name(c.setup);
+  const std::string other = core::mask_mount_name(c.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand);
+  if (mask.get(other)) {
+    mask.fail(other, "", "not a key with setup = \"" + core::to_string(c.setup) + "\": the taught mask pose is mask." + mount);
+  }
+  c.base_T_mask = mask.pose(mount);
   mask.finish();
   if (c.mask.rows == 0 || c.mask.cols == 0 || c.mask.pitch_m == 0) throw ConfigError(fname + ": mask.rows, mask.cols, mask.pitch_m: required");
   try {
@@ -345,7 +359,16 @@ void read_procedure(const Section& s) {
   proc.number("target_translation_m", c.procedure.target_translation_m, 0.0, 0.1);
   proc.number("max_reprojection_rms_px", c.procedure.max_reprojection_rms_px, 0.01, 100.0);
   proc.number("max_leave_one_out_sigma", c.procedure.max_leave_one_out_sigma, 0.0, 1000.0);
-  if (auto g = proc.pose("flange_T_camera_guess")) c.procedure.flange_T_camera_guess = *g;
+  // The camera mount's guess, for planning: flange_T_camera_guess, or base_T_camera_guess in
+  // eye_to_hand (the other key is refused by name).
+  const std::string guess = core::camera_mount_name(c.setup) + "_guess";
+  const std::string other_guess =
+      core::camera_mount_name(c.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand) + "_guess";
+  if (proc.get(other_guess)) proc.fail(other_guess, "", "not a key with setup = \"" + core::to_string(c.setup) + "\": the guess is procedure." + guess);
+  if (auto g = proc.pose(guess)) c.procedure.flange_T_camera_guess = *g;
+  if (plan == "adaptive" && c.setup == core::Setup::kEyeToHand) {
+    proc.fail("plan", "\"adaptive\"", "not available with setup = \"eye_to_hand\" yet (auto, fixed, translations or tilted)");
+  }
   const char* const given_keys[3] = {"flange_t_camera_x_m", "flange_t_camera_y_m", "flange_t_camera_z_m"};
   for (std::size_t i = 0; i < 3; ++i) c.procedure.flange_t_camera_given_m[i] = proc.number(given_keys[i], -2.0, 2.0);
   proc.finish();
@@ -359,9 +382,10 @@ void read_procedure(const Section& s) {
   }
   c.procedure.plan.kind = plan == "tilted" ? core::PlanOptions::Kind::kTilted : core::PlanOptions::Kind::kTranslations;
   c.procedure.force_plan_kind = plan == "translations" || plan == "tilted";
-  // auto is the adaptive plan (it reaches the fixed plans' stddevs in fewer views: docs/benchmarks.md);
-  // its seed views' plan kind, and fixed's, follow the mask (core/next_view.hpp).
-  c.procedure.plan.adaptive = plan == "auto" || plan == "adaptive";
+  // auto is the adaptive plan (it reaches the fixed plans' stddevs in fewer views: docs/benchmarks.md)
+  // where it is built, eye_in_hand, and the fixed plan in eye_to_hand; the seed views' plan kind, and
+  // fixed's, follow the mask (core/next_view.hpp).
+  c.procedure.plan.adaptive = plan == "adaptive" || (plan == "auto" && c.setup == core::Setup::kEyeInHand);
 }
 
 void read_verify(const Section& s) {
@@ -477,6 +501,9 @@ Config parse_config(const std::string& text, const std::filesystem::path& file) 
   const std::filesystem::path base = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
   Table top(&root, "", fname);
   const Section sec{top, c, base, fname};
+  std::string setup = core::to_string(c.setup);  // top-level: where the camera is (before any table)
+  top.string("setup", setup, {"eye_in_hand", "eye_to_hand"});
+  c.setup = *core::setup_from_string(setup);
   read_robot(sec);
   read_camera(sec);
   read_mask(sec);

@@ -16,6 +16,7 @@
 #include "handeye/core/camera.hpp"
 #include "handeye/core/plan.hpp"
 #include "handeye/core/pose.hpp"
+#include "handeye/core/setup.hpp"
 #include "handeye/io/export.hpp"
 #include "handeye/robot/robot.hpp"
 #include "handeye/vision/mask.hpp"
@@ -78,6 +79,8 @@ struct ProcedureConfig {
   double target_translation_m = 0.0;
   double max_reprojection_rms_px = 3.0;
   double max_leave_one_out_sigma = 3.0;
+  /// procedure.flange_T_camera_guess (procedure.base_T_camera_guess in eye_to_hand): the camera
+  /// mount's guess, for planning with the mask not taught.
   core::Pose flange_T_camera_guess = core::Pose::Identity();
   /// procedure.flange_t_camera_x_m, _y_m, _z_m: flange_T_camera's translation components held at
   /// these values where the views cannot determine them (limits.rotation "none" or "about_z" with
@@ -132,9 +135,13 @@ struct ExportLimits {
 };
 
 struct Config {
+  /// Top-level `setup`: camera on the flange ("eye_in_hand", the default) or fixed in the cell
+  /// looking at a mask the flange carries ("eye_to_hand").
+  core::Setup setup = core::Setup::kEyeInHand;
   RobotConfig robot;
   CameraConfig camera;
   vision::MaskSpec mask;
+  /// The taught mask mount: mask.base_T_mask, or mask.flange_T_mask in eye_to_hand; absent: estimated.
   std::optional<core::Pose> base_T_mask;
   ProcedureConfig procedure;
   VerifyConfig verify;
