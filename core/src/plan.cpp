@@ -121,6 +121,23 @@ std::vector<Pose> about_base_z_candidates(const PlanScene& scene, const PlanOpti
   return out;
 }
 
+// The tilted plans' steps, in this order: the tilt at 1, 0.5 and 1.5 times tilt_deg, each in 8
+// azimuths (the 0.5 and 1.5 rings offset by half a step). One list for both set-ups' orbits.
+struct OrbitStep {
+  double tilt = 0.0;     ///< rad
+  double azimuth = 0.0;  ///< rad, about the line of sight
+};
+std::vector<OrbitStep> orbit_steps(double tilt_deg) {
+  constexpr int kAzimuths = 8;
+  std::vector<OrbitStep> out;
+  for (double tilt_scale : {1.0, 0.5, 1.5}) {
+    for (int a = 0; a < kAzimuths; ++a) {
+      out.push_back({tilt_deg * tilt_scale * kDeg, 2 * M_PI * (a + (tilt_scale == 1.0 ? 0.0 : 0.5)) / kAzimuths});
+    }
+  }
+  return out;
+}
+
 // kTilted, eye_to_hand: the mask the flange carries turned about its centre by the tilt about axes
 // across the line of sight from the fixed camera, in the same azimuths and tilt scales as the
 // eye-in-hand orbit (the same views relative to the camera).
@@ -129,17 +146,12 @@ std::vector<Pose> tilted_mask_candidates(const PlanScene& scene, const PlanOptio
   const Eigen::Vector3d sight = (centre - scene.flange_T_camera.translation()).normalized();  // camera to mask
   const Eigen::Vector3d e1 = sight.unitOrthogonal(), e2 = sight.cross(e1);
   std::vector<Pose> out = {scene.start_base_T_flange};
-  const int azimuths = 8;
-  for (double tilt_scale : {1.0, 0.5, 1.5}) {
-    const double tilt = options.tilt_deg * tilt_scale * kDeg;
-    for (int a = 0; a < azimuths; ++a) {
-      const double az = 2 * M_PI * (a + (tilt_scale == 1.0 ? 0.0 : 0.5)) / azimuths;
-      const Eigen::Vector3d axis = std::cos(az) * e1 + std::sin(az) * e2;
-      Pose turn = Pose::Identity();
-      turn.linear() = Eigen::AngleAxisd(tilt, axis).toRotationMatrix();
-      turn.translation() = centre - turn.linear() * centre;
-      out.push_back(turn * scene.start_base_T_flange);
-    }
+  for (const OrbitStep& step : orbit_steps(options.tilt_deg)) {
+    const Eigen::Vector3d axis = std::cos(step.azimuth) * e1 + std::sin(step.azimuth) * e2;
+    Pose turn = Pose::Identity();
+    turn.linear() = Eigen::AngleAxisd(step.tilt, axis).toRotationMatrix();
+    turn.translation() = centre - turn.linear() * centre;
+    out.push_back(turn * scene.start_base_T_flange);
   }
   return out;
 }
@@ -154,21 +166,17 @@ std::vector<Pose> tilted_candidates(const PlanScene& scene, const PlanOptions& o
   const Eigen::Vector3d back = (c0 - centre).normalized();  // from the mask to the camera
   const Eigen::Vector3d x_hint = start_camera.linear().col(0);
   std::vector<Pose> out = {scene.start_base_T_flange};
-  const int azimuths = 8;
-  for (double tilt_scale : {1.0, 0.5, 1.5}) {
-    const double tilt = options.tilt_deg * tilt_scale * kDeg;
-    for (int a = 0; a < azimuths; ++a) {
-      const double az = 2 * M_PI * (a + (tilt_scale == 1.0 ? 0.0 : 0.5)) / azimuths;
-      const Eigen::Vector3d e1 = back.unitOrthogonal(), e2 = back.cross(e1);
-      const Eigen::Vector3d dir = std::cos(tilt) * back + std::sin(tilt) * (std::cos(az) * e1 + std::sin(az) * e2);
-      const Eigen::Vector3d pos = centre + dist * dir;
-      const Eigen::Vector3d z = (centre - pos).normalized();
-      Eigen::Vector3d x = x_hint - x_hint.dot(z) * z;
-      x.normalize();
-      Eigen::Matrix3d R;
-      R << x, z.cross(x), z;
-      out.push_back(make_pose(R, pos) * scene.flange_T_camera.inverse());
-    }
+  const Eigen::Vector3d e1 = back.unitOrthogonal(), e2 = back.cross(e1);
+  for (const OrbitStep& step : orbit_steps(options.tilt_deg)) {
+    const double tilt = step.tilt, az = step.azimuth;
+    const Eigen::Vector3d dir = std::cos(tilt) * back + std::sin(tilt) * (std::cos(az) * e1 + std::sin(az) * e2);
+    const Eigen::Vector3d pos = centre + dist * dir;
+    const Eigen::Vector3d z = (centre - pos).normalized();
+    Eigen::Vector3d x = x_hint - x_hint.dot(z) * z;
+    x.normalize();
+    Eigen::Matrix3d R;
+    R << x, z.cross(x), z;
+    out.push_back(make_pose(R, pos) * scene.flange_T_camera.inverse());
   }
   return out;
 }

@@ -4,6 +4,7 @@
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "jacobian_check.hpp"
 #include "trials.hpp"  // HANDEYE_TRIAL_FRACTION
 
 using namespace handeye::core;
@@ -339,28 +340,7 @@ TEST(ReprojectionModel, AnalyticJacobianMatchesCentralDifferences) {
   ASSERT_EQ(model.num_parameters(), 18);  // 6 + f + 6 + cx, cy + k1, k2 + S_x
   PoseCorrection delta;
   delta << 2e-3, -1e-3, 3e-3, 1e-3, -2e-3, 5e-4;  // away from 0, where the rotation's Jacobian is not I
-  Eigen::VectorXd r, rp, rm;
-  Eigen::MatrixXd J, B;
-  model.view(3, p, delta, r, &J, &B);
-  for (int j = 0; j < model.num_parameters(); ++j) {
-    const std::string& name = model.names()[static_cast<std::size_t>(j)];
-    const double h = name == "focal_length_px" ? 1e-3 : name.rfind("principal", 0) == 0 ? 1e-4 : 1e-6;
-    Eigen::VectorXd dx = Eigen::VectorXd::Zero(model.num_parameters());
-    dx[j] = h;
-    model.view(3, model.plus(p, dx), delta, rp);
-    model.view(3, model.plus(p, -dx), delta, rm);
-    const Eigen::VectorXd num = (rp - rm) / (2 * h);
-    EXPECT_LT((J.col(j) - num).norm(), 1e-5 * num.norm()) << name;
-  }
-  for (int j = 0; j < 6; ++j) {
-    PoseCorrection d = delta;
-    d[j] += 1e-7;
-    model.view(3, p, d, rp);
-    d[j] -= 2e-7;
-    model.view(3, p, d, rm);
-    const Eigen::VectorXd num = (rp - rm) / 2e-7;
-    EXPECT_LT((B.col(j) - num).norm(), 1e-5 * num.norm()) << "pose correction " << j;
-  }
+  handeye::test::expect_jacobians_match_central_differences(model, 3, p, delta);
 }
 
 TEST(Calibrate, FlangePoseNoiseEntersTheStandardDeviations) {
