@@ -2298,11 +2298,24 @@ void verify_cell(bool can_link) {
   ASSERT_TRUE(rc.has_value());
   EXPECT_EQ(*rc, 1);
   EXPECT_NE(io::read_file(cell.dir / "abort.log").find("aborted"), std::string::npos) << io::read_file(cell.dir / "abort.log");
+  // A client that goes away during its check aborts it as it would its calibration, and the log
+  // says it was a check. (Over CAN the abort's stop leaves the PiPER arm in its emergency stop, and
+  // the next check is refused until the cell restarts: Modbus only.)
+  const std::size_t checks = can_link ? 4u : 5u;
+  if (!can_link) {
+    Process gone({HANDEYECTL_PATH, "--socket", (cell.dir / "control.sock").string(), "verify", "--views", "6"}, cell.dir / "gone.log");
+    ASSERT_TRUE(wait_for_log(cell.dir / "gone.log", "view 2 of")) << io::read_file(cell.dir / "gone.log");
+    (void)gone.stop(SIGKILL);
+    ASSERT_TRUE(wait_for_log(cell.dir / "handeyed_knocked.log", "closed the connection during its check (verify): check aborted, robot stopped"))
+        << io::read_file(cell.dir / "handeyed_knocked.log");
+    for (int i = 0; i < 500 && check_records(cell.dir).size() < checks; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
   const std::vector<json> recs = check_records(cell.dir);
-  ASSERT_EQ(recs.size(), 4u);
+  ASSERT_EQ(recs.size(), checks);
   EXPECT_EQ(recs[0]["outcome"], "holds");
   EXPECT_EQ(recs[2]["outcome"], "drifted");
   EXPECT_EQ(recs[3]["outcome"], "aborted");
+  EXPECT_EQ(recs[checks - 1]["outcome"], "aborted");
   EXPECT_EQ(json::parse(run(ctl(cell.dir) + " --json status").out)["last_check"]["outcome"], "aborted");
   stop_cell(cell, "knocked");
   const json knocked_cmds = json::parse(io::read_file(cell.dir / "commands_knocked.json"));
@@ -2338,7 +2351,7 @@ void verify_cell(bool can_link) {
   ASSERT_TRUE(wait_for_daemon(cell.dir));
   const json bad = json::parse(run(ctl(cell.dir) + " --json status").out);
   ASSERT_TRUE(bad.contains("check_history_error")) << bad.dump();
-  EXPECT_NE(bad["check_history_error"].get<std::string>().find("checks.jsonl: line 6"), std::string::npos) << bad.dump();
+  EXPECT_NE(bad["check_history_error"].get<std::string>().find("checks.jsonl: line " + std::to_string(checks + 2)), std::string::npos) << bad.dump();
   const CmdRun again = run(ctl(cell.dir) + " verify");
   EXPECT_EQ(again.status, 0) << again.out;
   EXPECT_NE(io::read_file(cell.dir / "state" / "checks.jsonl").find("\"outcome\": 7}\n{"), std::string::npos);  // kept as it was

@@ -212,8 +212,10 @@ void Service::client_closed(const Peer& peer) {
                                 "dropped: its client (" + who + ") closed the connection");
   if (!stop_jog && !abort_calibration && dropped == 0) return;
   if (abort_calibration) abort_ = true;
-  const std::string what = abort_calibration ? "its calibration" : stop_jog ? "its jog" : "its queued jogs";
-  spdlog::warn("control: {} closed the connection during {}: {}{}", who, what, abort_calibration ? "calibration aborted, " : "",
+  const bool check = abort_calibration && verifying_;  // a verify runs as a calibration does, and ends the same way
+  const std::string what = abort_calibration ? (check ? "its check (verify)" : "its calibration") : stop_jog ? "its jog" : "its queued jogs";
+  spdlog::warn("control: {} closed the connection during {}: {}{}", who, what,
+               abort_calibration ? (check ? "check aborted, " : "calibration aborted, ") : "",
                stop_jog || abort_calibration ? "robot stopped" : std::to_string(dropped) + " dropped");
   // Only that client's motion: another client's queued jog still runs.
   if (stop_jog || abort_calibration) gate_.stop_one(ticket, who + " closed the connection during " + what, [](const robot::Error&) {});
