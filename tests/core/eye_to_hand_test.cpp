@@ -229,7 +229,11 @@ TEST(EyeToHand, StandardDeviationsCoverTheErrorWithTheRobotsPoseError) {
     }
     std::printf("%s: mean normalised error^2 per axis (rx ry rz tx ty tz)\n  undeclared %s\n  declared   %s\n  shortcut   %s\n",
                 what.c_str(), format(undeclared).c_str(), format(declared).c_str(), format(shortcut).c_str());
-    EXPECT_GT(shortcut.maxCoeff(), hi1) << what << ": the inverted-pose shortcut's stddevs should under-cover";
+    // The shortcut's miss (2.1-5.4 on its worst axis at 40 trials) is told from honest stddevs only
+    // at the full count: with a fraction of the trials (the sanitizer stages) the bound widens past it.
+    if (n == full) {
+      EXPECT_GT(shortcut.maxCoeff(), hi1) << what << ": the inverted-pose shortcut's stddevs should under-cover";
+    }
   }
 }
 
