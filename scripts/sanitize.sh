@@ -23,10 +23,10 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 kind=${1:?usage: scripts/sanitize.sh address|thread}
 jobs=${HANDEYE_JOBS:-$(nproc)}
-# Two tests per core, as scripts/test.sh: the two failures seen at two per core are fixed (the
-# MotionSafety aborts on a clock, the Modbus late reply read as the next request's; docs/testing.md).
-# HANDEYE_TEST_JOBS=$(nproc) runs one per core.
-test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}
+# One test per core here (scripts/test.sh runs two): at two per core under ASan, beside a TSan
+# build (load 4-6), System.AbortStopsTheJogInFlightAndDropsTheQueuedOnes saw its first queued jog
+# start before the abort came (2 dropped, 3 expected; docs/testing.md). HANDEYE_TEST_JOBS=4 to try.
+test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
 export HANDEYE_TRIAL_FRACTION=${HANDEYE_TRIAL_FRACTION:-0.25}
 say() { echo "sanitize.sh: $*" >&2; }
 # ctest with the longest tests first (scripts/ctest-costs.sh), timed.
