@@ -304,14 +304,16 @@ TEST(Procedure, FaultDuringAMoveAbortsWithTheReasonAndCommandsNothingMore) {
 
 // The robot moves at a thousandth of the commanded speed (the first move: minutes), so that the
 // abort lands during it however late a loaded machine lets the trigger thread run.
-TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
-  Rig rig{Cell{}};
-  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+namespace {
+
+// Runs the procedure (mask taught) with the robot at a thousandth of the commanded speed and an
+// abort set once the simulated robot moves (bounded wait); expects the run aborted, one move and
+// one stop sent, and the robot still. Returns the outcome and the settings it ran with.
+std::pair<procedure::Outcome, procedure::ProcedureSettings> expect_abort_during_first_move_stops(Rig& rig) {
   auto s = settings_for(rig.cell, true);
   rig.sim->set_speed_factor(0.001);
   s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
   std::atomic<bool> abort{false};
-  // Sets abort once the simulated robot is moving (bounded wait).
   std::thread trigger([&] {
     (void)eventually([&] { return rig.sim->moving(); });
     abort = true;
@@ -320,7 +322,6 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   const procedure::Outcome out = proc.run(abort);
   trigger.join();
   EXPECT_EQ(out.status, procedure::OutcomeStatus::kAborted) << out.message;
-  EXPECT_NE(out.message.find("aborted during a move (robot stopped)"), std::string::npos) << out.message;  // the operator's sentence
   int moves = 0, stops = 0;
   for (const auto& c : rig.sim->commands()) {
     moves += c.kind == sim::CommandRecord::Kind::kMove;
@@ -329,6 +330,16 @@ TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
   EXPECT_EQ(moves, 1);
   EXPECT_EQ(stops, 1);
   EXPECT_TRUE(eventually([&] { return !rig.sim->moving(); })) << "the stop did not take effect";
+  return {out, s};
+}
+
+}  // namespace
+
+TEST(Procedure, AbortDuringAMoveStopsTheRobot) {
+  Rig rig{Cell{}};
+  ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+  const procedure::Outcome out = expect_abort_during_first_move_stops(rig).first;
+  EXPECT_NE(out.message.find("aborted during a move (robot stopped)"), std::string::npos) << out.message;  // the operator's sentence
 }
 
 TEST(Procedure, TheRobotReturnsWhileTheSolveRunsAndAnAbortThenStopsIt) {
@@ -832,27 +843,7 @@ TEST(EyeToHandProcedure, UnknownMaskTiltsTheMaskWithinTheRotationLimit) {
 TEST(EyeToHandProcedure, AbortDuringAMoveStopsTheRobot) {
   Rig rig{eye_to_hand_cell()};
   ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
-  auto s = settings_for(rig.cell, true);
-  rig.sim->set_speed_factor(0.001);
-  s.wait.margin = s.wait.max_move = std::chrono::minutes(10);  // the abort, not the timeout, ends the move
-  std::atomic<bool> abort{false};
-  std::thread trigger([&] {
-    (void)eventually([&] { return rig.sim->moving(); });
-    abort = true;
-  });
-  procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
-  const procedure::Outcome out = proc.run(abort);
-  trigger.join();
-  EXPECT_EQ(out.status, procedure::OutcomeStatus::kAborted) << out.message;
-  int moves = 0, stops = 0;
-  for (const auto& c : rig.sim->commands()) {
-    moves += c.kind == sim::CommandRecord::Kind::kMove;
-    stops += c.kind == sim::CommandRecord::Kind::kStop;
-  }
-  EXPECT_EQ(moves, 1);
-  EXPECT_EQ(stops, 1);
-  EXPECT_TRUE(eventually([&] { return !rig.sim->moving(); })) << "the stop did not take effect";
-  expect_commands_within_limits(rig, s);
+  expect_commands_within_limits(rig, expect_abort_during_first_move_stops(rig).second);
 }
 
 TEST(EyeToHandProcedure, TheAdaptivePlanIsRefusedBeforeAnyMotion) {
