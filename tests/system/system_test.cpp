@@ -388,12 +388,13 @@ TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
   std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
                 1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
   const CellRun adaptive = calibrate_cell(false, false, false, core::Setup::kEyeInHand, target);
-  std::printf("through handeye-sim: fixed %d views to %.4f deg, %.4f mm; adaptive %d views to 1.05 x those\n", fixed.views,
-              fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views);
+  std::printf("through handeye-sim: fixed %d views to %.5f deg, %.4f mm; adaptive %d views to %.5f deg, %.4f mm\n",
+              fixed.views, fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views, adaptive.stddev_deg, adaptive.stddev_m * 1e3);
   ASSERT_GT(adaptive.views, 0);
-  // The stored result is solved again (the model chosen afresh): within 20 % of the target the live estimate met.
-  EXPECT_LE(adaptive.stddev_deg, 1.2 * 1.05 * fixed.stddev_deg);
-  EXPECT_LE(adaptive.stddev_m, 1.2 * 1.05 * fixed.stddev_m);
+  // The run stops only once a solve that chooses the model afresh, as the stored result's does, meets
+  // the target; the stored result is that solve (1 % for the printed target's six digits).
+  EXPECT_LE(adaptive.stddev_deg, 1.01 * 1.05 * fixed.stddev_deg);
+  EXPECT_LE(adaptive.stddev_m, 1.01 * 1.05 * fixed.stddev_m);
   EXPECT_LE(2 * adaptive.views, fixed.views);
 }
 

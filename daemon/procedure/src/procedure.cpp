@@ -83,7 +83,8 @@ class Run {
   bool plan_next_view(int k);
   void store(const robot::FlangeSample& still, Points points, vision::Image image);
   bool estimate(int k);
-  void live_estimate(Progress& p);
+  bool meets_target(const Progress& p) const;
+  void live_estimate(Progress& p, bool fresh);
   [[nodiscard]] bool may_return() const;
   void progress(const Progress& p) const {
     if (on_progress_) on_progress_(p);
@@ -109,6 +110,7 @@ class Run {
   std::optional<core::CameraModelSpec> live_model_;
   core::PoseWeighting live_weighting_ = core::PoseWeighting::kNoiseModel;
   std::size_t next_choice_ = 0;
+  bool live_fresh_ = false;  ///< the last live estimate chose its model and weighting afresh
 };
 
 Outcome Run::run() {
@@ -436,24 +438,36 @@ void Run::store(const robot::FlangeSample& still, Points points, vision::Image i
 bool Run::estimate(int k) {
   Progress p{"view", k + 1, planned_, used(), std::to_string(problem_.views.back().points.size()) + " mask points detected",
              std::nullopt, {}, {}};
-  if (used() >= 3) live_estimate(p);
+  if (used() >= 3) live_estimate(p, false);
   progress(p);
-  if (p.flange_T_camera && used() >= s_.min_views && (s_.target_rotation_deg > 0 || s_.target_translation_m > 0) &&
-      p.stddev_rotation_deg.maxCoeff() <= s_.target_rotation_deg && p.stddev_translation_m.maxCoeff() <= s_.target_translation_m) {
-    progress({"estimate", k + 1, planned_, used(), "uncertainty target met: stopping early", p.flange_T_camera,
-              p.stddev_rotation_deg, p.stddev_translation_m});
-    return true;
+  if (!meets_target(p)) return false;
+  // Between model choices the live estimate reuses an earlier choice; the stored result chooses
+  // afresh, so the target is confirmed by the same solve the result will be (it may not hold).
+  if (!live_fresh_) {
+    live_estimate(p, true);
+    if (!meets_target(p)) return false;
   }
-  return false;
+  progress({"estimate", k + 1, planned_, used(), "uncertainty target met: stopping early", p.flange_T_camera,
+            p.stddev_rotation_deg, p.stddev_translation_m});
+  return true;
 }
 
-void Run::live_estimate(Progress& p) {
+// Whether a live estimate is in and within the configured uncertainty target (none set: never).
+bool Run::meets_target(const Progress& p) const {
+  return p.flange_T_camera && used() >= s_.min_views && (s_.target_rotation_deg > 0 || s_.target_translation_m > 0) &&
+         p.stddev_rotation_deg.maxCoeff() <= s_.target_rotation_deg && p.stddev_translation_m.maxCoeff() <= s_.target_translation_m;
+}
+
+// The live estimate; the camera model and the pose weighting are chosen again when `fresh`, at the
+// first estimate and once the views have grown by half since the last choice, else reused.
+void Run::live_estimate(Progress& p, bool fresh) {
   const Stopwatch sw(&out_.timing.estimate_s);
   try {
     core::CalibrationOptions lopt;
     lopt.rotation = s_.limits.rotation;
     lopt.given_flange_translation_m = s_.flange_t_camera_given_m;
-    const bool choose = !live_model_ || problem_.views.size() >= next_choice_;
+    const bool choose = fresh || !live_model_ || problem_.views.size() >= next_choice_;
+    live_fresh_ = choose;
     if (!choose) {
       lopt.reuse_model = live_model_;
       lopt.noise.choose_weighting = false;
@@ -472,6 +486,7 @@ void Run::live_estimate(Progress& p) {
     p.stage = "estimate";
   } catch (const core::CalibrationError& e) {
     live_result_.reset();
+    p.flange_T_camera.reset();
     p.message += " (no estimate yet: " + std::string(e.what()) + ")";
   }
 }
