@@ -3,6 +3,14 @@
 # definitions on every compile command: ccache rewrites the paths of include directories and
 # sources relative to the clone (CCACHE_BASEDIR) but hashes a -D value as it is, so a path in a -D
 # made every test source of a fresh clone miss the cache. Included once every target exists.
+#
+# HANDEYE_FIXTURE_SIM: the simulated cell the tests start (handeye-sim), when it should not be
+# this build's. scripts/sanitize.sh points it at the release build's: the simulator is the tests'
+# fixture, and rendering its frames under a sanitizer took most of a system test's time there.
+set(HANDEYE_FIXTURE_SIM "" CACHE FILEPATH "handeye-sim for the tests to start instead of this build's (empty: this build's)")
+if(HANDEYE_FIXTURE_SIM AND NOT EXISTS "${HANDEYE_FIXTURE_SIM}")
+  message(FATAL_ERROR "HANDEYE_FIXTURE_SIM: ${HANDEYE_FIXTURE_SIM} does not exist")
+endif()
 set(paths_cpp "${PROJECT_BINARY_DIR}/handeye_build_paths.cpp")
 set(programs "")
 foreach(pair handeyed=handeyed handeyectl=handeyectl handeye_sim=handeye-sim
@@ -10,7 +18,9 @@ foreach(pair handeyed=handeyed handeyectl=handeyectl handeye_sim=handeye-sim
   string(REPLACE "=" ";" pair "${pair}")
   list(GET pair 0 symbol)
   list(GET pair 1 program)
-  if(TARGET ${program})
+  if(symbol STREQUAL "handeye_sim" AND HANDEYE_FIXTURE_SIM)
+    string(APPEND programs "const char* const ${symbol} = \"${HANDEYE_FIXTURE_SIM}\";\n")
+  elseif(TARGET ${program})
     string(APPEND programs "const char* const ${symbol} = \"$<TARGET_FILE:${program}>\";\n")
   else()
     string(APPEND programs "const char* const ${symbol} = \"\";\n")

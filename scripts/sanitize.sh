@@ -18,6 +18,14 @@
 # the count they ran: the sanitizers look for memory, undefined-behaviour and thread errors, which
 # a few trials reach as well as many, and the statistics are checked at full size by
 # scripts/test.sh. HANDEYE_TRIAL_FRACTION=1 runs them in full here too.
+#
+# The simulated cell the system tests start (handeye-sim, the tests' fixture) is the release
+# build's when there is one (build/, made by scripts/test.sh; brought up to date here): rendering
+# the simulator's frames under ASan took about 60 % of a system test's CPU time. The simulator's
+# own code is still checked here, in process, by its tests (sim_tests: the renderer, the GigE
+# camera, the robot, the frames prepared while the arm rests). HANDEYE_FIXTURE_SIM=PATH names
+# another handeye-sim, HANDEYE_FIXTURE_SIM=self this build's own.
+# package_deb is not run here: it checks the package of the release build (scripts/test.sh).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
@@ -40,21 +48,37 @@ run_ctest() {
   return $status
 }
 bash scripts/install-deps.sh >/dev/null
+# The fixture simulator (above): "" means this build's own.
+fixture_sim() {
+  case "${HANDEYE_FIXTURE_SIM:-}" in
+    self) echo "" ;;
+    "")
+      if [ -f build/CMakeCache.txt ] && cmake --build build --target handeye-sim >/dev/null; then
+        echo "$here/build/sim/handeye-sim"
+      else
+        echo ""
+      fi
+      ;;
+    *) echo "$HANDEYE_FIXTURE_SIM" ;;
+  esac
+}
+sim=$(fixture_sim)
+say "the system tests' simulated cell: ${sim:-this build's handeye-sim}"
 case "$kind" in
   address)
     build=build-asan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=address,undefined \
-      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
+      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF -DHANDEYE_FIXTURE_SIM="$sim" >/dev/null
     built_at=$SECONDS
     cmake --build "$build" -j "$jobs"
     say "asan: built in $((SECONDS - built_at)) s"
     ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-      HANDEYE_SOAK_RUNS=3 run_ctest "$build" asan
+      HANDEYE_SOAK_RUNS=3 run_ctest "$build" asan -E '^package_deb$'
     ;;
   thread)
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
-      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF >/dev/null
+      -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF -DHANDEYE_FIXTURE_SIM="$sim" >/dev/null
     built_at=$SECONDS
     cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests sim_tests daemon_tests system_tests camera_watch_tests handeyed handeyectl handeye-sim
     say "tsan: built in $((SECONDS - built_at)) s"

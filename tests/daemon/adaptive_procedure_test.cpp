@@ -14,6 +14,7 @@
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "handeye/procedure/procedure.hpp"
+#include "trials.hpp"
 #include "fake_robot.hpp"
 #include "synthetic_cells.hpp"  // adaptive_cell
 
@@ -225,11 +226,13 @@ TEST(AdaptiveProcedure, AnAbortDuringAChosenMoveStopsTheRobot) {
 // plan reaches late (just above its 18-view stddevs) in no more views than the fixed plan in every
 // seed, and in at least 10 % fewer over the seeds, taught and unknown mask; and it does not buy
 // its stddevs with bias. (Measured: taught about 20 % fewer, one seed equal; unknown about 40 %
-// fewer; docs/benchmarks.md.)
+// fewer; docs/benchmarks.md.) Seeds 31-34, the first two of them at a trial fraction of a half or
+// less (tests/support/trials.hpp).
 TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
+  const int seeds = test::trials(4, 2);
   for (const bool taught : {true, false}) {
     int sum_fixed = 0, sum_adaptive = 0;
-    for (std::uint64_t seed = 31; seed <= 34; ++seed) {
+    for (std::uint64_t seed = 31; seed < 31 + static_cast<std::uint64_t>(seeds); ++seed) {
       SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
       const RunResult fixed = run(taught, seed, false, 0.0, 0.0);
       ASSERT_EQ(fixed.out.status, procedure::OutcomeStatus::kSolved) << fixed.out.message;
@@ -249,8 +252,9 @@ TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
       sum_fixed += nf;
       sum_adaptive += na;
       const auto& a = *adaptive.out.result;
-      EXPECT_LE(a.stddev.rotation_deg.maxCoeff(), 1.2 * target_deg);
-      EXPECT_LE(a.stddev.translation_m.maxCoeff(), 1.2 * target_m);
+      // The run stops on a solve that chooses the model afresh, as the result's does: the target holds.
+      EXPECT_LE(a.stddev.rotation_deg.maxCoeff(), target_deg);
+      EXPECT_LE(a.stddev.translation_m.maxCoeff(), target_m);
       const core::Pose& truth = core::SyntheticSceneOptions{}.flange_T_camera;
       EXPECT_LT(core::translation_error_m(a.flange_T_camera, truth), 5 * a.stddev.translation_m.maxCoeff());
       EXPECT_LT(core::rotation_error_deg(a.flange_T_camera, truth), 5 * a.stddev.rotation_deg.maxCoeff());
