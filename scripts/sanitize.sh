@@ -63,7 +63,7 @@ fixture_sim() {
   esac
 }
 sim=$(fixture_sim)
-say "the system tests' simulated cell: ${sim:-this build's handeye-sim}"
+say "the simulated cell of the system tests: ${sim:-the handeye-sim of this build}"
 case "$kind" in
   address)
     build=build-asan
