@@ -225,8 +225,8 @@ TEST(AdaptiveProcedure, AnAbortDuringAChosenMoveStopsTheRobot) {
 // The property: on seeded scenes with realistic noise, the adaptive plan reaches a target the fixed
 // plan reaches late (just above its 18-view stddevs) in no more views than the fixed plan in every
 // seed, and in at least 10 % fewer over the seeds, taught and unknown mask; and it does not buy
-// its stddevs with bias. (Measured: taught about 20 % fewer, one seed equal; unknown about 40 %
-// fewer; docs/benchmarks.md.) Seeds 31-34, the first two of them at a trial fraction of a half or
+// its stddevs with bias. (Measured at f3e5738: taught 33 views against
+// 66 over the four seeds, unknown 29 against 58; docs/benchmarks.md.) Seeds 31-34, the first two of them at a trial fraction of a half or
 // less (tests/support/trials.hpp).
 TEST(AdaptiveProcedure, ReachesTheTargetInFewerViewsThanTheFixedPlan) {
   const int seeds = test::trials(4, 2);
