@@ -10,7 +10,9 @@
 // ADAPTIVE_SETUP = taught or unknown prints that table alone; ADAPTIVE_FIRST_SEED = n starts the
 // seeds at n (default 1); ADAPTIVE_SCATTER = 0 ranks on the noise model alone (NextViewOptions::foresee_scatter); ADAPTIVE_DISTANCE_RANGE_M sets the candidates' distance range
 // (CandidateOptions::distance_range_m; default: the limits' 0.2 m); ADAPTIVE_TILT_DEG and
-// ADAPTIVE_SPIN_DEG the candidates' tilt and spin (default 20 and 25 deg).
+// ADAPTIVE_SPIN_DEG the candidates' tilt and spin (default 20 and 25 deg); ADAPTIVE_CELL =
+// eye_to_hand runs the eye-to-hand cell (SyntheticSceneOptions::eye_to_hand(): the camera fixed
+// 1.3 m above the base plane, the mask on the flange; the stddevs and errors are base_T_camera's).
 //
 // Each run visits poses one at a time on a SyntheticCell (the robot reaches the commanded pose and
 // reports it with the flange pose error; the true camera has its principal point off the nominal
@@ -47,9 +49,19 @@ constexpr int kMinViews = 6;
 
 using Noise = handeye::test::CellNoise;
 
-/// The configuration's default motion limits (config/handeyed.toml).
+bool eye_to_hand() {
+  const char* c = std::getenv("ADAPTIVE_CELL");
+  return c != nullptr && std::string(c) == "eye_to_hand";
+}
+
+/// The configuration's default motion limits (config/handeyed.toml); eye_to_hand: a workspace box
+/// about the eye-to-hand cell's start (its flange about 1.1 m from the base origin).
 PlanLimits limits() {
   PlanLimits l;
+  if (eye_to_hand()) {
+    l.workspace_min_m = {-2.0, -2.0, -0.5};
+    l.workspace_max_m = {2.0, 2.0, 2.0};
+  }
   l.max_distance_from_start_m = 0.2;
   l.max_rotation_from_start_deg = 40.0;
   return l;
@@ -57,7 +69,7 @@ PlanLimits limits() {
 
 // The flange pose error declared, as a configured cell declares it.
 SyntheticSceneOptions scene(bool taught, std::uint64_t seed, const Noise& n) {
-  return handeye::test::adaptive_cell(taught, seed, true, n);
+  return handeye::test::adaptive_cell(taught, seed, true, n, eye_to_hand() ? Setup::kEyeToHand : Setup::kEyeInHand);
 }
 
 // The fixed plan is made with the mounting drawing (the true flange_T_camera).
@@ -220,9 +232,10 @@ int main(int argc, char** argv) {
   if (argc > 8) n.k2 = std::atof(argv[8]);
   std::printf("Views to target, %d seeds; pixel noise %.2f px, flange pose error %.0e m / %.3f deg (declared), principal "
               "point (%.0f, %.0f) px off nominal, k1 %.3f, k2 %.3f; 10 x 10 mask, 20 mm pitch, f = 1200 px, standoff 0.45 m; "
-              "limits 0.2 m, 40 deg from the start.\n",
+              "limits 0.2 m, 40 deg from the start; %s.\n",
               seeds, n.pixel_px, n.flange_translation_m, n.flange_rotation_deg, n.principal_point_offset_x_px,
-              n.principal_point_offset_y_px, n.k1, n.k2);
+              n.principal_point_offset_y_px, n.k1, n.k2,
+              eye_to_hand() ? "eye_to_hand (camera fixed, mask on the flange; base_T_camera's stddevs)" : "eye_in_hand");
   const char* only = std::getenv("ADAPTIVE_SETUP");  // "taught" or "unknown": that table alone
   if (only == nullptr || std::string(only) == "taught") table(true, seeds, n);
   if (only == nullptr || std::string(only) == "unknown") table(false, seeds, n);

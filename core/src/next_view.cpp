@@ -16,8 +16,80 @@ constexpr double kDeg = M_PI / 180.0;
 using Matrix6d = Eigen::Matrix<double, 6, 6>;
 
 Eigen::Vector3d mask_centre(const PlanScene& scene) {
-  return scene.base_T_mask *
-         Eigen::Vector3d((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
+  const Eigen::Vector3d centre((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
+  if (scene.setup == Setup::kEyeToHand) return scene.start_base_T_flange * (scene.base_T_mask * centre);  // carried by the flange
+  return scene.base_T_mask * centre;
+}
+
+/// Where the scene's estimate sees the mask from base_T_flange. The eye-in-hand expression is kept
+/// as it was (the chooser's eye-in-hand choices stay bit for bit); eye_to_hand: setup.hpp.
+Pose scene_camera_T_mask(const PlanScene& scene, const Pose& base_T_flange) {
+  if (scene.setup == Setup::kEyeToHand) {
+    return camera_T_mask_of(scene.setup, base_T_flange, scene.flange_T_camera, scene.base_T_mask);
+  }
+  return (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+}
+
+/// The flange at the start moved rigidly by `motion` (a pose in the base frame: the mask it carries
+/// moves with it), then translated by `shift` (base frame).
+Pose moved_flange(const PlanScene& scene, const Pose& motion, const Eigen::Vector3d& shift) {
+  Pose p = motion * scene.start_base_T_flange;
+  p.translation() += shift;
+  return p;
+}
+
+/// A rotation by angle_rad about `axis` (base frame, unit) through the point c.
+Pose turn_about(const Eigen::Vector3d& axis, double angle_rad, const Eigen::Vector3d& c) {
+  Pose turn = Pose::Identity();
+  turn.linear() = Eigen::AngleAxisd(angle_rad, axis).toRotationMatrix();
+  turn.translation() = c - turn.linear() * c;
+  return turn;
+}
+
+/// Eye-to-hand candidates: the same views relative to the fixed camera as eye-in-hand's, made by
+/// moving the mask the flange carries. The start orientation with lateral steps along the camera's
+/// x and y axes; the mask turned about the vertical line (base z) through its centre (yaw);
+/// turned about its centre by the half and the full tilt about axes across the line of sight, in
+/// `azimuths` azimuths (tilt); each of these also spun about the line of sight through the mask
+/// centre (spin) and moved along the camera's viewing axis by the distance steps.
+std::vector<Pose> mask_motion_candidates(const PlanScene& scene, const CandidateOptions& o, const std::vector<double>& spins,
+                                         const std::vector<double>& dz) {
+  const Eigen::Vector3d centre = mask_centre(scene);
+  const Eigen::Matrix3d base_R_camera = scene.flange_T_camera.linear();
+  const Eigen::Vector3d sight = (centre - scene.flange_T_camera.translation()).normalized();  // camera to mask
+  const Eigen::Vector3d viewing = base_R_camera.col(2);
+  std::vector<Pose> turns = {Pose::Identity()};
+  if (o.allowed.yaw) {
+    for (const double yaw : {o.yaw_deg, -o.yaw_deg, 0.5 * o.yaw_deg, -0.5 * o.yaw_deg}) {
+      turns.push_back(turn_about(Eigen::Vector3d::UnitZ(), yaw * kDeg, centre));
+    }
+  }
+  if (o.allowed.tilt) {
+    const Eigen::Vector3d e1 = sight.unitOrthogonal(), e2 = sight.cross(e1);
+    for (const double scale : {0.5, 1.0}) {
+      for (int a = 0; a < o.azimuths; ++a) {
+        const double az = 2 * M_PI * (a + (scale == 1.0 ? 0.0 : 0.5)) / o.azimuths;
+        turns.push_back(turn_about(std::cos(az) * e1 + std::sin(az) * e2, o.tilt_deg * scale * kDeg, centre));
+      }
+    }
+  }
+  std::vector<Pose> out;
+  for (std::size_t i = 0; i < turns.size(); ++i) {
+    const std::vector<double> lateral = i == 0 ? std::vector<double>{0.0, -o.translation_m, o.translation_m}
+                                               : std::vector<double>{0.0};
+    for (const double dx : lateral) {
+      for (const double dy : lateral) {
+        for (const double d : dz) {
+          const Eigen::Vector3d shift = base_R_camera * Eigen::Vector3d(dx, dy, 0) + viewing * d;
+          for (const double spin : spins) {
+            // The spin about the line of sight through the (turned) mask centre, then the shift.
+            out.push_back(moved_flange(scene, turn_about(sight, spin, centre) * turns[i], shift));
+          }
+        }
+      }
+    }
+  }
+  return out;
 }
 
 /// base_T_camera spun about its own viewing axis by the angle (rad), and moved along it by dz.
@@ -180,7 +252,7 @@ PoseCheck origin_dot_distinct(const PlanScene& scene, const Pose& camera_T_mask)
 PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px) {
   PoseCheck c;
   const MaskSpec& m = scene.mask;
-  const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
+  const Pose camera_T_mask = scene_camera_T_mask(scene, base_T_flange);
   const bool modified = m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0 && m.dot_diameter_m > 0;
   for (int r = 0; r < m.rows; ++r) {
     for (int col = 0; col < m.cols; ++col) {
@@ -222,6 +294,7 @@ std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions
     dz.push_back(-k * o.distance_m);
     dz.push_back(k * o.distance_m);
   }
+  if (scene.setup == Setup::kEyeToHand) return mask_motion_candidates(scene, o, spins, dz);
   const Pose camera_T_flange = scene.flange_T_camera.inverse();
   std::vector<Pose> out;
   const std::vector<Pose> views = viewpoints(scene, o);
@@ -275,9 +348,13 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
   parameters_ = {estimate.flange_T_camera, estimate.base_T_mask, estimate.camera};
   options_.estimate_mask_pose = estimate.mask_pose_estimated;
   options_.intrinsics = estimate.model.chosen;
-  for (const HeldParameter& h : estimate.held) {  // held: not in the information (refine.hpp)
+  // Held: not in the information (refine.hpp). The flange-mounted transform's translation:
+  // flange_T_camera's (eye_in_hand), flange_T_mask's (eye_to_hand).
+  const std::string flange_mount =
+      problem.setup == Setup::kEyeToHand ? mask_mount_name(problem.setup) : camera_mount_name(problem.setup);
+  for (const HeldParameter& h : estimate.held) {
     for (std::size_t i = 0; i < 3; ++i) {
-      if (h.name == std::string("flange_T_camera.t") + "xyz"[i]) options_.hold_flange_translation[i] = true;
+      if (h.name == flange_mount + ".t" + "xyz"[i]) options_.hold_flange_translation[i] = true;
     }
   }
   const RefineResult& r = estimate.refinement;
@@ -291,9 +368,7 @@ CovariancePredictor::CovariancePredictor(const CalibrationProblem& problem, cons
   const int p = static_cast<int>(blocks_.empty() ? 0 : blocks_.front().rows());
   H_ = Eigen::MatrixXd::Zero(p, p);
   for (const auto& b : blocks_) H_ += b;
-  for (int i = 0; i < p; ++i) {
-    if (i < 3 || i > 5 || !options_.hold_flange_translation[static_cast<std::size_t>(i - 3)]) free_.push_back(i);
-  }
+  free_ = ReprojectionModel(used, options_).free_parameters();
   if (p < 6 || Eigen::LLT<Eigen::MatrixXd>(Eigen::MatrixXd(H_(free_, free_))).info() != Eigen::Success) {
     throw CalibrationError(CalibrationErrorKind::kNotDetermined, "the views so far do not determine the unknowns");
   }
@@ -361,7 +436,9 @@ Eigen::MatrixXd CovariancePredictor::candidate_block(const Pose& base_T_flange) 
   CalibrationProblem c = candidate_;
   View& v = c.views[0];
   v.base_T_flange = base_T_flange;
-  const Pose camera_T_mask = (base_T_flange * parameters_.flange_T_camera).inverse() * parameters_.base_T_mask;
+  const Pose camera_T_mask = c.setup == Setup::kEyeToHand
+                                 ? camera_T_mask_of(c.setup, base_T_flange, parameters_.flange_T_camera, parameters_.base_T_mask)
+                                 : Pose((base_T_flange * parameters_.flange_T_camera).inverse() * parameters_.base_T_mask);
   // The predicted observations: exactly where the estimate images the mask (residuals zero; only
   // the derivatives matter for the information).
   for (PointObservation& o : v.points) o.px = parameters_.camera.project(camera_T_mask * c.mask.point_m(o.row, o.col));

@@ -44,9 +44,12 @@ struct CellNoise {
   double k1 = -0.03, k2 = 0.0;
 };
 
-// The adaptive cell: the mask taught or unknown, the flange pose error declared or not.
-inline core::SyntheticSceneOptions adaptive_cell(bool taught, std::uint64_t seed, bool declared, const CellNoise& n = {}) {
-  core::SyntheticSceneOptions o;
+// The adaptive cell: the mask taught or unknown, the flange pose error declared or not; eye_to_hand:
+// SyntheticSceneOptions::eye_to_hand()'s camera fixed above the mask the flange carries.
+inline core::SyntheticSceneOptions adaptive_cell(bool taught, std::uint64_t seed, bool declared, const CellNoise& n = {},
+                                                 core::Setup setup = core::Setup::kEyeInHand) {
+  core::SyntheticSceneOptions o = setup == core::Setup::kEyeToHand ? core::SyntheticSceneOptions::eye_to_hand()
+                                                                   : core::SyntheticSceneOptions{};
   o.mask_pose_taught = taught;
   o.pixel_noise_px = n.pixel_px;
   o.flange_translation_noise_m = n.flange_translation_m;
@@ -64,6 +67,7 @@ inline core::SyntheticSceneOptions adaptive_cell(bool taught, std::uint64_t seed
 // where that matters).
 inline core::PlanScene plan_scene(const core::SyntheticSceneOptions& o, const core::Pose& start_base_T_flange) {
   core::PlanScene s;
+  s.setup = o.setup;
   s.start_base_T_flange = start_base_T_flange;
   s.flange_T_camera = o.flange_T_camera;
   s.base_T_mask = o.base_T_mask;
