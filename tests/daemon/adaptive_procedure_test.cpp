@@ -91,12 +91,16 @@ class CellCamera final : public camera::Camera {
   std::map<int, std::vector<core::PointObservation>> seen_;
 };
 
-// The next-best-view tests' cell (tests/support/synthetic_cells.hpp), the flange pose error undeclared.
-core::SyntheticSceneOptions scene(bool taught, std::uint64_t seed) { return handeye::test::adaptive_cell(taught, seed, false); }
+// The next-best-view tests' cell (tests/support/synthetic_cells.hpp), the flange pose error
+// undeclared; eye_to_hand: the camera fixed, the mask on the flange.
+core::SyntheticSceneOptions scene(bool taught, std::uint64_t seed, core::Setup setup = core::Setup::kEyeInHand) {
+  return handeye::test::adaptive_cell(taught, seed, false, {}, setup);
+}
 
 procedure::ProcedureSettings settings(const core::SyntheticCell& cell, bool adaptive) {
   const core::SyntheticSceneOptions& o = cell.options();
   procedure::ProcedureSettings s;
+  s.setup = o.setup;  // eye_to_hand: base_T_mask holds flange_T_mask, the guess base_T_camera's
   s.camera = o.camera;
   s.image_width_px = o.image_width_px;
   s.image_height_px = o.image_height_px;
@@ -135,8 +139,9 @@ struct RunResult {
   std::vector<core::Pose> moves;
 };
 
-RunResult run(bool taught, std::uint64_t seed, bool adaptive, double target_deg, double target_m) {
-  core::SyntheticCell cell(scene(taught, seed));
+RunResult run(bool taught, std::uint64_t seed, bool adaptive, double target_deg, double target_m,
+              core::Setup setup = core::Setup::kEyeInHand) {
+  core::SyntheticCell cell(scene(taught, seed, setup));
   CellArm arm(cell);
   CellCamera camera(arm);
   auto s = settings(cell, adaptive);
@@ -300,5 +305,56 @@ TEST(AdaptiveProcedure, AFailedChosenViewIsNotChosenAgain) {
       commanded += core::translation_error_m(moves[k], failed) < 1e-9 && core::rotation_error_deg(moves[k], failed) < 1e-9;
     }
     EXPECT_EQ(commanded, 2) << "once as chosen, once as the retake at the end";
+  }
+}
+
+// Eye-to-hand (issue 13, issue 16 item 1): the adaptive plan moves the mask the flange carries in
+// front of the fixed camera. Every commanded pose inside the limits (the test's own arithmetic),
+// the plan recorded as "adaptive" with chosen views; and to a target a little above the fixed
+// plan's final stddevs (it gets there at its last views) the adaptive plan needs fewer views in
+// every seed and at most 0.7 x the fixed plan's views over the seeds, taught and unknown mask,
+// with errors against the cell's truth within 5 stddevs. (Measured, seeds 31-34: see the printed
+// lines; docs/benchmarks.md has the core report's 16 seeds.)
+TEST(EyeToHandAdaptiveProcedure, KeepsTheLimitsAndReachesTheTargetInFewerViewsThanTheFixedPlan) {
+  const core::Setup e2h = core::Setup::kEyeToHand;
+  for (const bool taught : {true, false}) {
+    int sum_fixed = 0, sum_adaptive = 0;
+    for (std::uint64_t seed = 31; seed <= 34; ++seed) {
+      SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
+      const RunResult fixed = run(taught, seed, false, 0.0, 0.0, e2h);
+      ASSERT_EQ(fixed.out.status, procedure::OutcomeStatus::kSolved) << fixed.out.message;
+      const auto& f = *fixed.out.result;
+      const double target_deg = 1.05 * f.stddev.rotation_deg.maxCoeff();
+      const double target_m = 1.05 * f.stddev.translation_m.maxCoeff();
+      const RunResult fixed_to = run(taught, seed, false, target_deg, target_m, e2h);
+      const RunResult adaptive = run(taught, seed, true, target_deg, target_m, e2h);
+      ASSERT_EQ(fixed_to.out.status, procedure::OutcomeStatus::kSolved) << fixed_to.out.message;
+      ASSERT_EQ(adaptive.out.status, procedure::OutcomeStatus::kSolved) << adaptive.out.message;
+      core::SyntheticCell cell(scene(taught, seed, e2h));
+      const auto s = settings(cell, true);
+      ASSERT_GE(adaptive.moves.size(), 6u);
+      for (const auto& m : adaptive.moves) expect_inside(m, cell.start_base_T_flange(), s.limits);
+      ASSERT_TRUE(adaptive.out.recording.plan.has_value());
+      EXPECT_EQ(adaptive.out.recording.plan->kind, "adaptive");
+      EXPECT_EQ(adaptive.out.recording.setup, e2h);
+      int chosen = 0;
+      for (const auto& e : adaptive.events) chosen += e.stage == "planned" && e.message.find("chosen among") != std::string::npos;
+      EXPECT_GT(chosen, 0);
+      const int nf = static_cast<int>(fixed_to.out.recording.views.size());
+      const int na = static_cast<int>(adaptive.out.recording.views.size());
+      std::printf("eye_to_hand, %s mask, seed %d: fixed %d views, adaptive %d views to %.4f deg, %.4f mm\n",
+                  taught ? "taught" : "unknown", static_cast<int>(seed), nf, na, target_deg, target_m * 1e3);
+      EXPECT_LT(na, nf);
+      sum_fixed += nf;
+      sum_adaptive += na;
+      const auto& a = *adaptive.out.result;
+      EXPECT_LE(a.stddev.rotation_deg.maxCoeff(), 1.2 * target_deg);
+      EXPECT_LE(a.stddev.translation_m.maxCoeff(), 1.2 * target_m);
+      const core::Pose& truth = cell.options().flange_T_camera;  // base_T_camera
+      EXPECT_LT(core::translation_error_m(a.flange_T_camera, truth), 5 * a.stddev.translation_m.maxCoeff());
+      EXPECT_LT(core::rotation_error_deg(a.flange_T_camera, truth), 5 * a.stddev.rotation_deg.maxCoeff());
+    }
+    EXPECT_LE(sum_adaptive, 0.7 * sum_fixed) << (taught ? "taught" : "unknown") << ": adaptive " << sum_adaptive
+                                             << " views in all, fixed " << sum_fixed;
   }
 }

@@ -846,13 +846,20 @@ TEST(EyeToHandProcedure, AbortDuringAMoveStopsTheRobot) {
   expect_commands_within_limits(rig, expect_abort_during_first_move_stops(rig).second);
 }
 
-TEST(EyeToHandProcedure, TheAdaptivePlanIsRefusedBeforeAnyMotion) {
+// The adaptive plan in eye_to_hand (issue 16 item 1) on the rendered cell: every view it plans is
+// seen (the whole mask detected), every command inside the limits, the run solved.
+TEST(EyeToHandProcedure, TheAdaptivePlanMovesTheMaskWithinTheLimits) {
   Rig rig{eye_to_hand_cell()};
   ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
   auto s = settings_for(rig.cell, true);
   s.plan.adaptive = true;
   const procedure::Outcome out = run_eye_to_hand(rig, s);
-  EXPECT_EQ(out.status, procedure::OutcomeStatus::kPlanRefused) << out.message;
-  EXPECT_NE(out.message.find("eye_to_hand"), std::string::npos) << out.message;
-  for (const auto& c : rig.sim->commands()) EXPECT_NE(c.kind, sim::CommandRecord::Kind::kMove);
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
+  ASSERT_TRUE(out.recording.plan.has_value());
+  EXPECT_EQ(out.recording.plan->kind, "adaptive");
+  expect_every_planned_view_seen(out, s);
+  int moves = 0;
+  for (const auto& c : rig.sim->commands()) moves += c.kind == sim::CommandRecord::Kind::kMove;
+  EXPECT_GE(moves, s.min_views);
+  expect_commands_within_limits(rig, s);
 }

@@ -54,14 +54,18 @@ TEST(SetupConfig, BadValuesAndTheOtherSetupsMaskKeyAreRefusedNamingTheKey) {
   EXPECT_EQ(config_error("setup = \"eye_to_hand\"\n" + kSections + kFlangeMask + "[limits]\nrotation = \"none\"\n"), "");
 }
 
-// The default plan, auto, is the adaptive plan where it is built (eye_in_hand) and the fixed plan
-// in eye_to_hand, where "adaptive" itself is refused by name.
-TEST(SetupConfig, AutoIsAdaptiveInEyeInHandAndFixedInEyeToHand) {
+// The default plan, auto, is the adaptive plan in both set-ups (it reaches the fixed plan's
+// stddevs in fewer views in eye_to_hand too: docs/benchmarks.md); "adaptive" and "fixed" are
+// accepted in both, and fixed keeps the fixed plan.
+TEST(SetupConfig, AutoIsAdaptiveInBothSetUps) {
   EXPECT_TRUE(service::parse_config(kSections, "handeyed.toml").procedure.plan.adaptive);
   const std::string to_hand = "setup = \"eye_to_hand\"\n" + kSections + kFlangeMask;
-  EXPECT_FALSE(service::parse_config(to_hand, "handeyed.toml").procedure.plan.adaptive);
-  EXPECT_FALSE(service::parse_config(to_hand + "[procedure]\nplan = \"auto\"\n", "handeyed.toml").procedure.plan.adaptive);
-  const std::string refused = config_error(to_hand + "[procedure]\nplan = \"adaptive\"\n");
-  EXPECT_NE(refused.find("procedure.plan"), std::string::npos) << refused;
-  EXPECT_NE(refused.find("eye_to_hand"), std::string::npos) << refused;
+  EXPECT_TRUE(service::parse_config(to_hand, "handeyed.toml").procedure.plan.adaptive);
+  EXPECT_TRUE(service::parse_config(to_hand + "[procedure]\nplan = \"auto\"\n", "handeyed.toml").procedure.plan.adaptive);
+  EXPECT_TRUE(service::parse_config(to_hand + "[procedure]\nplan = \"adaptive\"\n", "handeyed.toml").procedure.plan.adaptive);
+  EXPECT_EQ(config_error(to_hand + "[procedure]\nplan = \"adaptive\"\n"), "");
+  EXPECT_FALSE(service::parse_config(to_hand + "[procedure]\nplan = \"fixed\"\n", "handeyed.toml").procedure.plan.adaptive);
+  // The unknown mask in eye_to_hand (no flange_T_mask): adaptive too.
+  const std::string unknown = "setup = \"eye_to_hand\"\n" + kSections;
+  EXPECT_TRUE(service::parse_config(unknown + "[procedure]\nplan = \"adaptive\"\n", "handeyed.toml").procedure.plan.adaptive);
 }

@@ -197,9 +197,6 @@ StepResult Run::plan() {
   scene_.image_height_px = s_.image_height_px;
   scene_.mask = s_.mask;
   plan_options_ = s_.plan;
-  if (plan_options_.adaptive && s_.setup == core::Setup::kEyeToHand) {
-    return Stop{OutcomeStatus::kPlanRefused, "the adaptive plan is not available with setup = eye_to_hand (translations or tilted)"};
-  }
   scene_.setup = s_.setup;
   start_scene();
   if (!s_.force_plan_kind) plan_options_.kind = s_.base_T_mask ? core::PlanOptions::Kind::kTranslations : core::PlanOptions::Kind::kTilted;

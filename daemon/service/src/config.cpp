@@ -366,9 +366,6 @@ void read_procedure(const Section& s) {
       core::camera_mount_name(c.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand) + "_guess";
   if (proc.get(other_guess)) proc.fail(other_guess, "", "not a key with setup = \"" + core::to_string(c.setup) + "\": the guess is procedure." + guess);
   if (auto g = proc.pose(guess)) c.procedure.flange_T_camera_guess = *g;
-  if (plan == "adaptive" && c.setup == core::Setup::kEyeToHand) {
-    proc.fail("plan", "\"adaptive\"", "not available with setup = \"eye_to_hand\" yet (auto, fixed, translations or tilted)");
-  }
   const char* const given_keys[3] = {"flange_t_camera_x_m", "flange_t_camera_y_m", "flange_t_camera_z_m"};
   for (std::size_t i = 0; i < 3; ++i) c.procedure.flange_t_camera_given_m[i] = proc.number(given_keys[i], -2.0, 2.0);
   proc.finish();
@@ -382,10 +379,10 @@ void read_procedure(const Section& s) {
   }
   c.procedure.plan.kind = plan == "tilted" ? core::PlanOptions::Kind::kTilted : core::PlanOptions::Kind::kTranslations;
   c.procedure.force_plan_kind = plan == "translations" || plan == "tilted";
-  // auto is the adaptive plan (it reaches the fixed plans' stddevs in fewer views: docs/benchmarks.md)
-  // where it is built, eye_in_hand, and the fixed plan in eye_to_hand; the seed views' plan kind, and
-  // fixed's, follow the mask (core/next_view.hpp).
-  c.procedure.plan.adaptive = plan == "adaptive" || (plan == "auto" && c.setup == core::Setup::kEyeInHand);
+  // auto is the adaptive plan in both set-ups (it reaches the fixed plans' stddevs in fewer views:
+  // docs/benchmarks.md, eye_in_hand and eye_to_hand); the seed views' plan kind, and fixed's,
+  // follow the mask (core/next_view.hpp).
+  c.procedure.plan.adaptive = plan == "adaptive" || plan == "auto";
 }
 
 void read_verify(const Section& s) {
