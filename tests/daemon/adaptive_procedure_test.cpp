@@ -155,6 +155,32 @@ RunResult run(bool taught, std::uint64_t seed, bool adaptive, double target_deg,
   return r;
 }
 
+// The two figures of each "chosen among" progress message ("largest stddevs A deg, B mm now, C deg,
+// D mm predicted") are on one footing (issue 16 item 5: the noise model's stddevs times the
+// covariance scale foreseen, now and with the view): from min_views on the chosen view must
+// reduce the largest ratio (stddev / target, the units target_deg and target_mm) by 1 %
+// (NextViewOptions::min_relative_gain), and the printed figures show it (up to their rounding to
+// 4 decimals). Returns how many messages were read.
+int expect_chosen_figures_comparable(const std::vector<procedure::Progress>& events, int min_views, double target_deg,
+                                     double target_mm) {
+  int read = 0;
+  for (const auto& e : events) {
+    const std::size_t at = e.message.find("largest stddevs ");
+    if (e.stage != "planned" || e.message.find("chosen among") == std::string::npos || at == std::string::npos) continue;
+    double a = 0, b = 0, c = 0, d = 0;
+    const int n = std::sscanf(e.message.c_str() + at, "largest stddevs %lf deg, %lf mm now, %lf deg, %lf mm predicted", &a, &b, &c, &d);
+    EXPECT_EQ(n, 4) << e.message;
+    if (n != 4) continue;
+    ++read;
+    if (e.view <= min_views + 1) continue;  // below min_views the best candidate is taken whatever it gains
+    constexpr double kRound = 5e-5;
+    const double now = std::max((a + kRound) / target_deg, (b + kRound) / target_mm);
+    const double predicted = std::max((c - kRound) / target_deg, (d - kRound) / target_mm);
+    EXPECT_LE(predicted, 0.99 * now) << "view " << e.view << ": " << e.message;
+  }
+  return read;
+}
+
 }  // namespace
 
 // Every commanded pose inside the limits, the session's plan the poses visited (kind "adaptive"),
@@ -193,6 +219,8 @@ TEST(AdaptiveProcedure, EveryCommandKeepsTheLimitsAndTheSessionRecordsThePlan) {
       chosen += e.stage == "planned" && e.message.find("chosen among") != std::string::npos;
     }
     EXPECT_GT(chosen, 0);
+    // No target configured: the chooser's units are UncertaintyTarget's defaults, 0.01 deg and 0.1 mm.
+    EXPECT_EQ(expect_chosen_figures_comparable(events, s.min_views, 0.01, 0.1), chosen);
     const auto& r = *out.result;
     EXPECT_EQ(r.mask_pose_estimated, !taught);
     const core::Pose& truth = cell.options().flange_T_camera;
@@ -340,6 +368,7 @@ TEST(EyeToHandAdaptiveProcedure, KeepsTheLimitsAndReachesTheTargetInFewerViewsTh
       int chosen = 0;
       for (const auto& e : adaptive.events) chosen += e.stage == "planned" && e.message.find("chosen among") != std::string::npos;
       EXPECT_GT(chosen, 0);
+      EXPECT_EQ(expect_chosen_figures_comparable(adaptive.events, s.min_views, target_deg, target_m * 1e3), chosen);
       const int nf = static_cast<int>(fixed_to.out.recording.views.size());
       const int na = static_cast<int>(adaptive.out.recording.views.size());
       std::printf("eye_to_hand, %s mask, seed %d: fixed %d views, adaptive %d views to %.4f deg, %.4f mm\n",

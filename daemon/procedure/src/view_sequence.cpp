@@ -1,5 +1,6 @@
 #include "view_sequence.hpp"
 
+#include <cmath>
 #include <cstdio>
 
 namespace handeye::procedure {
@@ -47,9 +48,12 @@ std::string ViewSequence::summary() const {
 }
 
 namespace {
-std::string stddevs(const core::PredictedStddev& s) {
+/// The largest stddevs of s, each times sqrt(scale) (the covariance scale the view scatter is
+/// expected to apply: NextView::scale_now, scale_predicted).
+std::string stddevs(const core::PredictedStddev& s, double scale) {
   char buf[96];
-  std::snprintf(buf, sizeof buf, "%.4f deg, %.4f mm", s.rotation_deg.maxCoeff(), s.translation_m.maxCoeff() * 1e3);
+  const double f = std::sqrt(scale);
+  std::snprintf(buf, sizeof buf, "%.4f deg, %.4f mm", f * s.rotation_deg.maxCoeff(), f * s.translation_m.maxCoeff() * 1e3);
   return buf;
 }
 }  // namespace
@@ -65,8 +69,8 @@ std::optional<core::Pose> ViewSequence::pose(int k, const core::CalibrationProbl
     case core::AdaptiveStep::Kind::kFallback: why = "no estimate yet: the fixed plan's next view"; break;
     case core::AdaptiveStep::Kind::kChosen:
       why = "chosen among " + std::to_string(step.choice.candidates - step.choice.rejected) +
-            " candidates: largest stddevs " + stddevs(step.choice.now_noise_model) + " now, " +
-            stddevs(step.choice.predicted) + " predicted";
+            " candidates: largest stddevs " + stddevs(step.choice.now_noise_model, step.choice.scale_now) + " now, " +
+            stddevs(step.choice.predicted, 1.0) + " predicted";  // predicted carries scale_predicted already
       break;
     case core::AdaptiveStep::Kind::kStop:
       if (step.budget_used) {
