@@ -164,6 +164,28 @@ std::string repeats(const Pose& p, const CalibrationProblem& problem, const Next
   return {};
 }
 
+/// With the mask taught the linear start is the virtual target over the largest set of views at one
+/// flange orientation (calibrate.cpp largest_orientation_group; ties go to the set of the earliest
+/// view, the start's). A candidate away from the start orientation must leave the start's set the
+/// largest with any one of its views left out (the final validation's leave-one-out solves): its
+/// reason when its own orientation's views, with it, would be as many as the start's; empty when
+/// not. (Repeats of one chosen pose at another orientation once made that set the largest, and the
+/// virtual target over it, views all at one position, was refused: the eye_to_hand system test.)
+std::string crowds_the_start_orientation(const Pose& p, const CalibrationProblem& problem) {
+  if (problem.views.empty()) return {};
+  const double tol = CalibrationOptions{}.same_orientation_tolerance_deg;
+  const Pose& start = problem.views.front().base_T_flange;
+  if (rotation_error_deg(p, start) < tol) return {};
+  int at_start = 0, at_p = 1;
+  for (const View& v : problem.views) {
+    at_start += rotation_error_deg(v.base_T_flange, start) < tol;
+    at_p += rotation_error_deg(v.base_T_flange, p) < tol;
+  }
+  if (at_p < at_start) return {};
+  return "would make " + std::to_string(at_p) + " views at one orientation against " + std::to_string(at_start) +
+         " at the start's (the virtual target, the mask taught, would be made over them)";
+}
+
 }  // namespace
 
 namespace {
@@ -494,6 +516,7 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
     PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
     if (c.ok) c = check_dot_extent(p, live, options.margin_px);
     if (c.ok) c.reason = repeats(p, problem, options);
+    if (c.ok && c.reason.empty() && !estimate.mask_pose_estimated) c.reason = crowds_the_start_orientation(p, problem);
     if (!c.ok || !c.reason.empty()) {
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;

@@ -235,3 +235,62 @@ TEST(EyeToHandNextView, TheAdaptivePlanShrinksTheStddevsAndEndsNearTheTruth) {
   EXPECT_GT(rms, 0.4);
   EXPECT_LT(rms, 1.8);
 }
+
+// With the mask taught the linear start is the virtual target over the largest set of views at
+// one flange orientation: a chosen view must never make another orientation's set as large as the
+// start's (with one start view left out, as the final validation does, the other set would be
+// taken: repeats of one chosen pose made a set of views all at one position, and the eye_to_hand
+// system run was refused). An arm that turns about base z only (4 turned orientations among the
+// candidates), the start orientation's candidates all refused as failed poses: with 3 views at
+// each turned orientation beside the start's 4, every candidate left would crowd the start's set
+// and none is chosen; with 2 at each, a turned one is chosen, and the problem with it solves with
+// any one view left out.
+TEST(EyeToHandNextView, AChosenViewNeverCrowdsTheStartOrientation) {
+  const int seeds = handeye::test::trials(2, 1);
+  for (std::uint64_t seed = 51; seed < 51 + static_cast<std::uint64_t>(seeds); ++seed) {
+    for (const int copies : {3, 2}) {
+      SCOPED_TRACE("seed " + std::to_string(seed) + ", " + std::to_string(copies) + " views at each turned orientation");
+      SyntheticCell cell(cell_options(true, seed));
+      CalibrationProblem problem = seeded(cell, 4);  // start, +x, +y, +z: 4 views at the start orientation
+      const Pose start = cell.start_base_T_flange();
+      PlanLimits limits = limits_about(start);
+      limits.rotation = RotationFreedom::kAboutBaseZ;
+      const PlanScene scene = plan_scene(cell);
+      CandidateOptions co;
+      co.allowed = allowed_motions(RotationFreedom::kAboutBaseZ);
+      co.distance_range_m = limits.max_distance_from_start_m;  // as choose_next_view sets it
+      NextViewOptions o;
+      o.candidates.allowed = co.allowed;
+      o.min_relative_gain = -INFINITY;  // a choice whatever it gains
+      std::vector<Pose> turned;  // one pose per turned orientation
+      for (const Pose& p : view_candidates(scene, co)) {
+        if (rotation_error_deg(p, start) < 0.05) {
+          o.avoid.push_back(p);
+          continue;
+        }
+        const bool known = std::any_of(turned.begin(), turned.end(), [&](const Pose& q) { return rotation_error_deg(p, q) < 0.05; });
+        if (!known && check_view_pose(p, scene, limits, 20.0).ok) turned.push_back(p);
+      }
+      ASSERT_EQ(turned.size(), 4u);
+      for (const Pose& q : turned) {
+        for (int k = 0; k < copies; ++k) problem.views.push_back(cell.view_at(q));
+      }
+      const CalibrationResult before = calibrate(problem);
+      ASSERT_FALSE(before.mask_pose_estimated);
+      const NextView next = choose_next_view(problem, before, scene, limits, o);
+      if (copies == 3) {
+        EXPECT_EQ(next.status, NextViewStatus::kNoCandidate) << to_string(next.status);
+        EXPECT_EQ(next.rejected, next.candidates);
+        continue;
+      }
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status) << ": " << next.first_rejection;
+      EXPECT_GT(rotation_error_deg(next.base_T_flange, start), 1.0);  // the start's candidates are refused
+      problem.views.push_back(cell.view_at(next.base_T_flange));
+      for (std::size_t out = 0; out < problem.views.size(); ++out) {
+        CalibrationProblem less = problem;
+        less.views.erase(less.views.begin() + static_cast<std::ptrdiff_t>(out));
+        EXPECT_NO_THROW(calibrate(less)) << "without view " << out;
+      }
+    }
+  }
+}

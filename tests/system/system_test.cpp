@@ -214,7 +214,7 @@ void add_procedure_lines(const fs::path& config, const std::string& lines) {
 // eye_to_hand: a fixed camera, the mask on the flange (handeye-sim --setup); the files name the
 // mounts base_T_camera and flange_T_mask.
 // procedure_lines: added to the configuration's [procedure] (none: the default plan, auto, which
-// is the adaptive plan in eye_in_hand and the fixed plan in eye_to_hand). Returns the views the
+// is the adaptive plan in both set-ups). Returns the views the
 // stored result used and its largest stddevs (views 0 on a failure).
 struct CellRun {
   int views = 0;
@@ -398,7 +398,8 @@ TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
   EXPECT_LE(2 * adaptive.views, fixed.views);
 }
 
-// Eye-to-hand (issue 13): the camera fixed above the table, the mask carried by the flange.
+// Eye-to-hand (issue 13): the camera fixed above the table, the mask carried by the flange; the
+// default plan (auto: adaptive, issue 16 item 1).
 TEST(System, EyeToHandTaughtMaskCalibrationThroughTheDaemon) { calibrate_cell(false, false, false, core::Setup::kEyeToHand); }
 TEST(System, EyeToHandTaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true, core::Setup::kEyeToHand); }
 TEST(System, EyeToHandUnknownMaskCalibrationThroughTheDaemon) { calibrate_cell(true, false, false, core::Setup::kEyeToHand); }
@@ -2364,3 +2365,22 @@ void verify_cell(bool can_link) {
 
 TEST(System, VerifyHoldsDriftsAbortsAndRecordsOverModbus) { verify_cell(false); }
 TEST(System, VerifyHoldsDriftsAbortsAndRecordsOverCan) { verify_cell(true); }
+
+// Issue 16 item 1 in eye_to_hand, through the processes (rendered images of the mask the flange
+// carries, the simulator's truth), mask taught: as TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews,
+// the fixed plan's 18-view stddevs (5 % above) as the adaptive plan's target; both results
+// checked against the truth and every command against the limits (calibrate_cell).
+TEST(System, EyeToHandTheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
+  const CellRun fixed = calibrate_cell(false, false, false, core::Setup::kEyeToHand, "plan = \"fixed\"\n");
+  ASSERT_GT(fixed.views, 0);
+  char target[160];
+  std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
+                1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
+  const CellRun adaptive = calibrate_cell(false, false, false, core::Setup::kEyeToHand, target);
+  std::printf("eye_to_hand through handeye-sim: fixed %d views to %.5f deg, %.4f mm; adaptive %d views to %.5f deg, %.4f mm\n",
+              fixed.views, fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views, adaptive.stddev_deg, adaptive.stddev_m * 1e3);
+  ASSERT_GT(adaptive.views, 0);
+  EXPECT_LE(adaptive.stddev_deg, 1.01 * 1.05 * fixed.stddev_deg);
+  EXPECT_LE(adaptive.stddev_m, 1.01 * 1.05 * fixed.stddev_m);
+  EXPECT_LE(2 * adaptive.views, fixed.views);
+}

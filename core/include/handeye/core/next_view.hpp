@@ -24,6 +24,12 @@
 // also spun about the viewing axis, and turns about the vertical line (base z) through the mask
 // centre; AllowedMotions switches each kind of rotation on or off, and choose_next_view keeps only
 // those limits.rotation allows (allowed_motions: kNone none, kAboutBaseZ the turns about base z).
+// Eye-to-hand (PlanScene::setup): the camera is fixed and the flange carries the mask, so the same
+// views relative to the camera are made by moving the mask: lateral and distance steps along the
+// fixed camera's axes, the mask turned about its centre across the line of sight (the orbits) and
+// about base z, spun about the line of sight; flange_T_camera and base_T_mask then stand for
+// base_T_camera and flange_T_mask throughout (setup.hpp), and the prediction is the eye-to-hand
+// solver's (the pose corrections on the real base_T_flange: refine.hpp).
 // Every candidate is checked
 // by check_view_pose (limits, whole-mask visibility with the current estimate); nothing unchecked
 // is ever returned.
