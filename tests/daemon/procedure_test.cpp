@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <functional>
+#include <iostream>
 #include <memory>
 #include <mutex>
 #include <random>
@@ -767,7 +768,7 @@ TEST(Procedure, AboutZWithTheMaskUnknownHoldsTheGivenHeightAndSaysSo) {
   ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
   auto s = settings_for(rig.cell, false);
   s.limits.rotation = core::RotationFreedom::kAboutBaseZ;
-  s.flange_t_camera_given_m[2] = rig.cell.flange_T_camera.translation().z();
+  s.given_flange_translation_m[2] = rig.cell.flange_T_camera.translation().z();
   procedure::CalibrationProcedure proc(*rig.robot, *rig.camera, procedure::vision_detector(s.camera), s);
   std::atomic<bool> abort{false};
   const procedure::Outcome out = proc.run(abort);
@@ -776,7 +777,7 @@ TEST(Procedure, AboutZWithTheMaskUnknownHoldsTheGivenHeightAndSaysSo) {
   const auto& r = *out.result;
   ASSERT_EQ(r.held.size(), 1u);
   EXPECT_EQ(r.held[0].name, "flange_T_camera.tz");
-  EXPECT_EQ(r.flange_T_camera.translation().z(), *s.flange_t_camera_given_m[2]);
+  EXPECT_EQ(r.flange_T_camera.translation().z(), *s.given_flange_translation_m[2]);
   EXPECT_EQ(r.stddev.translation_m.z(), 0.0);
   bool stated = false;
   for (const auto& n : r.notes) stated |= n.find("held fixed: flange_T_camera.tz") != std::string::npos;
@@ -855,4 +856,50 @@ TEST(EyeToHandProcedure, TheAdaptivePlanIsRefusedBeforeAnyMotion) {
   EXPECT_EQ(out.status, procedure::OutcomeStatus::kPlanRefused) << out.message;
   EXPECT_NE(out.message.find("eye_to_hand"), std::string::npos) << out.message;
   for (const auto& c : rig.sim->commands()) EXPECT_NE(c.kind, sim::CommandRecord::Kind::kMove);
+}
+
+// A restricted eye-to-hand cell with the mask not taught (issue 13, restricted rotation): the views
+// cannot determine flange_T_mask's translation (none: all of it; about_z: its component along the
+// turn axis, tz here with the flange z axis within 3 degrees of vertical), so the given values
+// (procedure.flange_t_mask_*_m) are held. Every command the simulated robot received keeps the
+// freedom and the limits; the result holds the given values, says so, and recovers the rest.
+TEST(EyeToHandProcedure, RestrictedRotationWithTheMaskUnknownHoldsTheGivenMaskTranslationAndRecoversTheTruth) {
+  for (const auto freedom : {core::RotationFreedom::kNone, core::RotationFreedom::kAboutBaseZ}) {
+    SCOPED_TRACE(core::to_string(freedom));
+    Rig rig{eye_to_hand_cell()};
+    ASSERT_EQ(rig.robot->status().state, robot::LinkState::kReady);
+    auto s = settings_for(rig.cell, false);
+    s.limits.rotation = freedom;
+    const Eigen::Vector3d truth_t = rig.cell.base_T_mask.translation();  // flange_T_mask's
+    const std::vector<int> given = freedom == core::RotationFreedom::kNone ? std::vector<int>{0, 1, 2} : std::vector<int>{2};
+    for (int i : given) s.given_flange_translation_m[static_cast<std::size_t>(i)] = truth_t[i];
+    const procedure::Outcome out = run_eye_to_hand(rig, s);
+    ASSERT_EQ(out.status, procedure::OutcomeStatus::kSolved) << out.message;
+    expect_commands_keep_the_freedom(rig, freedom);
+    expect_commands_within_limits(rig, s);
+    const auto& r = *out.result;
+    EXPECT_EQ(r.setup, core::Setup::kEyeToHand);
+    ASSERT_EQ(r.held.size(), given.size());
+    const char* const axes = "xyz";
+    for (std::size_t k = 0; k < given.size(); ++k) {
+      const int i = given[k];
+      EXPECT_EQ(r.held[k].name, std::string("flange_T_mask.t") + axes[i]);
+      EXPECT_EQ(r.held[k].origin, "given");
+      EXPECT_EQ(r.base_T_mask.translation()[i], truth_t[i]);  // held exactly, not estimated
+      ASSERT_TRUE(r.stddev.mask_translation_m.has_value());
+      EXPECT_EQ((*r.stddev.mask_translation_m)[i], 0.0);
+    }
+    bool stated = false;
+    for (const auto& n : r.notes) stated |= n.find("held fixed: flange_T_mask.t") != std::string::npos;
+    EXPECT_TRUE(stated);
+    // The rest against the truth: within 4 of its own stddevs (plus the rendering's bias floor).
+    const core::Pose& camera = r.flange_T_camera;  // base_T_camera
+    EXPECT_LT(core::rotation_error_deg(camera, rig.cell.flange_T_camera), 4 * r.stddev.rotation_deg.norm() + 0.02);
+    const Eigen::Vector3d dt = camera.translation() - rig.cell.flange_T_camera.translation();
+    for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(dt[i]), 4 * r.stddev.translation_m[i] + 2e-4) << "base_T_camera.t" << axes[i];
+    EXPECT_GT(r.stddev.translation_m.minCoeff(), 0.0);  // the camera's translation is estimated, not held
+    std::cout << core::to_string(freedom) << ": base_T_camera error " << core::rotation_error_deg(camera, rig.cell.flange_T_camera)
+              << " deg, " << dt.transpose() * 1e3 << " mm; stddev " << r.stddev.rotation_deg.transpose() << " deg, "
+              << r.stddev.translation_m.transpose() * 1e3 << " mm\n";
+  }
 }

@@ -988,8 +988,8 @@ TEST(LimitsConfig, RotationFreedomIsParsedAndAnUnobservableSetUpRefused) {
   EXPECT_NE(about_z.find("procedure.flange_t_camera_z_m"), std::string::npos) << about_z;
   const service::Config given =
       service::parse_config(base + "[limits]\nrotation = \"about_z\"\n[procedure]\nflange_t_camera_z_m = 0.052\n", "h.toml");
-  EXPECT_FALSE(given.procedure.flange_t_camera_given_m[0].has_value());
-  EXPECT_EQ(given.procedure.flange_t_camera_given_m[2], 0.052);
+  EXPECT_FALSE(given.procedure.given_flange_translation_m[0].has_value());
+  EXPECT_EQ(given.procedure.given_flange_translation_m[2], 0.052);
   EXPECT_NE(refusal("[limits]\nrotation = \"none\"\n[procedure]\nflange_t_camera_z_m = 0.052\n").find("flange_t_camera_x_m"),
             std::string::npos);
   EXPECT_NE(refusal("[procedure]\nflange_t_camera_z_m = 5\n").find("procedure.flange_t_camera_z_m"), std::string::npos);

@@ -48,10 +48,46 @@ TEST(SetupConfig, BadValuesAndTheOtherSetupsMaskKeyAreRefusedNamingTheKey) {
   const std::string flange_key = config_error(kSections + kFlangeMask);
   EXPECT_NE(flange_key.find("mask.flange_T_mask"), std::string::npos) << flange_key;
   EXPECT_NE(flange_key.find("mask.base_T_mask"), std::string::npos) << flange_key;
-  // A restricted arm in eye_to_hand needs the mask taught (the views cannot determine both mounts).
-  const std::string restricted = config_error("setup = \"eye_to_hand\"\n" + kSections + "[limits]\nrotation = \"none\"\n");
-  EXPECT_NE(restricted.find("mask.flange_T_mask not taught"), std::string::npos) << restricted;
-  EXPECT_EQ(config_error("setup = \"eye_to_hand\"\n" + kSections + kFlangeMask + "[limits]\nrotation = \"none\"\n"), "");
+}
+
+// A restricted arm in eye_to_hand with the mask not taught: the views cannot determine flange_T_mask's
+// translation (none: all of it; about_z: its height along the turn axis), refused naming the mask's
+// keys unless procedure.flange_t_mask_*_m give it; the eye-in-hand keys are refused there by name,
+// and the mask's keys in eye_in_hand.
+TEST(SetupConfig, RestrictedEyeToHandNeedsTheMaskTaughtOrItsTranslationGivenUnderTheMasksKeys) {
+  const std::string to_hand = "setup = \"eye_to_hand\"\n" + kSections;
+  const std::string none = config_error(to_hand + "[limits]\nrotation = \"none\"\n");
+  EXPECT_NE(none.find("mask.flange_T_mask not taught"), std::string::npos) << none;
+  EXPECT_NE(none.find("flange_T_mask.tx, ty, tz"), std::string::npos) << none;
+  EXPECT_NE(none.find("procedure.flange_t_mask_x_m, _y_m and _z_m"), std::string::npos) << none;
+  EXPECT_EQ(none.find("flange_t_camera"), std::string::npos) << none;
+  const std::string about_z = config_error(to_hand + "[limits]\nrotation = \"about_z\"\n");
+  EXPECT_NE(about_z.find("flange_T_mask.tz"), std::string::npos) << about_z;
+  EXPECT_NE(about_z.find("procedure.flange_t_mask_z_m"), std::string::npos) << about_z;
+  EXPECT_EQ(config_error(to_hand + kFlangeMask + "[limits]\nrotation = \"none\"\n"), "");
+  // Given: accepted, the values kept as flange_T_mask's translation.
+  const service::Config z =
+      service::parse_config(to_hand + "[limits]\nrotation = \"about_z\"\n[procedure]\nflange_t_mask_z_m = 0.045\n", "handeyed.toml");
+  EXPECT_FALSE(z.base_T_mask.has_value());
+  EXPECT_FALSE(z.procedure.given_flange_translation_m[0].has_value());
+  EXPECT_EQ(z.procedure.given_flange_translation_m[2], 0.045);
+  const service::Config all = service::parse_config(
+      to_hand + "[limits]\nrotation = \"none\"\n[procedure]\nflange_t_mask_x_m = 0.012\nflange_t_mask_y_m = -0.018\nflange_t_mask_z_m = 0.045\n",
+      "handeyed.toml");
+  EXPECT_EQ(all.procedure.given_flange_translation_m[0], 0.012);
+  EXPECT_EQ(all.procedure.given_flange_translation_m[1], -0.018);
+  // Only z given is not enough for none: refused naming the missing keys.
+  const std::string partial = config_error(to_hand + "[limits]\nrotation = \"none\"\n[procedure]\nflange_t_mask_z_m = 0.045\n");
+  EXPECT_NE(partial.find("procedure.flange_t_mask_x_m"), std::string::npos) << partial;
+  // The other set-up's keys, refused by name with the right one.
+  const std::string camera_key = config_error(to_hand + "[limits]\nrotation = \"about_z\"\n[procedure]\nflange_t_camera_z_m = 0.045\n");
+  EXPECT_NE(camera_key.find("procedure.flange_t_camera_z_m"), std::string::npos) << camera_key;
+  EXPECT_NE(camera_key.find("not a key with setup = \"eye_to_hand\""), std::string::npos) << camera_key;
+  EXPECT_NE(camera_key.find("procedure.flange_t_mask_z_m"), std::string::npos) << camera_key;
+  const std::string mask_key = config_error(kSections + "[procedure]\nflange_t_mask_x_m = 0.01\n");
+  EXPECT_NE(mask_key.find("procedure.flange_t_mask_x_m"), std::string::npos) << mask_key;
+  EXPECT_NE(mask_key.find("procedure.flange_t_camera_x_m"), std::string::npos) << mask_key;
+  EXPECT_NE(config_error(to_hand + "[procedure]\nflange_t_mask_y_m = 3\n").find("procedure.flange_t_mask_y_m"), std::string::npos);
 }
 
 // The default plan, auto, is the adaptive plan where it is built (eye_in_hand) and the fixed plan

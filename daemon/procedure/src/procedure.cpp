@@ -317,7 +317,7 @@ StepResult Run::solve() {
   const Stopwatch sw(&out_.timing.solve_s);
   io::SolveOptions so;
   so.calibration.rotation = s_.limits.rotation;
-  so.calibration.given_flange_translation_m = s_.flange_t_camera_given_m;
+  so.calibration.given_flange_translation_m = s_.given_flange_translation_m;
   so.leave_one_out = s_.max_leave_one_out_sigma > 0;
   so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
   so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;
@@ -465,7 +465,7 @@ void Run::live_estimate(Progress& p, bool fresh) {
   try {
     core::CalibrationOptions lopt;
     lopt.rotation = s_.limits.rotation;
-    lopt.given_flange_translation_m = s_.flange_t_camera_given_m;
+    lopt.given_flange_translation_m = s_.given_flange_translation_m;
     const bool choose = fresh || !live_model_ || problem_.views.size() >= next_choice_;
     live_fresh_ = choose;
     if (!choose) {

@@ -188,29 +188,55 @@ class Table {
   std::set<std::string> seen_;
 };
 
+// The transform the flange carries (setup.hpp): the camera in eye_in_hand, the mask in eye_to_hand;
+// its translation is what procedure.flange_t_camera_*_m / procedure.flange_t_mask_*_m give.
+std::string flange_mount_name(core::Setup setup) {
+  return setup == core::Setup::kEyeInHand ? core::camera_mount_name(setup) : core::mask_mount_name(setup);
+}
+
+// "procedure.flange_t_camera" (eye_in_hand), "procedure.flange_t_mask" (eye_to_hand): the given
+// translation's keys are this + "_x_m", "_y_m", "_z_m".
+std::string given_translation_prefix(core::Setup setup) {
+  return setup == core::Setup::kEyeInHand ? "flange_t_camera" : "flange_t_mask";
+}
+
 // limits.rotation "none" or "about_z" with the mask not taught: the views cannot determine the
-// camera's position (none: all of it; about_z: its height along the turn axis, flange z on a SCARA),
-// so the run would move the robot only to be refused (core/calibrate.hpp). Refused here unless
-// the values are given.
+// flange-carried transform's position (none: all of it; about_z: its height along the turn axis,
+// flange z on a SCARA), so the run would move the robot only to be refused (core/calibrate.hpp).
+// Refused here unless the values are given (flange_T_camera's in eye_in_hand, flange_T_mask's in
+// eye_to_hand).
 void check_rotation_freedom(const std::string& fname, const Config& c) {
   if (c.base_T_mask || c.limits.plan.rotation == core::RotationFreedom::kFree) return;
-  if (c.setup == core::Setup::kEyeToHand) {
-    // The camera's mount is base_T_camera: the held values (procedure.flange_t_camera_*) are the
-    // eye-in-hand camera's; a restricted eye_to_hand cell needs the mask taught.
-    throw ConfigError(fname + ": limits.rotation = \"" + core::to_string(c.limits.plan.rotation) + "\" with setup = \"eye_to_hand\" "
-                      "and mask.flange_T_mask not taught: the views cannot determine the whole of base_T_camera and "
-                      "flange_T_mask; teach mask.flange_T_mask");
-  }
-  const auto& g = c.procedure.flange_t_camera_given_m;
+  const std::string mount = flange_mount_name(c.setup);
+  const std::string what = c.setup == core::Setup::kEyeInHand ? "camera" : "mask";
+  const std::string key = "procedure." + given_translation_prefix(c.setup);
+  const std::string teach = "teach mask." + core::mask_mount_name(c.setup) + ", or give " + key;
+  const std::string cell = c.setup == core::Setup::kEyeInHand ? "" : " with setup = \"eye_to_hand\"";
+  const auto& g = c.procedure.given_flange_translation_m;
   if (c.limits.plan.rotation == core::RotationFreedom::kNone && !(g[0] && g[1] && g[2])) {
-    throw ConfigError(fname + ": limits.rotation = \"none\" with mask.base_T_mask not taught: the camera's position on the "
-                      "flange (flange_T_camera.tx, ty, tz) is not observable from views that only translate; teach "
-                      "mask.base_T_mask, or give procedure.flange_t_camera_x_m, _y_m and _z_m");
+    throw ConfigError(fname + ": limits.rotation = \"none\"" + cell + " with mask." + core::mask_mount_name(c.setup) +
+                      " not taught: the " + what + "'s position on the flange (" + mount +
+                      ".tx, ty, tz) is not observable from views that only translate; " + teach + "_x_m, _y_m and _z_m");
   }
   if (c.limits.plan.rotation == core::RotationFreedom::kAboutBaseZ && !(g[0] || g[1] || g[2])) {
-    throw ConfigError(fname + ": limits.rotation = \"about_z\" with mask.base_T_mask not taught: the camera's height along "
-                      "the turn axis (flange_T_camera.tz when the flange z axis is vertical) is not observable; teach "
-                      "mask.base_T_mask, or give procedure.flange_t_camera_z_m");
+    throw ConfigError(fname + ": limits.rotation = \"about_z\"" + cell + " with mask." + core::mask_mount_name(c.setup) +
+                      " not taught: the " + what + "'s height along the turn axis (" + mount +
+                      ".tz when the flange z axis is vertical) is not observable; " + teach + "_z_m");
+  }
+}
+
+// procedure.flange_t_camera_x_m, _y_m, _z_m (eye_in_hand) or procedure.flange_t_mask_* (eye_to_hand);
+// the other set is refused by name, naming the right key.
+void read_given_translation(Table& proc, Config& c) {
+  const std::string prefix = given_translation_prefix(c.setup);
+  const std::string other = given_translation_prefix(c.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand);
+  const char* const axes[3] = {"_x_m", "_y_m", "_z_m"};
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (proc.get(other + axes[i])) {
+      proc.fail(other + axes[i], "", "not a key with setup = \"" + core::to_string(c.setup) + "\": " + flange_mount_name(c.setup) +
+                                         "'s translation is procedure." + prefix + axes[i]);
+    }
+    c.procedure.given_flange_translation_m[i] = proc.number(prefix + axes[i], -2.0, 2.0);
   }
 }
 
@@ -369,8 +395,7 @@ void read_procedure(const Section& s) {
   if (plan == "adaptive" && c.setup == core::Setup::kEyeToHand) {
     proc.fail("plan", "\"adaptive\"", "not available with setup = \"eye_to_hand\" yet (auto, fixed, translations or tilted)");
   }
-  const char* const given_keys[3] = {"flange_t_camera_x_m", "flange_t_camera_y_m", "flange_t_camera_z_m"};
-  for (std::size_t i = 0; i < 3; ++i) c.procedure.flange_t_camera_given_m[i] = proc.number(given_keys[i], -2.0, 2.0);
+  read_given_translation(proc, c);
   proc.finish();
   check_rotation_freedom(fname, c);
   if (c.procedure.speed_m_s > c.limits.max_speed_m_s) {

@@ -99,7 +99,7 @@ procedure::ProcedureSettings Service::procedure_settings() const {
   s.setup = config_.setup;
   s.base_T_mask = config_.base_T_mask;
   s.flange_T_camera_guess = config_.procedure.flange_T_camera_guess;
-  s.flange_t_camera_given_m = config_.procedure.flange_t_camera_given_m;
+  s.given_flange_translation_m = config_.procedure.given_flange_translation_m;
   s.plan = config_.procedure.plan;
   s.force_plan_kind = config_.procedure.force_plan_kind;
   s.limits = config_.limits.plan;

@@ -58,9 +58,10 @@ struct ProcedureSettings {
   core::PlanOptions plan;               ///< kind is chosen from base_T_mask unless forced
   bool force_plan_kind = false;
   core::PlanLimits limits;             ///< limits.rotation included: the planner never asks for more
-  /// flange_T_camera's translation components held where the views cannot determine them
-  /// (core::CalibrationOptions::given_flange_translation_m; procedure.flange_t_camera_*_m).
-  std::array<std::optional<double>, 3> flange_t_camera_given_m;
+  /// The flange-carried transform's translation components held where the views cannot determine
+  /// them (core::CalibrationOptions::given_flange_translation_m): flange_T_camera's in eye_in_hand
+  /// (procedure.flange_t_camera_*_m), flange_T_mask's in eye_to_hand (procedure.flange_t_mask_*_m).
+  std::array<std::optional<double>, 3> given_flange_translation_m;
   double speed_m_s = 0.05;
   /// How long pose reads, moves and stops are waited for (robot/blocking.hpp states the rule):
   /// reads and stops read_factor x response_timeout, a move its travel + settle + margin, at most

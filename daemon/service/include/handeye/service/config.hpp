@@ -82,10 +82,12 @@ struct ProcedureConfig {
   /// procedure.flange_T_camera_guess (procedure.base_T_camera_guess in eye_to_hand): the camera
   /// mount's guess, for planning with the mask not taught.
   core::Pose flange_T_camera_guess = core::Pose::Identity();
-  /// procedure.flange_t_camera_x_m, _y_m, _z_m: flange_T_camera's translation components held at
-  /// these values where the views cannot determine them (limits.rotation "none" or "about_z" with
-  /// the mask not taught; core/calibrate.hpp).
-  std::array<std::optional<double>, 3> flange_t_camera_given_m;
+  /// The translation components of what the flange carries, held at these values where the views
+  /// cannot determine them (limits.rotation "none" or "about_z" with the mask not taught;
+  /// core/calibrate.hpp given_flange_translation_m): flange_T_camera's in eye_in_hand
+  /// (procedure.flange_t_camera_x_m, _y_m, _z_m), flange_T_mask's in eye_to_hand
+  /// (procedure.flange_t_mask_x_m, _y_m, _z_m).
+  std::array<std::optional<double>, 3> given_flange_translation_m;
 };
 
 /// A check of the stored result (verify, docs/daemon.md "The check"): its defaults and thresholds.
