@@ -48,6 +48,7 @@ constexpr int kMaxMaskSide = 1000;
 constexpr double kMaxTranslationM = 100.0;  // any translation of a pose, from its frame's origin
 constexpr double kMaxSigmaTranslationM = 0.1;
 constexpr double kMaxSigmaRotationDeg = 10.0;
+constexpr double kMaxGivenTranslationM = 2.0;  // as the daemon's procedure.flange_t_*_m keys
 constexpr double kPointMarginPx = 1.0;      // how far beyond the image's edge a point may lie
 constexpr std::size_t kMaxSessionBytes = std::size_t{256} << 20;
 
@@ -244,6 +245,27 @@ core::Setup parse_setup(const Node& n) {
   return *setup;
 }
 
+// given_translation_m: {"<flange mount>": {"x": m, "y": m, "z": m}} (at least one component), the
+// mount the setup's flange carries; the other set-up's mount is refused by name.
+void parse_given_translation(const Node& given, Session& s) {
+  const std::string mount = flange_mount_name(s.setup);
+  const std::string other = flange_mount_name(s.setup == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand);
+  if (given.has(other.c_str())) {
+    given[other.c_str()].fail("not what the flange carries in a " + core::to_string(s.setup) + " session: the given translation is given_translation_m." +
+                              mount + " (setup = \"" + core::to_string(s.setup) + "\")");
+  }
+  given.only_keys({mount.c_str()});
+  const Node t = given[mount.c_str()];
+  t.only_keys({"x", "y", "z"});
+  const char* const axes[3] = {"x", "y", "z"};
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (t.has(axes[i])) s.given_flange_translation_m[i] = t[axes[i]].in_range(-kMaxGivenTranslationM, kMaxGivenTranslationM, "m");
+  }
+  if (!(s.given_flange_translation_m[0] || s.given_flange_translation_m[1] || s.given_flange_translation_m[2])) {
+    t.fail("no component given (x, y or z, in m)");
+  }
+}
+
 void parse_mask(const Node& mask, Session& s) {
   // The taught mount's key follows the set-up (base_T_mask, or flange_T_mask in eye_to_hand): the
   // other one is refused by only_keys, by name.
@@ -333,7 +355,7 @@ Session parse_session(const std::string& text, const std::filesystem::path& file
     throw InputError(file_name, "", std::string("not valid JSON: ") + e.what());
   }
   Node root(doc, "", file_name);
-  root.only_keys({"format", "setup", "camera", "mask", "views", "flange_pose_sigma", "plan", "comment"});
+  root.only_keys({"format", "setup", "camera", "mask", "views", "flange_pose_sigma", "plan", "given_translation_m", "comment"});
   const std::string format = root["format"].string();
   if (format != kSessionFormat) {
     root["format"].fail("unsupported format \"" + format + "\" (this version reads \"" + kSessionFormat + "\")");
@@ -361,6 +383,7 @@ Session parse_session(const std::string& text, const std::filesystem::path& file
     for (std::size_t k = 0; k < poses.size(); ++k) sp.base_T_flange.push_back(poses.at(k).pose());
     s.plan = std::move(sp);
   }
+  if (root.has("given_translation_m")) parse_given_translation(root["given_translation_m"], s);
   return s;
 }
 
@@ -467,6 +490,10 @@ std::string session_to_json(const Session& s) {
     j["plan"]["kind"] = s.plan->kind;
     j["plan"]["base_T_flange"] = json::array();
     for (const auto& p : s.plan->base_T_flange) j["plan"]["base_T_flange"].push_back(pose_to_json(p, false));
+  }
+  const char* const axes[3] = {"x", "y", "z"};
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (s.given_flange_translation_m[i]) j["given_translation_m"][flange_mount_name(s.setup)][axes[i]] = *s.given_flange_translation_m[i];
   }
   return j.dump(1) + "\n";
 }
@@ -675,6 +702,10 @@ std::vector<RecordedView> recorded_views(const std::vector<core::View>& views) {
     out.push_back(std::move(rv));
   }
   return out;
+}
+
+std::string flange_mount_name(core::Setup setup) {
+  return setup == core::Setup::kEyeInHand ? core::camera_mount_name(setup) : core::mask_mount_name(setup);
 }
 
 std::string_view to_string(RefusalKind kind) {

@@ -44,8 +44,13 @@ SolveOutcome solve_and_validate(const Recording& recording, const ViewDetector& 
     out.message = "views: no view has usable points";
     return out;
   }
+  // The recording's given values, where the options give none (a replay holds what the run held).
+  core::CalibrationOptions calibration = options.calibration;
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (!calibration.given_flange_translation_m[i]) calibration.given_flange_translation_m[i] = recording.given_flange_translation_m[i];
+  }
   try {
-    out.result = core::calibrate(sp.problem, options.calibration);
+    out.result = core::calibrate(sp.problem, calibration);
   } catch (const core::CalibrationError& e) {
     out.status = SolveStatus::kDegenerate;
     out.message = std::string("calibration refused: ") + e.what();
@@ -59,8 +64,8 @@ SolveOutcome solve_and_validate(const Recording& recording, const ViewDetector& 
                   std::to_string(options.max_reprojection_rms_px) + " px";
     return out;
   }
-  if (!options.leave_one_out || !options.calibration.refine || r.views_used < 4) return out;
-  out.context.leave_one_out = core::leave_one_out(sp.problem, r, options.calibration);
+  if (!options.leave_one_out || !calibration.refine || r.views_used < 4) return out;
+  out.context.leave_one_out = core::leave_one_out(sp.problem, r, calibration);
   const core::LeaveOneOut& loo = *out.context.leave_one_out;
   if (options.max_leave_one_out_sigma > 0 && loo.max_normalised > options.max_leave_one_out_sigma) {
     out.status = SolveStatus::kValidationFailed;

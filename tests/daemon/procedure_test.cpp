@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "handeye/core/rotation.hpp"
+#include "handeye/io/solve.hpp"
 #include "handeye/modbus/modbus_robot.hpp"
 #include "handeye/modbus/register_map.hpp"
 #include "handeye/sim/renderer.hpp"
@@ -898,6 +899,13 @@ TEST(EyeToHandProcedure, RestrictedRotationWithTheMaskUnknownHoldsTheGivenMaskTr
     const Eigen::Vector3d dt = camera.translation() - rig.cell.flange_T_camera.translation();
     for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(dt[i]), 4 * r.stddev.translation_m[i] + 2e-4) << "base_T_camera.t" << axes[i];
     EXPECT_GT(r.stddev.translation_m.minCoeff(), 0.0);  // the camera's translation is estimated, not held
+    // The recording carries the given values (given_translation_m): its replay holds them and solves.
+    EXPECT_EQ(out.recording.given_flange_translation_m, s.given_flange_translation_m);
+    const io::Recording replay = io::parse_session(io::session_to_json(out.recording), "replay/session.json");
+    const io::SolveOutcome again = io::solve_and_validate(replay, {}, {});
+    ASSERT_EQ(again.status, io::SolveStatus::kSolved) << again.message;
+    ASSERT_EQ(again.result->held.size(), given.size());
+    EXPECT_LT(core::translation_error_m(again.result->flange_T_camera, r.flange_T_camera), 1e-7);  // the same solve
     std::cout << core::to_string(freedom) << ": base_T_camera error " << core::rotation_error_deg(camera, rig.cell.flange_T_camera)
               << " deg, " << dt.transpose() * 1e3 << " mm; stddev " << r.stddev.rotation_deg.transpose() << " deg, "
               << r.stddev.translation_m.transpose() * 1e3 << " mm\n";

@@ -179,3 +179,51 @@ TEST(ResultSetup, EyeInHandCarriesSetupAndAFileWithoutItReadsAsEyeInHand) {
     EXPECT_NE(std::string(e.what()).find("state/result.json: setup: unknown setup"), std::string::npos) << e.what();
   }
 }
+
+// The given translation a held set-up was recorded with (issue 13, restricted rotation): key
+// given_translation_m under the mount the flange carries (flange_T_mask in eye_to_hand,
+// flange_T_camera in eye_in_hand), written only when given, read back, and refused by name when
+// it names the other set-up's mount, an unknown axis, nothing, or a value out of range.
+TEST(SessionGivenTranslation, WrittenAndReadBackUnderTheMountTheFlangeCarries) {
+  EXPECT_EQ(io::flange_mount_name(core::Setup::kEyeToHand), "flange_T_mask");
+  EXPECT_EQ(io::flange_mount_name(core::Setup::kEyeInHand), "flange_T_camera");
+  io::Session s = io::parse_session(eye_to_hand_session().dump(), "DIR/session.json");
+  EXPECT_FALSE(s.given_flange_translation_m[2].has_value());
+  EXPECT_FALSE(json::parse(io::session_to_json(s)).contains("given_translation_m"));  // none given: no key
+  s.given_flange_translation_m[2] = 0.0451;
+  const json j = json::parse(io::session_to_json(s));
+  EXPECT_EQ(j.at("given_translation_m"), json::parse(R"({"flange_T_mask": {"z": 0.0451}})"));
+  const io::Session back = io::parse_session(j.dump(), "DIR/session.json");
+  EXPECT_FALSE(back.given_flange_translation_m[0].has_value());
+  EXPECT_FALSE(back.given_flange_translation_m[1].has_value());
+  EXPECT_EQ(back.given_flange_translation_m[2], 0.0451);
+
+  json in_hand = eye_to_hand_session();
+  in_hand.erase("setup");
+  in_hand["mask"].erase("flange_T_mask");
+  in_hand["given_translation_m"] = {{"flange_T_camera", {{"x", 0.01}, {"y", -0.02}, {"z", 0.08}}}};
+  const io::Session ih = io::parse_session(in_hand.dump(), "DIR/session.json");
+  EXPECT_EQ(ih.given_flange_translation_m[0], 0.01);
+  EXPECT_EQ(ih.given_flange_translation_m[1], -0.02);
+  EXPECT_EQ(ih.given_flange_translation_m[2], 0.08);
+  EXPECT_EQ(json::parse(io::session_to_json(ih)).at("given_translation_m"), in_hand["given_translation_m"]);
+}
+
+TEST(SessionGivenTranslation, TheOtherSetupsMountAnUnknownAxisNothingOrARangeIsRefusedByName) {
+  json e2h = eye_to_hand_session();
+  e2h["given_translation_m"] = {{"flange_T_camera", {{"z", 0.05}}}};
+  const std::string other = session_error(e2h);
+  EXPECT_NE(other.find("DIR/session.json: given_translation_m.flange_T_camera: not what the flange carries in a eye_to_hand session"),
+            std::string::npos)
+      << other;
+  EXPECT_NE(other.find("given_translation_m.flange_T_mask"), std::string::npos) << other;
+  e2h["given_translation_m"] = {{"flange_T_mask", {{"w", 0.05}}}};
+  EXPECT_NE(session_error(e2h).find("given_translation_m.flange_T_mask.w: unknown key"), std::string::npos) << session_error(e2h);
+  e2h["given_translation_m"] = {{"flange_T_mask", json::object()}};
+  EXPECT_NE(session_error(e2h).find("given_translation_m.flange_T_mask: no component given"), std::string::npos) << session_error(e2h);
+  e2h["given_translation_m"] = {{"flange_T_mask", {{"z", 5.0}}}};
+  EXPECT_NE(session_error(e2h).find("given_translation_m.flange_T_mask.z: must be in [-2, 2] m, got 5"), std::string::npos)
+      << session_error(e2h);
+  e2h["given_translation_m"] = {{"flange_T_mask", {{"z", "0.05"}}}};
+  EXPECT_NE(session_error(e2h).find("given_translation_m.flange_T_mask.z: expected a number"), std::string::npos) << session_error(e2h);
+}

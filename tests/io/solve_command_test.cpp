@@ -9,7 +9,9 @@
 #include <sstream>
 
 #include "handeye/cli/commands.hpp"
+#include "handeye/core/synthetic.hpp"
 #include "handeye/io/files.hpp"
+#include "handeye/io/session.hpp"
 #include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
 
 using namespace handeye;
@@ -302,6 +304,70 @@ TEST(SolveCommand, EyeToHandSimulatedSessionSolvesWithinItsUncertainty) {
     std::ostringstream tout, terr;
     ASSERT_EQ(cli::run_solve(args, tout, terr), 0) << terr.str();
     EXPECT_NE(terr.str().find("base_T_camera"), std::string::npos) << terr.str();
+    std::filesystem::remove_all(dir);
+  }
+}
+
+// A held set-up replayed (issue 13, restricted rotation): views that only translate with the mask
+// not taught cannot determine the flange-carried mount's translation. Without the given values the
+// session is refused naming the components; with them recorded in the session (given_translation_m)
+// `handeyectl solve` holds them and solves, within its stddevs of the truth. Both set-ups, with
+// pixel noise, a declared flange pose error, the principal point off nominal and lens distortion.
+TEST(SolveCommand, AHeldSetUpSolvesFromTheGivenTranslationItsSessionRecords) {
+  for (const core::Setup setup : {core::Setup::kEyeInHand, core::Setup::kEyeToHand}) {
+    const std::string name = core::to_string(setup);
+    core::SyntheticSceneOptions o = setup == core::Setup::kEyeToHand ? core::SyntheticSceneOptions::eye_to_hand() : core::SyntheticSceneOptions{};
+    o.plan = core::SyntheticSceneOptions::Plan::kTranslations;
+    o.mask_pose_taught = false;
+    o.pixel_noise_px = 0.3;
+    o.flange_translation_noise_m = 5e-5;
+    o.flange_rotation_noise_deg = 0.005;
+    o.declare_flange_noise = true;
+    o.principal_point_offset_px = {4.0, -3.0};
+    o.lens_k1 = -0.02;
+    o.seed = 31;
+    const core::SyntheticScene scene = core::make_synthetic_scene(o);
+    const auto dir = fresh_dir("solve_held_" + name);
+    io::Session s;
+    s.setup = setup;
+    s.file = dir / "session.json";
+    s.image_width_px = o.image_width_px;
+    s.image_height_px = o.image_height_px;
+    s.camera = scene.problem.camera;
+    s.mask = o.mask;
+    s.flange_translation_sigma_m = o.flange_translation_noise_m;
+    s.flange_rotation_sigma_deg = o.flange_rotation_noise_deg;
+    s.views = io::recorded_views(scene.problem.views);
+    io::write_file_atomic(s.file, io::session_to_json(s));
+    cli::SolveArgs args;
+    args.session = dir;
+    std::ostringstream out, err;
+    EXPECT_EQ(cli::run_solve(args, out, err), cli::kExitDataError) << name;
+    const std::string mount = io::flange_mount_name(setup);
+    EXPECT_NE(err.str().find(mount + ".tx"), std::string::npos) << err.str();
+    EXPECT_NE(err.str().find("not observable"), std::string::npos) << err.str();
+
+    const Eigen::Vector3d t = setup == core::Setup::kEyeToHand ? scene.true_base_T_mask.translation() : scene.true_flange_T_camera.translation();
+    for (std::size_t i = 0; i < 3; ++i) s.given_flange_translation_m[i] = t[static_cast<int>(i)];
+    io::write_file_atomic(s.file, io::session_to_json(s));
+    std::ostringstream hout, herr;
+    ASSERT_EQ(cli::run_solve(args, hout, herr), cli::kExitOk) << name << ": " << herr.str();
+    EXPECT_NE(herr.str().find("held fixed: " + mount + ".tz"), std::string::npos) << herr.str();
+    const json r = json::parse(hout.str());
+    ASSERT_EQ(r.at("held").size(), 3u) << name;
+    EXPECT_EQ(r["held"][0]["name"], mount + ".tx");
+    EXPECT_EQ(r["held"][2]["origin"], "given");
+    // The estimated mount (the one not held: the mask's in eye_in_hand, the camera's in eye_to_hand)
+    // within 4 of its stddevs of the truth; the held one exactly at the given values.
+    const std::string held_key = mount, free_key = setup == core::Setup::kEyeToHand ? "base_T_camera" : "base_T_mask";
+    const Eigen::Vector3d free_truth = setup == core::Setup::kEyeToHand ? scene.true_flange_T_camera.translation() : scene.true_base_T_mask.translation();
+    const json free_sd = setup == core::Setup::kEyeToHand ? r["stddev"]["translation_m"] : r["stddev"]["base_T_mask"]["translation_m"];
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_EQ(r[held_key]["translation_m"][i].get<double>(), t[i]) << name << " axis " << i;
+      const double sd = free_sd[i];
+      EXPECT_GT(sd, 0.0) << name;
+      EXPECT_LT(std::abs(r[free_key]["translation_m"][i].get<double>() - free_truth[i]), 4 * sd) << name << " axis " << i;
+    }
     std::filesystem::remove_all(dir);
   }
 }

@@ -124,6 +124,7 @@ Outcome Run::run() {
   rec.base_T_mask = s_.base_T_mask;
   rec.flange_translation_sigma_m = s_.flange_translation_sigma_m;
   rec.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
+  rec.given_flange_translation_m = s_.given_flange_translation_m;  // the solve below holds them from here
   try {
     state_.fault = start();
     if (!state_.fault) state_.fault = plan();
@@ -317,7 +318,6 @@ StepResult Run::solve() {
   const Stopwatch sw(&out_.timing.solve_s);
   io::SolveOptions so;
   so.calibration.rotation = s_.limits.rotation;
-  so.calibration.given_flange_translation_m = s_.given_flange_translation_m;
   so.leave_one_out = s_.max_leave_one_out_sigma > 0;
   so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
   so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;

@@ -17,6 +17,7 @@
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/io/files.hpp"
+#include "handeye/io/session.hpp"
 
 namespace handeye::service {
 
@@ -188,14 +189,8 @@ class Table {
   std::set<std::string> seen_;
 };
 
-// The transform the flange carries (setup.hpp): the camera in eye_in_hand, the mask in eye_to_hand;
-// its translation is what procedure.flange_t_camera_*_m / procedure.flange_t_mask_*_m give.
-std::string flange_mount_name(core::Setup setup) {
-  return setup == core::Setup::kEyeInHand ? core::camera_mount_name(setup) : core::mask_mount_name(setup);
-}
-
-// "procedure.flange_t_camera" (eye_in_hand), "procedure.flange_t_mask" (eye_to_hand): the given
-// translation's keys are this + "_x_m", "_y_m", "_z_m".
+// "flange_t_camera" (eye_in_hand), "flange_t_mask" (eye_to_hand): the given translation of what the
+// flange carries (io::flange_mount_name) is procedure.<this>_x_m, _y_m, _z_m.
 std::string given_translation_prefix(core::Setup setup) {
   return setup == core::Setup::kEyeInHand ? "flange_t_camera" : "flange_t_mask";
 }
@@ -207,7 +202,7 @@ std::string given_translation_prefix(core::Setup setup) {
 // eye_to_hand).
 void check_rotation_freedom(const std::string& fname, const Config& c) {
   if (c.base_T_mask || c.limits.plan.rotation == core::RotationFreedom::kFree) return;
-  const std::string mount = flange_mount_name(c.setup);
+  const std::string mount = io::flange_mount_name(c.setup);
   const std::string what = c.setup == core::Setup::kEyeInHand ? "camera" : "mask";
   const std::string key = "procedure." + given_translation_prefix(c.setup);
   const std::string teach = "teach mask." + core::mask_mount_name(c.setup) + ", or give " + key;
@@ -233,7 +228,7 @@ void read_given_translation(Table& proc, Config& c) {
   const char* const axes[3] = {"_x_m", "_y_m", "_z_m"};
   for (std::size_t i = 0; i < 3; ++i) {
     if (proc.get(other + axes[i])) {
-      proc.fail(other + axes[i], "", "not a key with setup = \"" + core::to_string(c.setup) + "\": " + flange_mount_name(c.setup) +
+      proc.fail(other + axes[i], "", "not a key with setup = \"" + core::to_string(c.setup) + "\": " + io::flange_mount_name(c.setup) +
                                          "'s translation is procedure." + prefix + axes[i]);
     }
     c.procedure.given_flange_translation_m[i] = proc.number(prefix + axes[i], -2.0, 2.0);

@@ -2,6 +2,7 @@
 // handeye-result/1. JSON stays inside io/: nothing here exposes a JSON type.
 #pragma once
 
+#include <array>
 #include <filesystem>
 #include <functional>
 #include <optional>
@@ -101,7 +102,17 @@ struct Recording {
   std::vector<RecordedView> views;
   std::vector<RefusedView> refused;      ///< in memory only (see RefusedView)
   std::optional<SessionPlan> plan;       ///< absent: not recorded
+  /// Translation components of what the flange carries (flange_mount_name below) given because the
+  /// views cannot determine them (core::CalibrationOptions::given_flange_translation_m; the daemon's
+  /// procedure.flange_t_camera_*_m / flange_t_mask_*_m): optional key
+  /// given_translation_m.<flange mount> = {"x": m, "y": m, "z": m}, any of the three. A replay
+  /// (solve_and_validate) holds them as the recording procedure did.
+  std::array<std::optional<double>, 3> given_flange_translation_m;
 };
+
+/// The transform the flange carries, whose translation given_flange_translation_m gives:
+/// "flange_T_camera" (eye_in_hand: the camera's mount), "flange_T_mask" (eye_to_hand: the mask's).
+std::string flange_mount_name(core::Setup setup);
 
 /// Views the solver holds already (points, no image, no frame) as a recording's views, in order.
 std::vector<RecordedView> recorded_views(const std::vector<core::View>& views);

@@ -52,7 +52,9 @@ struct SolveOutcome {
 };
 
 /// Converts, solves and validates; never throws for bad data (the status says it). `detector`
-/// finds the mask in views that hold only an image (empty: such views are rejected).
+/// finds the mask in views that hold only an image (empty: such views are rejected). The
+/// recording's given translation (Recording::given_flange_translation_m) is held where
+/// options.calibration.given_flange_translation_m gives no value for that component.
 SolveOutcome solve_and_validate(const Recording& recording, const ViewDetector& detector, const SolveOptions& options);
 
 }  // namespace handeye::io
