@@ -14,7 +14,7 @@ struct ImportCommand::Options {
   std::vector<double> principal_point, flange_sigma;
   std::vector<int> image_size;
   double focal_length_px = 0.0;
-  std::string quaternion_order, euler, angle_units, units, matrix_layout;
+  std::string quaternion_order, euler, angle_units, units, matrix_layout, setup;
   bool inverse = false, not_inverse = false, reference_images = false;
   double max_residual_mm = 20.0;
 };
@@ -42,6 +42,9 @@ ImportCommand::ImportCommand(CLI::App& app) : options_(std::make_unique<Options>
   c->add_option("--angle-units", o.angle_units, "rad or deg")->check(CLI::IsMember({"rad", "deg"}));
   c->add_option("--units", o.units, "Robot translations in m or mm")->check(CLI::IsMember({"m", "mm"}));
   c->add_option("--matrix-layout", o.matrix_layout, "9 rotation numbers written by rows or columns")->check(CLI::IsMember({"rows", "columns"}));
+  c->add_option("--setup", o.setup, "eye_in_hand (camera on the flange) or eye_to_hand (camera fixed in the cell, mask on the flange); "
+                                     "default: what the format states, else eye_in_hand")
+      ->check(CLI::IsMember({"eye_in_hand", "eye_to_hand"}));
   auto* inv = c->add_flag("--inverse-poses", o.inverse, "The robot poses are flange_T_base");
   auto* ninv = c->add_flag("--no-inverse-poses", o.not_inverse, "The robot poses are base_T_flange");
   inv->excludes(ninv);
@@ -66,6 +69,7 @@ int ImportCommand::run(std::ostream& out, std::ostream& err) {
   a.directory = o.directory;
   if (!o.camera.empty()) a.camera_file = o.camera;
   if (!o.images.empty()) a.images_dir = o.images;
+  if (!o.setup.empty()) a.setup = core::setup_from_string(o.setup);
   if (o.focal_length_px > 0) a.focal_length_px = o.focal_length_px;
   if (o.principal_point.size() == 2) a.principal_point_px = Eigen::Vector2d(o.principal_point[0], o.principal_point[1]);
   if (o.image_size.size() == 2) a.image_size_px = std::make_pair(o.image_size[0], o.image_size[1]);

@@ -8,7 +8,7 @@ if(TARGET handeye_sim_camera)
   handeye_set_warnings(handeye_import_fixtures)
 
   handeye_add_test(import_tests
-    SOURCES import_conventions_test.cpp import_formats_test.cpp import_errors_test.cpp
+    SOURCES import_conventions_test.cpp import_formats_test.cpp import_errors_test.cpp import_eye_to_hand_test.cpp
     LIBS handeye_import_fixtures handeye::cli nlohmann_json::nlohmann_json
     LABELS unit)
   add_dependencies(import_tests handeyectl)

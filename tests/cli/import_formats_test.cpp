@@ -248,14 +248,17 @@ TEST(ImportFormats, EasyHandeye2WithoutCalibrationTypeDetectsTheDirection) {
   EXPECT_EQ(r.outcome.chosen->direction, PoseDirection::kBaseTFlange);
   EXPECT_GE(r.outcome.decision->margin, 3.0);
   EXPECT_TRUE(contains(r.out, "calibration_type is empty")) << r.out;
-  // eye_on_base is refused by name.
+  // This eye-in-hand cell saved as eye_on_base (the camera said to be fixed in the cell) is
+  // contradicted by its data and refused naming the set-up that reads it (eye-to-hand files:
+  // tests/cli/import_eye_to_hand_test.cpp).
   fixtures::write_easy_handeye2(src / "eob.samples", scene, "eye_on_base");
   a.source = src / "eob.samples";
   a.directory = fixtures::fresh_dir("eh2e_out2");
   const Imported e = run(a);
   EXPECT_EQ(e.outcome.exit_status, cli::kExitDataError);
-  EXPECT_TRUE(contains(e.err, "eob.samples: parameters.calibration_type")) << e.err;
-  EXPECT_TRUE(contains(e.err, "eye-to-hand")) << e.err;
+  EXPECT_TRUE(contains(e.err, "read as eye_to_hand")) << e.err;
+  EXPECT_TRUE(contains(e.err, "--setup eye_in_hand")) << e.err;
+  EXPECT_FALSE(fs::exists(a.directory / "session.json"));
 }
 
 // MoveIt Calibration states everything: one reading, reported with what the others leave; an

@@ -218,12 +218,13 @@ Consistency evaluate_consistency(const std::vector<Pose>& A, const std::vector<P
 ConventionDecision detect_convention(const std::vector<RawPose>& robot, const std::vector<Pose>& mask_T_camera,
                                      const std::vector<Eigen::Vector3d>& mask_points_m,
                                      const std::vector<Convention>& candidates,
-                                     const ConventionConstraints& constraints, const DetectionOptions& options) {
+                                     const ConventionConstraints& constraints, const DetectionOptions& options,
+                                     core::Setup setup) {
   ConventionDecision d;
   std::vector<std::vector<Pose>> readings;
   for (const Convention& c : candidates) {
     std::vector<Pose> A;
-    for (const RawPose& r : robot) A.push_back(apply_convention(r, c));
+    for (const RawPose& r : robot) A.push_back(core::eye_in_hand_form(setup, apply_convention(r, c)));
     bool merged = false;
     for (std::size_t g = 0; g < readings.size() && !merged; ++g) {
       if (same_poses(readings[g], A)) {

@@ -94,7 +94,14 @@ std::string flag_mismatch(const importer::ConventionConstraints& f, int arity) {
   return "";
 }
 
-void print_refusal(const ConventionDecision& d, const importer::DetectionOptions& opt, std::ostream& err) {
+// The other set-up's samples, as they look read as `setup`, and the flag that reads them right.
+std::string other_setup_hint(core::Setup setup) {
+  return setup == core::Setup::kEyeInHand
+             ? "eye-to-hand samples (camera fixed in the cell, mask on the flange) look like this: import them with --setup eye_to_hand"
+             : "eye-in-hand samples (camera on the flange, mask fixed in the cell) look like this: import them with --setup eye_in_hand";
+}
+
+void print_refusal(const ConventionDecision& d, const importer::DetectionOptions& opt, core::Setup setup, std::ostream& err) {
   const RankedReading& best = d.best();
   err << "handeyectl import: robot pose convention " << importer::to_string(d.verdict) << ": ";
   if (d.verdict == DetectionVerdict::kAmbiguous) {
@@ -108,25 +115,34 @@ void print_refusal(const ConventionDecision& d, const importer::DetectionOptions
     err << "what the format states,\n  " << reading(best) << ": " << figures(best) << "\nfits far worse than\n  "
         << reading(other) << ": " << figures(other) << "\n";
     if (best.conventions.front().direction != other.conventions.front().direction) {
-      err << "The poses fit as the inverse of what the format says: eye-to-hand samples (camera fixed in the cell, "
-             "mask on the flange) look like this, and cannot be imported yet.\n";
+      err << "The poses fit as the inverse of what the format says (read as " << core::to_string(setup) << "): "
+          << other_setup_hint(setup) << ".\n";
     }
     err << "Override with " << flags_between(best.conventions.front(), other.conventions.front()) << " if you are sure.\n";
   } else {
     err << "no convention tried makes the robot poses fit the views: the best,\n  " << reading(best) << ", leaves "
         << figures(best) << " (at most " << mm(opt.max_mask_rms_m, 1) << " accepted).\n"
-        << "Check the mask geometry (--rows, --cols, --pitch), that each pose belongs to its view, and the camera "
-           "(eye-to-hand samples cannot be imported yet).\n";
+        << "Check the mask geometry (--rows, --cols, --pitch), that each pose belongs to its view, the camera, and "
+           "the set-up (--setup eye_in_hand or eye_to_hand).\n";
   }
 }
 
-// An eye-to-hand data set read as eye-in-hand with inverted poses fits just as well; only the sizes
-// tell: the camera then sits metres from the flange while the mask is at it.
-std::string eye_to_hand_suspicion(const RankedReading& r) {
-  const double cam = r.figures.flange_T_camera.translation().norm(), mask = r.figures.base_T_mask.translation().norm();
-  if (!r.figures.two_rotation_axes || cam <= 0.5 || cam <= 2 * mask) return "";
-  return "this reading puts the camera " + mm(cam, 0) + " from the flange and the mask " + mm(mask, 0) +
-         " from the base: eye-to-hand samples (camera fixed in the cell) read as eye-in-hand look like this";
+core::Setup other_setup(core::Setup s) { return s == core::Setup::kEyeInHand ? core::Setup::kEyeToHand : core::Setup::kEyeInHand; }
+
+// A data set of one set-up read as the other with inverted poses fits just as well; only the sizes
+// tell: what the flange carries (the camera in eye_in_hand, the mask in eye_to_hand) then sits
+// metres from the flange while what is fixed in the cell is at the base's origin.
+std::string setup_suspicion(const RankedReading& r, core::Setup setup) {
+  const bool in_hand = setup == core::Setup::kEyeInHand;
+  // The figures hold the camera's mount and the mask's mount (setup.hpp).
+  const core::Pose& carried = in_hand ? r.figures.flange_T_camera : r.figures.base_T_mask;
+  const core::Pose& fixed = in_hand ? r.figures.base_T_mask : r.figures.flange_T_camera;
+  const double on_flange = carried.translation().norm(), in_cell = fixed.translation().norm();
+  if (!r.figures.two_rotation_axes || on_flange <= 0.5 || on_flange <= 2 * in_cell) return "";
+  return "this reading puts the " + std::string(in_hand ? "camera " : "mask ") + mm(on_flange, 0) + " from the flange and the " +
+         (in_hand ? "mask " : "camera ") + mm(in_cell, 0) + " from the base: " +
+         (in_hand ? "eye-to-hand samples (camera fixed in the cell) read as eye-in-hand" : "eye-in-hand samples (camera on the flange) read as eye-to-hand") +
+         " look like this";
 }
 
 struct Decided {
@@ -135,7 +151,7 @@ struct Decided {
 };
 
 // Refuses (returns nullopt, message on err) or returns the reading to write.
-std::optional<Decided> decide(const ConventionDecision& d, const ImportArgs& a, std::ostream& err) {
+std::optional<Decided> decide(const ConventionDecision& d, const ImportArgs& a, core::Setup setup, std::ostream& err) {
   if (d.chosen < 0) {
     err << "handeyectl import: no convention obeys the flags given\n";
     return std::nullopt;
@@ -144,7 +160,7 @@ std::optional<Decided> decide(const ConventionDecision& d, const ImportArgs& a, 
   if (d.verdict == DetectionVerdict::kContradicted) {
     const RankedReading& other = d.ranked[static_cast<std::size_t>(d.contradicting)];
     if (importer::satisfies(other.conventions.front(), a.forced)) {
-      print_refusal(d, a.detection, err);
+      print_refusal(d, a.detection, setup, err);
       return std::nullopt;
     }
     out.warnings.push_back("the flags force " + reading(d.best()) + " although " + reading(other) + " fits better (" +
@@ -152,18 +168,19 @@ std::optional<Decided> decide(const ConventionDecision& d, const ImportArgs& a, 
     if (!(d.best().figures.mask_rms_m <= a.detection.max_mask_rms_m)) {
       ConventionDecision forced = d;
       forced.verdict = DetectionVerdict::kInconsistent;
-      print_refusal(forced, a.detection, err);
+      print_refusal(forced, a.detection, setup, err);
       return std::nullopt;
     }
   } else if (d.verdict != DetectionVerdict::kChosen) {
-    print_refusal(d, a.detection, err);
+    print_refusal(d, a.detection, setup, err);
     return std::nullopt;
   }
-  const std::string eth = eye_to_hand_suspicion(d.best());
+  const std::string eth = setup_suspicion(d.best(), setup);
   if (!eth.empty()) {
     if (!a.forced.direction) {
-      err << "handeyectl import: " << eth << ", which cannot be imported yet. If the camera really is on the flange, "
-          << "confirm the poses' direction with --inverse-poses or --no-inverse-poses.\n";
+      err << "handeyectl import: " << eth << ". If the set-up really is " << core::to_string(setup)
+          << ", confirm the poses' direction with --inverse-poses or --no-inverse-poses; otherwise import with --setup "
+          << core::to_string(other_setup(setup)) << ".\n";
       return std::nullopt;
     }
     out.warnings.push_back(eth);
@@ -175,8 +192,10 @@ bool any_forced(const importer::ConventionConstraints& f) {
   return f.rotation || f.euler || f.angle || f.length || f.direction;
 }
 
-void print_decision(const ConventionDecision& d, const importer::Samples& s, const ImportArgs& a, std::ostream& out) {
+void print_decision(const ConventionDecision& d, const importer::Samples& s, const ImportArgs& a, core::Setup setup, std::ostream& out) {
   const RankedReading& best = d.best();
+  out << "set-up: " << core::to_string(setup)
+      << (a.setup ? "  [stated by --setup]\n" : s.setup ? "  [stated by the format]\n" : "  [the default: --setup eye_to_hand for a camera fixed in the cell]\n");
   out << "robot poses: " << best.conventions.front().describe();
   if (d.runner_up >= 0) out << "  [detected]\n";
   else out << (any_forced(a.forced) ? "  [stated by the flags]\n" : "  [stated by the format]\n");
@@ -199,7 +218,8 @@ void print_decision(const ConventionDecision& d, const importer::Samples& s, con
         << "; the data say otherwise\n";
   }
   if (!best.figures.two_rotation_axes) {
-    out << "  note: the camera never rotates about two axes: flange_T_camera's translation cannot be checked here\n";
+    out << "  note: the " << (setup == core::Setup::kEyeInHand ? "camera" : "mask") << " never rotates about two axes: "
+        << io::flange_mount_name(setup) << "'s translation cannot be checked here\n";
   }
 }
 
@@ -228,6 +248,12 @@ std::string to_string(SampleFormat f) {
 }
 
 namespace {
+
+// --setup, else what the format states, else eye_in_hand.
+core::Setup importer_setup(const ImportArgs& a, const importer::Samples& s) {
+  if (a.setup) return *a.setup;
+  return s.setup.value_or(core::Setup::kEyeInHand);
+}
 
 struct Observed {
   importer::Samples samples;
@@ -262,6 +288,7 @@ std::optional<Observed> observe(const ImportArgs& a, const io::Session& mask_ses
 io::Session build_session(const ImportArgs& a, const Observed& o, const io::Session& mask_session, const importer::Convention& c,
                           std::vector<std::string>& comments, ImportOutcome& outcome) {
   io::Session s = mask_session;
+  s.setup = importer_setup(a, o.samples);
   s.image_width_px = o.camera.width_px;
   s.image_height_px = o.camera.height_px;
   s.camera = o.camera.camera;
@@ -333,9 +360,10 @@ std::optional<DetectionInput> detection_input(const Observed& o, const ImportArg
 }
 
 void print_report(const ImportOutcome& outcome, const Observed& o, const ImportArgs& a, bool copied, std::ostream& out) {
+  const core::Setup setup = importer_setup(a, o.samples);
   out << "handeyectl import " << to_string(a.format) << ": " << outcome.views_read << " views read from " << a.source.string() << "\n";
   for (const auto& line : o.camera.report) out << "camera: " << line << "\n";
-  print_decision(*outcome.decision, o.samples, a, out);
+  print_decision(*outcome.decision, o.samples, a, setup, out);
   for (const auto& n : outcome.notes) out << "note: " << n << "\n";
   out << "wrote " << outcome.session_file.string() << ": " << outcome.views_written << " views";
   if (outcome.views_reconstructed > 0) {
@@ -362,10 +390,12 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
   outcome.views_read = static_cast<int>(o.samples.views.size());
   const auto in = detection_input(o, a, outcome, err);
   if (!in) return outcome;
+  const core::Setup setup = importer_setup(a, o.samples);
   outcome.decision = importer::detect_convention(in->raw, in->mask_T_camera, importer::mask_probe_points(mask_session.mask),
                                                  importer::candidate_conventions(in->arity, in->rows_known),
-                                                 in_force(o.samples, a), a.detection);
-  const auto decided = decide(*outcome.decision, a, err);
+                                                 in_force(o.samples, a), a.detection, setup);
+  outcome.setup = setup;
+  const auto decided = decide(*outcome.decision, a, setup, err);
   if (!decided) {
     outcome.exit_status = kExitDataError;
     return outcome;
@@ -374,7 +404,7 @@ ImportOutcome import_samples(const ImportArgs& a, std::ostream& out, std::ostrea
   io::Session session = build_session(a, o, mask_session, decided->convention, comments, outcome);
   std::ostringstream comment;
   comment << "imported by handeyectl import " << to_string(a.format) << " from " << a.source.string()
-          << "; robot poses read as " << decided->convention.describe() << ", leaving " << figures(outcome.decision->best());
+          << "; " << core::to_string(setup) << "; robot poses read as " << decided->convention.describe() << ", leaving " << figures(outcome.decision->best());
   bool copied = false;
   try {
     outcome.session_file = importer::write_session(a, session, comments, comment.str(), copied);

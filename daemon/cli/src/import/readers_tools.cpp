@@ -27,19 +27,21 @@ core::Pose ros_camera_pose(const DocNode& t) {
   return apply_convention(ros_transform(t), c);
 }
 
-[[noreturn]] void refuse_eye_to_hand(const DocNode& n, const std::string& what) {
-  n.fail(what + ": eye-to-hand samples (camera fixed in the cell) cannot be imported yet: handeye-session/1 "
-                "describes a camera on the flange");
-}
-
 void easy_handeye2_setup(const DocNode& root, Samples& s) {
   const DocNode* params = root.find("parameters");
   const DocNode* type = params ? params->find("calibration_type") : nullptr;
   const DocNode* on_hand = params ? params->find("eye_on_hand") : nullptr;
   std::string setup = type && type->is_scalar() ? type->scalar : "";
   if (setup.empty() && on_hand && on_hand->is_scalar()) setup = on_hand->scalar == "true" ? "eye_in_hand" : "eye_on_base";
-  if (setup == "eye_on_base") refuse_eye_to_hand(type ? *type : *on_hand, "calibration_type eye_on_base");
-  if (setup == "eye_in_hand") {
+  if (setup == "eye_on_base") {
+    // The camera fixed in the cell: its sampler looks the robot up the other way round
+    // (robot_effector_frame -> robot_base_frame), the inverse of the flange pose.
+    s.setup = core::Setup::kEyeToHand;
+    s.stated.direction = PoseDirection::kFlangeTBase;
+    s.stated_why.push_back("easy_handeye2 eye_on_base: the camera is fixed in the cell (setup eye_to_hand); robot is "
+                           "robot_effector_frame -> robot_base_frame (flange_T_base)");
+  } else if (setup == "eye_in_hand") {
+    s.setup = core::Setup::kEyeInHand;
     s.stated.direction = PoseDirection::kBaseTFlange;
     s.stated_why.push_back("easy_handeye2 eye_in_hand: robot is robot_base_frame -> robot_effector_frame (base_T_flange)");
   } else if (!setup.empty()) {

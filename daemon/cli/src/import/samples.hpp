@@ -46,6 +46,9 @@ struct Samples {
   std::optional<PoseDirection> named_direction;
   CameraHints camera;
   std::vector<std::string> notes;        ///< files ignored, units chosen, ...
+  /// What the format states of where the camera is (easy_handeye2's calibration_type); unset:
+  /// not stated (eye_in_hand unless --setup says otherwise).
+  std::optional<core::Setup> setup;
 };
 
 struct ReaderOptions {

@@ -65,6 +65,11 @@ struct ImportArgs {
   /// Conventions fixed on the command line (--quaternion-order, --euler, --units, ...); they
   /// override what the format states.
   importer::ConventionConstraints forced;
+  /// --setup: where the camera is, overriding what the format states (easy_handeye2's
+  /// calibration_type); unset and not stated: eye_in_hand. In eye_to_hand the session is written
+  /// with setup = "eye_to_hand" and the convention is decided on base_T_camera * camera_T_mask =
+  /// base_T_flange * flange_T_mask.
+  std::optional<core::Setup> setup;
   importer::DetectionOptions detection;
   bool copy_images = true;  ///< false: the session references the images where they are
   ImageDetector detector;   ///< for views with an image; empty: such views are refused
@@ -75,6 +80,7 @@ struct ImportOutcome {
   int exit_status = kExitSoftware;
   std::optional<importer::ConventionDecision> decision;
   std::optional<importer::Convention> chosen;  ///< when a session was written
+  core::Setup setup = core::Setup::kEyeInHand;  ///< the set-up decided on (--setup, the format, the default)
   std::filesystem::path session_file;
   int views_read = 0;
   int views_written = 0;

@@ -31,6 +31,7 @@
 
 #include "handeye/core/pose.hpp"
 #include "handeye/core/rotation.hpp"
+#include "handeye/core/setup.hpp"
 
 namespace handeye::cli::importer {
 
@@ -155,10 +156,15 @@ struct ConventionDecision {
 };
 
 /// Ranks every candidate on these data. robot[k] and mask_T_camera[k] belong to the same view.
+/// In eye_to_hand each candidate's base_T_flange enters in the eye-in-hand form of the equation
+/// (core::eye_in_hand_form: its inverse), so that A X = Z B is base_T_camera * camera_T_mask =
+/// base_T_flange * flange_T_mask: the figures' flange_T_camera / base_T_mask then hold
+/// base_T_camera / flange_T_mask (setup.hpp) and two_rotation_axes is the mask's.
 ConventionDecision detect_convention(const std::vector<RawPose>& robot, const std::vector<core::Pose>& mask_T_camera,
                                      const std::vector<Eigen::Vector3d>& mask_points_m,
                                      const std::vector<Convention>& candidates,
-                                     const ConventionConstraints& constraints, const DetectionOptions& options = {});
+                                     const ConventionConstraints& constraints, const DetectionOptions& options = {},
+                                     core::Setup setup = core::Setup::kEyeInHand);
 
 /// "Z'Y'X'" style names of every Tait-Bryan convention, intrinsic and extrinsic (12).
 std::vector<core::EulerConvention> all_euler_conventions();
