@@ -245,6 +245,22 @@ TEST(Progress, MessagesBreakTheBarsLine) {
   EXPECT_EQ(err.str(), "handeyectl: interrupted");
 }
 
+// The live estimate is the camera's mount under its name: eye_in_hand (and a daemon that sends no
+// `setup`) as before, eye_to_hand naming base_T_camera; an eye-to-hand event's pose is not read
+// from a flange_T_camera key.
+TEST(Progress, AnEyeToHandEstimateNamesBaseTCamera) {
+  const std::string in_hand = handeye::cli::describe_line(estimate(3, 3, {0.05, 0.12, 0.03}, {0.004, 0.002, 0.0051}));
+  EXPECT_NE(in_hand.find("| t = (10.00, -20.00, 100.00) mm +- (0.05, 0.12, 0.03) mm"), std::string::npos) << in_hand;
+  json j = json::parse(estimate(3, 3, {0.05, 0.12, 0.03}, {0.004, 0.002, 0.0051}));
+  j["setup"] = "eye_to_hand";
+  const std::string stale = handeye::cli::describe_line(j.dump());
+  EXPECT_EQ(stale.find("t = ("), std::string::npos) << stale;
+  j["base_T_camera"] = {{"translation_m", {0.5, 0.1, 1.3}}, {"quaternion_xyzw", {1, 0, 0, 0}}};
+  j.erase("flange_T_camera");
+  const std::string to_hand = handeye::cli::describe_line(j.dump());
+  EXPECT_NE(to_hand.find("| base_T_camera t = (500.00, 100.00, 1300.00) mm +- (0.05, 0.12, 0.03) mm"), std::string::npos) << to_hand;
+}
+
 TEST(Progress, LinesSayTheViewOnce) {
   const std::string line = handeye::cli::describe_line(progress("view", 7, 18, 7, "100 mask points detected"));
   EXPECT_EQ(line, "[view] view 7 of 18: 100 mask points detected");

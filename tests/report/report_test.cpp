@@ -398,3 +398,50 @@ TEST(ReportCommand, FindsTheSessionOfAStoredResultAndKeepsThePreviousPageOnFailu
   fs::remove_all(state);
   fs::remove_all(alone);
 }
+
+// An eye-to-hand result's page names its mounts as setup.hpp does (issue 13): base_T_camera (in the
+// base frame, rotation stddevs about the base axes) and flange_T_mask (in the flange frame), the
+// convergence estimates base_T_camera, the plot data say so, and the fixed thing the poses plot
+// marks is the camera, at the result's base_T_camera. The eye-in-hand page keeps its names.
+TEST(ReportPage, AnEyeToHandResultNamesBaseTCameraAndFlangeTMask) {
+  core::SyntheticSceneOptions o = scene_options(8, 12);
+  const core::SyntheticSceneOptions cell = core::SyntheticSceneOptions::eye_to_hand();
+  o.setup = cell.setup;
+  o.flange_T_camera = cell.flange_T_camera;
+  o.base_T_mask = cell.base_T_mask;
+  const core::SyntheticScene scene = core::make_synthetic_scene(o);
+  io::Session s = session_of(scene, o, "DIR");
+  s.setup = core::Setup::kEyeToHand;
+  report::ReportInput in;
+  in.result_json = solve_to_json(s, {});
+  in.result_name = "state/result.json";
+  in.session = s;
+  in.generator = "report_test";
+  const std::string html = report::render_report(in);
+  EXPECT_NE(html.find("<h3>base_T_camera (the camera frame in the base frame; &plusmn; one standard deviation)</h3>"), std::string::npos);
+  EXPECT_NE(html.find("rotation stddev about the base axes (deg)"), std::string::npos);
+  EXPECT_NE(html.find("<h3>flange_T_mask (the mask frame in the flange frame; estimated)</h3>"), std::string::npos);
+  EXPECT_NE(html.find("estimating base_T_camera"), std::string::npos);
+  EXPECT_NE(html.find("set-up eye_to_hand"), std::string::npos);
+  EXPECT_EQ(html.find("<h3>flange_T_camera"), std::string::npos);
+  EXPECT_EQ(html.find("<h3>base_T_mask"), std::string::npos);
+  const json d = embedded_data(html);
+  ASSERT_TRUE(d.is_object());
+  EXPECT_EQ(d["camera_axes"], "base");
+  EXPECT_FALSE(d["poses"].contains("mask"));
+  const io::StoredResult r = io::parse_result(in.result_json, in.result_name);
+  ASSERT_EQ(d["poses"]["camera"]["z"].size(), 1u);
+  EXPECT_NEAR(d["poses"]["camera"]["z"][0].get<double>(), r.flange_T_camera.translation().z() * 1e3, 1e-9);
+  EXPECT_NEAR(r.flange_T_camera.translation().z(), scene.true_flange_T_camera.translation().z(), 0.01);  // the camera, 1.3 m up
+
+  const core::SyntheticSceneOptions ih = scene_options(8, 12);
+  const io::Session in_hand = session_of(core::make_synthetic_scene(ih), ih, "DIR");
+  report::ReportInput ii;
+  ii.result_json = solve_to_json(in_hand, {});
+  ii.result_name = "state/result.json";
+  ii.session = in_hand;
+  const std::string ih_html = report::render_report(ii);
+  EXPECT_NE(ih_html.find("<h3>flange_T_camera (the camera frame in the flange frame; &plusmn; one standard deviation)</h3>"), std::string::npos);
+  EXPECT_NE(ih_html.find("<h3>base_T_mask (the mask frame in the base frame; estimated)</h3>"), std::string::npos);
+  EXPECT_EQ(embedded_data(ih_html)["camera_axes"], "flange");
+}

@@ -259,6 +259,8 @@ CellRun calibrate_cell(bool unknown_mask, bool restart_check, bool can_link = fa
   EXPECT_NE(watched.find("[done] calibration stored"), std::string::npos) << watched;
   EXPECT_NE(cal.out.find("view 1 of"), std::string::npos) << cal.out;
   EXPECT_NE(cal.out.find("calibration stored"), std::string::npos) << cal.out;
+  // The live estimates name the camera's mount in eye_to_hand (the progress events carry `setup`).
+  EXPECT_NE(cal.out.find(to_hand ? "| base_T_camera t = (" : "| t = ("), std::string::npos) << cal.out;
 
   const json result = json::parse(io::read_file(dir / "state" / "result.json"));
   const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");

@@ -271,11 +271,15 @@ std::string describe_line(const std::string& line) {
     s << "[" << j.value("stage", std::string()) << "] ";
     if (j.value("views_planned", 0) > 0 && j.value("view", 0) > 0) s << "view " << j.value("view", 0) << " of " << j.value("views_planned", 0) << ": ";
     s << j.value("message", std::string());
-    if (j.contains("flange_T_camera")) {
-      const Eigen::Vector3d t = io::pose_from_json(j["flange_T_camera"]).translation();
+    // The live estimate of the camera's mount, under its name (`setup`: absent from older daemons,
+    // eye_in_hand); an eye-to-hand line names it.
+    const core::Setup setup = core::setup_from_string(j.value("setup", std::string("eye_in_hand"))).value_or(core::Setup::kEyeInHand);
+    const std::string mount = core::camera_mount_name(setup);
+    if (j.contains(mount) && j.contains("stddev")) {
+      const Eigen::Vector3d t = io::pose_from_json(j[mount]).translation();
       const auto& st = j["stddev"]["translation_m"];
       const auto& sr = j["stddev"]["rotation_deg"];
-      s << std::setprecision(2) << " | t = (" << t[0] * 1e3 << ", " << t[1] * 1e3 << ", " << t[2] * 1e3 << ") mm +- ("
+      s << std::setprecision(2) << " | " << (setup == core::Setup::kEyeInHand ? "" : mount + " ") << "t = (" << t[0] * 1e3 << ", " << t[1] * 1e3 << ", " << t[2] * 1e3 << ") mm +- ("
         << st[0].get<double>() * 1e3 << ", " << st[1].get<double>() * 1e3 << ", " << st[2].get<double>() * 1e3 << ") mm, rotation +- " << std::setprecision(4)
         << std::max({sr[0].get<double>(), sr[1].get<double>(), sr[2].get<double>()}) << " deg";
     }

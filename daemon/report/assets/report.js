@@ -81,6 +81,7 @@
     add("visiting order", poses.visited, "#9ab", 0, null, 1, true);
     add("visited", poses.visited, "#1f77b4", 8, "#1f77b4", 0, false);
     add("mask origin", poses.mask, "#2ca02c", 11, "#2ca02c", 0, false);
+    add("camera origin", poses.camera, "#2ca02c", 11, "#2ca02c", 0, false);
     // A margin around the extremes, so that no marker is cut by the frame.
     function padded(u, min, max) {
       var d = max - min || Math.abs(max) || 1;
@@ -99,7 +100,7 @@
   var c = data.convergence;
   if (c && c.views.length > 0) {
     axisLines("conv-t", "translation: estimate minus final", "mm", c.views, c.translation_change_mm, false);
-    axisLines("conv-r", "rotation: estimate minus final (about flange axes)", "deg", c.views, c.rotation_change_deg, false);
+    axisLines("conv-r", "rotation: estimate minus final (about " + (data.camera_axes || "flange") + " axes)", "deg", c.views, c.rotation_change_deg, false);
     axisLines("sd-t", "translation standard deviation", "mm", c.views, c.translation_stddev_mm, true);
     axisLines("sd-r", "rotation standard deviation", "deg", c.views, c.rotation_stddev_deg, true);
   }

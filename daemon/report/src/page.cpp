@@ -123,12 +123,19 @@ nlohmann::ordered_json plot_data(const Page& p) {
     rms.push_back(v.rms_px);
   }
   d["view_rms"] = {{"view", views}, {"rms_px", rms}};
+  // The axes the camera mount's rotation is about (flange in eye_in_hand, base in eye_to_hand).
+  d["camera_axes"] = p.r.setup == core::Setup::kEyeInHand ? "flange" : "base";
   if (p.in->session) {
     std::vector<core::Pose> visited;
     for (const auto& v : p.in->session->views) visited.push_back(v.base_T_flange);
     d["poses"]["visited"] = positions_mm(visited);
     d["poses"]["planned"] = p.in->session->plan ? positions_mm(p.in->session->plan->base_T_flange) : json(nullptr);
-    d["poses"]["mask"] = positions_mm({p.r.base_T_mask});
+    // What is fixed in the cell, in the base frame: the mask (eye_in_hand) or the camera (eye_to_hand).
+    if (p.r.setup == core::Setup::kEyeInHand) {
+      d["poses"]["mask"] = positions_mm({p.r.base_T_mask});
+    } else {
+      d["poses"]["camera"] = positions_mm({p.r.flange_T_camera});
+    }
   }
   return d;
 }

@@ -8,6 +8,12 @@ namespace handeye::report::detail {
 
 namespace {
 constexpr double kDeg = M_PI / 180.0;
+
+// The frame each mount is expressed in (setup.hpp): the camera in the flange frame and the mask in
+// the base frame (eye_in_hand), the camera in the base frame and the mask in the flange frame
+// (eye_to_hand); their rotation stddevs are about those axes.
+const char* camera_reference(core::Setup setup) { return setup == core::Setup::kEyeInHand ? "flange" : "base"; }
+const char* mask_reference(core::Setup setup) { return setup == core::Setup::kEyeInHand ? "base" : "flange"; }
 }  // namespace
 
 std::string header_html(const Page& p) {
@@ -18,7 +24,7 @@ std::string header_html(const Page& p) {
     s += "<p class=\"meta\">Session: <code>" + esc(se.file.string()) + "</code>: " + std::to_string(se.views.size()) +
          " views, mask " + esc(std::string(core::to_string(se.mask.type))) + " " + std::to_string(se.mask.rows) + " x " +
          std::to_string(se.mask.cols) + " at " + fixed(se.mask.pitch_m * 1e3, 2) + " mm, mask pose " +
-         (se.base_T_mask ? "taught" : "estimated") + "</p>";
+         (se.base_T_mask ? "taught" : "estimated") + "; set-up " + core::to_string(se.setup) + "</p>";
   } else {
     s += "<p class=\"meta absent\">Session: not at hand (the convergence and the per-point residuals need it)</p>";
   }
@@ -38,10 +44,12 @@ std::string pose_table(const Page& p) {
   const Eigen::Vector3d t = r.flange_T_camera.translation() * 1e3, st = r.stddev.translation_m * 1e3;
   const Eigen::Vector3d rpy = core::matrix_to_euler(r.flange_T_camera.linear(), core::kFixedXYZ) / kDeg;
   const Eigen::Vector4d q = core::matrix_to_quaternion_xyzw(r.flange_T_camera.linear());
-  std::string s = "<h3>flange_T_camera (the camera frame in the flange frame; &plusmn; one standard deviation)</h3><table>";
+  const std::string ref = camera_reference(r.setup);
+  std::string s = "<h3>" + core::camera_mount_name(r.setup) + " (the camera frame in the " + ref +
+                  " frame; &plusmn; one standard deviation)</h3><table>";
   s += "<tr><th></th><th>x</th><th>y</th><th>z</th></tr>";
   s += row({"translation (mm)", pm(t.x(), st.x(), 4), pm(t.y(), st.y(), 4), pm(t.z(), st.z(), 4)});
-  s += row({"rotation stddev about the flange axes (deg)", fixed(r.stddev.rotation_deg.x(), 5), fixed(r.stddev.rotation_deg.y(), 5),
+  s += row({"rotation stddev about the " + ref + " axes (deg)", fixed(r.stddev.rotation_deg.x(), 5), fixed(r.stddev.rotation_deg.y(), 5),
             fixed(r.stddev.rotation_deg.z(), 5)});
   s += row({"roll, pitch, yaw about fixed X, Y, Z (deg)", fixed(rpy.x(), 5), fixed(rpy.y(), 5), fixed(rpy.z(), 5)});
   s += "</table><p>Quaternion x y z w: <code>" + fixed(q[0], 9) + " " + fixed(q[1], 9) + " " + fixed(q[2], 9) + " " +
@@ -71,7 +79,8 @@ std::string camera_table(const Page& p) {
 std::string mask_table(const Page& p) {
   const io::StoredResult& r = p.r;
   const Eigen::Vector3d t = r.base_T_mask.translation() * 1e3;
-  std::string s = "<h3>base_T_mask (" + std::string(r.mask_pose_estimated ? "estimated" : "taught, passed through") + ")</h3><table>";
+  std::string s = "<h3>" + core::mask_mount_name(r.setup) + " (the mask frame in the " + mask_reference(r.setup) + " frame; " +
+                  std::string(r.mask_pose_estimated ? "estimated" : "taught, passed through") + ")</h3><table>";
   s += "<tr><th></th><th>x</th><th>y</th><th>z</th></tr>";
   if (r.stddev.mask_translation_m) {
     const Eigen::Vector3d st = *r.stddev.mask_translation_m * 1e3;
@@ -81,7 +90,7 @@ std::string mask_table(const Page& p) {
   }
   if (r.stddev.mask_rotation_deg) {
     const Eigen::Vector3d w = *r.stddev.mask_rotation_deg;
-    s += row({"rotation stddev about the base axes (deg)", fixed(w.x(), 5), fixed(w.y(), 5), fixed(w.z(), 5)});
+    s += row({"rotation stddev about the " + std::string(mask_reference(r.setup)) + " axes (deg)", fixed(w.x(), 5), fixed(w.y(), 5), fixed(w.z(), 5)});
   }
   return s + "</table>";
 }

@@ -8,8 +8,8 @@ namespace handeye::report::detail {
 
 namespace {
 
-std::string estimated_parameters(const core::CalibrationOptions& o) {
-  std::string s = "flange_T_camera";
+std::string estimated_parameters(const core::CalibrationOptions& o, core::Setup setup) {
+  std::string s = core::camera_mount_name(setup);
   if (o.intrinsics.focal_length == core::IntrinsicSetting::kEstimate) s += ", focal length";
   if (o.intrinsics.principal_point == core::IntrinsicSetting::kEstimate) s += ", principal point";
   if (o.intrinsics.k1 == core::IntrinsicSetting::kEstimate) s += ", k1";
@@ -88,7 +88,7 @@ std::string convergence_section(const Page& p) {
   if (p.steps.empty()) return s + absent("Unavailable: fewer than 3 views have points.") + "</section>";
   s += "<p>Each point is a calibration from the first k views in the order they were taken (k = " +
        std::to_string(p.steps.front().views) + " to " + std::to_string(p.steps.back().views) + "), estimating " +
-       esc(estimated_parameters(p.options)) + " as the result did. The estimate is drawn as its difference from the result.</p>";
+       esc(estimated_parameters(p.options, p.r.setup)) + " as the result did. The estimate is drawn as its difference from the result.</p>";
   s += "<div class=\"plots\"><div class=\"plot\" id=\"conv-t\"></div><div class=\"plot\" id=\"conv-r\"></div>"
        "<div class=\"plot\" id=\"sd-t\"></div><div class=\"plot\" id=\"sd-r\"></div></div>";
   return s + convergence_table(p) + "</section>";

@@ -68,11 +68,11 @@ void Service::run_calibration(const Responder& respond, MotionGate::Ticket ticke
   const procedure::ProcedureSettings s = procedure_settings();
   // Its moves pass the gate with the ticket of its request: after an abort none is sent.
   const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);
-  procedure::CalibrationProcedure proc(*gated, *camera_, detector_, s, [this, &respond](const procedure::Progress& p) {
+  procedure::CalibrationProcedure proc(*gated, *camera_, detector_, s, [this, &respond, &s](const procedure::Progress& p) {
     json e{{"event", "progress"}, {"stage", p.stage}, {"view", p.view}, {"views_planned", p.views_planned},
-           {"views_used", p.views_used}, {"message", p.message}};
-    if (p.flange_T_camera) {
-      e["flange_T_camera"] = io::pose_to_json(*p.flange_T_camera);
+           {"views_used", p.views_used}, {"message", p.message}, {"setup", core::to_string(s.setup)}};
+    if (p.flange_T_camera) {  // the camera's mount, under its name: flange_T_camera, base_T_camera in eye_to_hand
+      e[core::camera_mount_name(s.setup)] = io::pose_to_json(*p.flange_T_camera);
       e["stddev"] = {{"rotation_deg", {p.stddev_rotation_deg.x(), p.stddev_rotation_deg.y(), p.stddev_rotation_deg.z()}},
                      {"translation_m", {p.stddev_translation_m.x(), p.stddev_translation_m.y(), p.stddev_translation_m.z()}}};
     }
