@@ -124,6 +124,7 @@ Outcome Run::run() {
   rec.base_T_mask = s_.base_T_mask;
   rec.flange_translation_sigma_m = s_.flange_translation_sigma_m;
   rec.flange_rotation_sigma_deg = s_.flange_rotation_sigma_deg;
+  rec.given_flange_translation_m = s_.given_flange_translation_m;  // the solve below holds them from here
   try {
     state_.fault = start();
     if (!state_.fault) state_.fault = plan();
@@ -314,7 +315,6 @@ StepResult Run::solve() {
   const Stopwatch sw(&out_.timing.solve_s);
   io::SolveOptions so;
   so.calibration.rotation = s_.limits.rotation;
-  so.calibration.given_flange_translation_m = s_.flange_t_camera_given_m;
   so.leave_one_out = s_.max_leave_one_out_sigma > 0;
   so.max_reprojection_rms_px = s_.max_reprojection_rms_px;
   so.max_leave_one_out_sigma = s_.max_leave_one_out_sigma;
@@ -462,7 +462,7 @@ void Run::live_estimate(Progress& p, bool fresh) {
   try {
     core::CalibrationOptions lopt;
     lopt.rotation = s_.limits.rotation;
-    lopt.given_flange_translation_m = s_.flange_t_camera_given_m;
+    lopt.given_flange_translation_m = s_.given_flange_translation_m;
     const bool choose = fresh || !live_model_ || problem_.views.size() >= next_choice_;
     live_fresh_ = choose;
     if (!choose) {
