@@ -78,16 +78,18 @@ double gain(const NextView& v, NextViewCriterion criterion) {
   return 1.0 - v.score_predicted / v.score_now;
 }
 
-/// The reason a candidate repeats a pose to avoid (or a view taken, unless repeats are allowed); empty when not.
-std::string repeats(const Pose& p, const CalibrationProblem& problem, const NextViewOptions& o) {
+/// Refuses a candidate that repeats a pose to avoid (or a view taken, unless repeats are allowed).
+PoseCheck repeats(const Pose& p, const CalibrationProblem& problem, const NextViewOptions& o) {
   const auto close = [&](const Pose& q) {
     return translation_error_m(p, q) < o.min_separation_m && rotation_error_deg(p, q) < o.min_separation_deg;
   };
   for (std::size_t k = 0; !o.repeats_allowed && k < problem.views.size(); ++k) {
-    if (close(problem.views[k].base_T_flange)) return "repeats view " + std::to_string(k + 1);
+    if (close(problem.views[k].base_T_flange)) {
+      return PoseCheck::refuse(PoseRefusal::kRepeatsView, "repeats view " + std::to_string(k + 1));
+    }
   }
   for (const Pose& q : o.avoid) {
-    if (close(q)) return "repeats a pose whose view failed";
+    if (close(q)) return PoseCheck::refuse(PoseRefusal::kRepeatsFailedPose, "repeats a pose whose view failed");
   }
   return {};
 }
@@ -150,7 +152,6 @@ double imaged_area(const PlanScene& scene, const std::array<Eigen::Vector3d, 8>&
 /// other dot below the mean of the two; here with a safety factor of 1.25 on each, since blur and
 /// the threshold change the areas it measures.
 PoseCheck origin_dot_distinct(const PlanScene& scene, const Pose& camera_T_mask) {
-  PoseCheck c;
   const MaskSpec& m = scene.mask;
   std::vector<double> areas;
   for (int r = 0; r < m.rows; ++r) {
@@ -166,19 +167,18 @@ PoseCheck origin_dot_distinct(const PlanScene& scene, const Pose& camera_T_mask)
   const double largest = *std::max_element(areas.begin(), areas.end());
   constexpr double kSafety = 1.25;
   if (origin < kSafety * 1.6 * median || kSafety * largest > 0.5 * (origin + median)) {
-    c.reason = "the origin dot would image at " + std::to_string(static_cast<int>(origin)) + " px^2 against " +
-               std::to_string(static_cast<int>(largest)) + " px^2 for the largest other dot (median " +
-               std::to_string(static_cast<int>(median)) + "): not distinctly larger, the detector could not tell the origin";
-    return c;
+    return PoseCheck::refuse(PoseRefusal::kOriginDotIndistinct,
+                             "the origin dot would image at " + std::to_string(static_cast<int>(origin)) + " px^2 against " +
+                                 std::to_string(static_cast<int>(largest)) + " px^2 for the largest other dot (median " +
+                                 std::to_string(static_cast<int>(median)) +
+                                 "): not distinctly larger, the detector could not tell the origin");
   }
-  c.ok = true;
-  return c;
+  return {};
 }
 
 }  // namespace
 
 PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, double margin_px) {
-  PoseCheck c;
   const MaskSpec& m = scene.mask;
   const Pose camera_T_mask = (base_T_flange * scene.flange_T_camera).inverse() * scene.base_T_mask;
   const bool modified = m.type == MaskType::kModifiedCircleGrid && m.origin_dot_diameter_m > 0 && m.dot_diameter_m > 0;
@@ -191,17 +191,16 @@ PoseCheck check_dot_extent(const Pose& base_T_flange, const PlanScene& scene, do
         const Eigen::Vector2d px = q.z() > 0 ? scene.camera.project(q) : Eigen::Vector2d(-1e9, -1e9);
         if (px.x() < margin_px || px.y() < margin_px || px.x() > scene.image_width_px - 1 - margin_px ||
             px.y() > scene.image_height_px - 1 - margin_px) {
-          c.reason = std::string(origin ? "the origin dot" : "the dot") + " at mask point (" + std::to_string(r) + ", " +
-                     std::to_string(col) + ") would reach outside the image less a " + std::to_string(static_cast<int>(margin_px)) +
-                     " px margin";
-          return c;
+          return PoseCheck::refuse(PoseRefusal::kDotOutsideImage,
+                                   std::string(origin ? "the origin dot" : "the dot") + " at mask point (" + std::to_string(r) +
+                                       ", " + std::to_string(col) + ") would reach outside the image less a " +
+                                       std::to_string(static_cast<int>(margin_px)) + " px margin");
         }
       }
     }
   }
   if (modified) return origin_dot_distinct(scene, camera_T_mask);
-  c.ok = true;
-  return c;
+  return {};
 }
 
 AllowedMotions allowed_motions(RotationFreedom freedom) {
@@ -415,9 +414,9 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
     if (options.start_orientation_only && rotation_error_deg(p, start) > 1e-6) continue;
     ++out.candidates;
     PoseCheck c = check_view_pose(p, live, limits, options.margin_px);
-    if (c.ok) c = check_dot_extent(p, live, options.margin_px);
-    if (c.ok) c.reason = repeats(p, problem, options);
-    if (!c.ok || !c.reason.empty()) {
+    if (c.ok()) c = check_dot_extent(p, live, options.margin_px);
+    if (c.ok()) c = repeats(p, problem, options);
+    if (!c.ok()) {
       if (out.rejected++ == 0) out.first_rejection = c.reason;
       continue;
     }

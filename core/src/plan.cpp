@@ -185,57 +185,66 @@ std::vector<Pose> tilted_candidates(const PlanScene& scene, const PlanOptions& o
 
 PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, const PlanLimits& limits,
                           double margin_px) {
-  PoseCheck c;
-  if (!base_T_flange.matrix().allFinite()) {
-    c.reason = "pose is not finite";
-    return c;
-  }
+  using R = PoseRefusal;
+  if (!base_T_flange.matrix().allFinite()) return PoseCheck::refuse(R::kNotFinite, "pose is not finite");
   const Eigen::Vector3d t = base_T_flange.translation();
   const char* axis = "xyz";
   for (int i = 0; i < 3; ++i) {
     if (t[i] < limits.workspace_min_m[i] || t[i] > limits.workspace_max_m[i]) {
-      c.reason = std::string("flange ") + axis[i] + " = " + fmt(t[i]) + " m is outside the workspace [" +
-                 fmt(limits.workspace_min_m[i]) + ", " + fmt(limits.workspace_max_m[i]) + "] m";
-      return c;
+      return PoseCheck::refuse(R::kOutsideWorkspace, std::string("flange ") + axis[i] + " = " + fmt(t[i]) +
+                                                         " m is outside the workspace [" + fmt(limits.workspace_min_m[i]) +
+                                                         ", " + fmt(limits.workspace_max_m[i]) + "] m");
     }
   }
   const double dist = (t - scene.start_base_T_flange.translation()).norm();
   if (dist > limits.max_distance_from_start_m) {
-    c.reason = "flange moves " + fmt(dist) + " m from the start pose (limit " + fmt(limits.max_distance_from_start_m) + " m)";
-    return c;
+    return PoseCheck::refuse(R::kTooFarFromStart, "flange moves " + fmt(dist) + " m from the start pose (limit " +
+                                                      fmt(limits.max_distance_from_start_m) + " m)");
   }
   const double rot = rotation_error_deg(base_T_flange, scene.start_base_T_flange);
   if (rot > limits.max_rotation_from_start_deg) {
-    c.reason = "flange turns " + fmt(rot, 1) + " deg from the start pose (limit " +
-               fmt(limits.max_rotation_from_start_deg, 1) + " deg)";
-    return c;
+    return PoseCheck::refuse(R::kTurnedTooFar, "flange turns " + fmt(rot, 1) + " deg from the start pose (limit " +
+                                                   fmt(limits.max_rotation_from_start_deg, 1) + " deg)");
   }
   const double excess = rotation_freedom_excess_deg(base_T_flange.linear(), scene.start_base_T_flange.linear(), limits.rotation);
   if (excess > limits.rotation_freedom_tolerance_deg) {
-    c.reason = "flange orientation departs " + fmt(excess, 6) + " deg from what limits.rotation = \"" +
-               to_string(limits.rotation) + "\" allows from the start pose";
-    return c;
+    return PoseCheck::refuse(R::kRotationFreedom, "flange orientation departs " + fmt(excess, 6) +
+                                                      " deg from what limits.rotation = \"" + to_string(limits.rotation) +
+                                                      "\" allows from the start pose");
   }
   const Pose camera_T_mask = camera_T_mask_of(scene.setup, base_T_flange, scene.flange_T_camera, scene.base_T_mask);
   for (int r = 0; r < scene.mask.rows; ++r) {
     for (int col = 0; col < scene.mask.cols; ++col) {
       const Eigen::Vector3d p = camera_T_mask * scene.mask.point_m(r, col);
-      if (!(p.z() > 0)) {
-        c.reason = "mask point (" + std::to_string(r) + ", " + std::to_string(col) + ") would be behind the camera";
-        return c;
-      }
+      const std::string point = "mask point (" + std::to_string(r) + ", " + std::to_string(col) + ")";
+      if (!(p.z() > 0)) return PoseCheck::refuse(R::kMaskBehindCamera, point + " would be behind the camera");
       const Eigen::Vector2d px = scene.camera.project(p);
       if (px.x() < margin_px || px.y() < margin_px || px.x() > scene.image_width_px - 1 - margin_px ||
           px.y() > scene.image_height_px - 1 - margin_px) {
-        c.reason = "mask point (" + std::to_string(r) + ", " + std::to_string(col) + ") would image at (" +
-                   fmt(px.x(), 1) + ", " + fmt(px.y(), 1) + ") px, outside the image less a " + fmt(margin_px, 0) +
-                   " px margin";
-        return c;
+        return PoseCheck::refuse(R::kMaskOutsideImage, point + " would image at (" + fmt(px.x(), 1) + ", " + fmt(px.y(), 1) +
+                                                           ") px, outside the image less a " + fmt(margin_px, 0) + " px margin");
       }
     }
   }
-  c.ok = true;
-  return c;
+  return {};
+}
+
+const char* to_string(PoseRefusal refusal) {
+  switch (refusal) {
+    case PoseRefusal::kNone: return "none";
+    case PoseRefusal::kNotFinite: return "not_finite";
+    case PoseRefusal::kOutsideWorkspace: return "outside_workspace";
+    case PoseRefusal::kTooFarFromStart: return "too_far_from_start";
+    case PoseRefusal::kTurnedTooFar: return "turned_too_far";
+    case PoseRefusal::kRotationFreedom: return "rotation_freedom";
+    case PoseRefusal::kMaskBehindCamera: return "mask_behind_camera";
+    case PoseRefusal::kMaskOutsideImage: return "mask_outside_image";
+    case PoseRefusal::kDotOutsideImage: return "dot_outside_image";
+    case PoseRefusal::kOriginDotIndistinct: return "origin_dot_indistinct";
+    case PoseRefusal::kRepeatsView: return "repeats_view";
+    case PoseRefusal::kRepeatsFailedPose: return "repeats_failed_pose";
+  }
+  return "unknown";
 }
 
 Plan plan_views(const PlanScene& scene, const PlanLimits& limits, const PlanOptions& options) {
@@ -253,7 +262,7 @@ Plan plan_views(const PlanScene& scene, const PlanLimits& limits, const PlanOpti
   for (const Pose& p : candidates) {
     if (static_cast<int>(plan.base_T_flange.size()) >= options.views) break;
     const PoseCheck c = check_view_pose(p, scene, limits, options.margin_px);
-    if (c.ok) {
+    if (c.ok()) {
       plan.base_T_flange.push_back(p);
     } else {
       plan.rejected.push_back(c.reason);

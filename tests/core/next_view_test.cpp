@@ -119,7 +119,7 @@ TEST(NextView, TheChosenViewShrinksTheActualStddevsMoreThanTheWorstCandidate) {
       Pose worst = scene.start_base_T_flange;
       double worst_criterion = -1;
       for (const Pose& p : view_candidates(scene, CandidateOptions{})) {
-        if (!check_view_pose(p, scene, PlanLimits{}, 20.0).ok) continue;
+        if (!check_view_pose(p, scene, PlanLimits{}, 20.0).ok()) continue;
         const double c = stddev_of(predictor.with_view(p), target).criterion;
         if (c > worst_criterion) {
           worst_criterion = c;
@@ -288,7 +288,7 @@ TEST(NextView, TheAdaptivePlanDoesNotEndBeforeMinViews) {
   o.next.target = {estimate.stddev.rotation_deg.maxCoeff() * 10, estimate.stddev.translation_m.maxCoeff() * 10};  // met
   const AdaptiveStep below = adaptive_step(fixed, 5, problem, &estimate, plan_scene(cell), PlanLimits{}, o);
   EXPECT_EQ(below.kind, AdaptiveStep::Kind::kChosen);
-  EXPECT_TRUE(check_view_pose(below.base_T_flange, plan_scene(cell), PlanLimits{}, 0.0).ok);
+  EXPECT_TRUE(check_view_pose(below.base_T_flange, plan_scene(cell), PlanLimits{}, 0.0).ok());
   o.min_views = 5;
   const AdaptiveStep at = adaptive_step(fixed, 5, problem, &estimate, plan_scene(cell), PlanLimits{}, o);
   EXPECT_EQ(at.kind, AdaptiveStep::Kind::kStop);
@@ -371,20 +371,20 @@ TEST(NextView, TheMarginCoversTheOriginDotsEdge) {
   ASSERT_GT(nearest, 3 * dot_px) << "the start view must leave room for the margins below";
   scene.mask.type = MaskType::kModifiedCircleGrid;
   double margin = nearest - 1.0;
-  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);
-  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;  // no diameters: the centres
+  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok());
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok()) << check_dot_extent(p, scene, margin).reason;  // no diameters: the centres
   scene.mask.dot_diameter_m = 0.008;
-  EXPECT_FALSE(check_dot_extent(p, scene, margin).ok);
+  EXPECT_EQ(check_dot_extent(p, scene, margin).refusal, PoseRefusal::kDotOutsideImage);
   // 8 mm dots pass with the margin 1.6 radii further out; a 24 mm origin dot (3 radii) reaches past
   // it when its centre is within 1.4 radii of the nearest one's distance.
   margin = nearest - 1.6 * dot_px;
   ASSERT_LT(origin - 3 * dot_px, margin) << "the origin dot's centre must be near the nearest edge here";
-  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok()) << check_dot_extent(p, scene, margin).reason;
   scene.mask.origin_dot_diameter_m = 0.024;
   const PoseCheck dots = check_dot_extent(p, scene, margin);
-  EXPECT_FALSE(dots.ok);
+  EXPECT_EQ(dots.refusal, PoseRefusal::kDotOutsideImage) << dots.reason;
   EXPECT_NE(dots.reason.find("origin dot"), std::string::npos) << dots.reason;
-  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok);  // the centres alone pass
+  EXPECT_TRUE(check_view_pose(p, scene, PlanLimits{}, margin).ok());  // the centres alone pass
 }
 
 // Issue 16 (handeye-sim, adaptive plan): the detector needs a modified circle grid's origin dot
@@ -399,16 +399,16 @@ TEST(NextView, TheOriginDotMustImageDistinctlyLarger) {
   const Pose p = cell.start_base_T_flange();
   const double margin = 5.0;
   scene.mask.origin_dot_diameter_m = 0.013;
-  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  EXPECT_TRUE(check_dot_extent(p, scene, margin).ok()) << check_dot_extent(p, scene, margin).reason;
   scene.mask.origin_dot_diameter_m = 0.009;
   const PoseCheck small = check_dot_extent(p, scene, margin);
-  EXPECT_FALSE(small.ok);
+  EXPECT_EQ(small.refusal, PoseRefusal::kOriginDotIndistinct) << small.reason;
   EXPECT_NE(small.reason.find("not distinctly larger"), std::string::npos) << small.reason;
   // An 11.5 mm origin dot (2.07 x the area, just above the 2 x the check needs) passes head-on;
   // tilting the mask plane 35 deg about its y axis through its centre passes when the origin side
   // comes nearer and is refused when it goes farther.
   scene.mask.origin_dot_diameter_m = 0.0115;
-  ASSERT_TRUE(check_dot_extent(p, scene, margin).ok) << check_dot_extent(p, scene, margin).reason;
+  ASSERT_TRUE(check_dot_extent(p, scene, margin).ok()) << check_dot_extent(p, scene, margin).reason;
   const Eigen::Vector3d centre((scene.mask.cols - 1) * scene.mask.pitch_m / 2, (scene.mask.rows - 1) * scene.mask.pitch_m / 2, 0);
   for (const double angle_deg : {35.0, -35.0}) {
     PlanScene turned = scene;
@@ -419,7 +419,7 @@ TEST(NextView, TheOriginDotMustImageDistinctlyLarger) {
     const Pose camera_T_mask = (p * turned.flange_T_camera).inverse() * turned.base_T_mask;
     const bool origin_far = (camera_T_mask * turned.mask.point_m(0, 0)).z() >
                             (camera_T_mask * turned.mask.point_m(0, turned.mask.cols - 1)).z();
-    EXPECT_EQ(check_dot_extent(p, turned, margin).ok, !origin_far) << angle_deg << " deg: " << check_dot_extent(p, turned, margin).reason;
+    EXPECT_EQ(check_dot_extent(p, turned, margin).refusal, origin_far ? PoseRefusal::kOriginDotIndistinct : PoseRefusal::kNone) << angle_deg << " deg: " << check_dot_extent(p, turned, margin).reason;
   }
 }
 

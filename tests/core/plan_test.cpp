@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 
 #include "handeye/core/calibrate.hpp"
@@ -111,8 +112,47 @@ TEST(Plan, RejectionsNameTheLimit) {
   EXPECT_TRUE(named);
   const PoseCheck far = check_view_pose(make_pose(s.start_base_T_flange.linear(), st + Eigen::Vector3d(0.5, 0, 0)), s,
                                         PlanLimits{st - Eigen::Vector3d(1, 1, 1), st + Eigen::Vector3d(1, 1, 1), 0.15, 40}, 20);
-  EXPECT_FALSE(far.ok);
+  EXPECT_EQ(far.refusal, PoseRefusal::kTooFarFromStart) << far.reason;
   EXPECT_NE(far.reason.find("from the start pose"), std::string::npos) << far.reason;
+}
+
+// Each check of check_view_pose refuses with its own kind, and only the pose that breaks it.
+TEST(Plan, EachRefusalHasItsKind) {
+  const PlanScene s = scene_from(SyntheticSceneOptions{});
+  const Pose start = s.start_base_T_flange;
+  const Eigen::Vector3d st = start.translation();
+  PlanLimits l;
+  l.workspace_min_m = st - Eigen::Vector3d(1, 1, 1);
+  l.workspace_max_m = st + Eigen::Vector3d(1, 1, 1);
+  l.max_distance_from_start_m = 2.0;
+  l.max_rotation_from_start_deg = 30;
+  const auto refusal = [&](const Pose& p, const PlanLimits& lim, double margin = 20) {
+    return check_view_pose(p, s, lim, margin).refusal;
+  };
+  EXPECT_EQ(refusal(start, l), PoseRefusal::kNone);
+  EXPECT_TRUE(check_view_pose(start, s, l, 20).reason.empty());
+  Pose nan = start;
+  nan.translation().x() = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(refusal(nan, l), PoseRefusal::kNotFinite);
+  EXPECT_EQ(refusal(make_pose(start.linear(), st + Eigen::Vector3d(1.5, 0, 0)), l), PoseRefusal::kOutsideWorkspace);
+  PlanLimits near = l;
+  near.max_distance_from_start_m = 0.1;
+  EXPECT_EQ(refusal(make_pose(start.linear(), st + Eigen::Vector3d(0.2, 0, 0)), near), PoseRefusal::kTooFarFromStart);
+  const Pose turned = make_pose(start.linear() * axis_rotation(Axis::kZ, 40 * M_PI / 180), st);
+  EXPECT_EQ(refusal(turned, l), PoseRefusal::kTurnedTooFar);
+  PlanLimits gantry = l;
+  gantry.rotation = RotationFreedom::kNone;
+  const Pose spun = make_pose(start.linear() * axis_rotation(Axis::kZ, 3 * M_PI / 180), st);
+  EXPECT_EQ(refusal(spun, l), PoseRefusal::kNone);
+  EXPECT_EQ(refusal(spun, gantry), PoseRefusal::kRotationFreedom);
+  // 0.45 m above the mask: 0.5 m down the viewing axis puts the mask behind the camera; 0.15 m
+  // across it takes the mask out of the image; the margin alone (half the image) does too.
+  const Eigen::Vector3d view = (start * s.flange_T_camera).linear().col(2);
+  const Eigen::Vector3d across = (start * s.flange_T_camera).linear().col(0);
+  EXPECT_EQ(refusal(make_pose(start.linear(), st + 0.5 * view), l), PoseRefusal::kMaskBehindCamera);
+  EXPECT_EQ(refusal(make_pose(start.linear(), st + 0.15 * across), l), PoseRefusal::kMaskOutsideImage);
+  EXPECT_EQ(refusal(start, l, 0.5 * s.image_height_px), PoseRefusal::kMaskOutsideImage);
+  EXPECT_STREQ(to_string(PoseRefusal::kOutsideWorkspace), "outside_workspace");
 }
 
 TEST(Plan, PlannedViewsCalibrateToTheTruth) {

@@ -141,7 +141,7 @@ TEST(RestrictedPlan, CheckViewPoseRefusesAPoseBeyondTheFreedom) {
   ASSERT_GT(orientation_departure(tilt, scene.start_base_T_flange, RotationFreedom::kAboutBaseZ), 1e-3);
   for (const RotationFreedom freedom : kRestricted) {
     const PoseCheck c = check_view_pose(tilt, scene, limits_for(freedom), 20.0);
-    EXPECT_FALSE(c.ok);
+    EXPECT_EQ(c.refusal, PoseRefusal::kRotationFreedom) << c.reason;
     EXPECT_NE(c.reason.find("limits.rotation = \"" + to_string(freedom) + "\""), std::string::npos) << c.reason;
   }
   // A pure turn about base z through the mask centre passes about_z and fails none.
@@ -150,8 +150,8 @@ TEST(RestrictedPlan, CheckViewPoseRefusesAPoseBeyondTheFreedom) {
   const Eigen::Vector3d c = scene.base_T_mask * Eigen::Vector3d(0.09, 0.09, 0);
   turn.translation() = c - turn.linear() * c;
   const Pose turned = turn * scene.start_base_T_flange;
-  EXPECT_TRUE(check_view_pose(turned, scene, limits_for(RotationFreedom::kAboutBaseZ), 20.0).ok);
-  EXPECT_FALSE(check_view_pose(turned, scene, limits_for(RotationFreedom::kNone), 20.0).ok);
+  EXPECT_TRUE(check_view_pose(turned, scene, limits_for(RotationFreedom::kAboutBaseZ), 20.0).ok());
+  EXPECT_EQ(check_view_pose(turned, scene, limits_for(RotationFreedom::kNone), 20.0).refusal, PoseRefusal::kRotationFreedom);
   EXPECT_EQ(rotation_freedom_from_string("about_z"), RotationFreedom::kAboutBaseZ);
   EXPECT_EQ(rotation_freedom_from_string("none"), RotationFreedom::kNone);
   EXPECT_EQ(rotation_freedom_from_string("free"), RotationFreedom::kFree);

@@ -139,7 +139,7 @@ TEST(VerifyTest, CheckPlanAvoidsRecordedViewsAndKeepsTheLimits) {
   const CheckPlan plan = plan_check_views(scene, limits, o, recorded);
   ASSERT_EQ(plan.base_T_flange.size(), 5u);
   for (const Pose& p : plan.base_T_flange) {
-    EXPECT_TRUE(check_view_pose(p, scene, limits, o.plan.margin_px).ok);
+    EXPECT_TRUE(check_view_pose(p, scene, limits, o.plan.margin_px).ok());
     for (const Pose& r : recorded) {
       EXPECT_TRUE(translation_error_m(p, r) >= o.min_separation_m || rotation_error_deg(p, r) >= o.min_separation_deg);
     }

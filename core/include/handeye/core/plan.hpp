@@ -34,6 +34,7 @@
 
 #include <Eigen/Core>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "handeye/core/camera.hpp"
@@ -80,9 +81,32 @@ struct PlanOptions {
   bool adaptive = false;
 };
 
+/// Why a flange pose is refused (kNone: it passes). One per check, in the order they run.
+enum class PoseRefusal {
+  kNone,
+  kNotFinite,            ///< the pose holds a NaN or an infinity
+  kOutsideWorkspace,     ///< the flange origin is outside limits.workspace_{min,max}_m
+  kTooFarFromStart,      ///< beyond limits.max_distance_from_start_m
+  kTurnedTooFar,         ///< beyond limits.max_rotation_from_start_deg
+  kRotationFreedom,      ///< an orientation limits.rotation does not allow (RotationFreedom)
+  kMaskBehindCamera,     ///< a mask point would be behind the camera
+  kMaskOutsideImage,     ///< a mask point (a dot centre) would image outside the image less the margin
+  kDotOutsideImage,      ///< a dot's edge would (check_dot_extent, next_view.hpp)
+  kOriginDotIndistinct,  ///< a modified grid's origin dot would not image distinctly larger
+  kRepeatsView,          ///< the adaptive planner: too close to a view taken
+  kRepeatsFailedPose,    ///< the adaptive planner: too close to a pose whose view failed
+};
+
+/// The refusal's name in snake case ("outside_workspace", ...; "none" for kNone).
+const char* to_string(PoseRefusal refusal);
+
+/// A pose check's outcome: the kind decides, the reason is the operator's sentence (naming the
+/// limit or the point; empty when the pose passes).
 struct PoseCheck {
-  bool ok = false;
-  std::string reason;  ///< why not, naming the limit or the point
+  PoseRefusal refusal = PoseRefusal::kNone;
+  std::string reason;
+  bool ok() const { return refusal == PoseRefusal::kNone; }
+  static PoseCheck refuse(PoseRefusal why, std::string reason) { return {why, std::move(reason)}; }
 };
 
 /// Checks one flange pose against the limits and the mask's predicted visibility.
