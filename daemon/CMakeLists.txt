@@ -35,6 +35,11 @@ endif()
 # files: YAML with yaml-cpp, OpenCV FileStorage with OpenCV's core, JSON with nlohmann (all PRIVATE).
 find_package(yaml-cpp REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core)
+# The control protocol's error kinds: one header, shared by handeyed's answers and handeyectl.
+add_library(handeye_wire INTERFACE)
+add_library(handeye::wire ALIAS handeye_wire)
+target_include_directories(handeye_wire INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/wire/include)
+
 add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/progress.cpp cli/src/image_detector.cpp cli/src/report_command.cpp
                         cli/src/import/document.cpp cli/src/import/conventions.cpp cli/src/import/consistency.cpp
                         cli/src/import/reader_util.cpp cli/src/import/readers_lists.cpp
@@ -43,7 +48,7 @@ add_library(handeye_cli cli/src/commands.cpp cli/src/client.cpp cli/src/progress
 add_library(handeye::cli ALIAS handeye_cli)
 target_include_directories(handeye_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cli/include)
 target_include_directories(handeye_cli SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(handeye_cli PUBLIC handeye::core handeye::io
+target_link_libraries(handeye_cli PUBLIC handeye::core handeye::io handeye::wire
                                   PRIVATE handeye::io_json nlohmann_json::nlohmann_json yaml-cpp opencv_core)
 handeye_set_warnings(handeye_cli)
 if(TARGET handeye_vision)
@@ -78,7 +83,7 @@ if(TARGET handeye_procedure AND TARGET handeye_modbus)
                             service/src/commands/calibrate.cpp service/src/commands/verify.cpp)
   add_library(handeye::service ALIAS handeye_service)
   target_include_directories(handeye_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service/include)
-  target_link_libraries(handeye_service PUBLIC handeye::procedure
+  target_link_libraries(handeye_service PUBLIC handeye::procedure handeye::wire
                         PRIVATE handeye::report handeye::io_json tomlplusplus::tomlplusplus Boost::boost
                                 PkgConfig::LIBSYSTEMD nlohmann_json::nlohmann_json spdlog::spdlog)
   handeye_set_warnings(handeye_service)

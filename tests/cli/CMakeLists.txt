@@ -21,3 +21,10 @@ handeye_add_test(progress_tests
   LIBS handeye::cli nlohmann_json::nlohmann_json util
   LABELS unit)
 add_dependencies(progress_tests handeyectl)
+
+# handeyectl's exit status by the kind of handeyed's failed answer (a scripted daemon).
+handeye_add_test(exit_status_tests
+  SOURCES exit_status_test.cpp
+  LIBS handeye::cli nlohmann_json::nlohmann_json
+  LABELS unit)
+add_dependencies(exit_status_tests handeyectl)

@@ -159,8 +159,9 @@ TEST(ServiceAuth, TcpPeerIsServedNothingBeforeTheToken) {
     EXPECT_EQ(cell.service->handle(req, peer, replies.responder()), service::Next::kRead) << req;
     const json r = replies.final_line(++n);
     EXPECT_EQ(r.value("ok", true), false) << req << " -> " << r.dump();
+    EXPECT_EQ(r.value("kind", std::string()), "unauthenticated") << req << " -> " << r.dump();
     EXPECT_NE(r.value("error", std::string()).find("not authenticated"), std::string::npos) << req << " -> " << r.dump();
-    EXPECT_EQ(r.size(), 2u) << "an error line and nothing else: " << r.dump();
+    EXPECT_EQ(r.size(), 3u) << "an error line (ok, kind, error) and nothing else: " << r.dump();
   }
   EXPECT_FALSE(peer.authenticated);
   EXPECT_FALSE(peer.may_move);
@@ -180,6 +181,7 @@ TEST(ServiceAuth, WrongOrMissingTokenClosesTheConnection) {
     EXPECT_EQ(cell.service->handle(req, peer, replies.responder()), service::Next::kClose) << req;
     const json r = replies.final_line(++n);
     EXPECT_EQ(r.value("ok", true), false) << r.dump();
+    EXPECT_EQ(r.value("kind", std::string()), "unauthenticated") << r.dump();
     EXPECT_NE(r.value("error", std::string()).find("connection closed"), std::string::npos) << r.dump();
     EXPECT_FALSE(peer.authenticated) << req;
     EXPECT_FALSE(peer.may_move) << req;
@@ -212,9 +214,11 @@ TEST(ServiceAuth, UnixSocketPeersDoNotAuthenticate) {
   EXPECT_EQ(cell.service->handle(R"({"cmd": "auth", "token": ")" + kToken + "\"}", peer, replies.responder()), service::Next::kRead);
   const json auth = replies.final_line(1);
   EXPECT_EQ(auth.value("ok", true), false) << auth.dump();
+  EXPECT_EQ(auth.value("kind", std::string()), "bad_request") << auth.dump();
   EXPECT_NE(auth.value("error", std::string()).find("credentials decide"), std::string::npos) << auth.dump();
   EXPECT_FALSE(peer.may_move);
   cell.service->handle(kJog, peer, replies.responder());
+  EXPECT_EQ(replies.final_line(2).value("kind", std::string()), "not_permitted");
   EXPECT_NE(replies.final_line(2).value("error", std::string()).find("not permitted"), std::string::npos);
   cell.service->shutdown();
   EXPECT_EQ(cell.robot->moves(), 0u);
@@ -230,6 +234,7 @@ TEST(ServicePermissions, UnprivilegedUnixPeerMayNotMoveTheRobot) {
     const json r = replies.final_line(++n);
     const std::string e = r.value("error", std::string());
     EXPECT_EQ(r.value("ok", true), false) << r.dump();
+    EXPECT_EQ(r.value("kind", std::string()), "not_permitted") << r.dump();
     EXPECT_NE(e.find("not permitted"), std::string::npos) << e;
     EXPECT_NE(e.find("only root may move the robot (control.group is not set)"), std::string::npos) << e;
     EXPECT_NE(e.find("uid 65534"), std::string::npos) << e;
@@ -378,6 +383,7 @@ TEST(ServiceJog, ASpeedBelowTheLinksResolutionIsRefusedAtTheRequest) {
   const json r = replies.final_line(1);
   const std::string e = r.value("error", std::string());
   EXPECT_EQ(r.value("ok", true), false) << r.dump();
+  EXPECT_EQ(r.value("kind", std::string()), "refused_by_limits") << r.dump();
   EXPECT_NE(e.find("jog: speed_m_s: speed 0.0005 m/s is below the speed resolution of the robot link, 0.001 m/s"), std::string::npos) << e;
   EXPECT_NE(e.find("holding register 136"), std::string::npos) << e;
   cell.service->handle(R"({"cmd": "jog", "translation_m": [0.01, 0, 0], "speed_m_s": 0.002})", peer, replies.responder());
@@ -402,6 +408,7 @@ TEST(ServiceJog, AStepBeyondTheRotationFreedomIsRefusedAndNothingMoves) {
     };
     const json tilted = jog("base", "[2, 0, 0]");
     EXPECT_EQ(tilted.value("ok", true), false) << tilted.dump();
+    EXPECT_EQ(tilted.value("kind", std::string()), "refused_by_limits") << tilted.dump();
     EXPECT_NE(tilted.value("error", std::string()).find("limits.rotation"), std::string::npos) << tilted.dump();
     EXPECT_EQ(jog("tool", "[0, 3, 0]").value("ok", true), false);
     const json turned = jog("base", "[0, 0, 2]");
@@ -483,6 +490,7 @@ TEST(ServiceReplies, AStoredResultThatCannotBeEncodedIsReportedNeverFatal) {
       ASSERT_EQ(finals.size(), 1u) << req;
       ASSERT_TRUE(finals[0].is_object()) << req;
       EXPECT_FALSE(finals[0].value("ok", true)) << finals[0].dump();
+      EXPECT_EQ(finals[0].value("kind", ""), "storage_failed") << finals[0].dump();
       EXPECT_NE(finals[0].value("error", "").find(result.string() + " is unreadable: "), std::string::npos) << finals[0].dump();
     }
   }
@@ -519,6 +527,7 @@ TEST(ServiceMotion, AbortStopsTheJogInFlightAndDropsTheQueuedOnes) {
   ASSERT_EQ(finals.size(), 4u);
   std::multiset<std::string> errors;
   for (const auto& f : finals) errors.insert(f.value("error", f.dump()));
+  for (const auto& f : finals) EXPECT_EQ(f.value("kind", ""), "aborted") << f.dump();  // stopped or dropped alike
   EXPECT_EQ(errors.count("jog: stopped: stopped on request"), 1u) << ::testing::PrintToString(errors);
   EXPECT_EQ(errors.count("jog: dropped: the robot was stopped by abort from uid 0 before it started"), 3u) << ::testing::PrintToString(errors);
   EXPECT_EQ(cell.robot->commands(), (std::vector<std::string>{"move", "stop"}));
@@ -618,6 +627,7 @@ TEST(ServiceMotion, AClientThatClosesAfterItsCalibrationEndedStopsNothing) {
   const auto finals = c.finals(1);
   ASSERT_EQ(finals.size(), 1u);
   EXPECT_EQ(finals[0].value("status", ""), "mask_not_found") << finals[0].dump();  // the done event's typed outcome
+  EXPECT_EQ(finals[0].value("kind", ""), "mask_not_found") << finals[0].dump();       // and its kind on the wire
   EXPECT_FALSE(finals[0].value("ok", true)) << finals[0].dump();
   EXPECT_FALSE(cell.service->calibrating());
   cell.service->client_closed(a);
@@ -637,6 +647,7 @@ TEST(ServiceBounds, QueuedRequestsPerClientAreBounded) {
   for (int i = 0; i < 5; ++i) cell.service->handle(kJog, a, c.responder());  // 3 queued, 2 refused
   const auto busy = c.finals(2);
   ASSERT_EQ(busy.size(), 2u);
+  for (const auto& b : busy) EXPECT_EQ(b.value("kind", ""), "busy") << b.dump();
   for (const auto& b : busy) EXPECT_NE(b.value("error", "").find("busy: 3 requests of this client are already waiting"), std::string::npos) << b.dump();
   cell.service->client_closed(a);
   EXPECT_EQ(c.finals(6).size(), 6u);
@@ -824,12 +835,14 @@ TEST(ServiceCheck, LastCheckAndHistoryErrorsAreReported) {
     const auto f = c.finals(1);
     ASSERT_EQ(f.size(), 1u);
     EXPECT_EQ(f[0]["ok"], false);
+    EXPECT_EQ(f[0].value("kind", ""), "not_found") << f[0].dump();
     EXPECT_NE(f[0]["error"].get<std::string>().find("no calibration result stored yet"), std::string::npos) << f[0].dump();
     EXPECT_NE(f[0]["error"].get<std::string>().find("result.json"), std::string::npos) << f[0].dump();
     EXPECT_EQ(cell.robot->moves(), 0u);
     // Bad views and a peer that may not move are refused at the request.
     Replies r2;
     cell.service->handle(R"({"cmd": "verify", "views": 0})", peer, r2.responder());
+    EXPECT_EQ(r2.final_line(1).value("kind", ""), "bad_request");
     EXPECT_NE(r2.final_line(1)["error"].get<std::string>().find("\"views\" must be an integer from 1 to 20"), std::string::npos);
     service::Peer nobody = unix_peer(1000, false);
     cell.service->handle(R"({"cmd": "verify"})", nobody, r2.responder());
@@ -890,6 +903,7 @@ TEST(ServiceCommands, AnUnknownCommandListsTheTableAndEveryListedNameIsServed) {
   Replies replies;
   cell.service->handle(R"({"cmd": "calibrat"})", nobody, replies.responder());
   const std::string e = replies.final_line(1).value("error", std::string());
+  EXPECT_EQ(replies.final_line(1).value("kind", std::string()), "bad_request");
   const std::string head = "unknown cmd \"calibrat\" (";
   ASSERT_EQ(e.rfind(head, 0), 0u) << e;
   ASSERT_EQ(e.back(), ')') << e;

@@ -1925,9 +1925,9 @@ void lockout(const std::string& name, int idle_ms) {
     ::waitpid(child, &status, 0);
   }
   EXPECT_EQ(from_child.find("not served"), std::string::npos) << from_child;
-  EXPECT_NE(from_child.find("ninth: {\"ok\":false,\"error\":\"too many clients\"}"), std::string::npos) << from_child;
+  EXPECT_NE(from_child.find("ninth: {\"ok\":false,\"kind\":\"busy\",\"error\":\"too many clients\"}"), std::string::npos) << from_child;
   if (idle_ms > 0) {
-    EXPECT_NE(from_child.find("idle: {\"ok\":false,\"error\":\"idle for control.idle_timeout_ms = " + std::to_string(idle_ms) +
+    EXPECT_NE(from_child.find("idle: {\"ok\":false,\"kind\":\"timed_out\",\"error\":\"idle for control.idle_timeout_ms = " + std::to_string(idle_ms) +
                               " (it may not move the robot) (connection closed)\"}"),
               std::string::npos)
         << from_child;
@@ -2125,7 +2125,7 @@ TEST(System, AnswersArriveAfterAHalfCloseAndBeforeAClose) {
     LineClient::Read end;
     const auto lines = c->read_all(end);
     ASSERT_EQ(lines.size(), 1u) << ::testing::PrintToString(lines);
-    EXPECT_EQ(lines[0], "{\"ok\":false,\"error\":\"request too long (control.max_request_bytes = 65536)\"}");
+    EXPECT_EQ(lines[0], "{\"ok\":false,\"kind\":\"bad_request\",\"error\":\"request too long (control.max_request_bytes = 65536)\"}");
     EXPECT_EQ(end, LineClient::Read::kClosed) << "not a clean end (a reset?)";
   }
   (void)cell.stop_and_record();
@@ -2146,7 +2146,7 @@ TEST(System, ATcpPeerThatDoesNotAuthenticateInTimeIsClosed) {
     LineClient::Read end;
     const auto lines = c->read_all(end);
     ASSERT_EQ(lines.size(), 1u);
-    EXPECT_EQ(lines[0], "{\"ok\":false,\"error\":\"not authenticated within control.auth_timeout_ms = 1500 (connection closed)\"}");
+    EXPECT_EQ(lines[0], "{\"ok\":false,\"kind\":\"unauthenticated\",\"error\":\"not authenticated within control.auth_timeout_ms = 1500 (connection closed)\"}");
     EXPECT_EQ(end, LineClient::Read::kClosed);
   }
   idle.clear();

@@ -146,7 +146,16 @@ class InterruptPipe {
 
 constexpr std::chrono::milliseconds kAbortAnswerTimeout{10000};
 
-// Reads the lines of one request until its final line; returns 0 / 1 by its "ok", or 69. With an
+// The exit status a final line gives: 0 for "ok", else by its "kind" (exit_status_of); 1 for a
+// failed line naming no kind this build knows.
+int exit_status_of_answer(const json& j) {
+  if (!j.is_object()) return kExitFailed;
+  if (j.value("ok", false)) return kExitOk;
+  const auto kind = j.contains("kind") && j["kind"].is_string() ? wire::error_kind_from_string(j["kind"].get<std::string>()) : std::nullopt;
+  return kind ? exit_status_of(*kind) : kExitFailed;
+}
+
+// Reads the lines of one request until its final line; returns its exit status (above), or 69. With an
 // interrupt pipe: a signal sends an abort on the connection, then both final lines (the
 // request's and the abort's) are awaited and 128 + the signal is returned.
 int read_answer(int fd, std::string& buf, std::chrono::milliseconds timeout, const std::function<void(const std::string&)>& on_line,
@@ -165,7 +174,7 @@ int read_answer(int fd, std::string& buf, std::chrono::milliseconds timeout, con
       if (ev == "accepted" || ev == "progress") continue;
       if (--finals_due > 0) continue;
       if (interrupted_by != 0) return 128 + interrupted_by;
-      return j.is_object() && j.value("ok", false) ? 0 : 1;
+      return exit_status_of_answer(j);
     }
     pollfd p[2] = {{fd, POLLIN, 0}, {interrupt_fd, POLLIN, 0}};
     const int r = ::poll(p, interrupt_fd >= 0 ? 2 : 1, static_cast<int>(timeout.count()));
@@ -233,9 +242,9 @@ int request(const ClientOptions& o, const std::string& request_json, const std::
       refusal = j.is_object() ? j.value("error", l) : l;
     }, err);
     if (auth != 0) {
-      if (auth == 1) err << "handeyectl: handeyed at " << where << " refused the token from " << o.token_file.string() << ": " << refusal << "\n";
+      if (auth == kExitFailed || auth == kExitNoPermission) err << "handeyectl: handeyed at " << where << " refused the token from " << o.token_file.string() << ": " << refusal << "\n";
       ::close(fd);
-      return auth == 1 ? kExitNoPermission : auth;
+      return auth == kExitFailed ? kExitNoPermission : auth;
     }
   }
   const InterruptPipe interrupts(o.abort_on_interrupt);  // from before the request is sent

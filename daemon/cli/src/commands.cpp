@@ -73,6 +73,31 @@ void print_notes(const core::CalibrationResult& r, const io::ResultContext& ctx,
 
 }  // namespace
 
+int exit_status_of(wire::ErrorKind kind) {
+  using K = wire::ErrorKind;
+  switch (kind) {
+    case K::kBadRequest: return kExitUsage;
+    case K::kUnauthenticated:
+    case K::kNotPermitted: return kExitNoPermission;
+    case K::kBusy:
+    case K::kStopping:
+    case K::kTimedOut: return kExitTempFail;
+    case K::kNotFound: return kExitNoInput;
+    case K::kDegenerate:
+    case K::kValidationFailed: return kExitDataError;  // as `handeyectl solve` for the same data
+    case K::kStorageFailed: return kExitIoError;
+    case K::kInternal: return kExitSoftware;
+    case K::kRefusedByLimits:
+    case K::kRobotFailed:
+    case K::kCameraFailed:
+    case K::kMaskNotFound:
+    case K::kTooFewViews:
+    case K::kDrifted:
+    case K::kAborted: return kExitFailed;
+  }
+  return kExitFailed;
+}
+
 int run_solve(const SolveArgs& args, std::ostream& out, std::ostream& err) {
   io::Session session;
   try {

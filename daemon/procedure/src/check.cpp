@@ -77,6 +77,7 @@ CheckOutcome CheckRun::run() {
   }
   if (stop) {
     out_.kind = kind_of(*stop);
+    out_.failed = stop->status;
     out_.error = stop->message;
     if (steps_.moves_commanded() > 0) steps_.stop();  // nothing but a stop after a failure
   } else {
@@ -166,6 +167,7 @@ void CheckRun::return_to_start() {
   out_.returned = !stop;
   if (stop && out_.kind == CheckOutcome::Kind::kChecked && stop->status == OutcomeStatus::kAborted) {
     out_.kind = CheckOutcome::Kind::kAborted;
+    out_.failed = stop->status;
     out_.error = "aborted during the return to the start pose: " + stop->message;
     spdlog::warn("check aborted during the return to the start pose: {}", stop->message);
   }

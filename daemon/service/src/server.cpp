@@ -22,6 +22,8 @@
 #include <optional>
 #include <set>
 
+#include "service_parts.hpp"  // wire::error_line
+
 namespace handeye::service {
 
 namespace asio = boost::asio;
@@ -116,7 +118,7 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
       if (closed_) return;
       if (closing_) return discard(ec);
       if (ec == asio::error::not_found) {
-        send(encode_error("request too long (control.max_request_bytes = " + std::to_string(cc().max_request_bytes) + ")"), false);
+        send(wire::error_line(wire::ErrorKind::kBadRequest, "request too long (control.max_request_bytes = " + std::to_string(cc().max_request_bytes) + ")"), false);
         return begin_closing("a request longer than control.max_request_bytes");
       }
       if (ec) {
@@ -147,11 +149,6 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
         if (auto c = weak.lock()) c->send(out, last);
       });
     });
-  }
-  static std::string encode_error(const std::string& message) {
-    std::string quoted;
-    for (char c : message) quoted += c == '"' || c == '\\' ? std::string("\\") + c : std::string(1, c);
-    return "{\"ok\":false,\"error\":\"" + quoted + "\"}";
   }
   // No more requests are read. Tells the service (once), then closes when nothing is due.
   void begin_closing(const std::string& why) {
@@ -251,7 +248,7 @@ class Connection : public std::enable_shared_from_this<Connection<Protocol>> {
       const bool tcp = peer_.transport == Peer::Transport::kTcp;
       const std::string why = tcp ? "not authenticated within control.auth_timeout_ms = " + std::to_string(cc().auth_timeout.count())
                                   : "idle for control.idle_timeout_ms = " + std::to_string(cc().idle_timeout.count()) + " (it may not move the robot)";
-      send(encode_error(why + " (connection closed)"), false);
+      send(wire::error_line(tcp ? wire::ErrorKind::kUnauthenticated : wire::ErrorKind::kTimedOut, why + " (connection closed)"), false);
       begin_closing(why);
     });
   }
@@ -305,7 +302,7 @@ void accept_loop(typename Protocol::acceptor& acceptor, Service& service, typena
       service.peer_log().log(LogLimiter::Level::kWarn, source_of(peer),
                              "control: " + describe(peer) + " refused: too many clients (control.max_clients = " + std::to_string(cc.max_clients) +
                                  (privileged ? " that may move the robot)" : " that may not move the robot)"));
-      const std::string busy = "{\"ok\":false,\"error\":\"too many clients\"}\n";
+      const std::string busy = wire::error_line(wire::ErrorKind::kBusy, "too many clients") + "\n";
       boost::system::error_code wec;
       asio::write(s, asio::buffer(busy), wec);
       // What the client already sent is read first, so that the close is not a reset that could

@@ -73,7 +73,7 @@ void Service::shutdown() {
   }
   // Whatever moves is stopped first, and nothing queued will run: the worker ends with its job.
   gate_.stop("handeyed is stopping", [](const robot::Error&) {});
-  drop_jobs([](const Job&) { return true; }, "dropped: handeyed is stopping");
+  drop_jobs([](const Job&) { return true; }, wire::ErrorKind::kStopping, "dropped: handeyed is stopping");
   cv_.notify_all();
   if (worker_.joinable()) worker_.join();
   if (robot_) {
@@ -92,14 +92,15 @@ bool Service::enqueue(Job job, const Responder& respond) {
       return true;
     }
   }
-  respond(error_line(stopping_ ? "handeyed is stopping"
+  respond(error_line(stopping_ ? wire::ErrorKind::kStopping : wire::ErrorKind::kBusy,
+                     stopping_ ? "handeyed is stopping"
                                : "busy: " + std::to_string(config_.control.max_queued_requests) +
                                      " requests of this client are already waiting (control.max_queued_requests)"),
           true);
   return false;
 }
 
-int Service::drop_jobs(const std::function<bool(const Job&)>& which, const std::string& why) {
+int Service::drop_jobs(const std::function<bool(const Job&)>& which, wire::ErrorKind kind, const std::string& why) {
   std::vector<Job> dropped;
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -112,7 +113,7 @@ int Service::drop_jobs(const std::function<bool(const Job&)>& which, const std::
       }
     }
   }
-  for (auto& j : dropped) j.drop(why);  // outside the lock: a drop may broadcast
+  for (auto& j : dropped) j.drop(kind, why);  // outside the lock: a drop may broadcast
   return static_cast<int>(dropped.size());
 }
 
@@ -133,7 +134,7 @@ void Service::worker_loop() {
       job.run();
     } catch (const std::exception& e) {  // the request still gets its final line
       spdlog::error("request failed: {}", e.what());
-      job.drop(std::string("internal error: ") + e.what());
+      job.drop(wire::ErrorKind::kInternal, std::string("internal error: ") + e.what());
     }
     std::lock_guard<std::mutex> lock(mutex_);
     running_owner_ = 0;
@@ -178,9 +179,9 @@ Next Service::handle(const std::string& line, Peer& peer, Responder respond) {
     return handle_request(line, peer, respond);
   } catch (const std::exception& e) {
     try {
-      respond(error_line(std::string("malformed request: ") + e.what()), true);
+      respond(error_line(wire::ErrorKind::kBadRequest, std::string("malformed request: ") + e.what()), true);
     } catch (const std::exception&) {  // encoding cannot fail; a responder out of memory might
-      respond("{\"ok\":false,\"error\":\"malformed request\"}", true);
+      respond("{\"ok\":false,\"kind\":\"bad_request\",\"error\":\"malformed request\"}", true);
     }
   }
   return Next::kRead;
@@ -208,7 +209,7 @@ void Service::client_closed(const Peer& peer) {
   }
   for (const auto& r : ended) r(encode(json{{"ok", true}, {"watching", false}}), true);
   const std::string who = describe(peer);
-  const int dropped = drop_jobs([id](const Job& j) { return j.owner == id && j.kind != Job::Kind::kOther && !j.detached; },
+  const int dropped = drop_jobs([id](const Job& j) { return j.owner == id && j.kind != Job::Kind::kOther && !j.detached; }, wire::ErrorKind::kAborted,
                                 "dropped: its client (" + who + ") closed the connection");
   if (!stop_jog && !abort_calibration && dropped == 0) return;
   if (abort_calibration) abort_ = true;

@@ -15,6 +15,7 @@
 
 #include "handeye/io/files.hpp"
 #include "handeye/service/service.hpp"
+#include "handeye/wire/error_kind.hpp"
 
 namespace handeye::service {
 
@@ -66,15 +67,56 @@ struct Service::Command {
 
 namespace wire {
 
+// The protocol's error kinds (handeye/wire/error_kind.hpp), as the service's wire helpers name them.
+using ::handeye::wire::ErrorKind;
+using ::handeye::wire::to_string;
+
 /// Every line a client or watcher receives is encoded here: bytes that are not UTF-8 (from a file,
 /// a controller's reason, a peer's request) are replaced, never a reason to throw.
 inline std::string encode(const nlohmann::ordered_json& j) {
   return j.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace);
 }
 
-/// {"ok": false, "error": MESSAGE}
-inline std::string error_line(const std::string& message) {
-  return encode(nlohmann::ordered_json{{"ok", false}, {"error", message}});
+/// {"ok": false, "kind": KIND, "error": MESSAGE} (wire/error_kind.hpp: the kinds)
+inline std::string error_line(wire::ErrorKind kind, const std::string& message) {
+  return encode(nlohmann::ordered_json{{"ok", false}, {"kind", std::string(wire::to_string(kind))}, {"error", message}});
+}
+
+/// A robot call's error as the answer's kind: stopped, refused by the driver's limits, busy, or a
+/// failure of the robot or its link.
+inline wire::ErrorKind kind_of(const robot::Error& e) {
+  switch (e.code) {
+    case robot::ErrorCode::kAborted: return wire::ErrorKind::kAborted;
+    case robot::ErrorCode::kOutOfLimits: return wire::ErrorKind::kRefusedByLimits;
+    case robot::ErrorCode::kBusy: return wire::ErrorKind::kBusy;
+    default: return wire::ErrorKind::kRobotFailed;
+  }
+}
+
+/// A calibration's or a check's failed step as the answer's kind (kSolved never fails: internal).
+inline wire::ErrorKind kind_of(procedure::OutcomeStatus status) {
+  using S = procedure::OutcomeStatus;
+  switch (status) {
+    case S::kAborted: return wire::ErrorKind::kAborted;
+    case S::kRobotFault: return wire::ErrorKind::kRobotFailed;
+    case S::kCameraFailed: return wire::ErrorKind::kCameraFailed;
+    case S::kMaskNotFound: return wire::ErrorKind::kMaskNotFound;
+    case S::kPlanRefused: return wire::ErrorKind::kRefusedByLimits;
+    case S::kTooFewViews: return wire::ErrorKind::kTooFewViews;
+    case S::kDegenerate: return wire::ErrorKind::kDegenerate;
+    case S::kValidationFailed: return wire::ErrorKind::kValidationFailed;
+    case S::kStoreFailed: return wire::ErrorKind::kStorageFailed;
+    case S::kSolved: break;
+  }
+  return wire::ErrorKind::kInternal;
+}
+
+/// Marks a `done` event (or any answer being built) failed: "ok" false, its kind and message.
+template <class Json>
+void set_error(Json& j, wire::ErrorKind kind, const std::string& message) {
+  j["ok"] = false;
+  j["kind"] = std::string(wire::to_string(kind));
+  j["error"] = message;
 }
 
 /// A plain file name for exports and overlays: letters, digits, '-', '_', '.', not starting with '.'.

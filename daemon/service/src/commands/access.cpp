@@ -15,7 +15,7 @@ using wire::error_line;
 void Service::cmd_auth(Call& call) {
   Peer& peer = call.peer;
   if (peer.transport != Peer::Transport::kTcp) {
-    return call.respond(error_line("auth: only TCP peers authenticate; on the Unix socket the peer's credentials decide"), true);
+    return call.respond(error_line(wire::ErrorKind::kBadRequest, "auth: only TCP peers authenticate; on the Unix socket the peer's credentials decide"), true);
   }
   const auto it = call.req.find("token");
   const bool has_token = it != call.req.end() && it->is_string();
@@ -26,7 +26,7 @@ void Service::cmd_auth(Call& call) {
     peer_log_.log(LogLimiter::Level::kWarn, source_of(peer),
                   "control: " + describe(peer) + " refused: " + (has_token ? "wrong token" : "auth without a token string") +
                       " (connection closed)");
-    call.respond(error_line(has_token ? "auth: wrong token (connection closed)" : "auth: needs a \"token\" string (connection closed)"), true);
+    call.respond(error_line(wire::ErrorKind::kUnauthenticated, has_token ? "auth: wrong token (connection closed)" : "auth: needs a \"token\" string (connection closed)"), true);
     call.next = Next::kClose;
     return;
   }

@@ -39,10 +39,10 @@ void Service::cmd_calibrate(Call& call) {
   const json& req = call.req;
   const Responder& respond = call.respond;
   const auto detach_it = req.find("detach");
-  if (detach_it != req.end() && !detach_it->is_boolean()) return respond(error_line("calibrate: \"detach\" must be true or false"), true);
+  if (detach_it != req.end() && !detach_it->is_boolean()) return respond(error_line(wire::ErrorKind::kBadRequest, "calibrate: \"detach\" must be true or false"), true);
   const bool detach = detach_it != req.end() && detach_it->get<bool>();
   const Claim claim = claim_run(call.cmd, false, call.peer.connection, detach);
-  if (!claim.refused.empty()) return respond(error_line(claim.refused), true);
+  if (!claim.refused.empty()) return respond(error_line(wire::ErrorKind::kBusy, claim.refused), true);
   const MotionGate::Ticket ticket = claim.ticket;
   respond(encode(json{{"event", "accepted"}, {"detached", detach}}), false);
   const bool queued = enqueue({call.peer.connection, Job::Kind::kCalibration, detach, ticket,
@@ -52,12 +52,16 @@ void Service::cmd_calibrate(Call& call) {
                                  } catch (const std::exception& e) {  // never leave the daemon "calibrating" for ever
                                    spdlog::error("calibration: {}", e.what());
                                    calibrating_ = false;
-                                   broadcast(respond, Event{json{{"event", "done"}, {"ok", false}, {"error", std::string("internal error: ") + e.what()}}}, true);
+                                   json done{{"event", "done"}};
+                                   wire::set_error(done, wire::ErrorKind::kInternal, std::string("internal error: ") + e.what());
+                                   broadcast(respond, Event{done}, true);
                                  }
                                },
-                               [this, respond](const std::string& why) {
+                               [this, respond](wire::ErrorKind kind, const std::string& why) {
                                  calibrating_ = false;
-                                 broadcast(respond, Event{json{{"event", "done"}, {"ok", false}, {"error", "calibration " + why}}}, true);
+                                 json done{{"event", "done"}};
+                                 wire::set_error(done, kind, "calibration " + why);
+                                 broadcast(respond, Event{done}, true);
                                }},
                               respond);
   if (!queued) calibrating_ = false;  // refused (busy, stopping): its final line is sent
@@ -170,7 +174,7 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
       last_error_ = out.message;
     }
     spdlog::warn("calibration failed ({}): {}", procedure::to_string(out.status), out.message);
-    done["error"] = out.message;
+    wire::set_error(done, wire::kind_of(out.status), out.message);
     finish();
     return;
   }
@@ -186,9 +190,8 @@ void Service::store_result(const procedure::Outcome& out, std::uint64_t incomple
     dirs_->history.write_file(stamp + ".json", text);
     dirs_->root.write_file("result.json", text);  // the previous result stays until this rename
   } catch (const std::exception& e) {
-    done["ok"] = false;
     done["status"] = std::string(procedure::to_string(procedure::OutcomeStatus::kStoreFailed));
-    done["error"] = std::string("cannot store the result: ") + e.what();
+    wire::set_error(done, wire::ErrorKind::kStorageFailed, std::string("cannot store the result: ") + e.what());
     {
       std::lock_guard<std::mutex> lock(mutex_);
       last_error_ = done["error"].get<std::string>();

@@ -18,11 +18,11 @@ void Service::cmd_grab(Call& call) {
   const Responder& respond = call.respond;
   const std::string overlay = call.req.value("overlay", std::string());
   if (!overlay.empty() && !wire::safe_name(overlay)) {
-    return respond(error_line("grab: overlay \"" + overlay + "\" must be a plain file name (written under exports/)"), true);
+    return respond(error_line(wire::ErrorKind::kBadRequest, "grab: overlay \"" + overlay + "\" must be a plain file name (written under exports/)"), true);
   }
   enqueue({call.peer.connection, Job::Kind::kOther, false, 0,
            [this, source = source_of(call.peer), respond, overlay] { run_grab(source, respond, overlay); },
-           [respond](const std::string& why) { respond(error_line("grab: " + why), true); }},
+           [respond](wire::ErrorKind kind, const std::string& why) { respond(error_line(kind, "grab: " + why), true); }},
           respond);
 }
 
@@ -31,7 +31,7 @@ void Service::run_grab(const std::string& source, const Responder& respond, cons
   try {
     img = camera_->grab(camera::system_now_ns(), config_.camera.grab_timeout);
   } catch (const std::exception& e) {
-    return respond(error_line(std::string("grab: ") + e.what()), true);
+    return respond(error_line(wire::ErrorKind::kCameraFailed, std::string("grab: ") + e.what()), true);
   }
   const vision::Detection d = vision::detect(img, config_.mask);
   json j{{"ok", true}, {"width_px", img.width}, {"height_px", img.height}, {"detected", d.ok()}};

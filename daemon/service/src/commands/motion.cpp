@@ -21,7 +21,7 @@ void Service::cmd_pose(Call& call) {
   auto answered = std::make_shared<std::atomic<bool>>(false);
   robot_->async_read_pose([respond = call.respond, answered](const robot::PoseResult& r) {
     if (answered->exchange(true)) return;
-    if (!r.ok()) return respond(error_line("pose: " + r.error.message), true);
+    if (!r.ok()) return respond(error_line(wire::kind_of(r.error), "pose: " + r.error.message), true);
     respond(encode(json{{"ok", true}, {"base_T_flange", io::pose_to_json(r.sample->base_T_flange)}, {"sequence", r.sample->sequence},
                         {"heartbeat", r.sample->heartbeat}}),
             true);
@@ -44,31 +44,31 @@ void Service::cmd_jog(Call& call) {
   const json& req = call.req;
   const Responder& respond = call.respond;
   const std::string frame = req.value("frame", std::string("base"));
-  if (frame != "base" && frame != "tool") return respond(error_line("jog: frame must be \"base\" or \"tool\""), true);
+  if (frame != "base" && frame != "tool") return respond(error_line(wire::ErrorKind::kBadRequest, "jog: frame must be \"base\" or \"tool\""), true);
   Eigen::Vector3d dt, dr;
   try {
     dt = step_of(req, "translation_m");
     dr = step_of(req, "rotation_deg");
   } catch (const std::exception&) {
-    return respond(error_line("jog: translation_m and rotation_deg must be arrays of 3 numbers"), true);
+    return respond(error_line(wire::ErrorKind::kBadRequest, "jog: translation_m and rotation_deg must be arrays of 3 numbers"), true);
   }
   const double speed = req.value("speed_m_s", config_.procedure.speed_m_s);
   if (!dt.allFinite() || !dr.allFinite() || dt.norm() > config_.limits.jog_max_step_m + 1e-12 ||
       dr.norm() > config_.limits.jog_max_step_deg + 1e-12) {
-    return respond(error_line("jog: step too large (limits: " + std::to_string(config_.limits.jog_max_step_m) + " m, " +
+    return respond(error_line(wire::ErrorKind::kRefusedByLimits, "jog: step too large (limits: " + std::to_string(config_.limits.jog_max_step_m) + " m, " +
                               std::to_string(config_.limits.jog_max_step_deg) + " deg)"),
                    true);
   }
   if (!(speed > 0) || speed > config_.limits.max_speed_m_s) {
-    return respond(error_line("jog: speed_m_s must be in (0, " + std::to_string(config_.limits.max_speed_m_s) + "]"), true);
+    return respond(error_line(wire::ErrorKind::kRefusedByLimits, "jog: speed_m_s must be in (0, " + std::to_string(config_.limits.max_speed_m_s) + "]"), true);
   }
   if (const robot::Error e = robot::check_speed_resolution(speed, robot_->speed_resolution()); !e.ok()) {
-    return respond(error_line("jog: speed_m_s: " + e.message), true);  // it would reach the controller as 0
+    return respond(error_line(wire::ErrorKind::kRefusedByLimits, "jog: speed_m_s: " + e.message), true);  // it would reach the controller as 0
   }
   const MotionGate::Ticket ticket = gate_.ticket();  // a stop from now on refuses this jog
   enqueue({call.peer.connection, Job::Kind::kJog, false, ticket,
            [this, ticket, respond, frame, dt, dr, speed] { run_jog(ticket, respond, frame, dt, dr, speed); },
-           [respond](const std::string& why) { respond(error_line("jog: " + why), true); }},
+           [respond](wire::ErrorKind kind, const std::string& why) { respond(error_line(kind, "jog: " + why), true); }},
           respond);
 }
 
@@ -77,7 +77,7 @@ void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const
   const std::unique_ptr<robot::Robot> gated = gate_.gated(ticket);
   robot::BlockingRobot arm(*gated, wait_rule());
   const robot::PoseResult r = arm.read_pose();
-  if (!r.ok()) return respond(error_line("jog: cannot read the flange pose: " + r.error.message), true);
+  if (!r.ok()) return respond(error_line(wire::kind_of(r.error), "jog: cannot read the flange pose: " + r.error.message), true);
   const core::Pose from = r.sample->base_T_flange;
   core::Pose target = from;
   const Eigen::Matrix3d dR = core::rotation_vector_to_matrix(dr * M_PI / 180.0);
@@ -92,20 +92,20 @@ void Service::run_jog(MotionGate::Ticket ticket, const Responder& respond, const
   // An arm restricted to translations (or to turns about base z) is never asked for more.
   if (const double excess = core::rotation_freedom_excess_deg(target.linear(), from.linear(), lim.rotation);
       excess > lim.rotation_freedom_tolerance_deg) {
-    return respond(error_line("jog: limits.rotation = \"" + core::to_string(lim.rotation) + "\": the step turns the flange " +
+    return respond(error_line(wire::ErrorKind::kRefusedByLimits, "jog: limits.rotation = \"" + core::to_string(lim.rotation) + "\": the step turns the flange " +
                               std::to_string(excess) + " deg beyond what the arm can do"),
                    true);
   }
   for (int i = 0; i < 3; ++i) {
     if (target.translation()[i] < lim.workspace_min_m[i] || target.translation()[i] > lim.workspace_max_m[i]) {
-      return respond(error_line(std::string("jog: target flange ") + "xyz"[i] + " = " + std::to_string(target.translation()[i]) +
+      return respond(error_line(wire::ErrorKind::kRefusedByLimits, std::string("jog: target flange ") + "xyz"[i] + " = " + std::to_string(target.translation()[i]) +
                                 " m is outside the workspace"),
                      true);
     }
   }
   const robot::MoveResult m = arm.move(arm.rule().request(from, target, speed));  // stopped if not done in time
-  if (m.error.code == robot::ErrorCode::kAborted) return respond(error_line("jog: stopped: " + m.error.message), true);
-  if (!m.ok()) return respond(error_line("jog: " + m.error.message), true);
+  if (m.error.code == robot::ErrorCode::kAborted) return respond(error_line(wire::ErrorKind::kAborted, "jog: stopped: " + m.error.message), true);
+  if (!m.ok()) return respond(error_line(wire::kind_of(m.error), "jog: " + m.error.message), true);
   respond(encode(json{{"ok", true}, {"base_T_flange", io::pose_to_json(target)}}), true);
 }
 
@@ -131,7 +131,7 @@ void Service::cmd_halt(Call& call) {
   const bool was_calibrating = calibrating_.load();
   abort_ = true;  // the procedure stops at its next step; reset by the next calibrate
   const std::string who = describe(call.peer);
-  const int dropped = drop_jobs([](const Job& j) { return j.kind != Job::Kind::kOther; }, "dropped: the robot was stopped by " + cmd + " from " + who +
+  const int dropped = drop_jobs([](const Job& j) { return j.kind != Job::Kind::kOther; }, wire::ErrorKind::kAborted, "dropped: the robot was stopped by " + cmd + " from " + who +
                                                                            " before it started");
   bool jog_stopped = false;
   {
@@ -146,6 +146,7 @@ void Service::cmd_halt(Call& call) {
   gate_.stop(cmd + " from " + who, [respond, cmd, was_calibrating, jog_stopped, dropped](const robot::Error& e) {
     json j{{"ok", e.ok()}, {"aborting", was_calibrating}, {"jog_stopped", jog_stopped}, {"dropped", dropped}};
     if (!e.ok()) {
+      j["kind"] = std::string(wire::to_string(wire::ErrorKind::kRobotFailed));
       j["error"] = cmd + ": " + (was_calibrating ? "the calibration is aborted" : std::string("nothing more will move")) +
                    ", but the stop command did not reach the robot: " + e.message;
     }

@@ -55,7 +55,7 @@ void Service::cmd_watch(Call& call) {
       replaced = it->respond;
       watchers_.erase(it);
     } else if (watchers_.size() >= kMaxWatchers) {
-      return call.respond(error_line("watch: " + std::to_string(kMaxWatchers) + " clients are watching already"), true);
+      return call.respond(error_line(wire::ErrorKind::kBusy, "watch: " + std::to_string(kMaxWatchers) + " clients are watching already"), true);
     }
     watchers_.push_back({peer.connection, call.respond});
   }

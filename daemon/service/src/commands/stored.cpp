@@ -22,31 +22,31 @@ void Service::cmd_stored(Call& call) {
   try {
     f = io::parse_export_format(format);
   } catch (const std::exception& e) {
-    return call.respond(error_line(cmd + ": " + e.what()), true);
+    return call.respond(error_line(wire::ErrorKind::kBadRequest, cmd + ": " + e.what()), true);
   }
   const std::string where = (dirs_->root.path() / "result.json").string();
   std::string out;
   core::Setup setup = core::Setup::kEyeInHand;  // names the export's default file
   try {
     const auto stored = dirs_->root.read_file("result.json", wire::kMaxStoredResultBytes);
-    if (!stored) return call.respond(error_line("no calibration result stored yet"), true);
+    if (!stored) return call.respond(error_line(wire::ErrorKind::kNotFound, "no calibration result stored yet"), true);
     [[maybe_unused]] const json parsed = json::parse(*stored);  // a file that is not JSON, or not UTF-8, is refused here
     out = io::export_result(*stored, where, f, config_.export_frames);
     setup = io::parse_result(*stored, where).setup;
   } catch (const std::exception& e) {
     peer_log_.log(LogLimiter::Level::kWarn, source_of(call.peer), where + " is unreadable: " + e.what());  // any peer may ask, often
-    return call.respond(error_line(cmd + ": " + where + " is unreadable: " + e.what()), true);
+    return call.respond(error_line(wire::ErrorKind::kStorageFailed, cmd + ": " + where + " is unreadable: " + e.what()), true);
   }
   json j{{"ok", true}, {"format", format}, {"text", out}};
   if (cmd == "export") {
     const std::string name = call.req.value("name", io::default_export_name(f, setup));
     if (!wire::safe_name(name)) {
-      return call.respond(error_line("export: name \"" + name + "\" must be a plain file name (it is written under the state directory's exports/)"), true);
+      return call.respond(error_line(wire::ErrorKind::kBadRequest, "export: name \"" + name + "\" must be a plain file name (it is written under the state directory's exports/)"), true);
     }
     try {
       write_export(source_of(call.peer), name, out);
     } catch (const std::exception& e) {
-      return call.respond(error_line(std::string("export: ") + e.what()), true);
+      return call.respond(error_line(wire::ErrorKind::kStorageFailed, std::string("export: ") + e.what()), true);
     }
     j["path"] = (dirs_->exports.path() / name).string();
   }
@@ -61,7 +61,7 @@ void Service::cmd_history(Call& call) {
       if (!n.empty() && n[0] != '.' && std::filesystem::path(n).extension() == ".json") list.push_back(n);
     }
   } catch (const std::exception& e) {
-    return call.respond(error_line(std::string("history: ") + e.what()), true);
+    return call.respond(error_line(wire::ErrorKind::kStorageFailed, std::string("history: ") + e.what()), true);
   }
   call.respond(encode(json{{"ok", true}, {"history", list}}), true);
 }

@@ -52,17 +52,17 @@ Next Service::handle_request(const std::string& line, Peer& peer, const Responde
   // A TCP peer proves the token before anything else is served.
   if (peer.transport == Peer::Transport::kTcp && !peer.authenticated && !(row && row->permission == Permission::kBeforeAuth)) {
     peer_log_.log(LogLimiter::Level::kWarn, source_of(peer), "control: " + describe(peer) + ": request before auth refused");
-    respond(error_line("not authenticated: on TCP the first request must be {\"cmd\": \"auth\", \"token\": \"...\"} "
+    respond(error_line(wire::ErrorKind::kUnauthenticated, "not authenticated: on TCP the first request must be {\"cmd\": \"auth\", \"token\": \"...\"} "
                        "(control.token_file holds the token)"),
             true);
     return Next::kRead;
   }
   if (!parse_error.empty()) {
-    respond(error_line("request is not valid JSON: " + parse_error), true);
+    respond(error_line(wire::ErrorKind::kBadRequest, "request is not valid JSON: " + parse_error), true);
     return Next::kRead;
   }
   if (!has_cmd) {
-    respond(error_line("request needs a \"cmd\" string"), true);
+    respond(error_line(wire::ErrorKind::kBadRequest, "request needs a \"cmd\" string"), true);
     return Next::kRead;
   }
   const std::string cmd = req["cmd"];
@@ -74,7 +74,7 @@ Next Service::dispatch(const std::string& cmd, const Request& request, Peer& pee
   if (!row) {
     std::string known;
     for (const Command& c : commands()) known += (known.empty() ? "" : ", ") + std::string(c.name);
-    respond(error_line("unknown cmd \"" + cmd + "\" (" + known + ")"), true);
+    respond(error_line(wire::ErrorKind::kBadRequest, "unknown cmd \"" + cmd + "\" (" + known + ")"), true);
     return Next::kRead;
   }
   if (row->permission == Permission::kMove && !peer.may_move) {
@@ -83,11 +83,11 @@ Next Service::dispatch(const std::string& cmd, const Request& request, Peer& pee
                                 : "only root and the group \"" + config_.control.group + "\" may move the robot";
     peer_log_.log(LogLimiter::Level::kWarn, source_of(peer),
                   "control: " + cmd + " refused to " + describe(peer) + " (gid " + std::to_string(peer.gid) + "): " + who);
-    respond(error_line(cmd + ": not permitted: " + who + " (peer " + describe(peer) + ")"), true);
+    respond(error_line(wire::ErrorKind::kNotPermitted, cmd + ": not permitted: " + who + " (peer " + describe(peer) + ")"), true);
     return Next::kRead;
   }
   if (row->during_run == DuringRun::kRefused && calibrating_) {
-    respond(error_line(cmd + ": a calibration is running"), true);
+    respond(error_line(wire::ErrorKind::kBusy, cmd + ": a calibration is running"), true);
     return Next::kRead;
   }
   Call call{cmd, request.body, peer, respond};

@@ -73,12 +73,12 @@ void Service::cmd_verify(Call& call) {
   int views = config_.verify.views;
   if (const auto it = req.find("views"); it != req.end()) {
     if (!it->is_number_integer() || it->get<long long>() < 1 || it->get<long long>() > kMaxCheckViews) {
-      return respond(error_line("verify: \"views\" must be an integer from 1 to " + std::to_string(kMaxCheckViews)), true);
+      return respond(error_line(wire::ErrorKind::kBadRequest, "verify: \"views\" must be an integer from 1 to " + std::to_string(kMaxCheckViews)), true);
     }
     views = it->get<int>();
   }
   const Claim claim = claim_run(call.cmd, true, call.peer.connection, false);
-  if (!claim.refused.empty()) return respond(error_line(claim.refused), true);
+  if (!claim.refused.empty()) return respond(error_line(wire::ErrorKind::kBusy, claim.refused), true);
   const MotionGate::Ticket ticket = claim.ticket;
   respond(encode(json{{"event", "accepted"}, {"check", true}, {"views", views}}), false);
   auto idle = [this] {
@@ -92,12 +92,16 @@ void Service::cmd_verify(Call& call) {
                                  } catch (const std::exception& e) {  // never left "verifying" for ever
                                    spdlog::error("verify: {}", e.what());
                                    idle();
-                                   respond(encode(json{{"event", "done"}, {"check", true}, {"ok", false}, {"error", std::string("verify: internal error: ") + e.what()}}), true);
+                                   json done{{"event", "done"}, {"check", true}};
+                                   wire::set_error(done, wire::ErrorKind::kInternal, std::string("verify: internal error: ") + e.what());
+                                   respond(encode(done), true);
                                  }
                                },
-                               [respond, idle](const std::string& why) {
+                               [respond, idle](wire::ErrorKind kind, const std::string& why) {
                                  idle();
-                                 respond(encode(json{{"event", "done"}, {"check", true}, {"ok", false}, {"error", "verify " + why}}), true);
+                                 json done{{"event", "done"}, {"check", true}};
+                                 wire::set_error(done, kind, "verify " + why);
+                                 respond(encode(done), true);
                                }},
                               respond);
   if (!queued) idle();
@@ -115,11 +119,11 @@ void Service::run_check_job(const Responder& respond, MotionGate::Ticket ticket,
   try {
     text = dirs_->root.read_file("result.json", kMaxResultBytes);
   } catch (const std::exception& e) {
-    done["error"] = "verify: " + where + " is unreadable: " + e.what();
+    wire::set_error(done, wire::ErrorKind::kStorageFailed, "verify: " + where + " is unreadable: " + e.what());
     return finish();
   }
   if (!text) {
-    done["error"] = "verify: no calibration result stored yet (" + where + "): calibrate first";
+    wire::set_error(done, wire::ErrorKind::kNotFound, "verify: no calibration result stored yet (" + where + "): calibrate first");
     return finish();
   }
   const std::string stamp = stamp_of_stored(*text);
@@ -133,6 +137,7 @@ void Service::run_check_job(const Responder& respond, MotionGate::Ticket ticket,
     for (const auto& v : io::parse_session(*session_text, dirs_->sessions.path() / stamp / "session.json").views) recorded.push_back(v.base_T_flange);
   } catch (const std::exception& e) {
     out.error = std::string("the stored result cannot be checked: ") + e.what();
+    out.failed = procedure::OutcomeStatus::kStoreFailed;  // the state directory's files: storage_failed
   }
   if (out.error.empty()) {
     procedure::CheckSettings cs;
@@ -166,10 +171,11 @@ void Service::run_check_job(const Responder& respond, MotionGate::Ticket ticket,
     const json figures = figures_json(*out.check);
     for (const auto& [k, v] : figures.items()) done[k] = v;
     done["ok"] = out.check->verdict == core::CheckVerdict::kHolds;  // drifted: handeyectl exits 1
-    if (out.check->verdict != core::CheckVerdict::kHolds) done["error"] = out.check->sentence;
+    if (out.check->verdict != core::CheckVerdict::kHolds) wire::set_error(done, wire::ErrorKind::kDrifted, out.check->sentence);
     spdlog::log(out.check->verdict == core::CheckVerdict::kHolds ? spdlog::level::info : spdlog::level::warn, "check: {}", out.check->sentence);
   } else {
-    done["error"] = "verify: " + std::string(out.kind == procedure::CheckOutcome::Kind::kAborted ? "aborted: " : "") + out.error;
+    wire::set_error(done, out.kind == procedure::CheckOutcome::Kind::kAborted ? wire::ErrorKind::kAborted : wire::kind_of(out.failed),
+                    "verify: " + std::string(out.kind == procedure::CheckOutcome::Kind::kAborted ? "aborted: " : "") + out.error);
     spdlog::warn("{}", done["error"].get<std::string>());
   }
   finish();

@@ -26,7 +26,8 @@ struct ClientOptions {
 };
 
 /// Sends `request` (one JSON object) and calls on_line for every response line, the final one
-/// last; over TCP, authenticates first. Returns 0 if the final line has "ok": true, 1 if false,
+/// last; over TCP, authenticates first. Returns 0 if the final line has "ok": true, else the
+/// status of its "kind" (exit_status_of, commands.hpp; 1 for a line naming no known kind),
 /// 69 (EX_UNAVAILABLE) if the daemon cannot be reached or goes silent, 66 (EX_NOINPUT) if the token
 /// file cannot be read, 77 (EX_NOPERM) if the daemon refused the token, 64 for a malformed --tcp,
 /// 128 + N when signal N interrupted it (abort_on_interrupt); messages on err.

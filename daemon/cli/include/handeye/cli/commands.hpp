@@ -12,21 +12,28 @@
 #include "handeye/core/problem.hpp"
 #include "handeye/io/export.hpp"
 #include "handeye/io/session.hpp"
+#include "handeye/wire/error_kind.hpp"
 
 namespace handeye::cli {
 
 /// Exit statuses (sysexits.h).
 enum ExitStatus : int {
   kExitOk = 0,
+  kExitFailed = 1,      ///< handeyed answered: the command failed in the cell (the robot, the camera, the limits, ...)
   kExitUsage = 64,      ///< EX_USAGE
   kExitDataError = 65,  ///< EX_DATAERR: malformed or degenerate input
   kExitNoInput = 66,    ///< EX_NOINPUT: a file cannot be read
   kExitUnavailable = 69,  ///< EX_UNAVAILABLE: handeyed cannot be reached
   kExitSoftware = 70,   ///< EX_SOFTWARE: internal error
   kExitCantCreate = 73, ///< EX_CANTCREAT: the output cannot be written
-  kExitNoPermission = 77,  ///< EX_NOPERM: handeyed refused the token
+  kExitIoError = 74,    ///< EX_IOERR: handeyed's state directory failed (a stored file unreadable, a write)
+  kExitTempFail = 75,   ///< EX_TEMPFAIL: handeyed is busy or stopping: the same request may succeed later
+  kExitNoPermission = 77,  ///< EX_NOPERM: handeyed refused the token or the peer
   kExitConfig = 78,     ///< EX_CONFIG
 };
+
+/// handeyectl's exit status for a failed answer of handeyed, by its kind (docs/daemon.md's table).
+int exit_status_of(wire::ErrorKind kind);
 
 /// Finds the mask in an image file: returns the labelled points, or nullopt with `reason` set.
 using ImageDetector = std::function<std::optional<std::vector<core::PointObservation>>(

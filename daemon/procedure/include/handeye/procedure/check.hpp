@@ -38,6 +38,7 @@ struct CheckOutcome {
     kAborted,  ///< abort (robot stopped, no return): `error` says where
   };
   Kind kind = Kind::kFailed;
+  OutcomeStatus failed = OutcomeStatus::kSolved;  ///< unless kChecked: the stopping step's status (robot_fault, ...)
   std::string error;
   std::optional<core::PredictionCheck> check;
   std::vector<core::View> views;   ///< the views checked (reported poses, detected points)

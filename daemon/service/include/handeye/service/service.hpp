@@ -43,6 +43,7 @@
 #include "handeye/service/config.hpp"
 #include "handeye/service/log_limiter.hpp"
 #include "handeye/service/motion_gate.hpp"
+#include "handeye/wire/error_kind.hpp"
 
 namespace handeye::service {
 
@@ -135,7 +136,7 @@ class Service {
     bool detached = false;    ///< a calibration started with "detach": its client may close
     MotionGate::Ticket ticket = 0;  ///< a motion's ticket (0: none)
     std::function<void()> run;
-    std::function<void(const std::string& why)> drop;  ///< answers it when it will not run
+    std::function<void(::handeye::wire::ErrorKind kind, const std::string& why)> drop;  ///< answers it when it will not run
   };
   Next handle_request(const std::string& line, Peer& peer, const Responder& respond);
   /// Finds `cmd` in the table, applies its permission and run rule, and calls its handler.
@@ -174,7 +175,7 @@ class Service {
   /// stopping), the refusal sent to `respond` as its final line.
   bool enqueue(Job job, const Responder& respond);
   /// Removes the queued jobs `which` selects and answers each with `why`; returns how many.
-  int drop_jobs(const std::function<bool(const Job&)>& which, const std::string& why);
+  int drop_jobs(const std::function<bool(const Job&)>& which, ::handeye::wire::ErrorKind kind, const std::string& why);
   void worker_loop();
   void run_calibration(const Responder& respond, MotionGate::Ticket ticket);
   /// The procedure's settings from the configuration (calibration and check).
