@@ -217,15 +217,9 @@ std::vector<int> largest_orientation_group(const CalibrationProblem& p, const st
   return best;
 }
 
-// The paper's virtual 3-D target over views that share one flange orientation (mask taught).
-LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int>& group) {
-  const Pose& base_T_mask = *p.base_T_mask;
-  const Pose& ref = p.views[group.front()].base_T_flange;
-  // Translations of the camera relative to the reference view, in the base frame.
-  std::vector<Eigen::Vector3d> d;
-  for (int k : group) d.push_back(p.views[k].base_T_flange.translation() - ref.translation());
-
-  // Degeneracy of the translation set: it must span two directions, not both in the mask plane.
+// The virtual 3-D target's degeneracy: the translations d (relative to the reference view, in the
+// base frame) must span two directions, not both in the mask plane (normal: the mask's z axis).
+void check_virtual_target_translations(const std::vector<Eigen::Vector3d>& d, const Eigen::Vector3d& normal) {
   Eigen::MatrixXd D(3, static_cast<int>(d.size()));
   for (std::size_t i = 0; i < d.size(); ++i) D.col(static_cast<int>(i)) = d[i];
   const Eigen::JacobiSVD<Eigen::MatrixXd> svd(D, Eigen::ComputeThinU);
@@ -240,7 +234,6 @@ LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int
                            "all translations are parallel: the virtual 3-D target needs translations in at "
                            "least two directions, one of them with a component along the viewing direction");
   }
-  const Eigen::Vector3d normal = base_T_mask.linear().col(2);
   double out_of_plane = 0.0;
   for (const auto& di : d) out_of_plane = std::max(out_of_plane, std::abs(normal.dot(di)));
   if (out_of_plane < 0.02 * sv[0]) {
@@ -248,6 +241,16 @@ LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int
                            "every translation lies in the mask plane: the line system is then planar; "
                            "add translations towards or away from the mask");
   }
+}
+
+// The paper's virtual 3-D target over views that share one flange orientation (mask taught).
+LinearEstimate virtual_target(const CalibrationProblem& p, const std::vector<int>& group) {
+  const Pose& base_T_mask = *p.base_T_mask;
+  const Pose& ref = p.views[group.front()].base_T_flange;
+  // Translations of the camera relative to the reference view, in the base frame.
+  std::vector<Eigen::Vector3d> d;
+  for (int k : group) d.push_back(p.views[k].base_T_flange.translation() - ref.translation());
+  check_virtual_target_translations(d, base_T_mask.linear().col(2));
 
   std::vector<LineGroup> lines;
   std::vector<WorldPoint> points;

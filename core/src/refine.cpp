@@ -111,6 +111,61 @@ ModelParameters ReprojectionModel::plus(const ModelParameters& base, const Eigen
   return p;
 }
 
+namespace {
+
+/// d(pixel) / d(pc) of a point at pc (in front of the camera) with its normalised position and
+/// distortion factor, weighted by sw.
+struct ProjectionDerivative {
+  double xn = 0, yn = 0, r2 = 0, d = 1;
+  Eigen::Matrix<double, 2, 3> Dpix;
+};
+
+ProjectionDerivative projection_derivative(const CameraModel& cam, const Eigen::Vector3d& pc, double sw) {
+  ProjectionDerivative out;
+  const double iz = 1.0 / pc.z();
+  const double xn = pc.x() * iz, yn = pc.y() * iz;
+  const double r2 = xn * xn + yn * yn;
+  const double d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
+  const double dd_dr2 = cam.k1 + 2.0 * cam.k2 * r2;
+  Eigen::Matrix2d Dn;  // d(u, v) / d(xn, yn)
+  Dn << d + 2 * xn * xn * dd_dr2, 2 * xn * yn * dd_dr2, 2 * xn * yn * dd_dr2, d + 2 * yn * yn * dd_dr2;
+  Dn *= cam.focal_length_px;
+  Dn.row(0) *= cam.aspect();
+  Eigen::Matrix<double, 2, 3> Dp;  // d(xn, yn) / d(pc)
+  Dp << iz, 0, -xn * iz, 0, iz, -yn * iz;
+  out.xn = xn;
+  out.yn = yn;
+  out.r2 = r2;
+  out.d = d;
+  out.Dpix = sw * Dn * Dp;
+  return out;
+}
+
+}  // namespace
+
+void ReprojectionModel::intrinsic_columns(int row, double sw, double xn, double yn, double r2, double d,
+                                          const CameraModel& cam, Eigen::MatrixXd& out) const {
+  const double aspect = cam.aspect();
+  const double f = cam.focal_length_px;
+  if (i_f_ >= 0) {
+    out(row, i_f_) = sw * aspect * d * xn;
+    out(row + 1, i_f_) = sw * d * yn;
+  }
+  if (i_pp_ >= 0) {
+    out(row, i_pp_) = sw;
+    out(row + 1, i_pp_ + 1) = sw;
+  }
+  if (i_k1_ >= 0) {
+    out(row, i_k1_) = sw * aspect * f * xn * r2;
+    out(row + 1, i_k1_) = sw * f * yn * r2;
+  }
+  if (i_k2_ >= 0) {
+    out(row, i_k2_) = sw * aspect * f * xn * r2 * r2;
+    out(row + 1, i_k2_) = sw * f * yn * r2 * r2;
+  }
+  if (i_sx_ >= 0) out(row, i_sx_) = sw * aspect / cam.scale_factor_x * f * d * xn;  // u = cx + aspect f d xn
+}
+
 void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCorrection& delta, const double* w,
                                   Eigen::MatrixXd& out) const {
   const View& v = problem_.views[static_cast<std::size_t>(k)];
@@ -128,8 +183,6 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
   const Eigen::Vector3d tA = base_T_flange.translation();
   const Eigen::Matrix3d Jl = left_jacobian(delta.head<3>());
   const CameraModel& cam = p.camera;
-  const double aspect = cam.aspect();
-  const double f = cam.focal_length_px;
   for (int i = 0; i < n; ++i) {
     const PointObservation& o = v.points[static_cast<std::size_t>(i)];
     const Eigen::Vector3d P = problem_.mask.point_m(o.row, o.col);
@@ -143,43 +196,16 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
       out(row, np + 6) = out(row + 1, np + 6) = sw * 1e6;  // behind the camera: a constant penalty
       continue;
     }
-    const double iz = 1.0 / pc.z();
-    const double xn = pc.x() * iz, yn = pc.y() * iz;
-    const double r2 = xn * xn + yn * yn;
-    const double d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
-    const double dd_dr2 = cam.k1 + 2.0 * cam.k2 * r2;
-    Eigen::Matrix2d Dn;  // d(u, v) / d(xn, yn)
-    Dn << d + 2 * xn * xn * dd_dr2, 2 * xn * yn * dd_dr2, 2 * xn * yn * dd_dr2, d + 2 * yn * yn * dd_dr2;
-    Dn *= f;
-    Dn.row(0) *= aspect;
-    Eigen::Matrix<double, 2, 3> Dp;  // d(xn, yn) / d(pc)
-    Dp << iz, 0, -xn * iz, 0, iz, -yn * iz;
-    const Eigen::Matrix<double, 2, 3> Dpix = sw * Dn * Dp;
-    const Eigen::Matrix<double, 2, 3> Dq = Dpix * RXt;        // d(pixel) / d(q)
-    const Eigen::Matrix<double, 2, 3> Db = Dpix * RXt_RAt;    // d(pixel) / d(b)
+    const ProjectionDerivative pd = projection_derivative(cam, pc, sw);
+    const Eigen::Matrix<double, 2, 3> Dq = pd.Dpix * RXt;      // d(pixel) / d(q)
+    const Eigen::Matrix<double, 2, 3> Db = pd.Dpix * RXt_RAt;  // d(pixel) / d(b)
     out.block<2, 3>(row, 0) = Dq * skew(q - tX);
     out.block<2, 3>(row, 3) = -Dq;
-    if (i_f_ >= 0) {
-      out(row, i_f_) = sw * aspect * d * xn;
-      out(row + 1, i_f_) = sw * d * yn;
-    }
     if (i_mask_ >= 0) {
       out.block<2, 3>(row, i_mask_) = -Db * skew(RZP);
       out.block<2, 3>(row, i_mask_ + 3) = Db;
     }
-    if (i_pp_ >= 0) {
-      out(row, i_pp_) = sw;
-      out(row + 1, i_pp_ + 1) = sw;
-    }
-    if (i_k1_ >= 0) {
-      out(row, i_k1_) = sw * aspect * f * xn * r2;
-      out(row + 1, i_k1_) = sw * f * yn * r2;
-    }
-    if (i_k2_ >= 0) {
-      out(row, i_k2_) = sw * aspect * f * xn * r2 * r2;
-      out(row + 1, i_k2_) = sw * f * yn * r2 * r2;
-    }
-    if (i_sx_ >= 0) out(row, i_sx_) = sw * aspect / cam.scale_factor_x * f * d * xn;  // u = cx + aspect f d xn
+    intrinsic_columns(row, sw, pd.xn, pd.yn, pd.r2, pd.d, cam, out);
     // The view's pose correction, R_A <- exp(Jl dw) R_A, t_A <- t_A + dt: eye_in_hand q = R_A^T (b - t_A),
     // eye_to_hand q = R_A b + t_A (the rotation error turns the mask about the flange origin).
     if (to_hand) {

@@ -153,6 +153,11 @@ class ReprojectionModel {
                  Eigen::MatrixXd& out) const;
 
  private:
+  /// linearise's intrinsic columns (focal length, principal point, k1, k2, scale x) of the point
+  /// at rows row, row + 1: normalised position (xn, yn), r2 = xn^2 + yn^2, distortion factor d,
+  /// weighted by sw.
+  void intrinsic_columns(int row, double sw, double xn, double yn, double r2, double d, const CameraModel& cam,
+                         Eigen::MatrixXd& out) const;
   const CalibrationProblem& problem_;
   RefineOptions options_;
   std::vector<std::string> names_;
