@@ -2255,7 +2255,7 @@ void verify_cell(bool can_link) {
   start_cell(cell, "first", with({"--seed", "1"}));
   // No stored result: a clear error naming it, no motion, nothing recorded.
   const CmdRun none = run(ctl(cell.dir) + " verify");
-  EXPECT_EQ(none.status, 1) << none.out;
+  EXPECT_EQ(none.status, 66) << none.out;  // kind not_found: EX_NOINPUT (docs/daemon.md)
   EXPECT_NE(none.out.find("no calibration result stored yet"), std::string::npos) << none.out;
   EXPECT_NE(none.out.find("result.json"), std::string::npos) << none.out;
   const CmdRun cal = run(ctl(cell.dir) + " calibrate");
