@@ -153,8 +153,8 @@ TEST(EyeToHandNextView, EveryChosenPoseKeepsTheLimitsAndShowsTheMask) {
           if (next.status != NextViewStatus::kChosen) continue;
           ++chosen;
           const Pose& p = next.base_T_flange;
-          EXPECT_TRUE(check_view_pose(p, live, l, 20.0).ok) << check_view_pose(p, live, l, 20.0).reason;
-          EXPECT_TRUE(check_dot_extent(p, live, 20.0).ok) << check_dot_extent(p, live, 20.0).reason;
+          EXPECT_TRUE(check_view_pose(p, live, l, 20.0).ok()) << check_view_pose(p, live, l, 20.0).reason;
+          EXPECT_TRUE(check_dot_extent(p, live, 20.0).ok()) << check_dot_extent(p, live, 20.0).reason;
           EXPECT_TRUE(inside(p, start, l));
           EXPECT_LE(p.translation().z(), start.translation().z() + 0.02 + 1e-12);
           EXPECT_LE(rotation_freedom_excess_deg(p.linear(), start.linear(), freedom), 1e-6);
@@ -202,7 +202,7 @@ TEST(EyeToHandNextView, TheAdaptivePlanShrinksTheStddevsAndEndsNearTheTruth) {
           estimate.base_T_mask = live->base_T_mask;
           estimate.camera = live->camera;
           const PoseCheck c = check_view_pose(step.base_T_flange, estimate, limits, 20.0);
-          EXPECT_TRUE(c.ok) << c.reason;
+          EXPECT_TRUE(c.ok()) << c.reason;
         }
         problem.views.push_back(cell.view_at(step.base_T_flange));
         if (k + 1 < 3) continue;
@@ -269,7 +269,7 @@ TEST(EyeToHandNextView, AChosenViewNeverCrowdsTheStartOrientation) {
           continue;
         }
         const bool known = std::any_of(turned.begin(), turned.end(), [&](const Pose& q) { return rotation_error_deg(p, q) < 0.05; });
-        if (!known && check_view_pose(p, scene, limits, 20.0).ok) turned.push_back(p);
+        if (!known && check_view_pose(p, scene, limits, 20.0).ok()) turned.push_back(p);
       }
       ASSERT_EQ(turned.size(), 4u);
       for (const Pose& q : turned) {
