@@ -64,7 +64,7 @@ StepResult ViewSteps::settle(robot::FlangeSample& still) {
 
 StepResult ViewSteps::check_pose(const core::Pose& target, const core::PlanScene& scene, const std::string& what) const {
   const core::PoseCheck c = core::check_view_pose(target, scene, s_.limits, s_.plan.margin_px);
-  if (!c.ok) return Stop{OutcomeStatus::kPlanRefused, what + " failed its check: " + c.reason};
+  if (!c.ok()) return Stop{OutcomeStatus::kPlanRefused, what + " failed its check: " + c.reason};
   return std::nullopt;
 }
 
