@@ -255,6 +255,36 @@ TEST(AdaptiveProcedure, AnAbortDuringAChosenMoveStopsTheRobot) {
   EXPECT_EQ(std::count(commands.begin(), commands.end(), "move"), 7) << "no move after the abort";
 }
 
+// An abort whose stop the controller reports as its own condition (the PiPER arm over CAN goes to
+// its emergency stop) is still the operator's abort, not a robot fault. As the service does it:
+// the abort flag set, then the stop sent from the abort's thread, so that the move's end (the
+// emergency stop) may reach the procedure before it notices the flag.
+TEST(AdaptiveProcedure, AnAbortThatTheControllerReportsAsAnEmergencyStopIsStillAnAbort) {
+  core::SyntheticCell cell(scene(false, 4));
+  CellArm arm(cell);
+  CellCamera camera(arm);
+  auto s = settings(cell, true);
+  s.wait.margin = s.wait.max_move = std::chrono::minutes(10);
+  arm.robot.hold_after(2);
+  arm.robot.set_stop_ends_with(robot::ErrorCode::kEmergencyStop);
+  std::atomic<bool> abort{false};
+  std::thread trigger([&] {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (!arm.robot.moving() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    abort = true;
+    arm.robot.async_stop([](const robot::Error&) {});
+  });
+  procedure::CalibrationProcedure proc(arm.robot, camera, camera.detector(), s);
+  const procedure::Outcome out = proc.run(abort);
+  trigger.join();
+  EXPECT_EQ(out.status, procedure::OutcomeStatus::kAborted) << out.message;
+  EXPECT_NE(out.message.find("abort"), std::string::npos) << out.message;
+  const auto commands = arm.robot.commands();
+  ASSERT_FALSE(commands.empty());
+  EXPECT_EQ(commands.back(), "stop");
+  EXPECT_EQ(std::count(commands.begin(), commands.end(), "move"), 3) << "no move after the abort";
+}
+
 // The property: on seeded scenes with realistic noise, the adaptive plan reaches a target the fixed
 // plan reaches late (just above its 18-view stddevs) in no more views than the fixed plan in every
 // seed, and in at least 10 % fewer over the seeds, taught and unknown mask; and it does not buy

@@ -67,15 +67,26 @@ class Robot final : public robot::Robot {
   }
   void async_stop(robot::StopCallback done) override {
     robot::MoveCallback held;
+    robot::ErrorCode ends = robot::ErrorCode::kAborted;
     {
       std::lock_guard<std::mutex> lock(mutex_);
+      ends = stop_ends_with_;
       ++stops_;
       commands_.push_back("stop");
       held = std::move(held_);
       held_ = nullptr;
     }
-    if (held) held({{robot::ErrorCode::kAborted, "stopped on request", 0}, std::chrono::milliseconds(0)});
+    if (held) {
+      held({{ends, ends == robot::ErrorCode::kAborted ? "stopped on request" : "the controller's condition after the stop", 0},
+            std::chrono::milliseconds(0)});
+    }
     done(robot::Error::none());
+  }
+  /// How a held move ends when a stop comes: kAborted (default), or the condition a controller
+  /// reports instead (the PiPER arm over CAN: kEmergencyStop).
+  void set_stop_ends_with(robot::ErrorCode code) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ends_with_ = code;
   }
   /// Every move from now on held (true), or none (false).
   void hold_moves(bool hold) { hold_after(hold ? 0 : -1); }
@@ -132,6 +143,7 @@ class Robot final : public robot::Robot {
   int stops_ = 0;
   robot::SpeedResolution resolution_;
   int hold_after_ = -1;
+  robot::ErrorCode stop_ends_with_ = robot::ErrorCode::kAborted;
   robot::MoveCallback held_;
 };
 

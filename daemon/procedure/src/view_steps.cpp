@@ -95,7 +95,13 @@ robot::MoveResult ViewSteps::finish_return() {
 StepResult ViewSteps::finish_move() {
   const robot::MoveResult r = finish_return();
   if (r.ok()) return std::nullopt;
-  if (r.error.code == robot::ErrorCode::kAborted && abort_.load()) return Stop{OutcomeStatus::kAborted, r.error.message};
+  if (abort_.load()) {
+    // The operator's abort stopped the move; a controller may report that stop as its own
+    // condition (the PiPER arm over CAN goes to its emergency stop), which is the abort still.
+    if (r.error.code == robot::ErrorCode::kAborted) return Stop{OutcomeStatus::kAborted, r.error.message};
+    return Stop{OutcomeStatus::kAborted, std::string("aborted; the move ended with ") + std::string(robot::to_string(r.error.code)) +
+                                             ": " + r.error.message};
+  }
   if (r.error.code == robot::ErrorCode::kTimeout) return Stop{OutcomeStatus::kRobotFault, r.error.message};
   return Stop{OutcomeStatus::kRobotFault,
               std::string("move failed: ") + std::string(robot::to_string(r.error.code)) + ": " + r.error.message};
