@@ -21,6 +21,14 @@ namespace {
 using Matrix6d = Eigen::Matrix<double, 6, 6>;
 constexpr double kDeg = M_PI / 180.0;
 
+// A rate in percent to two significant digits ("0.1", "0.0001"): fixed decimals showed 1e-6 as 0.00.
+std::string percent(double rate) {
+  std::ostringstream s;
+  s.precision(2);
+  s << 100 * rate;
+  return s.str();
+}
+
 std::string fixed(double v, int precision) {
   std::ostringstream s;
   s.setf(std::ios::fixed);
@@ -224,8 +232,7 @@ std::string sentence_of(const PredictionCheck& out) {
                               " mm) is expected; statistic " + fixed(out.statistic, 1) + " against " + fixed(out.threshold, 1) +
                               (out.variance_dof > 0 ? " (F, " + std::to_string(dim) + " and " + fixed(out.variance_dof, 0) + " degrees of freedom"
                                                          : " (chi-square, " + std::to_string(dim) + " degrees of freedom") +
-                              ", false alarm rate " +
-                              fixed(100 * out.false_alarm_rate, 2) + " %), " + std::to_string(out.views) + " views";
+                              ", false alarm rate " + percent(out.false_alarm_rate) + " %), " + std::to_string(out.views) + " views";
   return out.verdict == CheckVerdict::kHolds ? "holds: " + figures : "drifted: recalibrate — " + figures;
 }
 

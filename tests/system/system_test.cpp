@@ -2214,6 +2214,14 @@ void start_cell(Cell& cell, const std::string& tag, const std::vector<std::strin
   cell.sim = std::make_unique<Process>(args, cell.dir / ("sim_" + tag + ".log"));
   ASSERT_TRUE(wait_for_file(cell.dir / "handeyed.toml", kEventually)) << io::read_file(cell.dir / ("sim_" + tag + ".log"));
   generous_timing(cell.dir / "handeyed.toml");
+  // Five checks of an unchanged cell must hold in each of the three CI stages: at the default false
+  // alarm rate (0.1 %) about 1 run in 40 would see one drift. The rate itself is tested in core's
+  // VerifyTest over many seeds; the knock below stays far beyond the rarer alarm's threshold
+  // (statistic 4300-4750 against 55 at 0.1 %, 24 degrees of freedom).
+  {
+    std::ofstream f(cell.dir / "handeyed.toml", std::ios::app);
+    f << "\n[verify]\nfalse_alarm_rate = 1e-6\n";
+  }
   cell.daemon = std::make_unique<Process>(std::vector<std::string>{HANDEYED_PATH, "--config", (cell.dir / "handeyed.toml").string()},
                                           cell.dir / ("handeyed_" + tag + ".log"));
   ASSERT_TRUE(wait_for_daemon(cell.dir)) << io::read_file(cell.dir / ("handeyed_" + tag + ".log"));
@@ -2247,6 +2255,12 @@ std::vector<json> check_records(const fs::path& dir) {
   return out;
 }
 
+// The check's figures for the test's output ("statistic S against T"), or "" if it printed none.
+std::string check_figures(const std::string& out) {
+  const std::size_t at = out.find("statistic ");
+  return at == std::string::npos ? std::string() : out.substr(at, out.find_first_of(";\n", at) - at);
+}
+
 void verify_cell(bool can_link) {
   Cell cell;
   cell.dir = fresh_dir(std::string("verify") + (can_link ? "_can" : ""));
@@ -2265,6 +2279,7 @@ void verify_cell(bool can_link) {
   ASSERT_EQ(cal.status, 0) << cal.out;
   // Unchanged cell: holds, with the figures; stored in checks.jsonl and reported by status.
   const CmdRun holds = run(ctl(cell.dir) + " verify --views 4");
+  std::printf("verify (holds): %s\n", check_figures(holds.out).c_str());
   EXPECT_EQ(holds.status, 0) << holds.out << io::read_file(cell.dir / "handeyed_first.log");
   EXPECT_NE(holds.out.find("holds: prediction error"), std::string::npos) << holds.out;
   EXPECT_NE(holds.out.find("back at the start pose"), std::string::npos) << holds.out;
@@ -2278,6 +2293,7 @@ void verify_cell(bool can_link) {
   // seeds; its rate is tested in core's VerifyTest over many more).
   start_cell(cell, "second", with({"--seed", "2"}));
   const CmdRun holds2 = run(ctl(cell.dir) + " verify");
+  std::printf("verify (holds2): %s\n", check_figures(holds2.out).c_str());
   EXPECT_EQ(holds2.status, 0) << holds2.out;
   EXPECT_NE(holds2.out.find("holds:"), std::string::npos) << holds2.out;
   stop_cell(cell, "second");
@@ -2288,6 +2304,7 @@ void verify_cell(bool can_link) {
   start_cell(cell, "knocked", with(knocked));
   const std::string result_before = io::read_file(cell.dir / "state" / "result.json");
   const CmdRun drifted = run(ctl(cell.dir) + " verify");
+  std::printf("verify (drifted): %s\n", check_figures(drifted.out).c_str());
   EXPECT_EQ(drifted.status, 1) << drifted.out;
   EXPECT_NE(drifted.out.find("drifted: recalibrate"), std::string::npos) << drifted.out;
   EXPECT_EQ(io::read_file(cell.dir / "state" / "result.json"), result_before);  // a check never touches the result
@@ -2341,6 +2358,7 @@ void verify_cell(bool can_link) {
   EXPECT_NE(stored["since_previous"]["sentence"].get<std::string>().find(" sigma in "), std::string::npos)
       << stored["since_previous"].dump();
   const CmdRun after = run(ctl(cell.dir) + " verify");
+  std::printf("verify (after): %s\n", check_figures(after.out).c_str());
   EXPECT_EQ(after.status, 0) << after.out;
   EXPECT_NE(after.out.find("stored result: moved"), std::string::npos) << after.out;
 
@@ -2357,6 +2375,7 @@ void verify_cell(bool can_link) {
   ASSERT_TRUE(bad.contains("check_history_error")) << bad.dump();
   EXPECT_NE(bad["check_history_error"].get<std::string>().find("checks.jsonl: line " + std::to_string(checks + 2)), std::string::npos) << bad.dump();
   const CmdRun again = run(ctl(cell.dir) + " verify");
+  std::printf("verify (again): %s\n", check_figures(again.out).c_str());
   EXPECT_EQ(again.status, 0) << again.out;
   EXPECT_NE(io::read_file(cell.dir / "state" / "checks.jsonl").find("\"outcome\": 7}\n{"), std::string::npos);  // kept as it was
   stop_cell(cell, "recalibrated");
