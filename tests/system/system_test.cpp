@@ -383,21 +383,29 @@ TEST(System, TaughtMaskCalibrationOverCan) { calibrate_cell(false, false, true);
 // mask taught: the fixed plan's 18-view stddevs (plan = "fixed", no target) as the target, 5 %
 // above, and the adaptive plan's views to it (the target then set). Both runs check their result
 // against the truth (calibrate_cell); the adaptive plan must get there in at most half the views.
-TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
-  const CellRun fixed = calibrate_cell(false, false, false, core::Setup::kEyeInHand, "plan = \"fixed\"\n");
+// The fixed plan's stored stddevs (5 % above) as the adaptive plan's target, in `setup`; the
+// adaptive plan must get there in at most half the views. Both runs check their result against the
+// truth and every command against the limits (calibrate_cell).
+static void adaptive_reaches_the_fixed_plans_stddevs(core::Setup setup) {
+  const CellRun fixed = calibrate_cell(false, false, false, setup, "plan = \"fixed\"\n");
   ASSERT_GT(fixed.views, 0);
   char target[160];
   std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
                 1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
-  const CellRun adaptive = calibrate_cell(false, false, false, core::Setup::kEyeInHand, target);
-  std::printf("through handeye-sim: fixed %d views to %.5f deg, %.4f mm; adaptive %d views to %.5f deg, %.4f mm\n",
-              fixed.views, fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views, adaptive.stddev_deg, adaptive.stddev_m * 1e3);
+  const CellRun adaptive = calibrate_cell(false, false, false, setup, target);
+  std::printf("%s through handeye-sim: fixed %d views to %.5f deg, %.4f mm; adaptive %d views to %.5f deg, %.4f mm\n",
+              std::string(core::to_string(setup)).c_str(), fixed.views, fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views,
+              adaptive.stddev_deg, adaptive.stddev_m * 1e3);
   ASSERT_GT(adaptive.views, 0);
   // The run stops only once a solve that chooses the model afresh, as the stored result's does, meets
   // the target; the stored result is that solve (1 % for the printed target's six digits).
   EXPECT_LE(adaptive.stddev_deg, 1.01 * 1.05 * fixed.stddev_deg);
   EXPECT_LE(adaptive.stddev_m, 1.01 * 1.05 * fixed.stddev_m);
   EXPECT_LE(2 * adaptive.views, fixed.views);
+}
+
+TEST(System, TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
+  adaptive_reaches_the_fixed_plans_stddevs(core::Setup::kEyeInHand);
 }
 
 // Eye-to-hand (issue 13): the camera fixed above the table, the mask carried by the flange; the
@@ -2392,16 +2400,5 @@ TEST(System, VerifyHoldsDriftsAbortsAndRecordsOverCan) { verify_cell(true); }
 // the fixed plan's 18-view stddevs (5 % above) as the adaptive plan's target; both results
 // checked against the truth and every command against the limits (calibrate_cell).
 TEST(System, EyeToHandTheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
-  const CellRun fixed = calibrate_cell(false, false, false, core::Setup::kEyeToHand, "plan = \"fixed\"\n");
-  ASSERT_GT(fixed.views, 0);
-  char target[160];
-  std::snprintf(target, sizeof target, "plan = \"adaptive\"\ntarget_rotation_deg = %.6g\ntarget_translation_m = %.6g\n",
-                1.05 * fixed.stddev_deg, 1.05 * fixed.stddev_m);
-  const CellRun adaptive = calibrate_cell(false, false, false, core::Setup::kEyeToHand, target);
-  std::printf("eye_to_hand through handeye-sim: fixed %d views to %.5f deg, %.4f mm; adaptive %d views to %.5f deg, %.4f mm\n",
-              fixed.views, fixed.stddev_deg, fixed.stddev_m * 1e3, adaptive.views, adaptive.stddev_deg, adaptive.stddev_m * 1e3);
-  ASSERT_GT(adaptive.views, 0);
-  EXPECT_LE(adaptive.stddev_deg, 1.01 * 1.05 * fixed.stddev_deg);
-  EXPECT_LE(adaptive.stddev_m, 1.01 * 1.05 * fixed.stddev_m);
-  EXPECT_LE(2 * adaptive.views, fixed.views);
+  adaptive_reaches_the_fixed_plans_stddevs(core::Setup::kEyeToHand);
 }
