@@ -76,6 +76,11 @@ case "$kind" in
       HANDEYE_SOAK_RUNS=3 run_ctest "$build" asan -E '^package_deb$'
     ;;
   thread)
+    # Calibrations through the processes that differ from System.TaughtMaskCalibrationThroughTheDaemon
+    # and ...OverCan only in their numbers (the mask unknown, the eye-to-hand set-up, the plans
+    # compared): the same daemon threads (service, procedure, camera watch, robot link) meet in
+    # the same way, and the ASan stage and scripts/test.sh run them in full.
+    tsan_same_threads='^System\.(UnknownMaskCalibrationThroughTheDaemon|EyeToHand.*|TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews)$'
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF -DHANDEYE_FIXTURE_SIM="$sim" >/dev/null
@@ -83,7 +88,8 @@ case "$kind" in
     cmake --build "$build" -j "$jobs" --target robot_modbus_driver_test robot_mbpoll_test robot_can_driver_test procedure_tests sim_tests daemon_tests system_tests camera_watch_tests handeyed handeyectl handeye-sim
     say "tsan: built in $((SECONDS - built_at)) s"
     TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:suppressions=$here/tests/tsan.supp" HANDEYE_SOAK_RUNS=2 \
-      run_ctest "$build" tsan -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|ServiceStatus|ServiceJog|ServiceMotion|ServiceBounds|ServiceReplies|MotionGate|System|Soak|StillSceneFrames|WatchedCamera)\.'
+      run_ctest "$build" tsan -R '^(ModbusDriver|CanDriver|SimulatedMotion|Mbpoll|Procedure|ServiceAuth|ServicePermissions|ServiceStatus|ServiceJog|ServiceMotion|ServiceBounds|ServiceReplies|MotionGate|System|Soak|StillSceneFrames|WatchedCamera)\.' \
+        -E "$tsan_same_threads"
     ;;
   *) echo "sanitize.sh: $kind: must be address or thread" >&2; exit 64 ;;
 esac

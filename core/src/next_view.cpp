@@ -518,7 +518,7 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
     if (c.ok()) c = repeats(p, problem, options);
     if (c.ok() && !estimate.mask_pose_estimated) c = crowds_the_start_orientation(p, problem);
     if (!c.ok()) {
-      if (out.rejected++ == 0) out.first_rejection = c.reason;
+      if (out.rejected++ == 0) out.first_rejection = c;
       continue;
     }
     const double scale = foresee ? predictor.expected_scatter(p).scale : 1.0;

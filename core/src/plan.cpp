@@ -244,6 +244,7 @@ const char* to_string(PoseRefusal refusal) {
     case PoseRefusal::kRepeatsView: return "repeats_view";
     case PoseRefusal::kRepeatsFailedPose: return "repeats_failed_pose";
     case PoseRefusal::kCrowdsStartOrientation: return "crowds_start_orientation";
+    case PoseRefusal::kNearARecordedView: return "near_a_recorded_view";
   }
   return "unknown";
 }
@@ -266,7 +267,7 @@ Plan plan_views(const PlanScene& scene, const PlanLimits& limits, const PlanOpti
     if (c.ok()) {
       plan.base_T_flange.push_back(p);
     } else {
-      plan.rejected.push_back(c.reason);
+      plan.rejected.push_back(c);
     }
   }
   return plan;

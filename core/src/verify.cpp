@@ -281,17 +281,18 @@ PredictionCheck check_prediction(const StoredModel& model, const MaskSpec& mask,
 
 namespace {
 
-bool apart(const Pose& candidate, const std::vector<Pose>& recorded, const CheckPlanOptions& o, std::string& why) {
+// A refusal naming the nearest recorded view within the separation, or a pass.
+PoseCheck apart(const Pose& candidate, const std::vector<Pose>& recorded, const CheckPlanOptions& o) {
   for (std::size_t i = 0; i < recorded.size(); ++i) {
     const double dt = translation_error_m(candidate, recorded[i]);
     const double dr = rotation_error_deg(candidate, recorded[i]);
     if (dt < o.min_separation_m && dr < o.min_separation_deg) {
-      why = "within " + fixed(dt * 1e3, 1) + " mm and " + fixed(dr, 2) + " deg of recorded view " + std::to_string(i + 1) +
-            " (needs " + fixed(o.min_separation_m * 1e3, 1) + " mm or " + fixed(o.min_separation_deg, 1) + " deg)";
-      return false;
+      return PoseCheck::refuse(PoseRefusal::kNearARecordedView,
+                               "within " + fixed(dt * 1e3, 1) + " mm and " + fixed(dr, 2) + " deg of recorded view " + std::to_string(i + 1) +
+                                   " (needs " + fixed(o.min_separation_m * 1e3, 1) + " mm or " + fixed(o.min_separation_deg, 1) + " deg)");
     }
   }
-  return true;
+  return {};
 }
 
 // How far two poses are for spreading the chosen ones: flange distance plus turn at 0.3 m.
@@ -311,12 +312,11 @@ CheckPlan plan_check_views(const PlanScene& scene, const PlanLimits& limits, con
     const Plan plan = plan_views(scene, limits, po);  // each passed check_view_pose
     for (const auto& r : plan.rejected) out.rejected.push_back(r);
     for (const Pose& c : plan.base_T_flange) {
-      std::string why;
-      if (!apart(c, recorded_base_T_flange, options, why)) {
-        out.rejected.push_back(why);
+      if (PoseCheck near = apart(c, recorded_base_T_flange, options); !near.ok()) {
+        out.rejected.push_back(std::move(near));
         continue;
       }
-      if (!apart(c, candidates, {1, 1e-4, 0.05, po}, why)) continue;  // the same pose from another factor
+      if (!apart(c, candidates, {1, 1e-4, 0.05, po}).ok()) continue;  // the same pose from another factor
       candidates.push_back(c);
     }
   }

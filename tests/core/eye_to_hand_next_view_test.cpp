@@ -99,7 +99,7 @@ TEST(EyeToHandNextView, PredictedStddevsMatchAnActualSolveWithTheChosenView) {
       ASSERT_EQ(before.setup, Setup::kEyeToHand);
       const Pose start = cell.start_base_T_flange();
       const NextView next = choose_next_view(problem, before, plan_scene(cell), limits_about(start), NextViewOptions{});
-      ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status) << ": " << next.first_rejection;
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status) << ": " << next.first_rejection.reason;
       EXPECT_LT(next.predicted.criterion, next.now_noise_model.criterion);
       problem.views.push_back(cell.view_at(next.base_T_flange));
       const CalibrationResult after = calibrate(problem, model);
@@ -148,7 +148,7 @@ TEST(EyeToHandNextView, EveryChosenPoseKeepsTheLimitsAndShowsTheMask) {
           const NextView next = choose_next_view(problem, before, plan_scene(cell), l, NextViewOptions{});
           SCOPED_TRACE("seed " + std::to_string(seed) + ", " + to_string(freedom) + ", dist " + std::to_string(dist) +
                        ", rot " + std::to_string(rot));
-          EXPECT_EQ(next.rejected > 0, !next.first_rejection.empty());
+          EXPECT_EQ(next.rejected > 0, !next.first_rejection.ok());
           refused += next.rejected;
           if (next.status != NextViewStatus::kChosen) continue;
           ++chosen;
@@ -283,7 +283,7 @@ TEST(EyeToHandNextView, AChosenViewNeverCrowdsTheStartOrientation) {
         EXPECT_EQ(next.rejected, next.candidates);
         continue;
       }
-      ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status) << ": " << next.first_rejection;
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << to_string(next.status) << ": " << next.first_rejection.reason;
       EXPECT_GT(rotation_error_deg(next.base_T_flange, start), 1.0);  // the start's candidates are refused
       problem.views.push_back(cell.view_at(next.base_T_flange));
       for (std::size_t out = 0; out < problem.views.size(); ++out) {

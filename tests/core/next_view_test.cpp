@@ -166,7 +166,7 @@ TEST(NextView, NoChosenPoseBreaksTheLimits) {
           l.max_distance_from_start_m = dist;
           l.max_rotation_from_start_deg = rot;
           const NextView next = choose_next_view(problem, before, plan_scene(cell), l, NextViewOptions{});
-          EXPECT_EQ(next.rejected > 0, !next.first_rejection.empty());
+          EXPECT_EQ(next.rejected > 0, !next.first_rejection.ok());
           refused += next.rejected;
           if (next.status != NextViewStatus::kChosen) continue;
           ++chosen;
@@ -180,7 +180,7 @@ TEST(NextView, NoChosenPoseBreaksTheLimits) {
     const NextView next = choose_next_view(problem, before, plan_scene(cell), none, NextViewOptions{});
     EXPECT_EQ(next.status, NextViewStatus::kNoCandidate);
     EXPECT_EQ(next.rejected, next.candidates);
-    EXPECT_NE(next.first_rejection.find("workspace"), std::string::npos) << next.first_rejection;
+    EXPECT_EQ(next.first_rejection.refusal, PoseRefusal::kOutsideWorkspace) << next.first_rejection.reason;
   }
   EXPECT_GT(chosen, 0);
   EXPECT_GT(refused, 0);
@@ -321,7 +321,7 @@ TEST(NextView, AFailedPoseAndTheViewsTakenAreNotChosenAgain) {
     for (int round = 0; round < 4; ++round) {
       o.avoid = failed;
       const NextView next = choose_next_view(problem, before, plan_scene(cell), l, o);
-      ASSERT_EQ(next.status, NextViewStatus::kChosen) << "round " << round << ": " << next.first_rejection;
+      ASSERT_EQ(next.status, NextViewStatus::kChosen) << "round " << round << ": " << next.first_rejection.reason;
       EXPECT_TRUE(inside(next.base_T_flange, cell.start_base_T_flange(), l));
       EXPECT_LT(rotation_freedom_excess_deg(next.base_T_flange.linear(), cell.start_base_T_flange().linear(), freedom), 1e-6);
       for (const Pose& f : failed) {

@@ -108,7 +108,9 @@ TEST(Plan, RejectionsNameTheLimit) {
   PlanOptions opt;
   const Plan plan = plan_views(s, l, opt);
   bool named = false;
-  for (const auto& r : plan.rejected) named |= r.find("flange z") != std::string::npos && r.find("workspace") != std::string::npos;
+  for (const PoseCheck& r : plan.rejected) {
+    named |= r.refusal == PoseRefusal::kOutsideWorkspace && r.reason.find("flange z") != std::string::npos;  // the sentence names the axis
+  }
   EXPECT_TRUE(named);
   const PoseCheck far = check_view_pose(make_pose(s.start_base_T_flange.linear(), st + Eigen::Vector3d(0.5, 0, 0)), s,
                                         PlanLimits{st - Eigen::Vector3d(1, 1, 1), st + Eigen::Vector3d(1, 1, 1), 0.15, 40}, 20);

@@ -146,10 +146,19 @@ TEST(VerifyTest, CheckPlanAvoidsRecordedViewsAndKeepsTheLimits) {
   }
   // The start pose itself is a recorded view: it is never chosen.
   recorded = {scene.start_base_T_flange};
-  for (const Pose& p : plan_check_views(scene, limits, o, recorded).base_T_flange) {
+  const CheckPlan around_start = plan_check_views(scene, limits, o, recorded);
+  for (const Pose& p : around_start.base_T_flange) {
     EXPECT_FALSE(translation_error_m(p, scene.start_base_T_flange) < o.min_separation_m &&
                  rotation_error_deg(p, scene.start_base_T_flange) < o.min_separation_deg);
   }
+  // ... and is refused as such, naming the recorded view (each candidate plan starts there).
+  int near_recorded = 0;
+  for (const PoseCheck& r : around_start.rejected) {
+    if (r.refusal != PoseRefusal::kNearARecordedView) continue;
+    ++near_recorded;
+    EXPECT_NE(r.reason.find("of recorded view 1"), std::string::npos) << r.reason;
+  }
+  EXPECT_GT(near_recorded, 0);
 }
 
 TEST(VerifyTest, ComparisonWithThePreviousResultInSigmas) {

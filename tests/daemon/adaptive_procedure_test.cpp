@@ -375,13 +375,14 @@ TEST(AdaptiveProcedure, AFailedChosenViewIsNotChosenAgain) {
 // the plan recorded as "adaptive" with chosen views; and to a target a little above the fixed
 // plan's final stddevs (it gets there at its last views) the adaptive plan needs fewer views in
 // every seed and at most 0.7 x the fixed plan's views over the seeds, taught and unknown mask,
-// with errors against the cell's truth within 5 stddevs. (Measured, seeds 31-34: see the printed
-// lines; docs/benchmarks.md has the core report's 16 seeds.)
+// with errors against the cell's truth within 5 stddevs. (Measured, seeds 31-34, 31-32 in the sanitizer
+// stages: see the printed lines; docs/benchmarks.md has the core report's 16 seeds.)
 TEST(EyeToHandAdaptiveProcedure, KeepsTheLimitsAndReachesTheTargetInFewerViewsThanTheFixedPlan) {
   const core::Setup e2h = core::Setup::kEyeToHand;
+  const int seeds = test::trials(4, 2);  // seeds 31-34; 31-32 in the sanitizer stages (tests/support/trials.hpp)
   for (const bool taught : {true, false}) {
     int sum_fixed = 0, sum_adaptive = 0;
-    for (std::uint64_t seed = 31; seed <= 34; ++seed) {
+    for (std::uint64_t seed = 31; seed < 31 + static_cast<std::uint64_t>(seeds); ++seed) {
       SCOPED_TRACE(std::string(taught ? "taught" : "unknown") + " mask, seed " + std::to_string(seed));
       const RunResult fixed = run(taught, seed, false, 0.0, 0.0, e2h);
       ASSERT_EQ(fixed.out.status, procedure::OutcomeStatus::kSolved) << fixed.out.message;

@@ -14,6 +14,7 @@
 #include "handeye/core/calibrate.hpp"
 #include "handeye/io/session.hpp"
 #include "build_paths.hpp"  // HANDEYE_SOURCE_DIR and the other paths of this build
+#include "trials.hpp"
 
 using namespace handeye;
 using nlohmann::json;
@@ -76,9 +77,15 @@ TEST(RealDataDefaults, PredictsEachViewFromTheOthers) {
   if (!detect) GTEST_SKIP() << "this build has no mask detection (vision library)";
   const core::CalibrationProblem p = detected_problem(detect);
   ASSERT_EQ(p.views.size(), 15u);
+  // Every view in the release suite; under HANDEYE_TRIAL_FRACTION a part of them, spread over the
+  // session (5 of 15 at the sanitizer stages' 0.25: views 1, 4, 8, 11, 15), each solved in full
+  // with the same bounds: they hold for those folds alone (2.10 px RMS; all 15 views: 2.40).
+  std::vector<std::size_t> every(p.views.size());
+  for (std::size_t k = 0; k < every.size(); ++k) every[k] = k;
+  const std::vector<std::size_t> folds = test::spread(every, test::trials(static_cast<int>(every.size()), 5));
   double sum = 0;
   int n = 0;
-  for (std::size_t k = 0; k < p.views.size(); ++k) {
+  for (const std::size_t k : folds) {
     core::CalibrationProblem q = p;
     q.views.erase(q.views.begin() + static_cast<std::ptrdiff_t>(k));
     const core::CalibrationResult r = core::calibrate(q);
@@ -89,7 +96,7 @@ TEST(RealDataDefaults, PredictsEachViewFromTheOthers) {
     }
   }
   const double rms = std::sqrt(sum / n);
-  std::printf("leave-one-view-out prediction: %.3f px RMS over %d points\n", rms, n);
+  std::printf("leave-one-view-out prediction: %.3f px RMS over %d points of %zu views\n", rms, n, folds.size());
   EXPECT_LE(rms, 2.45);
   EXPECT_GT(rms, 1.5);  // the robot's own pose error: no camera model predicts below it
 }

@@ -1217,7 +1217,7 @@ TEST(System, SigkillWhileStoringAResultLeavesThePreviousOrTheNewOne) {
     // client's heartbeat read renews it), so a restarted daemon could not stream from it.
     fs::remove(dir / "handeyed.toml");
     Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
-                 "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "120"},
+                 "--daemon-config", (dir / "handeyed.toml").string(), "--views", "8", "--lifetime", "120"},
                 dir / ("sim_" + c.at + ".log"));
     ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / ("sim_" + c.at + ".log"));
     generous_timing(dir / "handeyed.toml");
@@ -1282,7 +1282,7 @@ TEST(System, FullDiskDuringAStoreKeepsThePreviousResultAndNamesTheFile) {
   if (!disk.ok()) GTEST_SKIP() << "no private tmpfs here (" << disk.error() << ")";
   const fs::path state = disk.path() / "state";
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
-               "--daemon-config", (dir / "handeyed.toml").string(), "--state-dir", state.string(), "--lifetime", "240"},
+               "--daemon-config", (dir / "handeyed.toml").string(), "--state-dir", state.string(), "--views", "8", "--lifetime", "240"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   generous_timing(dir / "handeyed.toml");
@@ -1335,7 +1335,7 @@ TEST(System, CalibrationUnderPacketLossSucceeds) {
   const fs::path dir = fresh_dir("loss");
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml",
                "--truth", (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(),
-               "--packet-loss", "0.001", "--lifetime", "240"},
+               "--packet-loss", "0.001", "--views", "10", "--lifetime", "240"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
   generous_timing(dir / "handeyed.toml");
@@ -2215,7 +2215,7 @@ struct Cell {
 void start_cell(Cell& cell, const std::string& tag, const std::vector<std::string>& extra) {
   std::vector<std::string> args = {HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--daemon-config",
                                    (cell.dir / "handeyed.toml").string(), "--record", (cell.dir / ("commands_" + tag + ".json")).string(),
-                                   "--lifetime", "240"};
+                                   "--views", "10", "--lifetime", "240"};
   args.insert(args.end(), extra.begin(), extra.end());
   std::error_code ec;
   fs::remove(cell.dir / "handeyed.toml", ec);

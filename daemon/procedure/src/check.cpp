@@ -109,7 +109,7 @@ StepResult CheckRun::plan() {
   out_.planned = plan.base_T_flange;
   if (planned() == 0) {
     return Stop{OutcomeStatus::kPlanRefused, "no check view fits the limits apart from the calibration's views" +
-                                                 (plan.rejected.empty() ? std::string() : " (first refused: " + plan.rejected.front() + ")")};
+                                                 (plan.rejected.empty() ? std::string() : " (first refused: " + plan.rejected.front().reason + ")")};
   }
   progress({"planned", 0, planned(), 0, std::to_string(planned()) + " check views planned", std::nullopt, {}, {}});
   return std::nullopt;

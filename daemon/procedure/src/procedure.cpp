@@ -210,7 +210,7 @@ StepResult Run::plan() {
   if (fixed_views < s_.min_views) {
     return Stop{OutcomeStatus::kPlanRefused, "only " + std::to_string(fixed_views) + " views fit the limits (need " +
                                                  std::to_string(s_.min_views) + ")" +
-                                                 (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front())};
+                                                 (plan.rejected.empty() ? std::string() : ": " + plan.rejected.front().reason)};
   }
   problem_ = io::session_problem(out_.recording, {}).problem;  // no view yet: the camera, mask, sigmas
   return std::nullopt;

@@ -40,7 +40,7 @@ std::string ViewSequence::kind() const {
 std::string ViewSequence::summary() const {
   const std::string fixed_kind = fixed_kind_ == core::PlanOptions::Kind::kTilted ? "tilted" : "translations";
   const std::string refused = std::to_string(fixed_.rejected.size()) + " candidates refused" +
-                              (fixed_.rejected.empty() ? std::string() : " (first: " + fixed_.rejected.front() + ")");
+                              (fixed_.rejected.empty() ? std::string() : " (first: " + fixed_.rejected.front().reason + ")");
   if (!adaptive_) return std::to_string(planned()) + " views planned, " + refused;
   return "adaptive plan: up to " + std::to_string(planned()) + " views, the first " + std::to_string(options_.seed_views) +
          " from the " + fixed_kind + " plan (" + std::to_string(fixed_.base_T_flange.size()) +
@@ -79,7 +79,7 @@ std::optional<core::Pose> ViewSequence::pose(int k, const core::CalibrationProbl
         why = "no candidate reduces the largest stddev by " +
               std::to_string(static_cast<int>(options_.next.min_relative_gain * 100)) + " %";
       } else if (step.choice.status == core::NextViewStatus::kNoCandidate) {
-        why = "no candidate passes the limits and visibility checks (first: " + step.choice.first_rejection + ")";
+        why = "no candidate passes the limits and visibility checks (first: " + step.choice.first_rejection.reason + ")";
       } else if (step.choice.status == core::NextViewStatus::kTargetMet) {
         why = "the uncertainty target is met";
       } else {

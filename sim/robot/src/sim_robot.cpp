@@ -254,77 +254,90 @@ struct SimRobot::Impl {
         spdlog::warn("sim robot [{}]: max lifetime reached, stopping", cfg.map.name);
         break;
       }
-      {
-        std::lock_guard lk(mu);
-        if (drop_requested) {
-          for (int fd : clients) close(fd);
-          clients.clear();
-          drop_requested = false;
-        }
-        step(now, std::chrono::duration<double>(now - last).count());
-        publish(now);
-      }
+      tick(now, std::chrono::duration<double>(now - last).count());
       last = now;
-
       fd_set rd;
-      FD_ZERO(&rd);
-      FD_SET(listen_fd, &rd);
-      int maxfd = listen_fd;
-      for (int fd : clients) {
-        FD_SET(fd, &rd);
-        maxfd = std::max(maxfd, fd);
-      }
-      timeval tv{0, static_cast<suseconds_t>(std::chrono::duration_cast<std::chrono::microseconds>(cfg.tick).count())};
-      const int n = select(maxfd + 1, &rd, nullptr, nullptr, &tv);
+      const int n = wait_readable(rd);
       if (n < 0) {
         if (errno == EINTR) continue;
         spdlog::error("sim robot: select: {}", std::strerror(errno));
         break;
       }
       if (n == 0) continue;
-      if (FD_ISSET(listen_fd, &rd)) {
-        const int fd = accept(listen_fd, nullptr, nullptr);
-        if (fd >= 0) {
-          std::lock_guard lk(mu);
-          ++accepted;
-          if (Clock::now() < link_down_until) {
-            close(fd);
-          } else {
-            clients.push_back(fd);
-          }
-        }
-      }
-      std::vector<int> gone;
-      for (int fd : std::vector<int>(clients)) {
-        if (!FD_ISSET(fd, &rd)) continue;
-        modbus_set_socket(ctx, fd);
-        const int rc = modbus_receive(ctx, query.data());
-        if (rc <= 0) {
-          if (rc < 0) gone.push_back(fd);
-          continue;
-        }
-        std::lock_guard lk(mu);
-        ++served;
-        if (const auto range = write_range(query.data(), rc); range && writes_robot_register(*range)) {
-          // Registers the controller owns (pose, status, heartbeat ...) are read-only, as on UR.
-          modbus_reply_exception(ctx, query.data(), MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS);
-          continue;
-        }
-        modbus_reply(ctx, query.data(), rc, mapping);
-        inspect_write(query.data(), rc, Clock::now());
-      }
-      if (!gone.empty()) {
-        std::lock_guard lk(mu);
-        for (int fd : gone) {
-          close(fd);
-          clients.erase(std::remove(clients.begin(), clients.end(), fd), clients.end());
-        }
-      }
+      if (FD_ISSET(listen_fd, &rd)) accept_client();
+      serve_clients(rd, query);
     }
     std::lock_guard lk(mu);
     for (int fd : clients) close(fd);
     clients.clear();
     running_flag = false;
+  }
+
+  // One step of the controller: a requested link drop, the motion, the register image.
+  void tick(Clock::time_point now, double dt_s) {
+    std::lock_guard lk(mu);
+    if (drop_requested) {
+      for (int fd : clients) close(fd);
+      clients.clear();
+      drop_requested = false;
+    }
+    step(now, dt_s);
+    publish(now);
+  }
+
+  // select() over the listening socket and the clients for one tick; its result.
+  int wait_readable(fd_set& rd) {
+    FD_ZERO(&rd);
+    FD_SET(listen_fd, &rd);
+    int maxfd = listen_fd;
+    for (int fd : clients) {
+      FD_SET(fd, &rd);
+      maxfd = std::max(maxfd, fd);
+    }
+    timeval tv{0, static_cast<suseconds_t>(std::chrono::duration_cast<std::chrono::microseconds>(cfg.tick).count())};
+    return select(maxfd + 1, &rd, nullptr, nullptr, &tv);
+  }
+
+  // A new connection, refused (closed at once) while the link is down.
+  void accept_client() {
+    const int fd = accept(listen_fd, nullptr, nullptr);
+    if (fd < 0) return;
+    std::lock_guard lk(mu);
+    ++accepted;
+    if (Clock::now() < link_down_until) {
+      close(fd);
+    } else {
+      clients.push_back(fd);
+    }
+  }
+
+  // Answers each readable client's request; closes the ones that went away.
+  void serve_clients(const fd_set& rd, std::vector<std::uint8_t>& query) {
+    std::vector<int> gone;
+    for (int fd : std::vector<int>(clients)) {
+      if (!FD_ISSET(fd, &rd)) continue;
+      modbus_set_socket(ctx, fd);
+      const int rc = modbus_receive(ctx, query.data());
+      if (rc <= 0) {
+        if (rc < 0) gone.push_back(fd);
+        continue;
+      }
+      std::lock_guard lk(mu);
+      ++served;
+      if (const auto range = write_range(query.data(), rc); range && writes_robot_register(*range)) {
+        // Registers the controller owns (pose, status, heartbeat ...) are read-only, as on UR.
+        modbus_reply_exception(ctx, query.data(), MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS);
+        continue;
+      }
+      modbus_reply(ctx, query.data(), rc, mapping);
+      inspect_write(query.data(), rc, Clock::now());
+    }
+    if (gone.empty()) return;
+    std::lock_guard lk(mu);
+    for (int fd : gone) {
+      close(fd);
+      clients.erase(std::remove(clients.begin(), clients.end(), fd), clients.end());
+    }
   }
 
   // The holding-register range [first, first + count) a write request covers, if it is one.

@@ -201,7 +201,7 @@ struct NextView {
   double scale_predicted = 1.0;
   int candidates = 0;                     ///< generated
   int rejected = 0;                       ///< failed check_view_pose
-  std::string first_rejection;            ///< the first failed check's reason
+  PoseCheck first_rejection;              ///< the first failed check (ok() when none failed)
 };
 
 /// Whether every dot of the mask, with its radius (MaskSpec::dot_diameter_m, the origin dot's

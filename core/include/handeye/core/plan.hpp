@@ -96,6 +96,7 @@ enum class PoseRefusal {
   kRepeatsView,          ///< the adaptive planner: too close to a view taken
   kRepeatsFailedPose,    ///< the adaptive planner: too close to a pose whose view failed
   kCrowdsStartOrientation,  ///< the adaptive planner, mask taught: as many views at one turned orientation as at the start's
+  kNearARecordedView,    ///< a check's pose (verify.hpp): too close to a view the calibration recorded
 };
 
 /// The refusal's name in snake case ("outside_workspace", ...; "none" for kNone).
@@ -116,7 +117,7 @@ PoseCheck check_view_pose(const Pose& base_T_flange, const PlanScene& scene, con
 
 struct Plan {
   std::vector<Pose> base_T_flange;    ///< every one passed check_view_pose
-  std::vector<std::string> rejected;  ///< candidates left out, with reasons
+  std::vector<PoseCheck> rejected;  ///< candidates left out, each with its refusal
 };
 
 /// Plans up to options.views poses (fewer when candidates fail their checks).

@@ -118,7 +118,7 @@ struct CheckPlanOptions {
 };
 struct CheckPlan {
   std::vector<Pose> base_T_flange;
-  std::vector<std::string> rejected;  ///< candidates left out, with reasons
+  std::vector<PoseCheck> rejected;  ///< candidates left out, each with its refusal
 };
 /// Candidates are the planner's own (plan_views) at steps and tilts of 0.5, 0.75, 0.35 and 0.9
 /// times the configured ones, so that they fall between the calibration's views; the chosen ones are
