@@ -1714,7 +1714,9 @@ bool wait_for_status(const fs::path& dir, const std::function<bool(const json&)>
 }
 bool robot_is(const json& st, const std::string& link) { return st.contains("robot") && st["robot"].value("link", "") == link; }
 
-const std::string kSlowJog = R"({"cmd": "jog", "translation_m": [0.03, 0, 0], "speed_m_s": 0.01})";  // 3 s
+// 6 s: long enough that the stop arrives during it from a sanitized daemon on a loaded machine (at
+// 3 s an ASan run at two tests per core saw the jog end and the next queued one start first).
+const std::string kSlowJog = R"({"cmd": "jog", "translation_m": [0.048, 0, 0], "speed_m_s": 0.008})";  // within limits.jog_max_step_m
 
 }  // namespace
 
@@ -1767,12 +1769,12 @@ TEST(System, AClientThatGoesAwayDuringItsJogStopsIt) {
     ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "moving"); })) << cell.log();
   }  // closed
   ASSERT_TRUE(wait_for_status(cell.dir, [](const json& st) { return robot_is(st, "ready"); })) << cell.log();
-  // Stopped short of the jog's 30 mm (the jog takes 3 s; it ran to its end before).
+  // Stopped short of the jog's 48 mm (the jog takes 6 s; it ran to its end before).
   const json end = json::parse(raw_request(cell.socket(), R"({"cmd": "pose"})"), nullptr, false);
   ASSERT_TRUE(end.contains("base_T_flange")) << end;
   const double moved_m = end["base_T_flange"]["translation_m"][0].get<double>() - start["base_T_flange"]["translation_m"][0].get<double>();
-  std::printf("the vanished client's jog moved %.1f mm of 30 mm\n", moved_m * 1e3);
-  EXPECT_LT(moved_m, 0.03 - 1e-3);
+  std::printf("the vanished client's jog moved %.1f mm of 48 mm\n", moved_m * 1e3);
+  EXPECT_LT(moved_m, 0.048 - 1e-3);
   const std::string log = cell.log();
   const auto kinds = command_kinds(cell.stop_and_record());
   EXPECT_EQ(kinds.size() >= 2 ? std::vector<std::string>(kinds.begin(), kinds.begin() + 2) : kinds, (std::vector<std::string>{"move", "stop"}))
