@@ -31,10 +31,11 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 kind=${1:?usage: scripts/sanitize.sh address|thread}
 jobs=${HANDEYE_JOBS:-$(nproc)}
-# One test per core here (scripts/test.sh runs two): at two per core under ASan, beside a TSan
-# build (load 4-6), System.AbortStopsTheJogInFlightAndDropsTheQueuedOnes saw its first queued jog
-# start before the abort came (2 dropped, 3 expected; docs/testing.md). HANDEYE_TEST_JOBS=4 to try.
-test_jobs=${HANDEYE_TEST_JOBS:-$(nproc)}
+# One test per core and one more (scripts/test.sh runs two per core): the system tests wait on the
+# simulated robot's motion most of their time, and the third fills it. At two per core under ASan,
+# beside a TSan build (load 4-6), System.AbortStopsTheJogInFlightAndDropsTheQueuedOnes once saw its
+# first queued jog end before the abort came: that jog now takes 6 s instead of 3 (docs/testing.md).
+test_jobs=${HANDEYE_TEST_JOBS:-$(($(nproc) + 1))}
 export HANDEYE_TRIAL_FRACTION=${HANDEYE_TRIAL_FRACTION:-0.25}
 say() { echo "sanitize.sh: $*" >&2; }
 # ctest with the longest tests first (scripts/ctest-costs.sh), timed.

@@ -227,7 +227,7 @@ TEST_F(ReportInBrowser, TheDaemonWritesAReportBesideEveryStoredResult) {
   const fs::path dir = work_ / "cell";
   fs::create_directories(dir);
   Process sim({HANDEYE_SIM_PATH, "--port", "0", "--map", std::string(HANDEYE_SOURCE_DIR) + "/config/presets/generic.toml", "--truth",
-               (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(), "--lifetime", "240"},
+               (dir / "truth.json").string(), "--daemon-config", (dir / "handeyed.toml").string(), "--views", "10", "--lifetime", "240"},
               dir / "sim.log");
   ASSERT_TRUE(wait_for([&] { std::error_code ec; return fs::file_size(dir / "handeyed.toml", ec) > 0 && !ec; }, std::chrono::seconds(20)))
       << io::read_file(dir / "sim.log");
