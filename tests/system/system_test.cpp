@@ -2402,3 +2402,170 @@ TEST(System, VerifyHoldsDriftsAbortsAndRecordsOverCan) { verify_cell(true); }
 TEST(System, EyeToHandTheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews) {
   adaptive_reaches_the_fixed_plans_stddevs(core::Setup::kEyeToHand);
 }
+
+// ---- issue 13 item 2: arms with restricted rotation through the processes ---------------------------
+namespace {
+
+// One restricted cell through handeye-sim, handeyed and handeyectl (the fixed plan, `views` views):
+// limits.rotation = `rotation`; the mask taught unless `given` names the flange-carried translation's
+// components to give (0 x, 1 y, 2 z), taken from the simulator's truth. Realistic noise: the
+// simulator's sensor noise and declared pose noise, an undeclared arm error of 20 um and 0.002 deg
+// per move. Checks every recorded move against the freedom (from the start orientation the daemon
+// returned to), the workspace and the speed; the result against truth.json within 4 of its stddevs,
+// the stddevs against figures from the noise; and what was held, in the result and its notes.
+void restricted_cell(const std::string& rotation, core::Setup setup, bool can_link, const std::vector<int>& given, int views) {
+  const bool to_hand = setup == core::Setup::kEyeToHand;
+  const std::string tag = rotation + (to_hand ? "_e2h" : "") + (can_link ? "_can" : "");
+  const fs::path dir = fresh_dir("restricted_" + tag);
+  constexpr double kArmErrorM = 2e-5, kArmErrorDeg = 0.002;
+  std::vector<std::string> args = {HANDEYE_SIM_PATH, "--port", "0", "--map", sim_map(), "--truth", (dir / "truth.json").string(),
+                                   "--daemon-config", (dir / "handeyed.toml").string(), "--record", (dir / "commands.json").string(),
+                                   "--lifetime", "240", "--views", std::to_string(views), "--setup", std::string(core::to_string(setup)),
+                                   "--pose-error-m", std::to_string(kArmErrorM), "--pose-error-deg", std::to_string(kArmErrorDeg)};
+  if (!given.empty()) args.push_back("--unknown-mask");
+  if (can_link) args.insert(args.end(), {"--link", "can", "--can-socket", (dir / "can.sock").string()});
+  Process sim(args, dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "handeyed.toml", kEventually)) << io::read_file(dir / "sim.log");
+  ASSERT_TRUE(wait_for_file(dir / "truth.json", kEventually));
+  const io::Truth truth = io::parse_truth(io::read_file(dir / "truth.json"), dir / "truth.json");
+  generous_timing(dir / "handeyed.toml");
+  std::string lines = "plan = \"fixed\"\n";
+  const std::string prefix = to_hand ? "flange_t_mask" : "flange_t_camera";
+  const char* const axis_names[3] = {"x", "y", "z"};
+  char value[64];
+  for (const int i : given) {
+    std::snprintf(value, sizeof value, "%.17g", truth.flange_T_camera.translation()[i]);
+    if (to_hand) std::snprintf(value, sizeof value, "%.17g", truth.base_T_mask.translation()[i]);  // the truth names the mounts eye_in_hand's way
+    lines += prefix + "_" + axis_names[i] + "_m = " + value + "\n";
+  }
+  add_procedure_lines(dir / "handeyed.toml", lines);
+  {
+    std::string text = io::read_file(dir / "handeyed.toml");
+    const auto at = text.find("[limits]\n");
+    ASSERT_NE(at, std::string::npos) << text;
+    text.insert(at + std::string("[limits]\n").size(), "rotation = \"" + rotation + "\"\n");
+    io::write_file_atomic(dir / "handeyed.toml", text);
+  }
+  Process daemon({HANDEYED_PATH, "--config", (dir / "handeyed.toml").string()}, dir / "handeyed.log");
+  ASSERT_TRUE(wait_for_daemon(dir)) << io::read_file(dir / "handeyed.log");
+  const json read_start = json::parse(raw_request(dir / "control.sock", R"({"cmd": "pose"})"), nullptr, false);
+  ASSERT_TRUE(read_start.is_object() && read_start.contains("base_T_flange")) << read_start.dump();
+  const CmdRun cal = run(ctl(dir) + " calibrate");
+  ASSERT_EQ(cal.status, 0) << cal.out << io::read_file(dir / "handeyed.log");
+  EXPECT_EQ(daemon.stop(), 0);
+  EXPECT_EQ(sim.stop(), 0);
+
+  // Every move kept the freedom about the start orientation (the return to the start pose, the
+  // last move, is the start as the daemon read it), and the workspace and the speed limits.
+  ASSERT_TRUE(wait_for_file(dir / "commands.json", kEventually));
+  const service::Config cfg = service::load_config(dir / "handeyed.toml");
+  ASSERT_EQ(core::to_string(cfg.limits.plan.rotation), rotation);
+  std::vector<core::Pose> moves;
+  const json record = json::parse(io::read_file(dir / "commands.json"));
+  for (const auto& c : record["commands"]) {
+    if (c["kind"] != "move") continue;
+    moves.push_back(pose_of(c));
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_GE(moves.back().translation()[i], cfg.limits.plan.workspace_min_m[i]);
+      EXPECT_LE(moves.back().translation()[i], cfg.limits.plan.workspace_max_m[i]);
+    }
+    EXPECT_LE(c["speed_m_s"].get<double>(), cfg.limits.max_speed_m_s + 1e-9);
+  }
+  ASSERT_GE(moves.size(), static_cast<std::size_t>(views));
+  const Eigen::Matrix3d start = moves.back().linear();
+  // The daemon's reading of the start against the test's own: two reads of the reported rotation
+  // noise (pose_sigma_deg per axis), 6 sigma.
+  const double read_sigma_rad = cfg.robot.pose_sigma_deg * M_PI / 180;
+  EXPECT_LT(core::rotation_angle_between(start, pose_of(read_start["base_T_flange"]).linear()), 6 * std::sqrt(6.0) * read_sigma_rad);
+  // A turned pose is recorded as the link carries it: over Modbus the generic map's rotation vector
+  // in steps of 1 urad (two poses: up to 2 x sqrt(3) x 0.5 urad across z, 0.45 urad seen), over CAN
+  // PiPER's Euler angles, of which a turn about base z changes only the last. An unturned pose is
+  // the start's registers again.
+  const double across_z_rad = 1e-6 + (can_link ? 0.0 : std::sqrt(3.0) * 1e-6);
+  double largest_turn_deg = 0, largest_across_rad = 0;
+  for (const core::Pose& p : moves) {
+    const Eigen::Vector3d w = core::matrix_to_rotation_vector(p.linear() * start.transpose());  // base frame
+    largest_turn_deg = std::max(largest_turn_deg, w.norm() * 180 / M_PI);
+    largest_across_rad = std::max(largest_across_rad, w.head<2>().norm());
+    EXPECT_LT(rotation == "none" ? w.norm() : w.head<2>().norm(), rotation == "none" ? 1e-6 : across_z_rad) << w.transpose();
+    EXPECT_LE((p.translation() - moves.back().translation()).norm(), cfg.limits.plan.max_distance_from_start_m + 1e-6);
+  }
+  EXPECT_LE(largest_turn_deg, cfg.limits.plan.max_rotation_from_start_deg);
+  if (rotation == "about_z") {
+    EXPECT_GT(largest_turn_deg, 10.0);  // it did turn (the plan's +-25 deg)
+  }
+
+  // The result against the truth, in its own stddevs; what was held, exactly at the given value.
+  const json result = json::parse(io::read_file(dir / "state" / "result.json"));
+  const std::string mount = core::camera_mount_name(setup);
+  const core::Pose X = pose_of(result[mount]);
+  const Eigen::Vector3d dt = X.translation() - truth.flange_T_camera.translation();
+  const Eigen::Vector3d dw = core::matrix_to_rotation_vector(X.linear() * truth.flange_T_camera.linear().transpose()) * 180 / M_PI;
+  const int n = result["views_used"].get<int>();
+  EXPECT_EQ(n, views);
+  const json& held = result.value("held", json::array());
+  ASSERT_EQ(held.size(), given.size()) << result.dump();
+  std::string notes;
+  for (const auto& note : result["notes"]) notes += note.get<std::string>() + "\n";
+  const std::string flange_mount = to_hand ? "flange_T_mask" : "flange_T_camera";
+  for (std::size_t k = 0; k < given.size(); ++k) {
+    const std::string name = flange_mount + ".t" + axis_names[given[k]];
+    EXPECT_EQ(held[k]["name"], name);
+    EXPECT_EQ(held[k]["origin"], "given");
+    const core::Pose& carried = to_hand ? truth.base_T_mask : truth.flange_T_camera;
+    EXPECT_DOUBLE_EQ(held[k]["value_m"].get<double>(), carried.translation()[given[k]]);
+    EXPECT_NE(notes.find("held fixed: " + name + " = "), std::string::npos) << notes;
+  }
+  // The noise the figures come from: the flange pose error per view (declared and undeclared) and
+  // the pixel error's share of one view's camera pose (RMS over the 63 dots, 0.35 m away at f ~ 980 px).
+  const double pose_t = std::hypot(cfg.robot.pose_sigma_m, kArmErrorM);
+  const double pose_r = std::hypot(cfg.robot.pose_sigma_deg, kArmErrorDeg) * M_PI / 180;
+  const double pixel_rad = result["reprojection_rms_px"].get<double>() / 980.0 / std::sqrt(63.0);
+  // One view's error, nothing averaged: a stddev above it would be absurd. The camera's position:
+  // the flange's, and the turn of the flange and of the camera's view at 0.35 m (in depth 10 times
+  // the lateral); its rotation: the flange's, the view's (3 x, the mask spans half the distance),
+  // and with the mask unknown the direction of a translation step between two views (sqrt(2) x the
+  // flange position error over the step).
+  const double one_view_t = std::hypot(pose_t, 0.35 * std::hypot(pose_r, pixel_rad) * 10);
+  const double step_rad = given.empty() ? 0.0 : std::sqrt(2.0) * pose_t / cfg.procedure.plan.translation_m;
+  const double one_view_deg = std::hypot(std::hypot(pose_r, 3 * pixel_rad), step_rad) * 180 / M_PI;
+  std::printf("%s: %d views, largest turn %.1f deg (%.2g rad across z); error %.4f deg, %.3f mm; stddevs (deg) %.5f %.5f %.5f, (mm) %.4f %.4f %.4f; "
+              "one view's noise %.5f deg, %.4f mm\n",
+              tag.c_str(), n, largest_turn_deg, largest_across_rad, dw.norm(), dt.norm() * 1e3, result["stddev"]["rotation_deg"][0].get<double>(),
+              result["stddev"]["rotation_deg"][1].get<double>(), result["stddev"]["rotation_deg"][2].get<double>(),
+              result["stddev"]["translation_m"][0].get<double>() * 1e3, result["stddev"]["translation_m"][1].get<double>() * 1e3,
+              result["stddev"]["translation_m"][2].get<double>() * 1e3, one_view_deg, one_view_t * 1e3);
+  for (int i = 0; i < 3; ++i) {
+    const double sr = result["stddev"]["rotation_deg"][i].get<double>();
+    const double st = result["stddev"]["translation_m"][i].get<double>();
+    std::printf("  axis %d: rotation error %.2f sigma, translation error %.2f sigma\n", i, dw[i] / sr, st > 0 ? dt[i] / st : 0.0);
+    EXPECT_LE(std::abs(dw[i]), 4 * sr) << "rotation axis " << i;
+    EXPECT_GT(sr, 0.3 * pose_r * 180 / M_PI / std::sqrt(n)) << "rotation axis " << i;
+    EXPECT_LT(sr, one_view_deg) << "rotation axis " << i;
+    if (!to_hand && std::find(given.begin(), given.end(), i) != given.end()) {
+      EXPECT_EQ(st, 0.0) << "held axis " << i;
+      EXPECT_LT(std::abs(dt[i]), 1e-9) << "held axis " << i;
+      continue;
+    }
+    EXPECT_LE(std::abs(dt[i]), 4 * st) << "translation axis " << i;
+    EXPECT_GT(st, 0.3 * pose_t / std::sqrt(n)) << "translation axis " << i;
+    EXPECT_LT(st, one_view_t) << "translation axis " << i;
+  }
+  if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+}  // namespace
+
+// A Cartesian gantry (limits.rotation = "none"): the mask taught, the translations only, over Modbus.
+TEST(System, RestrictedGantryCellKeepsTheStartOrientationOverModbus) {
+  restricted_cell("none", core::Setup::kEyeInHand, false, {}, 8);
+}
+// A SCARA (about_z): the mask unknown, the camera's height on the flange given from the truth and
+// held; translations and turns about base z, over CAN.
+TEST(System, RestrictedScaraCellTurnsAboutZOnlyAndHoldsTheGivenHeightOverCan) {
+  restricted_cell("about_z", core::Setup::kEyeInHand, true, {2}, 10);
+}
+// Eye-to-hand on a SCARA: the camera fixed above, the mask taught on the flange, over Modbus.
+TEST(System, RestrictedEyeToHandScaraCellTurnsAboutZOnlyOverModbus) {
+  restricted_cell("about_z", core::Setup::kEyeToHand, false, {}, 10);
+}
