@@ -1,11 +1,12 @@
 // Accuracy of the calibration on synthetic scenes, against the Cramer-Rao bound and OpenCV's
 // hand-eye methods. Prints Markdown tables (docs/benchmarks.md quotes them).
 //
-//   accuracy_report [trials=200] [pose_error_trials=100]
+//   accuracy_report [trials=200] [pose_error_trials=100] [realistic_opencv_trials=40]
 //
 // The last table is issue 11's: flange pose error per view, declared or not, principal point off
 // nominal and lens distortion in every scene, the camera model chosen by calibrate(), errors
-// against the Cramer-Rao bound of the model with pose error, and the stddevs' coverage.
+// against the Cramer-Rao bound of the model with pose error, and the stddevs' coverage; then OpenCV
+// on those scenes (unknown mask) beside the same bound: `accuracy_report 0 0 40` runs that one alone.
 //
 // OpenCV appears only here, as the reference the project is measured against.
 #include <opencv2/calib3d.hpp>
@@ -270,6 +271,85 @@ void opencv_table(const std::vector<OpenCvRow>& opencv_rows) {
   }
 }
 
+/// The OpenCV comparison at realistic noise (the trust table's tilted scenes, pose error not
+/// declared): ours, ours given the true intrinsics (as OpenCV's solvePnP is), OpenCV's methods, and
+/// the Cramer-Rao bound of the model with pose error (the trust table's) and with the intrinsics
+/// known, over the same scenes.
+struct RealisticOpenCvRow {
+  Acc ours, given;
+  std::map<std::string, Acc> acc;
+  double br = 0, bt = 0, gbr = 0, gbt = 0;  // summed traces (rad^2, m^2)
+  int refused = 0;
+};
+
+void realistic_opencv_trial(RealisticOpenCvRow& row, const PoseLevel& lv, int seed) {
+  const SyntheticScene s = make_synthetic_scene(trust_scene(Plan::kTiltedViews, lv, false, seed));
+  const Pose& X = s.true_flange_T_camera;
+  CalibrationProblem same = s.problem;
+  same.camera = s.true_camera;
+  CalibrationOptions held;
+  held.intrinsics = {IntrinsicSetting::kHold, IntrinsicSetting::kHold, IntrinsicSetting::kHold, IntrinsicSetting::kHold,
+                     IntrinsicSetting::kHold};
+  CalibrationResult r, h;
+  try {
+    r = calibrate(s.problem);
+    h = calibrate(same, held);
+  } catch (const CalibrationError&) {
+    ++row.refused;
+    return;
+  }
+  row.ours.add(rotation_error_deg(r.flange_T_camera, X), 1e3 * translation_error_m(r.flange_T_camera, X), 0);
+  row.given.add(rotation_error_deg(h.flange_T_camera, X), 1e3 * translation_error_m(h.flange_T_camera, X), 0);
+  for (const auto& [name, pose] : opencv_methods(s)) {
+    row.acc[name].add(rotation_error_deg(pose, X), 1e3 * translation_error_m(pose, X), 0);
+  }
+  RefineOptions ro;  // the model that generated the data, as trust_trial's bound
+  ro.estimate_mask_pose = true;
+  ro.intrinsics.principal_point = ro.intrinsics.k1 = ro.intrinsics.k2 = true;
+  const ModelParameters truth{X, s.true_base_T_mask, s.true_camera};
+  const Eigen::MatrixXd C = cramer_rao_bound(s.exact, truth, ro, 0.3, {lv.t_m, lv.r_deg});
+  ro.intrinsics = CameraModelSpec{false, false, false, false, false};
+  const Eigen::MatrixXd G = cramer_rao_bound(s.exact, truth, ro, 0.3, {lv.t_m, lv.r_deg});
+  row.br += C.topLeftCorner<3, 3>().trace();
+  row.bt += C.block<3, 3>(3, 3).trace();
+  row.gbr += G.topLeftCorner<3, 3>().trace();
+  row.gbt += G.block<3, 3>(3, 3).trace();
+}
+
+void realistic_opencv_table(int trials) {
+  std::printf("\nUnknown mask, tilted views, realistic noise: the flange pose error tables' scenes (0.3 px, the pose error "
+              "per view and axis as given, not declared, principal point (16, -12) px off, k1 = -0.08, k2 = 0.04), %d "
+              "trials per row (seeds 1..%d). \"ours\": the camera model chosen by calibrate() from the nominal camera; "
+              "\"ours, given\": the true intrinsics held, as OpenCV's solvePnP is given them. \"bound\": RMS Cramer-Rao "
+              "bound of the model with pose error (f, principal point, k1, k2, the mask pose); \"bound, given\": the "
+              "same with the intrinsics known. \"/ best OpenCV\": over the best OpenCV method per column; for a bound, "
+              "the smallest ratio an unbiased estimator could reach. RMS rotation (deg) / translation (mm).\n\n", trials, trials);
+  std::printf("| pose error per view | ours | ours, given | Tsai | Park | Horaud | Andreff | Daniilidis | Shah | Li | bound | bound, given | ours / best OpenCV (rot, tr) | ours, given / best OpenCV | bound / best OpenCV | bound, given / best OpenCV |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const PoseLevel& lv : {PoseLevel{5e-5, 0.005}, PoseLevel{1e-4, 0.01}, PoseLevel{1e-4, 0.02}, PoseLevel{3e-4, 0.03}}) {
+    RealisticOpenCvRow row;
+    for (int t = 1; t <= trials; ++t) realistic_opencv_trial(row, lv, t);
+    const int n = std::max(row.ours.n, 1);
+    const double br = std::sqrt(row.br / n) * 180 / M_PI, bt = 1e3 * std::sqrt(row.bt / n);
+    const double gbr = std::sqrt(row.gbr / n) * 180 / M_PI, gbt = 1e3 * std::sqrt(row.gbt / n);
+    std::printf("| %.2f mm, %.3f deg | %.5f / %.4f | %.5f / %.4f |", lv.t_m * 1e3, lv.r_deg, row.ours.rot(), row.ours.tr(), row.given.rot(),
+                row.given.tr());
+    double best_rot = 1e9, best_tr = 1e9;
+    for (const char* name : {"Tsai", "Park", "Horaud", "Andreff", "Daniilidis", "Shah", "Li"}) {
+      const Acc& a = row.acc.at(name);
+      std::printf(" %.5f / %.4f |", a.rot(), a.tr());
+      best_rot = std::min(best_rot, a.rot());
+      best_tr = std::min(best_tr, a.tr());
+    }
+    std::printf(" %.5f / %.4f | %.5f / %.4f | %.2f, %.2f | %.2f, %.2f | %.2f, %.2f | %.2f, %.2f |", br, bt, gbr, gbt, row.ours.rot() / best_rot,
+                row.ours.tr() / best_tr, row.given.rot() / best_rot, row.given.tr() / best_tr, br / best_rot, bt / best_tr, gbr / best_rot,
+                gbt / best_tr);
+    if (row.refused) std::printf(" (%d refused)", row.refused);
+    std::printf("\n");
+    std::fflush(stdout);
+  }
+}
+
 /// The paper's curve: error against the number of points per view.
 void points_curve(int trials) {
   const int curve_trials = std::max(20, trials / 4);
@@ -310,14 +390,17 @@ void points_curve(int trials) {
 int main(int argc, char** argv) {
   const int trials = argc > 1 ? std::atoi(argv[1]) : 200;
   const int pose_error_trials = argc > 2 ? std::atoi(argv[2]) : 100;
-  if (trials <= 0) {  // the pose error table only
-    trust_table(pose_error_trials);
+  const int realistic_opencv_trials = argc > 3 ? std::atoi(argv[3]) : 40;
+  if (trials <= 0) {  // the pose error tables only (0 0 N: the realistic OpenCV comparison only)
+    if (pose_error_trials > 0) trust_table(pose_error_trials);
+    if (realistic_opencv_trials > 0) realistic_opencv_table(realistic_opencv_trials);
     return 0;
   }
   const auto t_start = std::chrono::steady_clock::now();
   opencv_table(bound_table(trials));
   points_curve(trials);
   trust_table(pose_error_trials);
+  if (realistic_opencv_trials > 0) realistic_opencv_table(realistic_opencv_trials);
   std::printf("\nReport generated in %.0f s.\n",
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
   return 0;

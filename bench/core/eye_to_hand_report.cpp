@@ -61,6 +61,7 @@ struct Row {
   Acc given_intrinsics;  // ours with the true intrinsics held, as OpenCV's solvePnP gets them
   std::map<std::string, Acc> opencv;
   double bound_r = 0, bound_t = 0;  // summed traces (rad^2, m^2)
+  double given_bound_r = 0, given_bound_t = 0;  // the same with the intrinsics known (OpenCV's terms); tilted views
   Eigen::Matrix<double, 6, 1> z2 = Eigen::Matrix<double, 6, 1>::Zero();
   int within3 = 0, refused = 0;
   std::map<std::string, int> models;
@@ -101,6 +102,12 @@ void trial(Row& row, Plan plan, const Noise& n, int seed) {
   row.bound_r += C.topLeftCorner<3, 3>().trace();
   row.bound_t += C.block<3, 3>(3, 3).trace();
   if (plan != Plan::kTiltedViews) return;  // OpenCV's methods need rotations
+  RefineOptions known = ro;  // the intrinsics known, as OpenCV's solvePnP is given them
+  known.intrinsics = CameraModelSpec{false, false, false, false, false};
+  const Eigen::MatrixXd G = cramer_rao_bound(s.exact, {X, s.true_base_T_mask, s.true_camera}, known, n.pixel_px,
+                                             {n.flange_t_m, n.flange_r_deg});
+  row.given_bound_r += G.topLeftCorner<3, 3>().trace();
+  row.given_bound_t += G.block<3, 3>(3, 3).trace();
   CalibrationProblem same = s.problem;
   same.camera = s.true_camera;
   CalibrationOptions held;
@@ -189,9 +196,13 @@ void opencv_table(const std::vector<std::pair<std::string, Row>>& rows) {
               "the true intrinsics, then calibrateHandEye on the inverted flange poses, or calibrateRobotWorldHandEye with "
               "the robot base as its gripper). RMS rotation (deg) / translation (mm) errors of base_T_camera. \"ours\": "
               "the solver estimating its intrinsics from the nominal camera (the tables above); \"ours, given\": the solver "
-              "given the true intrinsics and holding them, as OpenCV's solvePnP is.\n\n");
-  std::printf("| noise | ours | ours, given | Tsai | Park | Horaud | Andreff | Daniilidis | Shah | Li | ours / best OpenCV (rot, tr) | ours, given / best OpenCV (rot, tr) |\n");
-  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+              "given the true intrinsics and holding them, as OpenCV's solvePnP is. \"bound\": the RMS Cramer-Rao bound of "
+              "the same scenes under the same noise (the flange pose error in the model), of the model ours estimates "
+              "(f; principal point, k1, k2 at realistic noise; flange_T_mask); \"bound, given\": with the intrinsics known. "
+              "\"/ best OpenCV\": over the best OpenCV method per column, the smallest ratio an unbiased estimator "
+              "could reach.\n\n");
+  std::printf("| noise | ours | ours, given | Tsai | Park | Horaud | Andreff | Daniilidis | Shah | Li | ours / best OpenCV (rot, tr) | ours, given / best OpenCV (rot, tr) | bound | bound, given | bound / best OpenCV (rot, tr) | bound, given / best OpenCV (rot, tr) |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& [label, row] : rows) {
     std::printf("| %s | %.5f / %.4f | %.5f / %.4f |", label.c_str(), row.refined.rot(), row.refined.tr(), row.given_intrinsics.rot(),
                 row.given_intrinsics.tr());
@@ -202,8 +213,11 @@ void opencv_table(const std::vector<std::pair<std::string, Row>>& rows) {
       best_rot = std::min(best_rot, a.rot());
       best_tr = std::min(best_tr, a.tr());
     }
-    std::printf(" %.2f, %.2f | %.2f, %.2f |\n", row.refined.rot() / best_rot, row.refined.tr() / best_tr,
-                row.given_intrinsics.rot() / best_rot, row.given_intrinsics.tr() / best_tr);
+    const int k = std::max(1, row.refined.n);
+    const double gr = std::sqrt(row.given_bound_r / k) / kDeg, gt = 1e3 * std::sqrt(row.given_bound_t / k);
+    std::printf(" %.2f, %.2f | %.2f, %.2f | %.5f / %.4f | %.5f / %.4f | %.2f, %.2f | %.2f, %.2f |\n", row.refined.rot() / best_rot,
+                row.refined.tr() / best_tr, row.given_intrinsics.rot() / best_rot, row.given_intrinsics.tr() / best_tr, bound_deg(row),
+                bound_mm(row), gr, gt, bound_deg(row) / best_rot, bound_mm(row) / best_tr, gr / best_rot, gt / best_tr);
   }
 }
 
