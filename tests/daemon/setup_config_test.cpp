@@ -105,3 +105,37 @@ TEST(SetupConfig, AutoIsAdaptiveInBothSetUps) {
   const std::string unknown = "setup = \"eye_to_hand\"\n" + kSections;
   EXPECT_TRUE(service::parse_config(unknown + "[procedure]\nplan = \"adaptive\"\n", "handeyed.toml").procedure.plan.adaptive);
 }
+
+// limits.rotation = "about_z" with the mask unknown: the component the views cannot determine is
+// the flange axis nearest base z at the start pose, which the file does not hold (the robot is read
+// at run time). The refusal says so: which key on a SCARA, which otherwise, and that the load checks
+// only that one is given while the solve names the one it needs; one given component is accepted
+// whichever it is (the file cannot tell), and kept alone.
+TEST(SetupConfig, AboutZWithTheMaskUnknownSaysWhichComponentIsNeededAndWhereThatIsChecked) {
+  const std::string in_hand = config_error(kSections + "[limits]\nrotation = \"about_z\"\n");
+  EXPECT_NE(in_hand.find("/etc/handeye/handeyed.toml: limits.rotation = \"about_z\" with mask.base_T_mask not taught: the camera's "
+                         "position along the turn axis (base z) is not observable"),
+            std::string::npos)
+      << in_hand;
+  EXPECT_NE(in_hand.find("give procedure.flange_t_camera_z_m if the flange z axis is vertical at the start pose (flange_T_camera.tz, a SCARA), "
+                         "else _x_m or _y_m, the flange axis nearest base z there"),
+            std::string::npos)
+      << in_hand;
+  EXPECT_NE(in_hand.find("read from the robot at run time: this file must give at least one"), std::string::npos) << in_hand;
+  EXPECT_NE(in_hand.find("refused by its solve"), std::string::npos) << in_hand;
+  const std::string to_hand = config_error("setup = \"eye_to_hand\"\n" + kSections + "[limits]\nrotation = \"about_z\"\n");
+  EXPECT_NE(to_hand.find("with setup = \"eye_to_hand\" with mask.flange_T_mask not taught: the mask's position along the turn axis"),
+            std::string::npos)
+      << to_hand;
+  EXPECT_NE(to_hand.find("give procedure.flange_t_mask_z_m if the flange z axis is vertical at the start pose (flange_T_mask.tz"),
+            std::string::npos)
+      << to_hand;
+  EXPECT_EQ(to_hand.find("flange_t_camera"), std::string::npos) << to_hand;
+  for (const char* key : {"flange_t_camera_x_m", "flange_t_camera_y_m", "flange_t_camera_z_m"}) {
+    const service::Config c =
+        service::parse_config(kSections + "[limits]\nrotation = \"about_z\"\n[procedure]\n" + key + " = 0.03\n", "handeyed.toml");
+    int given = 0;
+    for (const auto& g : c.procedure.given_flange_translation_m) given += g.has_value() && *g == 0.03;
+    EXPECT_EQ(given, 1) << key;
+  }
+}

@@ -196,10 +196,12 @@ std::string given_translation_prefix(core::Setup setup) {
 }
 
 // limits.rotation "none" or "about_z" with the mask not taught: the views cannot determine the
-// flange-carried transform's position (none: all of it; about_z: its height along the turn axis,
-// flange z on a SCARA), so the run would move the robot only to be refused (core/calibrate.hpp).
+// flange-carried transform's position (none: all of it; about_z: its component along the turn axis
+// in the flange frame), so the run would move the robot only to be refused (core/calibrate.hpp).
 // Refused here unless the values are given (flange_T_camera's in eye_in_hand, flange_T_mask's in
-// eye_to_hand).
+// eye_to_hand). For about_z the component is the flange axis nearest R_start^T e_z: the start pose
+// is read from the robot at run time, so this file cannot name it; here at least one component is
+// required, and the solve names the one it needs (CalibrationError::parameters()) if it is not given.
 void check_rotation_freedom(const std::string& fname, const Config& c) {
   if (c.base_T_mask || c.limits.plan.rotation == core::RotationFreedom::kFree) return;
   const std::string mount = io::flange_mount_name(c.setup);
@@ -215,8 +217,11 @@ void check_rotation_freedom(const std::string& fname, const Config& c) {
   }
   if (c.limits.plan.rotation == core::RotationFreedom::kAboutBaseZ && !(g[0] || g[1] || g[2])) {
     throw ConfigError(fname + ": limits.rotation = \"about_z\"" + cell + " with mask." + core::mask_mount_name(c.setup) +
-                      " not taught: the " + what + "'s height along the turn axis (" + mount +
-                      ".tz when the flange z axis is vertical) is not observable; " + teach + "_z_m");
+                      " not taught: the " + what + "'s position along the turn axis (base z) is not observable; " + teach +
+                      "_z_m if the flange z axis is vertical at the start pose (" + mount +
+                      ".tz, a SCARA), else _x_m or _y_m, the flange axis nearest base z there. Which one that is depends "
+                      "on the start pose, read from the robot at run time: this file must give at least one, and a "
+                      "calibration whose views need another is refused by its solve (the robot has moved by then), naming it");
   }
 }
 
