@@ -1,7 +1,8 @@
 // OpenCV's hand-eye methods on the observations of a synthetic scene: the reference the accuracy
 // reports measure the solver against (bench only; OpenCV appears nowhere else in the calibration).
 //
-// Per view solvePnP with the true intrinsics gives camera_T_mask; then cv::calibrateHandEye (Tsai,
+// Per view solvePnP with the true intrinsics (f, aspect, principal point and the radial distortion
+// k1, k2: the same model as core::CameraModel::project) gives camera_T_mask; then cv::calibrateHandEye (Tsai,
 // Park, Horaud, Andreff, Daniilidis) and cv::calibrateRobotWorldHandEye (Shah, Li). Eye-to-hand as
 // OpenCV documents it: calibrateHandEye on the inverted flange poses returns base_T_camera; in
 // calibrateRobotWorldHandEye the robot base takes the gripper's place (base2gripper = base_T_flange)
@@ -57,12 +58,13 @@ inline Pose from_cv(const cv::Mat& R, const cv::Mat& t) {
   return make_pose(Re, Eigen::Vector3d(t.at<double>(0), t.at<double>(1), t.at<double>(2)));
 }
 
-// Per-view solvePnP with the true intrinsics: camera_T_mask.
+// Per-view solvePnP with the true intrinsics, distortion included: camera_T_mask.
 inline std::vector<Pose> pnp_poses(const SyntheticScene& s) {
   std::vector<Pose> out;
   const CameraModel& c = s.true_camera;
   cv::Mat K = (cv::Mat_<double>(3, 3) << c.focal_length_px * c.aspect(), 0, c.principal_point_px.x(), 0,
                c.focal_length_px, c.principal_point_px.y(), 0, 0, 1);
+  const cv::Mat distortion = (cv::Mat_<double>(4, 1) << c.k1, c.k2, 0, 0);  // OpenCV's (k1, k2, p1, p2)
   for (const View& v : s.problem.views) {
     std::vector<cv::Point3d> obj;
     std::vector<cv::Point2d> img;
@@ -72,7 +74,7 @@ inline std::vector<Pose> pnp_poses(const SyntheticScene& s) {
       img.emplace_back(p.px.x(), p.px.y());
     }
     cv::Mat rvec, tvec, R;
-    cv::solvePnP(obj, img, K, cv::Mat(), rvec, tvec, false, cv::SOLVEPNP_ITERATIVE);
+    cv::solvePnP(obj, img, K, distortion, rvec, tvec, false, cv::SOLVEPNP_ITERATIVE);
     cv::Rodrigues(rvec, R);
     out.push_back(from_cv(R, tvec));
   }
