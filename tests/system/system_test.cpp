@@ -2516,6 +2516,22 @@ void restricted_cell(const std::string& rotation, core::Setup setup, bool can_li
     EXPECT_DOUBLE_EQ(held[k]["value_m"].get<double>(), carried.translation()[given[k]]);
     EXPECT_NE(notes.find("held fixed: " + name + " = "), std::string::npos) << notes;
   }
+  if (!given.empty()) {  // the session records what was given, so the held set-up replays to the same answer
+    fs::path session_dir;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(dir / "state" / "sessions", ec)) session_dir = e.path();
+    ASSERT_FALSE(session_dir.empty());
+    const json session = json::parse(io::read_file(session_dir / "session.json"));
+    for (std::size_t k = 0; k < given.size(); ++k) {
+      EXPECT_EQ(session["given_translation_m"][flange_mount][axis_names[given[k]]].get<double>(), held[k]["value_m"].get<double>())
+          << session["given_translation_m"].dump();
+    }
+    const CmdRun replay = run("sh -c '" + std::string(HANDEYECTL_PATH) + " solve " + session_dir.string() + " 2>/dev/null'");
+    ASSERT_EQ(replay.status, 0) << replay.out;
+    const core::Pose Xr = pose_of(json::parse(replay.out)[mount]);
+    EXPECT_LT(core::translation_error_m(Xr, X), 1e-9);
+    EXPECT_LT(core::rotation_error_deg(Xr, X), 1e-7);
+  }
   // The noise the figures come from: the flange pose error per view (declared and undeclared) and
   // the pixel error's share of one view's camera pose (RMS over the 63 dots, 0.35 m away at f ~ 980 px).
   const double pose_t = std::hypot(cfg.robot.pose_sigma_m, kArmErrorM);
