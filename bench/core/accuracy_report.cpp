@@ -1,7 +1,7 @@
 // Accuracy of the calibration on synthetic scenes, against the Cramer-Rao bound and OpenCV's
 // hand-eye methods. Prints Markdown tables (docs/benchmarks.md quotes them).
 //
-//   accuracy_report [trials=200] [pose_error_trials=100] [realistic_opencv_trials=40]
+//   accuracy_report [trials=200] [pose_error_trials=100] [realistic_opencv_trials=40; 0 when trials is 0]
 //
 // The last table is issue 11's: flange pose error per view, declared or not, principal point off
 // nominal and lens distortion in every scene, the camera model chosen by calibrate(), errors
@@ -390,7 +390,7 @@ void points_curve(int trials) {
 int main(int argc, char** argv) {
   const int trials = argc > 1 ? std::atoi(argv[1]) : 200;
   const int pose_error_trials = argc > 2 ? std::atoi(argv[2]) : 100;
-  const int realistic_opencv_trials = argc > 3 ? std::atoi(argv[3]) : 40;
+  const int realistic_opencv_trials = argc > 3 ? std::atoi(argv[3]) : trials > 0 ? 40 : 0;  // "0 N": the trust table alone, as before
   if (trials <= 0) {  // the pose error tables only (0 0 N: the realistic OpenCV comparison only)
     if (pose_error_trials > 0) trust_table(pose_error_trials);
     if (realistic_opencv_trials > 0) realistic_opencv_table(realistic_opencv_trials);
