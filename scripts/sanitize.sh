@@ -79,9 +79,9 @@ case "$kind" in
   thread)
     # Calibrations through the processes that differ from System.TaughtMaskCalibrationThroughTheDaemon
     # and ...OverCan only in their numbers (the mask unknown, the eye-to-hand set-up, the plans
-    # compared): the same daemon threads (service, procedure, camera watch, robot link) meet in
+    # compared, the arms with restricted rotation): the same daemon threads (service, procedure, camera watch, robot link) meet in
     # the same way, and the ASan stage and scripts/test.sh run them in full.
-    tsan_same_threads='^System\.(UnknownMaskCalibrationThroughTheDaemon|EyeToHand.*|TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews)$'
+    tsan_same_threads='^System\.(UnknownMaskCalibrationThroughTheDaemon|EyeToHand.*|TheAdaptivePlanReachesTheFixedPlansStddevsInHalfTheViews|Restricted.*)$'
     build=build-tsan
     cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHANDEYE_SANITIZE=thread \
       -DHANDEYE_BUILD_BENCH=OFF -DHANDEYE_WERROR=OFF -DHANDEYE_FIXTURE_SIM="$sim" >/dev/null
