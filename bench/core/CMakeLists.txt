@@ -32,7 +32,7 @@ if(TARGET handeye_cli AND TARGET handeye_vision)
 endif()
 
 # Views to target: fixed plans against the adaptive plan (docs/benchmarks.md).
-add_executable(adaptive_report adaptive_report.cpp)
+add_executable(adaptive_report adaptive_report.cpp adaptive_report_bound.cpp)
 target_link_libraries(adaptive_report PRIVATE handeye::core handeye_build_paths)  # tests/support/synthetic_cells.hpp
 handeye_set_warnings(adaptive_report)
 

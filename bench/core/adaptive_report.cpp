@@ -12,7 +12,12 @@
 // (CandidateOptions::distance_range_m; default: the limits' 0.2 m); ADAPTIVE_TILT_DEG and
 // ADAPTIVE_SPIN_DEG the candidates' tilt and spin (default 20 and 25 deg); ADAPTIVE_CELL =
 // eye_to_hand runs the eye-to-hand cell (SyntheticSceneOptions::eye_to_hand(): the camera fixed
-// 1.3 m above the base plane, the mask on the flange; the stddevs and errors are base_T_camera's).
+// 1.3 m above the base plane, the mask on the flange; the stddevs and errors are base_T_camera's);
+// ADAPTIVE_SEEDS = start (default), closer, farther or plan picks the taught mask's seeds
+// (AdaptiveOptions::SeedDistance); ADAPTIVE_MAX_FORESEEN sets NextViewOptions::max_foreseen_ratio.
+// ADAPTIVE_BOUND = n prints instead the oracle bound in n views (adaptive_report_bound.hpp: the
+// noise model's stddevs at the truth for the best n views the candidates offer; the truth does not
+// depend on the seed, so one seed is enough; ADAPTIVE_LATERAL_RANGE_M widens its lateral steps).
 //
 // Each run visits poses one at a time on a SyntheticCell (the robot reaches the commanded pose and
 // reports it with the flange pose error; the true camera has its principal point off the nominal
@@ -34,6 +39,7 @@
 #include "handeye/core/next_view.hpp"
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
+#include "adaptive_report_bound.hpp"
 #include "synthetic_cells.hpp"  // adaptive_cell, plan_scene: the tests' cell
 
 using namespace handeye::core;
@@ -121,6 +127,14 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
   if (const char* d = std::getenv("ADAPTIVE_DISTANCE_RANGE_M")) ao.next.candidates.distance_range_m = std::atof(d);
   if (const char* t = std::getenv("ADAPTIVE_TILT_DEG")) ao.next.candidates.tilt_deg = std::atof(t);
   if (const char* t = std::getenv("ADAPTIVE_SPIN_DEG")) ao.next.candidates.spin_deg = std::atof(t);
+  if (const char* d = std::getenv("ADAPTIVE_SEEDS")) {
+    const std::string name = d;
+    ao.seed_distance = name == "plan"      ? AdaptiveOptions::SeedDistance::kPlan
+                       : name == "farther" ? AdaptiveOptions::SeedDistance::kFartherFirst
+                       : name == "start"   ? AdaptiveOptions::SeedDistance::kStartCloser
+                                           : AdaptiveOptions::SeedDistance::kCloserFirst;
+  }
+  if (const char* f = std::getenv("ADAPTIVE_MAX_FORESEEN")) ao.next.max_foreseen_ratio = std::atof(f);
   if (const char* f = std::getenv("ADAPTIVE_SCATTER")) ao.next.foresee_scatter = std::string(f) != "0";
   CalibrationProblem problem = cell.empty_problem();
   std::optional<CalibrationResult> live;
@@ -237,6 +251,16 @@ int main(int argc, char** argv) {
               n.principal_point_offset_y_px, n.k1, n.k2,
               eye_to_hand() ? "eye_to_hand (camera fixed, mask on the flange; base_T_camera's stddevs)" : "eye_in_hand");
   const char* only = std::getenv("ADAPTIVE_SETUP");  // "taught" or "unknown": that table alone
+  if (const char* b = std::getenv("ADAPTIVE_BOUND")) {  // the oracle bound in that many views
+    const char* first = std::getenv("ADAPTIVE_FIRST_SEED");
+    const Setup setup = eye_to_hand() ? Setup::kEyeToHand : Setup::kEyeInHand;
+    for (const bool taught : {true, false}) {
+      if (only == nullptr || std::string(only) == (taught ? "taught" : "unknown")) {
+        handeye::bench::print_bound(taught, seeds, first ? std::atoi(first) : 1, std::atoi(b), n, setup, limits());
+      }
+    }
+    return 0;
+  }
   if (only == nullptr || std::string(only) == "taught") table(true, seeds, n);
   if (only == nullptr || std::string(only) == "unknown") table(false, seeds, n);
   std::printf("\nadaptive choices: %d, %.1f ms each on average (wall clock)\n", g_choices, 1e3 * g_choice_s / std::max(1, g_choices));

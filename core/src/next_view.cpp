@@ -13,6 +13,9 @@ namespace handeye::core {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
+/// Moves stop this far inside the distance range: the start is the pose as read (its flange pose
+/// error included), and a move to the limit itself would keep it only within the reading's error.
+constexpr double kLimitMargin_m = 1e-3;
 using Matrix6d = Eigen::Matrix<double, 6, 6>;
 
 Eigen::Vector3d mask_centre(const PlanScene& scene) {
@@ -46,6 +49,17 @@ Pose turn_about(const Eigen::Vector3d& axis, double angle_rad, const Eigen::Vect
   return turn;
 }
 
+/// The lateral steps at the start orientation: 0 and +-k translation_m up to lateral_range_m.
+std::vector<double> lateral_steps(const CandidateOptions& o) {
+  std::vector<double> out = {0.0};
+  const double range_m = std::max(o.translation_m, o.lateral_range_m);
+  for (int k = 1; o.translation_m > 0 && k * o.translation_m <= range_m * (1 + 1e-9); ++k) {
+    out.push_back(-k * o.translation_m);
+    out.push_back(k * o.translation_m);
+  }
+  return out;
+}
+
 /// Eye-to-hand candidates: the same views relative to the fixed camera as eye-in-hand's, made by
 /// moving the mask the flange carries. The start orientation with lateral steps along the camera's
 /// x and y axes; the mask turned about the vertical line (base z) through its centre (yaw);
@@ -75,8 +89,7 @@ std::vector<Pose> mask_motion_candidates(const PlanScene& scene, const Candidate
   }
   std::vector<Pose> out;
   for (std::size_t i = 0; i < turns.size(); ++i) {
-    const std::vector<double> lateral = i == 0 ? std::vector<double>{0.0, -o.translation_m, o.translation_m}
-                                               : std::vector<double>{0.0};
+    const std::vector<double> lateral = i == 0 ? lateral_steps(o) : std::vector<double>{0.0};
     for (const double dx : lateral) {
       for (const double dy : lateral) {
         for (const double d : dz) {
@@ -313,8 +326,9 @@ std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions
   std::vector<double> dz = {0.0};
   const double range_m = std::max(o.distance_m, o.distance_range_m);
   for (int k = 1; o.distance_m > 0 && k * o.distance_m <= range_m * (1 + 1e-9); ++k) {
-    dz.push_back(-k * o.distance_m);
-    dz.push_back(k * o.distance_m);
+    const double d = std::min(k * o.distance_m, range_m - o.limit_margin_m);
+    dz.push_back(-d);
+    dz.push_back(d);
   }
   if (scene.setup == Setup::kEyeToHand) return mask_motion_candidates(scene, o, spins, dz);
   const Pose camera_T_flange = scene.flange_T_camera.inverse();
@@ -322,8 +336,7 @@ std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions
   const std::vector<Pose> views = viewpoints(scene, o);
   for (std::size_t i = 0; i < views.size(); ++i) {
     // Lateral steps at the start orientation only: the orbits already move the camera sideways.
-    const std::vector<double> lateral = i == 0 ? std::vector<double>{0.0, -o.translation_m, o.translation_m}
-                                               : std::vector<double>{0.0};
+    const std::vector<double> lateral = i == 0 ? lateral_steps(o) : std::vector<double>{0.0};
     for (const double dx : lateral) {
       for (const double dy : lateral) {
         Pose base_T_camera = views[i];
@@ -504,7 +517,10 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   out.score_now = criterion_score(out.scale_now * cov_now, options.target, options.criterion);
   bool any = false;
   CandidateOptions candidates = options.candidates;
-  if (candidates.distance_range_m <= 0) candidates.distance_range_m = limits.max_distance_from_start_m;
+  if (candidates.distance_range_m <= 0) {
+    candidates.distance_range_m = limits.max_distance_from_start_m;
+    candidates.limit_margin_m = kLimitMargin_m;
+  }
   const AllowedMotions arm = allowed_motions(limits.rotation);
   candidates.allowed.tilt = candidates.allowed.tilt && arm.tilt;
   candidates.allowed.spin = candidates.allowed.spin && arm.spin;
@@ -542,6 +558,41 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
   if (out.status != NextViewStatus::kChosen) out.base_T_flange = Pose::Identity();
   return out;
 }
+
+namespace {
+
+/// The direction (base frame) a flange translation brings the camera and the mask closer along
+/// the viewing axis at the start: the camera's viewing axis (eye_in_hand: the camera moves), its
+/// opposite (eye_to_hand: the mask moves towards the fixed camera).
+Eigen::Vector3d closer_along_viewing_axis(const PlanScene& scene) {
+  if (scene.setup == Setup::kEyeToHand) return -scene.flange_T_camera.linear().col(2);
+  return (scene.start_base_T_flange.linear() * scene.flange_T_camera.linear()).col(2);
+}
+
+/// A seed at the start orientation moved along the viewing axis by the largest distance change
+/// that passes every check, closer or farther first (AdaptiveOptions::seed_distance); the seed itself
+/// when none does.
+Pose seed_at_distance(const Pose& seed, const PlanScene& scene, const PlanLimits& limits, const AdaptiveOptions& o) {
+  const double step = o.next.candidates.distance_m;
+  const double range = o.next.candidates.distance_range_m > 0 ? o.next.candidates.distance_range_m : limits.max_distance_from_start_m;
+  if (!(step > 0) || rotation_error_deg(seed, scene.start_base_T_flange) > 1e-6) return seed;
+  const Eigen::Vector3d closer = closer_along_viewing_axis(scene);
+  const int steps = static_cast<int>(std::floor(range / step * (1 + 1e-9)));
+  const double first = o.seed_distance == AdaptiveOptions::SeedDistance::kFartherFirst ? -1.0 : 1.0;
+  for (const double sign : {first, -first}) {
+    for (int k = steps; k >= 1; --k) {
+      Pose p = seed;
+      // At most the limit less kLimitMargin_m.
+      p.translation() += sign * std::min(k * step, range - kLimitMargin_m) * closer;
+      if (check_view_pose(p, scene, limits, o.next.margin_px).ok() && check_dot_extent(p, scene, o.next.margin_px).ok()) {
+        return p;
+      }
+    }
+  }
+  return seed;
+}
+
+}  // namespace
 
 AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const CalibrationProblem& problem,
                            const CalibrationResult* estimate, const PlanScene& scene, const PlanLimits& limits,
@@ -581,6 +632,13 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   if (k >= fixed.base_T_flange.size()) return step;  // the fixed plan is used up
   step.kind = seeding ? AdaptiveStep::Kind::kSeed : AdaptiveStep::Kind::kFallback;
   step.base_T_flange = fixed.base_T_flange[k];
+  if (seeding && k > 0 && options.seed_distance != AdaptiveOptions::SeedDistance::kPlan && problem.base_T_mask.has_value()) {
+    if (options.seed_distance != AdaptiveOptions::SeedDistance::kStartCloser) {
+      step.base_T_flange = seed_at_distance(step.base_T_flange, scene, limits, options);
+    } else if (k > 1) {
+      step.base_T_flange = seed_at_distance(scene.start_base_T_flange, scene, limits, options);
+    }
+  }
   return step;
 }
 

@@ -6,10 +6,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <optional>
 
 #include "handeye/core/rotation.hpp"
 #include "handeye/core/synthetic.hpp"
 #include "synthetic_cells.hpp"  // adaptive_cell, plan_scene
+#include "trials.hpp"
 
 using namespace handeye::core;
 
@@ -217,8 +220,8 @@ TEST(NextView, CandidatesRespectTheAllowedMotions) {
   EXPECT_TRUE(tilted);
 }
 
-// Distance changes: in steps of distance_m up to distance_range_m each way, none beyond; without a
-// range, one step.
+// Distance changes: in steps of distance_m up to distance_range_m each way (the last limit_margin_m
+// inside it), none beyond; without a range, one step.
 TEST(NextView, DistanceChangesSpanTheirRange) {
   SyntheticCell cell(realistic(true, 3));
   const PlanScene scene = plan_scene(cell);
@@ -244,6 +247,13 @@ TEST(NextView, DistanceChangesSpanTheirRange) {
   const std::vector<double> range = along_axis(o);
   ASSERT_EQ(range.size(), 9u);
   for (std::size_t i = 0; i < range.size(); ++i) EXPECT_NEAR(range[i], -0.2 + 0.05 * static_cast<double>(i), 1e-12);
+  // With a margin (choose_next_view's 1 mm from the limit): the ends that far inside, the rest as they were.
+  o.limit_margin_m = 0.001;
+  const std::vector<double> inside_range = along_axis(o);
+  ASSERT_EQ(inside_range.size(), 9u);
+  for (std::size_t i = 1; i + 1 < inside_range.size(); ++i) EXPECT_NEAR(inside_range[i], range[i], 1e-12);
+  EXPECT_NEAR(inside_range.front(), -0.199, 1e-12);
+  EXPECT_NEAR(inside_range.back(), 0.199, 1e-12);
 }
 
 // Already at the target: the chooser says so and returns no pose.
@@ -456,4 +466,166 @@ TEST(NextView, TheTaughtMasksLinearStartSurvivesAnyViewLeftOut) {
     const Eigen::Vector3d chosen = step.base_T_flange.translation() - start.translation();
     EXPECT_GT((chosen - chosen.dot(dx) * dx).norm(), 0.005) << "the chosen view moves only along x";
   }
+}
+
+namespace {
+
+// The start moved closer along the viewing axis, by the test's own arithmetic: the camera along its
+// viewing axis (eye_in_hand), the mask towards the fixed camera (eye_to_hand).
+Eigen::Vector3d closer_direction(const PlanScene& s) {
+  if (s.setup == Setup::kEyeToHand) return -s.flange_T_camera.linear().col(2);
+  return (s.start_base_T_flange.linear() * s.flange_T_camera.linear()).col(2);
+}
+
+// Every mask point imaged at least margin_px inside the image by the true camera and mounts.
+bool mask_inside(const SyntheticCell& cell, const Pose& base_T_flange, double margin_px) {
+  const SyntheticSceneOptions& o = cell.options();
+  const Pose camera_T_mask = o.setup == Setup::kEyeToHand ? Pose(o.flange_T_camera.inverse() * base_T_flange * o.base_T_mask)
+                                                           : Pose((base_T_flange * o.flange_T_camera).inverse() * o.base_T_mask);
+  for (int r = 0; r < o.mask.rows; ++r) {
+    for (int c = 0; c < o.mask.cols; ++c) {
+      const Eigen::Vector3d q = camera_T_mask * o.mask.point_m(r, c);
+      if (!(q.z() > 0)) return false;
+      const Eigen::Vector2d px = cell.true_camera().project(q);
+      if (px.x() < margin_px || px.y() < margin_px || px.x() > o.image_width_px - 1 - margin_px ||
+          px.y() > o.image_height_px - 1 - margin_px) {
+        return false;
+      }
+    }
+  }
+  return true;
+}
+
+PlanLimits report_limits() {  // bench/core/adaptive_report.cpp's: 0.2 m and 40 deg from the start, a +-2 m box
+  PlanLimits l;
+  l.workspace_min_m = {-2.0, -2.0, -0.5};
+  l.workspace_max_m = {2.0, 2.0, 2.0};
+  l.max_distance_from_start_m = 0.2;
+  l.max_rotation_from_start_deg = 40.0;
+  return l;
+}
+
+}  // namespace
+
+// Issue 16 (b): with the mask taught the seeds are the start, the fixed plan's first step, and the
+// start moved closer along the viewing axis by the largest multiple of distance_m the checks let
+// pass (AdaptiveOptions::SeedDistance::kStartCloser); the fixed plan's seeds with the mask unknown
+// or with kPlan. Checked by the test's own arithmetic (limits, the whole mask in the image with the
+// true camera and mounts, the direction and size of the move), in both set-ups.
+TEST(NextView, TheTaughtMasksSeedsAreTheStartMovedCloserAsFarAsTheChecksAllow) {
+  for (const handeye::core::Setup setup : {Setup::kEyeInHand, Setup::kEyeToHand}) {
+    for (const bool taught : {true, false}) {
+      SCOPED_TRACE(std::string(setup == Setup::kEyeToHand ? "eye_to_hand" : "eye_in_hand") + (taught ? ", taught" : ", unknown"));
+      SyntheticCell cell(handeye::test::adaptive_cell(taught, 5, true, {}, setup));
+      const PlanScene scene = plan_scene(cell);
+      const PlanLimits limits = report_limits();
+      PlanOptions po;
+      po.kind = taught ? PlanOptions::Kind::kTranslations : PlanOptions::Kind::kTilted;
+      po.views = 18;
+      const Plan fixed = plan_views(scene, limits, po);
+      ASSERT_GE(fixed.base_T_flange.size(), 4u);
+      const Pose& start = scene.start_base_T_flange;
+      const Eigen::Vector3d closer = closer_direction(scene);
+      AdaptiveOptions plan_seeds;
+      plan_seeds.seed_distance = AdaptiveOptions::SeedDistance::kPlan;
+      const AdaptiveOptions o;
+      const double step = o.next.candidates.distance_m;
+      CalibrationProblem problem = cell.empty_problem();
+      for (int k = 0; k < o.seed_views; ++k) {
+        const auto K = static_cast<std::size_t>(k);
+        const AdaptiveStep s = adaptive_step(fixed, k, problem, nullptr, scene, limits, o);
+        ASSERT_EQ(s.kind, AdaptiveStep::Kind::kSeed);
+        EXPECT_LT(translation_error_m(adaptive_step(fixed, k, problem, nullptr, scene, limits, plan_seeds).base_T_flange,
+                                      fixed.base_T_flange[K]), 1e-15);
+        EXPECT_TRUE(inside(s.base_T_flange, start, limits)) << "seed " << k;
+        EXPECT_TRUE(mask_inside(cell, s.base_T_flange, o.next.margin_px)) << "seed " << k;
+        if (!taught || k < 2) {
+          EXPECT_LT(translation_error_m(s.base_T_flange, fixed.base_T_flange[K]), 1e-15) << "seed " << k;
+          EXPECT_LT(rotation_error_deg(s.base_T_flange, fixed.base_T_flange[K]), 1e-12) << "seed " << k;
+        } else {
+          EXPECT_LT(rotation_error_deg(s.base_T_flange, start), 1e-12) << "seed " << k;
+          const Eigen::Vector3d d = s.base_T_flange.translation() - start.translation();
+          const double along = d.dot(closer);
+          EXPECT_LT((d - along * closer).norm(), 1e-12) << "seed " << k << " leaves the viewing axis";
+          EXPECT_GE(along, 2 * step - 1e-12) << "seed " << k << " hardly closer";  // 0.16 m and 0.2 m in these cells
+          // A multiple of the step, or the limit less 1 mm.
+          const double limit = limits.max_distance_from_start_m - 1e-3;
+          EXPECT_LE(along, limit + 1e-12) << "seed " << k;
+          EXPECT_TRUE(std::abs(along / step - std::round(along / step)) < 1e-9 || std::abs(along - limit) < 1e-12)
+              << "seed " << k;
+          // The largest: one step more (at most to the limit less 1 mm) is refused, or it is there.
+          Pose further = start;
+          further.translation() += std::min(along + step, limit) * closer;
+          const bool passes = check_view_pose(further, scene, limits, o.next.margin_px).ok() &&
+                              check_dot_extent(further, scene, o.next.margin_px).ok();
+          EXPECT_TRUE(along > limit - 1e-12 || !passes) << "seed " << k;
+        }
+        problem.views.push_back(cell.view_at(s.base_T_flange));
+      }
+      // The linear start works from them.
+      const CalibrationResult r = calibrate(problem);
+      EXPECT_TRUE(r.refined);
+    }
+  }
+}
+
+// Issue 16 (b): 0.01 deg and 0.1 mm in at most 8 views in most seeds with the mask taught at the
+// realistic noise, eye_in_hand (bench/core/adaptive_report 16: 14 of 16 seeds; the oracle bound
+// for 8 views from the candidates is 0.93 x the target, docs/benchmarks.md), where the fixed plan
+// never gets there in 18. Each run stops as the procedure does (the live estimate at the target
+// with at least 6 views) or at 12 views. The stopped results are honest: the RMS of error /
+// stddev over the six axes and the runs is about 1 (6 x runs values: the RMS has a sampling
+// stddev of about 1 / sqrt(12 runs); bounds at 4 of them, widening with fewer runs).
+TEST(NextView, TheTaughtMaskReachesTheIssuesTargetInEightViewsInMostSeeds) {
+  const int runs = handeye::test::trials(8, 4);
+  const UncertaintyTarget target{0.01, 1e-4};
+  int within_eight = 0;
+  double z2 = 0.0;
+  for (int seed = 1; seed <= runs; ++seed) {
+    SyntheticCell cell(realistic(true, static_cast<std::uint64_t>(seed)));
+    const PlanScene scene = plan_scene(cell);
+    const PlanLimits limits = report_limits();
+    PlanOptions po;
+    po.views = 18;
+    const Plan fixed = plan_views(scene, limits, po);
+    AdaptiveOptions ao;
+    ao.views = 12;
+    ao.next.target = target;
+    CalibrationProblem problem = cell.empty_problem();
+    std::optional<CalibrationResult> live;
+    int views = 0;
+    for (int k = 0; k < ao.views; ++k) {
+      const AdaptiveStep step = adaptive_step(fixed, k, problem, live ? &*live : nullptr, scene, limits, ao);
+      if (step.kind == AdaptiveStep::Kind::kStop) break;
+      EXPECT_TRUE(inside(step.base_T_flange, scene.start_base_T_flange, limits));
+      problem.views.push_back(cell.view_at(step.base_T_flange));
+      views = k + 1;
+      if (views < 3) continue;
+      try {
+        live = calibrate(problem);
+      } catch (const CalibrationError&) {
+        live.reset();
+        continue;
+      }
+      if (views >= ao.min_views && live->stddev.rotation_deg.maxCoeff() <= target.rotation_deg &&
+          live->stddev.translation_m.maxCoeff() <= target.translation_m) {
+        break;
+      }
+    }
+    ASSERT_TRUE(live.has_value());
+    const bool met = live->stddev.rotation_deg.maxCoeff() <= target.rotation_deg &&
+                     live->stddev.translation_m.maxCoeff() <= target.translation_m;
+    std::printf("seed %d: %s in %d views\n", seed, met ? "target met" : "not met", views);
+    within_eight += met && views <= 8;
+    const Pose& truth = cell.options().flange_T_camera;
+    const Eigen::Vector3d dw = matrix_to_rotation_vector(live->flange_T_camera.linear() * truth.linear().transpose()) * 180 / M_PI;
+    const Eigen::Vector3d dt = live->flange_T_camera.translation() - truth.translation();
+    for (int i = 0; i < 3; ++i) {
+      z2 += std::pow(dw[i] / live->stddev.rotation_deg[i], 2) + std::pow(dt[i] / live->stddev.translation_m[i], 2);
+    }
+  }
+  EXPECT_GE(within_eight, (runs * 5 + 7) / 8) << "at most 8 views in " << within_eight << " of " << runs;
+  const double rms = std::sqrt(z2 / (6.0 * runs)), spread = 4.0 / std::sqrt(12.0 * runs);
+  EXPECT_GT(rms, 1.0 - spread);
+  EXPECT_LT(rms, 1.0 + spread);
 }

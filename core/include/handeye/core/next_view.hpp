@@ -57,9 +57,15 @@ AllowedMotions allowed_motions(RotationFreedom freedom);
 struct CandidateOptions {
   double translation_m = 0.04;  ///< lateral step along the camera x, y axes
   double distance_m = 0.04;     ///< step along the viewing axis (closer, farther)
-  /// Distance changes in steps of distance_m up to this far each way (at least one step);
-  /// choose_next_view sets 0 to limits.max_distance_from_start_m.
+  /// Distance changes in steps of distance_m up to this far each way (at least one step), the
+  /// last at most this less limit_margin_m; choose_next_view sets 0 to
+  /// limits.max_distance_from_start_m and the margin to 1 mm (the start is the pose as read: a move
+  /// to the limit itself would keep it only within the reading's flange pose error).
   double distance_range_m = 0.0;
+  double limit_margin_m = 0.0;
+  /// Lateral steps at the start orientation in steps of translation_m up to this far along each
+  /// camera axis (at least one step; 0: one step).
+  double lateral_range_m = 0.0;
   double tilt_deg = 20.0;       ///< orbits at half and at the full tilt
   int azimuths = 8;
   double spin_deg = 25.0;       ///< about the viewing axis, both ways
@@ -232,6 +238,16 @@ struct AdaptiveOptions {
   /// Below this many views the plan does not end on the target or on a small gain (a calibration
   /// needs them: procedure.min_views); the best candidate is taken all the same.
   int min_views = 6;
+  /// With the mask taught (problem.base_T_mask given), the seeds after the start that keep the
+  /// start orientation (the translation plan's steps) moved along the viewing axis by the largest
+  /// distance change that passes check_view_pose and check_dot_extent, in steps of
+  /// next.candidates.distance_m up to the distance limit less 1 mm (next.candidates.distance_range_m,
+  /// 0: limits.max_distance_from_start_m), closer first or farther first; a seed no distance change
+  /// lets pass stays. kPlan: the fixed plan's seeds as they are (docs/method.md, the oracle bound).
+  /// kStartCloser: the fixed plan's first step (lateral) kept, every later seed the start itself
+  /// moved along the viewing axis that way (closer first).
+  enum class SeedDistance { kPlan, kCloserFirst, kFartherFirst, kStartCloser };
+  SeedDistance seed_distance = SeedDistance::kStartCloser;
   /// Whether next.target ends the plan (kTargetMet). false: no target is configured, next.target
   /// only gives the units the criterion weighs rotation against translation in.
   bool stop_at_target = true;
