@@ -14,7 +14,8 @@
 // eye_to_hand runs the eye-to-hand cell (SyntheticSceneOptions::eye_to_hand(): the camera fixed
 // 1.3 m above the base plane, the mask on the flange; the stddevs and errors are base_T_camera's);
 // ADAPTIVE_SEEDS = start (default), closer, farther or plan picks the taught mask's seeds
-// (AdaptiveOptions::SeedDistance); ADAPTIVE_MAX_FORESEEN sets NextViewOptions::max_foreseen_ratio.
+// (AdaptiveOptions::SeedDistance); ADAPTIVE_MAX_FORESEEN sets NextViewOptions::max_foreseen_ratio;
+// ADAPTIVE_REPEATS = 0 refuses repeats of a view taken (NextViewOptions::repeats_allowed).
 // ADAPTIVE_BOUND = n prints instead the oracle bound in n views (adaptive_report_bound.hpp: the
 // noise model's stddevs at the truth for the best n views the candidates offer; the truth does not
 // depend on the seed, so one seed is enough; ADAPTIVE_LATERAL_RANGE_M widens its lateral steps).
@@ -134,6 +135,7 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
                        : name == "start"   ? AdaptiveOptions::SeedDistance::kStartCloser
                                            : AdaptiveOptions::SeedDistance::kCloserFirst;
   }
+  if (const char* f = std::getenv("ADAPTIVE_REPEATS")) ao.next.repeats_allowed = std::string(f) != "0";
   if (const char* f = std::getenv("ADAPTIVE_MAX_FORESEEN")) ao.next.max_foreseen_ratio = std::atof(f);
   if (const char* f = std::getenv("ADAPTIVE_SCATTER")) ao.next.foresee_scatter = std::string(f) != "0";
   CalibrationProblem problem = cell.empty_problem();

@@ -570,8 +570,8 @@ TEST(NextView, TheTaughtMasksSeedsAreTheStartMovedCloserAsFarAsTheChecksAllow) {
 }
 
 // Issue 16 (b): 0.01 deg and 0.1 mm in at most 8 views in most seeds with the mask taught at the
-// realistic noise, eye_in_hand (bench/core/adaptive_report 16: 14 of 16 seeds; the oracle bound
-// for 8 views from the candidates is 0.93 x the target, docs/benchmarks.md), where the fixed plan
+// realistic noise, eye_in_hand (bench/core/adaptive_report: 26 of seeds 1-32; the oracle bound
+// for 8 views from the candidates is 0.94 x the target, docs/benchmarks.md), where the fixed plan
 // never gets there in 18. Each run stops as the procedure does (the live estimate at the target
 // with at least 6 views) or at 12 views. The stopped results are honest: the RMS of error /
 // stddev over the six axes and the runs is about 1 (6 x runs values: the RMS has a sampling

@@ -228,10 +228,11 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
 /// The adaptive plan: the fixed plan's first views until the estimate is determined, then each
 /// next view chosen by choose_next_view from the live estimate.
 ///
-/// Seeds: the linear start needs them. With the mask taught (translation plan) the virtual target
-/// needs translations in three independent directions: the start and one step along each camera
-/// axis, 4 views. With the mask unknown (tilted plan) the A X = Z B start needs 3 poses rotated
-/// about two axes; a fourth gives the first refinement some redundancy: 4 views.
+/// Seeds: the linear start needs them. With the mask taught the virtual target needs translations
+/// at one orientation spanning two directions: the start, the translation plan's first step and
+/// (seed_distance) the start moved closer twice, 4 views. With the mask unknown (tilted plan) the
+/// A X = Z B start needs 3 poses rotated about two axes; a fourth gives the first refinement some
+/// redundancy: 4 views.
 struct AdaptiveOptions {
   int seed_views = 4;
   int views = 18;  ///< the budget: views taken at most (the seeds included)
