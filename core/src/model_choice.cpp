@@ -1,8 +1,11 @@
 #include "handeye/core/model_choice.hpp"
 
+#include <boost/math/distributions/chi_squared.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 namespace handeye::core {
 
@@ -259,23 +262,37 @@ void held_reason(const std::vector<Scored>& sc, Intrinsic p, IntrinsicChoice& c)
 
 }  // namespace
 
+double deviance_margin(int extra, double significance) {
+  if (!(significance > 0.0 && significance < 1.0)) {
+    throw std::invalid_argument("model choice significance " + std::to_string(significance) + ": must be in (0, 1)");
+  }
+  if (extra <= 0) return 0.0;
+  const boost::math::chi_squared dist(extra);
+  return std::max(0.0, boost::math::quantile(boost::math::complement(dist, significance)) - 2.0 * extra);
+}
+
 CameraModelChoice choose_camera_model(const std::vector<SolvedCandidate>& solved, const IntrinsicSettings& st,
-                                      const CalibrationProblem& problem, double margin_standard_errors) {
+                                      const CalibrationProblem& problem, double significance) {
+  deviance_margin(0, significance);  // validates it
   std::vector<Scored> sc;
   for (const SolvedCandidate& c : solved) sc.push_back(score_candidate(c, st, problem));
   CameraModelChoice out;
+  out.significance = significance;
   int best = -1;
   for (int i = 0; i < static_cast<int>(sc.size()); ++i) {
     if (sc[i].score.admissible && (best < 0 || sc[i].total < sc[best].total)) best = i;
   }
   int chosen = 0;  // nothing admissible: the simplest candidate
   if (best >= 0) {
+    // The simplest admissible candidate the best does not beat by the margin: the likelihood-ratio
+    // threshold for the parameters the best has more, and one standard error of the paired difference.
     for (int i = 0; i < static_cast<int>(sc.size()); ++i) {
       if (!sc[i].score.admissible) continue;
-      const double se = paired_standard_error(sc[i].sse, sc[best].sse);
-      if (sc[i].total - sc[best].total <= margin_standard_errors * se) {
+      const int extra = sc[best].score.spec.count() - sc[i].score.spec.count();
+      const double margin = std::max(deviance_margin(extra, significance), paired_standard_error(sc[i].sse, sc[best].sse));
+      if (sc[i].total - sc[best].total <= margin) {
         chosen = i;
-        out.margin = margin_standard_errors * se;
+        out.margin = margin;
         break;
       }
     }

@@ -350,7 +350,7 @@ TEST(ModelChoice, StrongBarrelDistortionIsEstimated) {
 }
 
 TEST(ModelChoice, ANominalCameraKeepsTheSimpleModel) {
-  // Nothing off nominal: the simplest model in most scenes (the one-standard-error rule).
+  // Nothing off nominal: the simplest model in most scenes (the significance rule, model_choice.hpp).
   int simple = 0;
   const int trials = 8;
   for (int seed = 1; seed <= trials; ++seed) {

@@ -5,12 +5,14 @@
 // is in / out of every candidate. Each candidate is solved with the full noise model (pose
 // corrections, estimated variances) and scored by its leave-one-view-out prediction: each view
 // predicted from the others with its pose correction at 0 (linearised at the candidate's
-// solution). A candidate is admissible when every intrinsic it adds is observable: its posterior
-// stddev under a fifth of its plausible range (principal point: 5 % of the image diagonal; S_x:
-// 0.02; k1, k2: 0.5) and no view indispensable. The choice is the simplest admissible candidate
-// whose summed prediction error is within one standard error of the best's (the paired
-// difference over views): the one-standard-error rule, which keeps a parameter only when the
-// views agree that it predicts better, not when one view happens to.
+// solution), -2 log of its predictive density summed over views. A candidate is admissible when
+// every intrinsic it adds is observable: its posterior stddev under a fifth of its plausible range
+// (principal point: 5 % of the image diagonal; S_x: 0.02; k1, k2: 0.5) and no view indispensable.
+// The choice is the simplest admissible candidate that the best does not beat significantly: by
+// more than the likelihood-ratio test's threshold at the significance level (p parameters more
+// that fit only noise lower the summed deviance by about chi-square(p) - 2 p: the margin is
+// chi-square(p)'s 1 - significance quantile less 2 p), and by more than one standard error of the
+// paired per-view difference (the views agree, not one view).
 #pragma once
 
 #include <string>
@@ -83,6 +85,7 @@ struct CameraModelChoice {
   std::vector<IntrinsicChoice> parameters;  ///< one per Intrinsic, in enum order
   std::vector<CandidateScore> candidates;   ///< what was compared (empty: not chosen here)
   double margin = 0.0;  ///< the margin on the summed predictive deviance the choice allowed
+  double significance = 0.0;  ///< the significance level it was chosen at (0: not chosen here)
 };
 
 /// The candidates the settings allow, simplest first.
@@ -98,10 +101,19 @@ struct SolvedCandidate {
 /// the image diagonal (px), S_x 0.02, k1 and k2 0.5, f 20 % of the nominal value.
 double plausible_range(Intrinsic parameter, const CalibrationProblem& problem);
 
+/// The significance level of the choice: on a camera that is exactly nominal, each comparison of
+/// a richer candidate with a simpler one picks the richer one with about this probability.
+inline constexpr double kModelChoiceSignificance = 3e-3;
+
+/// The margin on the summed predictive deviance a candidate with `extra` parameters more must win
+/// by at `significance` (the likelihood-ratio threshold less the 2 x extra the left-out views
+/// charge): chi-square(extra)'s 1 - significance quantile - 2 x extra; 0 when extra <= 0.
+double deviance_margin(int extra, double significance);
+
 /// Chooses among solved candidates (each `fit` solved on the same views with its spec): the
-/// admissibility check and the one-standard-error rule above.
+/// admissibility check and the significance rule above.
 CameraModelChoice choose_camera_model(const std::vector<SolvedCandidate>& solved, const IntrinsicSettings& settings,
-                                      const CalibrationProblem& problem, double margin_standard_errors = 1.0);
+                                      const CalibrationProblem& problem, double significance = kModelChoiceSignificance);
 
 /// The record of a model that was given, not chosen (every parameter's reason: forced or reused).
 CameraModelChoice given_camera_model(const CameraModelSpec& spec, const IntrinsicSettings& settings, bool reused);
