@@ -40,3 +40,7 @@ handeye_set_warnings(adaptive_report)
 add_executable(restricted_report restricted_report.cpp)
 target_link_libraries(restricted_report PRIVATE handeye::core handeye_build_paths)  # tests/support/synthetic_cells.hpp
 handeye_set_warnings(restricted_report)
+# The camera model choice's significance level against its cost (docs/method.md, the model choice).
+add_executable(model_choice_report model_choice_report.cpp)
+target_link_libraries(model_choice_report PRIVATE handeye::core)
+handeye_set_warnings(model_choice_report)
