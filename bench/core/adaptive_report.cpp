@@ -13,7 +13,7 @@
 // ADAPTIVE_SPIN_DEG the candidates' tilt and spin (default 20 and 25 deg); ADAPTIVE_CELL =
 // eye_to_hand runs the eye-to-hand cell (SyntheticSceneOptions::eye_to_hand(): the camera fixed
 // 1.3 m above the base plane, the mask on the flange; the stddevs and errors are base_T_camera's);
-// ADAPTIVE_SEEDS = start (default), closer, farther or plan picks the taught mask's seeds
+// ADAPTIVE_SEEDS = plan (default), start, closer or farther picks the taught mask's seeds
 // (AdaptiveOptions::SeedDistance); ADAPTIVE_MAX_FORESEEN sets NextViewOptions::max_foreseen_ratio;
 // ADAPTIVE_REPEATS = 0 refuses repeats of a view taken (NextViewOptions::repeats_allowed).
 // ADAPTIVE_BOUND = n prints instead the oracle bound in n views (adaptive_report_bound.hpp: the
@@ -130,10 +130,10 @@ Run run(bool taught, std::uint64_t seed, const Noise& noise, bool adaptive, cons
   if (const char* t = std::getenv("ADAPTIVE_SPIN_DEG")) ao.next.candidates.spin_deg = std::atof(t);
   if (const char* d = std::getenv("ADAPTIVE_SEEDS")) {
     const std::string name = d;
-    ao.seed_distance = name == "plan"      ? AdaptiveOptions::SeedDistance::kPlan
+    ao.seed_distance = name == "start"     ? AdaptiveOptions::SeedDistance::kStartCloser
                        : name == "farther" ? AdaptiveOptions::SeedDistance::kFartherFirst
-                       : name == "start"   ? AdaptiveOptions::SeedDistance::kStartCloser
-                                           : AdaptiveOptions::SeedDistance::kCloserFirst;
+                       : name == "closer"  ? AdaptiveOptions::SeedDistance::kCloserFirst
+                                           : AdaptiveOptions::SeedDistance::kPlan;
   }
   if (const char* f = std::getenv("ADAPTIVE_REPEATS")) ao.next.repeats_allowed = std::string(f) != "0";
   if (const char* f = std::getenv("ADAPTIVE_MAX_FORESEEN")) ao.next.max_foreseen_ratio = std::atof(f);

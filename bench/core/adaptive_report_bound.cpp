@@ -170,7 +170,9 @@ void bound_seed(bool taught, std::uint64_t seed, int views, const handeye::test:
   std::vector<Pose> fixed(own.begin(), own.begin() + 4);
   const Plan plan{own, {}};
   for (int k = 0; k < 4; ++k) {
-    fixed.push_back(adaptive_step(plan, k, cell.empty_problem(), nullptr, ps, limits, AdaptiveOptions{}).base_T_flange);
+    AdaptiveOptions seeds_at_distance;  // the seeds at distance (kStartCloser, not the default)
+    seeds_at_distance.seed_distance = AdaptiveOptions::SeedDistance::kStartCloser;
+    fixed.push_back(adaptive_step(plan, k, cell.empty_problem(), nullptr, ps, limits, seeds_at_distance).base_T_flange);
   }
   fixed.insert(fixed.end(), own.begin(), own.end());
   for (const Pose& p : fixed_poses(ps, limits, taught, true)) fixed.push_back(p);
@@ -206,7 +208,7 @@ void print_bound(bool taught, int seeds, int first_seed, int views, const handey
                  const PlanLimits& limits) {
   std::printf("\n%s: the noise model's stddevs at the truth, deg (axis) / mm (axis) | largest ratio to 0.01 deg, 0.1 mm\n\n",
               taught ? "taught mask" : "unknown mask");
-  std::printf("| seed | fixed plan, 18 views | best %d, the fixed plan's 4 seeds kept | best %d, the adaptive plan's seeds kept | "
+  std::printf("| seed | fixed plan, 18 views | best %d, the fixed plan's 4 seeds kept | best %d, the seeds at distance kept | "
               "best %d, the start kept | the same %d: principal point known | no flange pose error | both | those %d: deg / mm "
               "from the start |\n",
               views, views, views, views, views);

@@ -635,8 +635,8 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
   if (seeding && k > 0 && options.seed_distance != AdaptiveOptions::SeedDistance::kPlan && problem.base_T_mask.has_value()) {
     if (options.seed_distance != AdaptiveOptions::SeedDistance::kStartCloser) {
       step.base_T_flange = seed_at_distance(step.base_T_flange, scene, limits, options);
-    } else if (k > 1) {
-      step.base_T_flange = seed_at_distance(scene.start_base_T_flange, scene, limits, options);
+    } else if (k > 1) {  // the start, then the plan's second step, ..., each moved closer
+      step.base_T_flange = seed_at_distance(fixed.base_T_flange[k - 2 == 0 ? 0 : k - 1], scene, limits, options);
     }
   }
   return step;

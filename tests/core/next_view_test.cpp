@@ -507,12 +507,13 @@ PlanLimits report_limits() {  // bench/core/adaptive_report.cpp's: 0.2 m and 40 
 
 }  // namespace
 
-// Issue 16 (b): with the mask taught the seeds are the start, the fixed plan's first step, and the
-// start moved closer along the viewing axis by the largest multiple of distance_m the checks let
-// pass (AdaptiveOptions::SeedDistance::kStartCloser); the fixed plan's seeds with the mask unknown
+// Issue 16 (b): with the mask taught the seeds are the start, the fixed plan's first step, then the
+// start and the plan's second step moved closer along the viewing axis by the largest multiple of
+// distance_m the checks let pass, at most the limit less 1 mm
+// (AdaptiveOptions::SeedDistance::kStartCloser); the fixed plan's seeds with the mask unknown
 // or with kPlan. Checked by the test's own arithmetic (limits, the whole mask in the image with the
 // true camera and mounts, the direction and size of the move), in both set-ups.
-TEST(NextView, TheTaughtMasksSeedsAreTheStartMovedCloserAsFarAsTheChecksAllow) {
+TEST(NextView, TheTaughtMasksSeedsAreMovedCloserAsFarAsTheChecksAllow) {
   for (const handeye::core::Setup setup : {Setup::kEyeInHand, Setup::kEyeToHand}) {
     for (const bool taught : {true, false}) {
       SCOPED_TRACE(std::string(setup == Setup::kEyeToHand ? "eye_to_hand" : "eye_in_hand") + (taught ? ", taught" : ", unknown"));
@@ -528,7 +529,8 @@ TEST(NextView, TheTaughtMasksSeedsAreTheStartMovedCloserAsFarAsTheChecksAllow) {
       const Eigen::Vector3d closer = closer_direction(scene);
       AdaptiveOptions plan_seeds;
       plan_seeds.seed_distance = AdaptiveOptions::SeedDistance::kPlan;
-      const AdaptiveOptions o;
+      AdaptiveOptions o;
+      o.seed_distance = AdaptiveOptions::SeedDistance::kStartCloser;
       const double step = o.next.candidates.distance_m;
       CalibrationProblem problem = cell.empty_problem();
       for (int k = 0; k < o.seed_views; ++k) {
@@ -543,18 +545,20 @@ TEST(NextView, TheTaughtMasksSeedsAreTheStartMovedCloserAsFarAsTheChecksAllow) {
           EXPECT_LT(translation_error_m(s.base_T_flange, fixed.base_T_flange[K]), 1e-15) << "seed " << k;
           EXPECT_LT(rotation_error_deg(s.base_T_flange, fixed.base_T_flange[K]), 1e-12) << "seed " << k;
         } else {
+          // The start (seed 2), then the plan's second step (seed 3), moved closer.
+          const Pose& base = k == 2 ? start : fixed.base_T_flange[K - 1];
           EXPECT_LT(rotation_error_deg(s.base_T_flange, start), 1e-12) << "seed " << k;
-          const Eigen::Vector3d d = s.base_T_flange.translation() - start.translation();
+          const Eigen::Vector3d d = s.base_T_flange.translation() - base.translation();
           const double along = d.dot(closer);
           EXPECT_LT((d - along * closer).norm(), 1e-12) << "seed " << k << " leaves the viewing axis";
           EXPECT_GE(along, 2 * step - 1e-12) << "seed " << k << " hardly closer";  // 0.16 m and 0.2 m in these cells
           // A multiple of the step, or the limit less 1 mm.
           const double limit = limits.max_distance_from_start_m - 1e-3;
-          EXPECT_LE(along, limit + 1e-12) << "seed " << k;
+          EXPECT_LE((s.base_T_flange.translation() - start.translation()).norm(), limit + 1e-12) << "seed " << k;
           EXPECT_TRUE(std::abs(along / step - std::round(along / step)) < 1e-9 || std::abs(along - limit) < 1e-12)
               << "seed " << k;
           // The largest: one step more (at most to the limit less 1 mm) is refused, or it is there.
-          Pose further = start;
+          Pose further = base;
           further.translation() += std::min(along + step, limit) * closer;
           const bool passes = check_view_pose(further, scene, limits, o.next.margin_px).ok() &&
                               check_dot_extent(further, scene, o.next.margin_px).ok();
@@ -562,16 +566,23 @@ TEST(NextView, TheTaughtMasksSeedsAreTheStartMovedCloserAsFarAsTheChecksAllow) {
         }
         problem.views.push_back(cell.view_at(s.base_T_flange));
       }
-      // The linear start works from them.
+      // The linear start works from them, and from any 3 of them (the final validation's
+      // leave-one-out solves; the start moved closer twice once failed it without the start).
       const CalibrationResult r = calibrate(problem);
       EXPECT_TRUE(r.refined);
+      for (std::size_t out = 0; taught && out < problem.views.size(); ++out) {
+        CalibrationProblem three = problem;
+        three.views.erase(three.views.begin() + static_cast<std::ptrdiff_t>(out));
+        EXPECT_NO_THROW(calibrate(three)) << "without seed " << out;
+      }
     }
   }
 }
 
-// Issue 16 (b): 0.01 deg and 0.1 mm in at most 8 views in most seeds with the mask taught at the
-// realistic noise, eye_in_hand (bench/core/adaptive_report: 26 of seeds 1-32; the oracle bound
-// for 8 views from the candidates is 0.94 x the target, docs/benchmarks.md), where the fixed plan
+// Issue 16 (b), with the taught mask's seeds at distance (SeedDistance::kStartCloser, not the
+// default): 0.01 deg and 0.1 mm in at most 8 views in most seeds with the mask taught at the
+// realistic noise, eye_in_hand (bench/core/adaptive_report ADAPTIVE_SEEDS=start: 14 of seeds 1-16;
+// the oracle bound for 8 views with these seeds is 0.98 x the target, docs/benchmarks.md), where the fixed plan
 // never gets there in 18. Each run stops as the procedure does (the live estimate at the target
 // with at least 6 views) or at 12 views. The stopped results are honest: the RMS of error /
 // stddev over the six axes and the runs is about 1 (6 x runs values: the RMS has a sampling
@@ -591,6 +602,7 @@ TEST(NextView, TheTaughtMaskReachesTheIssuesTargetInEightViewsInMostSeeds) {
     AdaptiveOptions ao;
     ao.views = 12;
     ao.next.target = target;
+    ao.seed_distance = AdaptiveOptions::SeedDistance::kStartCloser;  // not the default: next_view.hpp
     CalibrationProblem problem = cell.empty_problem();
     std::optional<CalibrationResult> live;
     int views = 0;

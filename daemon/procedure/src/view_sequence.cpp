@@ -65,9 +65,7 @@ std::optional<core::Pose> ViewSequence::pose(int k, const core::CalibrationProbl
   if (!adaptive_) return std::nullopt;
   const core::AdaptiveStep step = core::adaptive_step(fixed_, k, problem, live, scene, limits, options_);
   switch (step.kind) {
-    case core::AdaptiveStep::Kind::kSeed:
-      why = "seed view (the fixed plan's first; with the mask taught, then the start moved closer)";
-      break;
+    case core::AdaptiveStep::Kind::kSeed: why = "seed view of the fixed plan"; break;
     case core::AdaptiveStep::Kind::kFallback: why = "no estimate yet: the fixed plan's next view"; break;
     case core::AdaptiveStep::Kind::kChosen:
       why = "chosen among " + std::to_string(step.choice.candidates - step.choice.rejected) +

@@ -229,8 +229,8 @@ NextView choose_next_view(const CalibrationProblem& problem, const CalibrationRe
 /// next view chosen by choose_next_view from the live estimate.
 ///
 /// Seeds: the linear start needs them. With the mask taught the virtual target needs translations
-/// at one orientation spanning two directions: the start, the translation plan's first step and
-/// (seed_distance) the start moved closer twice, 4 views. With the mask unknown (tilted plan) the
+/// at one orientation spanning two directions: the start, the translation plan's first step, and
+/// (seed_distance) the start and the plan's second step moved closer, 4 views. With the mask unknown (tilted plan) the
 /// A X = Z B start needs 3 poses rotated about two axes; a fourth gives the first refinement some
 /// redundancy: 4 views.
 struct AdaptiveOptions {
@@ -245,10 +245,16 @@ struct AdaptiveOptions {
   /// next.candidates.distance_m up to the distance limit less 1 mm (next.candidates.distance_range_m,
   /// 0: limits.max_distance_from_start_m), closer first or farther first; a seed no distance change
   /// lets pass stays. kPlan: the fixed plan's seeds as they are (docs/method.md, the oracle bound).
-  /// kStartCloser: the fixed plan's first step (lateral) kept, every later seed the start itself
-  /// moved along the viewing axis that way (closer first).
+  /// kStartCloser: the fixed plan's first step (lateral) kept, then the start and the plan's
+  /// second step (the other lateral axis), and so on, each moved along the viewing axis that way
+  /// (closer first): the linear start then survives any one seed left out (the final validation's
+  /// leave-one-out solves), which the start moved closer twice did not.
   enum class SeedDistance { kPlan, kCloserFirst, kFartherFirst, kStartCloser };
-  SeedDistance seed_distance = SeedDistance::kStartCloser;
+  /// kPlan by default: with kStartCloser a run through the processes (System.TheAdaptivePlan...)
+  /// met its target in 7 views and then failed the final validation (without the start the
+  /// virtual target's translations were refused as parallel: the chosen views, all along the
+  /// viewing axis, outweigh the seeds' lateral steps); docs/benchmarks.md has both.
+  SeedDistance seed_distance = SeedDistance::kPlan;
   /// Whether next.target ends the plan (kTargetMet). false: no target is configured, next.target
   /// only gives the units the criterion weighs rotation against translation in.
   bool stop_at_target = true;
