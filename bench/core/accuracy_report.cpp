@@ -260,14 +260,8 @@ void opencv_table(const std::vector<OpenCvRow>& opencv_rows) {
   std::printf("|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& row : opencv_rows) {
     std::printf("| %.1f | %.5f / %.4f |", row.noise, row.ours.rot(), row.ours.tr());
-    double best_rot = 1e9, best_tr = 1e9;
-    for (const char* name : {"Tsai", "Park", "Horaud", "Andreff", "Daniilidis", "Shah", "Li"}) {
-      const Acc& a = row.acc.at(name);
-      std::printf(" %.5f / %.4f |", a.rot(), a.tr());
-      best_rot = std::min(best_rot, a.rot());
-      best_tr = std::min(best_tr, a.tr());
-    }
-    std::printf(" %.2f, %.2f | %d of %d |\n", row.ours.rot() / best_rot, row.ours.tr() / best_tr, row.global, row.ours.n);
+    const BestOpenCv best = print_opencv_cells(row.acc);
+    std::printf(" %.2f, %.2f | %d of %d |\n", row.ours.rot() / best.rot, row.ours.tr() / best.tr, row.global, row.ours.n);
   }
 }
 
@@ -334,16 +328,10 @@ void realistic_opencv_table(int trials) {
     const double gbr = std::sqrt(row.gbr / n) * 180 / M_PI, gbt = 1e3 * std::sqrt(row.gbt / n);
     std::printf("| %.2f mm, %.3f deg | %.5f / %.4f | %.5f / %.4f |", lv.t_m * 1e3, lv.r_deg, row.ours.rot(), row.ours.tr(), row.given.rot(),
                 row.given.tr());
-    double best_rot = 1e9, best_tr = 1e9;
-    for (const char* name : {"Tsai", "Park", "Horaud", "Andreff", "Daniilidis", "Shah", "Li"}) {
-      const Acc& a = row.acc.at(name);
-      std::printf(" %.5f / %.4f |", a.rot(), a.tr());
-      best_rot = std::min(best_rot, a.rot());
-      best_tr = std::min(best_tr, a.tr());
-    }
-    std::printf(" %.5f / %.4f | %.5f / %.4f | %.2f, %.2f | %.2f, %.2f | %.2f, %.2f | %.2f, %.2f |", br, bt, gbr, gbt, row.ours.rot() / best_rot,
-                row.ours.tr() / best_tr, row.given.rot() / best_rot, row.given.tr() / best_tr, br / best_rot, bt / best_tr, gbr / best_rot,
-                gbt / best_tr);
+    const BestOpenCv best = print_opencv_cells(row.acc);
+    std::printf(" %.5f / %.4f | %.5f / %.4f | %.2f, %.2f | %.2f, %.2f | %.2f, %.2f | %.2f, %.2f |", br, bt, gbr, gbt, row.ours.rot() / best.rot,
+                row.ours.tr() / best.tr, row.given.rot() / best.rot, row.given.tr() / best.tr, br / best.rot, bt / best.tr, gbr / best.rot,
+                gbt / best.tr);
     if (row.refused) std::printf(" (%d refused)", row.refused);
     std::printf("\n");
     std::fflush(stdout);

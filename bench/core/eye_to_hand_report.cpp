@@ -30,7 +30,6 @@ using Plan = SyntheticSceneOptions::Plan;
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
-const char* const kOpenCv[] = {"Tsai", "Park", "Horaud", "Andreff", "Daniilidis", "Shah", "Li"};
 
 struct Noise {
   double pixel_px = 0.3;
@@ -206,18 +205,12 @@ void opencv_table(const std::vector<std::pair<std::string, Row>>& rows) {
   for (const auto& [label, row] : rows) {
     std::printf("| %s | %.5f / %.4f | %.5f / %.4f |", label.c_str(), row.refined.rot(), row.refined.tr(), row.given_intrinsics.rot(),
                 row.given_intrinsics.tr());
-    double best_rot = 1e9, best_tr = 1e9;
-    for (const char* name : kOpenCv) {
-      const Acc& a = row.opencv.at(name);
-      std::printf(" %.5f / %.4f |", a.rot(), a.tr());
-      best_rot = std::min(best_rot, a.rot());
-      best_tr = std::min(best_tr, a.tr());
-    }
+    const BestOpenCv best = print_opencv_cells(row.opencv);
     const int k = std::max(1, row.refined.n);
     const double gr = std::sqrt(row.given_bound_r / k) / kDeg, gt = 1e3 * std::sqrt(row.given_bound_t / k);
-    std::printf(" %.2f, %.2f | %.2f, %.2f | %.5f / %.4f | %.5f / %.4f | %.2f, %.2f | %.2f, %.2f |\n", row.refined.rot() / best_rot,
-                row.refined.tr() / best_tr, row.given_intrinsics.rot() / best_rot, row.given_intrinsics.tr() / best_tr, bound_deg(row),
-                bound_mm(row), gr, gt, bound_deg(row) / best_rot, bound_mm(row) / best_tr, gr / best_rot, gt / best_tr);
+    std::printf(" %.2f, %.2f | %.2f, %.2f | %.5f / %.4f | %.5f / %.4f | %.2f, %.2f | %.2f, %.2f |\n", row.refined.rot() / best.rot,
+                row.refined.tr() / best.tr, row.given_intrinsics.rot() / best.rot, row.given_intrinsics.tr() / best.tr, bound_deg(row),
+                bound_mm(row), gr, gt, bound_deg(row) / best.rot, bound_mm(row) / best.tr, gr / best.rot, gt / best.tr);
   }
 }
 

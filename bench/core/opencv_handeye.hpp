@@ -12,7 +12,9 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <string>
 #include <utility>
@@ -113,6 +115,27 @@ inline std::map<std::string, Pose> opencv_methods(const SyntheticScene& s) {
     out[name] = from_cv(Rg2c, tg2c).inverse();  // gripper2cam = camera_T_flange (eye_to_hand: camera_T_base)
   }
   return out;
+}
+
+/// The tables' OpenCV columns, in order.
+inline const char* const kOpenCvColumns[] = {"Tsai", "Park", "Horaud", "Andreff", "Daniilidis", "Shah", "Li"};
+
+/// The best (smallest) RMS rotation (deg) and translation (mm) over OpenCV's methods.
+struct BestOpenCv {
+  double rot = 1e9, tr = 1e9;
+};
+
+/// Prints one Markdown cell " rotation / translation |" per OpenCV method (kOpenCvColumns order)
+/// and returns the best of them.
+inline BestOpenCv print_opencv_cells(const std::map<std::string, Acc>& acc) {
+  BestOpenCv best;
+  for (const char* name : kOpenCvColumns) {
+    const Acc& a = acc.at(name);
+    std::printf(" %.5f / %.4f |", a.rot(), a.tr());
+    best.rot = std::min(best.rot, a.rot());
+    best.tr = std::min(best.tr, a.tr());
+  }
+  return best;
 }
 
 }  // namespace handeye::bench

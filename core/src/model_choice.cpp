@@ -262,10 +262,18 @@ void held_reason(const std::vector<Scored>& sc, Intrinsic p, IntrinsicChoice& c)
 
 }  // namespace
 
-double deviance_margin(int extra, double significance) {
+namespace {
+
+void check_significance(double significance) {
   if (!(significance > 0.0 && significance < 1.0)) {
     throw std::invalid_argument("model choice significance " + std::to_string(significance) + ": must be in (0, 1)");
   }
+}
+
+}  // namespace
+
+double deviance_margin(int extra, double significance) {
+  check_significance(significance);
   if (extra <= 0) return 0.0;
   const boost::math::chi_squared dist(extra);
   return std::max(0.0, boost::math::quantile(boost::math::complement(dist, significance)) - 2.0 * extra);
@@ -273,7 +281,7 @@ double deviance_margin(int extra, double significance) {
 
 CameraModelChoice choose_camera_model(const std::vector<SolvedCandidate>& solved, const IntrinsicSettings& st,
                                       const CalibrationProblem& problem, double significance) {
-  deviance_margin(0, significance);  // validates it
+  check_significance(significance);
   std::vector<Scored> sc;
   for (const SolvedCandidate& c : solved) sc.push_back(score_candidate(c, st, problem));
   CameraModelChoice out;

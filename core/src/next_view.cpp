@@ -49,16 +49,21 @@ Pose turn_about(const Eigen::Vector3d& axis, double angle_rad, const Eigen::Vect
   return turn;
 }
 
-/// The lateral steps at the start orientation: 0 and +-k translation_m up to lateral_range_m.
-std::vector<double> lateral_steps(const CandidateOptions& o) {
+/// 0 and +-k step for k = 1, 2, ... up to range_m (at least one step), each at most range_m less
+/// margin_m.
+std::vector<double> symmetric_steps(double step_m, double range_m, double margin_m) {
   std::vector<double> out = {0.0};
-  const double range_m = std::max(o.translation_m, o.lateral_range_m);
-  for (int k = 1; o.translation_m > 0 && k * o.translation_m <= range_m * (1 + 1e-9); ++k) {
-    out.push_back(-k * o.translation_m);
-    out.push_back(k * o.translation_m);
+  range_m = std::max(step_m, range_m);
+  for (int k = 1; step_m > 0 && k * step_m <= range_m * (1 + 1e-9); ++k) {
+    const double d = std::min(k * step_m, range_m - margin_m);
+    out.push_back(-d);
+    out.push_back(d);
   }
   return out;
 }
+
+/// The lateral steps at the start orientation: 0 and +-k translation_m up to lateral_range_m.
+std::vector<double> lateral_steps(const CandidateOptions& o) { return symmetric_steps(o.translation_m, o.lateral_range_m, 0.0); }
 
 /// Eye-to-hand candidates: the same views relative to the fixed camera as eye-in-hand's, made by
 /// moving the mask the flange carries. The start orientation with lateral steps along the camera's
@@ -323,13 +328,7 @@ AllowedMotions allowed_motions(RotationFreedom freedom) {
 std::vector<Pose> view_candidates(const PlanScene& scene, const CandidateOptions& o) {
   std::vector<double> spins = {0.0};
   if (o.allowed.spin) spins = {0.0, o.spin_deg * kDeg, -o.spin_deg * kDeg};
-  std::vector<double> dz = {0.0};
-  const double range_m = std::max(o.distance_m, o.distance_range_m);
-  for (int k = 1; o.distance_m > 0 && k * o.distance_m <= range_m * (1 + 1e-9); ++k) {
-    const double d = std::min(k * o.distance_m, range_m - o.limit_margin_m);
-    dz.push_back(-d);
-    dz.push_back(d);
-  }
+  const std::vector<double> dz = symmetric_steps(o.distance_m, o.distance_range_m, o.limit_margin_m);
   if (scene.setup == Setup::kEyeToHand) return mask_motion_candidates(scene, o, spins, dz);
   const Pose camera_T_flange = scene.flange_T_camera.inverse();
   std::vector<Pose> out;
@@ -636,7 +635,7 @@ AdaptiveStep adaptive_step(const Plan& fixed, int views_taken, const Calibration
     if (options.seed_distance != AdaptiveOptions::SeedDistance::kStartCloser) {
       step.base_T_flange = seed_at_distance(step.base_T_flange, scene, limits, options);
     } else if (k > 1) {  // the start, then the plan's second step, ..., each moved closer
-      step.base_T_flange = seed_at_distance(fixed.base_T_flange[k - 2 == 0 ? 0 : k - 1], scene, limits, options);
+      step.base_T_flange = seed_at_distance(fixed.base_T_flange[k == 2 ? 0 : k - 1], scene, limits, options);
     }
   }
   return step;

@@ -2436,8 +2436,9 @@ void restricted_cell(const std::string& rotation, core::Setup setup, bool can_li
   const char* const axis_names[3] = {"x", "y", "z"};
   char value[64];
   for (const int i : given) {
-    std::snprintf(value, sizeof value, "%.17g", truth.flange_T_camera.translation()[i]);
-    if (to_hand) std::snprintf(value, sizeof value, "%.17g", truth.base_T_mask.translation()[i]);  // the truth names the mounts eye_in_hand's way
+    // The truth names the mounts eye_in_hand's way: flange_T_mask is its base_T_mask in eye_to_hand.
+    const core::Pose& mount = to_hand ? truth.base_T_mask : truth.flange_T_camera;
+    std::snprintf(value, sizeof value, "%.17g", mount.translation()[i]);
     lines += prefix + "_" + axis_names[i] + "_m = " + value + "\n";
   }
   add_procedure_lines(dir / "handeyed.toml", lines);
