@@ -85,29 +85,32 @@ class Reml {
     return e;
   }
 
-  // Free components not held at their lower bound by a score pointing below it.
+  // Free components not held at a bound by a score pointing beyond it. (A component pinned at
+  // its upper bound left in the Newton step makes the step of the others wrong: they then
+  // converge linearly, and the score test never passes.)
   [[nodiscard]] std::vector<int> active(const Eigen::Vector3d& eta, const Evaluation& e) const {
     std::vector<int> out;
     for (int g = 0; g < 3; ++g) {
       if (!settings_.free[g]) continue;
       if (eta[g] <= lower(g, eta) + 1e-9 && e.score[g] <= 0) continue;
+      if (eta[g] >= upper(g) - 1e-9 && e.score[g] >= 0) continue;
       out.push_back(g);
     }
     return out;
   }
 
-  // Newton step on the active components (finite-difference Hessian of the analytic score).
+  // Newton step on the active components (forward-difference Hessian of the analytic score: one
+  // evaluation per component; the step needs its direction, not its last digits).
   [[nodiscard]] Eigen::Vector3d newton_step(const Eigen::Vector3d& eta, const Evaluation& e,
                                             const std::vector<int>& act) const {
     const int n = static_cast<int>(act.size());
     Eigen::MatrixXd Hs(n, n);
     const double h = 1e-4;
     for (int j = 0; j < n; ++j) {
-      Eigen::Vector3d ep = eta, em = eta;
+      Eigen::Vector3d ep = eta;
       ep[act[j]] += h;
-      em[act[j]] -= h;
-      const Evaluation a = evaluate(ep), b = evaluate(em);
-      for (int i = 0; i < n; ++i) Hs(i, j) = (a.ok && b.ok) ? (a.score[act[i]] - b.score[act[i]]) / (2 * h) : 0.0;
+      const Evaluation a = evaluate(ep);
+      for (int i = 0; i < n; ++i) Hs(i, j) = a.ok ? (a.score[act[i]] - e.score[act[i]]) / h : 0.0;
     }
     Eigen::MatrixXd negH = -0.5 * (Hs + Hs.transpose());
     Eigen::VectorXd g(n);

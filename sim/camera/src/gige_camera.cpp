@@ -103,9 +103,11 @@ struct SimGigECamera::Impl {
     arv_fake_camera_set_fill_pattern(fake, &Impl::fill, this);
     // In trigger mode the fake camera looks for a trigger at this rate (default 25 Hz: up to 40 ms
     // from a software trigger to the exposure; a real camera starts within microseconds). Its
-    // thread polls its sockets until the next look, which costs CPU: at 1 kHz it took 60 % of a
-    // core; 200 Hz (at most 5 ms) costs a few percent.
-    arv_fake_camera_set_trigger_frequency(fake, 200.0);
+    // thread polls its sockets until the next look, which costs CPU for as long as a daemon holds
+    // the camera: measured with a connected, idle handeyed, 12 % of a core at 200 Hz, 3.6 % at
+    // 50 Hz (at 1 kHz it took 60 %). 50 Hz: at most 20 ms to the exposure, a few tenths of a
+    // second over a calibration; every system test runs one of these cameras.
+    arv_fake_camera_set_trigger_frequency(fake, 50.0);
     g_object_set(G_OBJECT(gv), "gvsp-lost-ratio", packet_loss.load(), nullptr);
   }
 
