@@ -73,8 +73,12 @@ case "$kind" in
     built_at=$SECONDS
     cmake --build "$build" -j "$jobs"
     say "asan: built in $((SECONDS - built_at)) s"
+    # ReportInBrowser.TheChecksFail... checks the browser test's own checks: the code it runs is
+    # Chromium's and the harness's; the page it breaks comes from the same `handeyectl report` of
+    # the real data set as ReportInBrowser.RealDataSetReportLoadsCleanlyAndDrawsEveryPlot, which
+    # runs here.
     ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:verify_asan_link_order=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-      HANDEYE_SOAK_RUNS=3 run_ctest "$build" asan -E '^package_deb$'
+      HANDEYE_SOAK_RUNS=3 run_ctest "$build" asan -E '^(package_deb|ReportInBrowser\.TheChecksFailOnAPageWhoseScriptThrowsOrWhosePlotsAreNotPainted)$'
     ;;
   thread)
     # Calibrations through the processes that differ from System.TaughtMaskCalibrationThroughTheDaemon
