@@ -103,17 +103,6 @@ void generous_timing(const fs::path& config) {
 
 std::string ctl(const fs::path& dir) { return std::string(HANDEYECTL_PATH) + " --socket " + (dir / "control.sock").string(); }
 
-bool wait_for_daemon(const fs::path& dir) {
-  const auto until = std::chrono::steady_clock::now() + kEventually;
-  while (std::chrono::steady_clock::now() < until) {
-    if (run(ctl(dir) + " status").status == 0) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
-  return false;
-}
-
-bool wait_for_log(const fs::path& log, const std::string& text);
-
 // One raw line to the control socket, the first line back.
 std::string raw_request(const fs::path& socket_path, const std::string& line) {
   const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
@@ -138,6 +127,21 @@ std::string raw_request(const fs::path& socket_path, const std::string& line) {
   ::close(fd);
   return out;
 }
+
+// Until the daemon answers a status request on its control socket. Asked on the socket directly:
+// a handeyectl process per try cost a third of a CPU second under the sanitizers (145 shared
+// libraries to map and relocate), taken from the daemon while it started. `handeyectl status`
+// itself is checked where the tests use the client.
+bool wait_for_daemon(const fs::path& dir) {
+  const auto until = std::chrono::steady_clock::now() + kEventually;
+  while (std::chrono::steady_clock::now() < until) {
+    if (raw_request(dir / "control.sock", R"({"cmd": "status"})").find("\"ok\":true") != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  return false;
+}
+
+bool wait_for_log(const fs::path& log, const std::string& text);
 
 // Temporary files of interrupted writes anywhere under dir.
 std::vector<fs::path> temporaries_under(const fs::path& dir) {
