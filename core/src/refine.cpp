@@ -141,6 +141,18 @@ ProjectionDerivative projection_derivative(const CameraModel& cam, const Eigen::
   return out;
 }
 
+/// D skew(v), row by row D_r^T skew(v) = (D_r x v)^T: the same sums as the 2x3 by 3x3 product
+/// without its zero terms.
+Eigen::Matrix<double, 2, 3> times_skew(const Eigen::Matrix<double, 2, 3>& D, const Eigen::Vector3d& v) {
+  Eigen::Matrix<double, 2, 3> out;
+  for (int r = 0; r < 2; ++r) {
+    out(r, 0) = D(r, 1) * v.z() - D(r, 2) * v.y();
+    out(r, 1) = D(r, 2) * v.x() - D(r, 0) * v.z();
+    out(r, 2) = D(r, 0) * v.y() - D(r, 1) * v.x();
+  }
+  return out;
+}
+
 }  // namespace
 
 void ReprojectionModel::intrinsic_columns(int row, double sw, double xn, double yn, double r2, double d,
@@ -199,20 +211,20 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
     const ProjectionDerivative pd = projection_derivative(cam, pc, sw);
     const Eigen::Matrix<double, 2, 3> Dq = pd.Dpix * RXt;      // d(pixel) / d(q)
     const Eigen::Matrix<double, 2, 3> Db = pd.Dpix * RXt_RAt;  // d(pixel) / d(b)
-    out.block<2, 3>(row, 0) = Dq * skew(q - tX);
+    out.block<2, 3>(row, 0) = times_skew(Dq, q - tX);
     out.block<2, 3>(row, 3) = -Dq;
     if (i_mask_ >= 0) {
-      out.block<2, 3>(row, i_mask_) = -Db * skew(RZP);
+      out.block<2, 3>(row, i_mask_) = -times_skew(Db, RZP);
       out.block<2, 3>(row, i_mask_ + 3) = Db;
     }
     intrinsic_columns(row, sw, pd.xn, pd.yn, pd.r2, pd.d, cam, out);
     // The view's pose correction, R_A <- exp(Jl dw) R_A, t_A <- t_A + dt: eye_in_hand q = R_A^T (b - t_A),
     // eye_to_hand q = R_A b + t_A (the rotation error turns the mask about the flange origin).
     if (to_hand) {
-      out.block<2, 3>(row, np) = -Dq * skew(q - tA) * Jl;
+      out.block<2, 3>(row, np) = -times_skew(Dq, q - tA) * Jl;
       out.block<2, 3>(row, np + 3) = Dq;
     } else {
-      out.block<2, 3>(row, np) = Db * skew(b - tA) * Jl;
+      out.block<2, 3>(row, np) = times_skew(Db, b - tA) * Jl;
       out.block<2, 3>(row, np + 3) = -Db;
     }
     out.block<2, 1>(row, np + 6) = sw * (cam.project(pc) - o.px);
