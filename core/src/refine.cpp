@@ -120,31 +120,42 @@ struct ProjectionDerivative {
   Eigen::Matrix<double, 2, 3> Dpix;
 };
 
-ProjectionDerivative projection_derivative(const CameraModel& cam, const Eigen::Vector3d& pc, double sw) {
+using Matrix23d = Eigen::Matrix<double, 2, 3>;
+
+/// a b for a 2x3 a and a 3x3 b, written out (the products' sums in their order; Eigen's small
+/// fixed-size product is an out-of-line call per use under the sanitizers).
+Matrix23d times(const Matrix23d& a, const Eigen::Matrix3d& b) {
+  Matrix23d out;
+  for (int r = 0; r < 2; ++r) {
+    for (int c = 0; c < 3; ++c) out(r, c) = a(r, 0) * b(0, c) + a(r, 1) * b(1, c) + a(r, 2) * b(2, c);
+  }
+  return out;
+}
+
+ProjectionDerivative projection_derivative(const CameraModel& cam, double aspect, const Eigen::Vector3d& pc, double sw) {
   ProjectionDerivative out;
   const double iz = 1.0 / pc.z();
   const double xn = pc.x() * iz, yn = pc.y() * iz;
   const double r2 = xn * xn + yn * yn;
   const double d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
   const double dd_dr2 = cam.k1 + 2.0 * cam.k2 * r2;
-  Eigen::Matrix2d Dn;  // d(u, v) / d(xn, yn)
-  Dn << d + 2 * xn * xn * dd_dr2, 2 * xn * yn * dd_dr2, 2 * xn * yn * dd_dr2, d + 2 * yn * yn * dd_dr2;
-  Dn *= cam.focal_length_px;
-  Dn.row(0) *= cam.aspect();
-  Eigen::Matrix<double, 2, 3> Dp;  // d(xn, yn) / d(pc)
-  Dp << iz, 0, -xn * iz, 0, iz, -yn * iz;
+  // d(u, v) / d(xn, yn) (f, aspect applied) times d(xn, yn) / d(pc) = iz [1 0 -xn; 0 1 -yn], weighted.
+  const double f = cam.focal_length_px;
+  const double n00 = (d + 2 * xn * xn * dd_dr2) * f * aspect, n01 = 2 * xn * yn * dd_dr2 * f * aspect;
+  const double n10 = 2 * xn * yn * dd_dr2 * f, n11 = (d + 2 * yn * yn * dd_dr2) * f;
   out.xn = xn;
   out.yn = yn;
   out.r2 = r2;
   out.d = d;
-  out.Dpix = sw * Dn * Dp;
+  const double m00 = sw * n00, m01 = sw * n01, m10 = sw * n10, m11 = sw * n11;  // (sw Dn) Dp as Eigen sums it
+  out.Dpix << m00 * iz, m01 * iz, m00 * (-xn * iz) + m01 * (-yn * iz), m10 * iz, m11 * iz, m10 * (-xn * iz) + m11 * (-yn * iz);
   return out;
 }
 
 /// D skew(v), row by row D_r^T skew(v) = (D_r x v)^T: the same sums as the 2x3 by 3x3 product
 /// without its zero terms.
-Eigen::Matrix<double, 2, 3> times_skew(const Eigen::Matrix<double, 2, 3>& D, const Eigen::Vector3d& v) {
-  Eigen::Matrix<double, 2, 3> out;
+Matrix23d times_skew(const Matrix23d& D, const Eigen::Vector3d& v) {
+  Matrix23d out;
   for (int r = 0; r < 2; ++r) {
     out(r, 0) = D(r, 1) * v.z() - D(r, 2) * v.y();
     out(r, 1) = D(r, 2) * v.x() - D(r, 0) * v.z();
@@ -195,6 +206,7 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
   const Eigen::Vector3d tA = base_T_flange.translation();
   const Eigen::Matrix3d Jl = left_jacobian(delta.head<3>());
   const CameraModel& cam = p.camera;
+  const double aspect = cam.aspect();
   for (int i = 0; i < n; ++i) {
     const PointObservation& o = v.points[static_cast<std::size_t>(i)];
     const Eigen::Vector3d P = problem_.mask.point_m(o.row, o.col);
@@ -208,9 +220,9 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
       out(row, np + 6) = out(row + 1, np + 6) = sw * 1e6;  // behind the camera: a constant penalty
       continue;
     }
-    const ProjectionDerivative pd = projection_derivative(cam, pc, sw);
-    const Eigen::Matrix<double, 2, 3> Dq = pd.Dpix * RXt;      // d(pixel) / d(q)
-    const Eigen::Matrix<double, 2, 3> Db = pd.Dpix * RXt_RAt;  // d(pixel) / d(b)
+    const ProjectionDerivative pd = projection_derivative(cam, aspect, pc, sw);
+    const Matrix23d Dq = times(pd.Dpix, RXt);      // d(pixel) / d(q)
+    const Matrix23d Db = times(pd.Dpix, RXt_RAt);  // d(pixel) / d(b)
     out.block<2, 3>(row, 0) = times_skew(Dq, q - tX);
     out.block<2, 3>(row, 3) = -Dq;
     if (i_mask_ >= 0) {
@@ -221,10 +233,10 @@ void ReprojectionModel::linearise(int k, const ModelParameters& p, const PoseCor
     // The view's pose correction, R_A <- exp(Jl dw) R_A, t_A <- t_A + dt: eye_in_hand q = R_A^T (b - t_A),
     // eye_to_hand q = R_A b + t_A (the rotation error turns the mask about the flange origin).
     if (to_hand) {
-      out.block<2, 3>(row, np) = -times_skew(Dq, q - tA) * Jl;
+      out.block<2, 3>(row, np) = -times(times_skew(Dq, q - tA), Jl);
       out.block<2, 3>(row, np + 3) = Dq;
     } else {
-      out.block<2, 3>(row, np) = times_skew(Db, b - tA) * Jl;
+      out.block<2, 3>(row, np) = times(times_skew(Db, b - tA), Jl);
       out.block<2, 3>(row, np + 3) = -Db;
     }
     out.block<2, 1>(row, np + 6) = sw * (cam.project(pc) - o.px);
@@ -337,12 +349,12 @@ std::vector<ViewGram> grams(const Solve& st, bool weighted) {
   return out;
 }
 
-// Levenberg-Marquardt on the reduced system at fixed weights and variances. Returns iterations.
-int levenberg_marquardt(Solve& st, int max_iterations, bool& converged) {
+// Levenberg-Marquardt on the reduced system at fixed weights and variances from the Gram blocks g
+// at the current state (empty: computed here). Returns iterations.
+int levenberg_marquardt(Solve& st, int max_iterations, bool& converged, std::vector<ViewGram> g) {
   double cost = objective(st, st.p, st.delta);
   double mu = 1e-4;
-  std::vector<ViewGram> g;
-  bool relinearise = true;
+  bool relinearise = g.empty();
   converged = false;
   int it = 0;
   for (; it < max_iterations; ++it) {
@@ -559,12 +571,13 @@ double view_scatter(RefineResult& r, const std::vector<Eigen::VectorXd>& folds) 
 }
 
 // Fills the result from the solved state: covariance, variances, residuals, leave-one-out.
-RefineResult finish(const Solve& st, const detail::RemlResult& reml, const VariancePlan& plan, bool scale_to_scatter) {
+// g: the Gram blocks at the solved state (weighted).
+RefineResult finish(const Solve& st, const std::vector<ViewGram>& g, const detail::RemlResult& reml,
+                    const VariancePlan& plan, bool scale_to_scatter) {
   RefineResult r;
   r.parameters = st.p;
   r.pose_corrections = st.delta;
   r.names = st.model.names();
-  const std::vector<ViewGram> g = grams(st, true);
   const detail::MixedSolution sol = detail::solve_mixed(g, st.sigma2, st.s, 0.0, detail::Statistics::kFull);
   if (!sol.ok) {
     throw CalibrationError(CalibrationErrorKind::kNotDetermined,
@@ -611,14 +624,17 @@ RefineResult refine(const CalibrationProblem& problem, const ModelParameters& st
   // Early rounds take a few steps only: the weights and variances they are solved for still move.
   int cap = std::min(4, options.max_iterations);
   const int rounds = std::max(1, options.max_reweightings);
+  std::vector<ViewGram> g;  // the Gram blocks at the current state (empty: not yet computed)
   for (int round = 0; round < rounds; ++round) {
-    iterations += levenberg_marquardt(st, round + 1 == rounds ? options.max_iterations : cap, converged);
+    // The Gram blocks do not depend on the variances: those of the last estimate start the next round.
+    iterations += levenberg_marquardt(st, round + 1 == rounds ? options.max_iterations : cap, converged, std::move(g));
     std::vector<double> w;
     threshold = huber_weights(st, options.huber_threshold_px, w);
     double change = 0.0;
     for (std::size_t i = 0; i < w.size(); ++i) change = std::max(change, std::abs(w[i] - st.w[i]));
     st.w = w;
-    reml = detail::estimate_variances(grams(st, true), var, plan.reml);
+    g = grams(st, true);
+    reml = detail::estimate_variances(g, var, plan.reml);
     const bool settled = reml.ok && variances_settled(var, reml.variance);
     if (reml.ok) var = reml.variance;
     st.sigma2 = var[0];
@@ -629,7 +645,7 @@ RefineResult refine(const CalibrationProblem& problem, const ModelParameters& st
     }
   }
   check_not_diverged(problem, st.p);
-  RefineResult r = finish(st, reml, plan, options.noise.scale_to_view_scatter);
+  RefineResult r = finish(st, g, reml, plan, options.noise.scale_to_view_scatter);
   r.converged = converged;
   r.iterations = iterations;
   r.huber_threshold_px = threshold;
@@ -657,7 +673,7 @@ RefineResult evaluate(const CalibrationProblem& problem, const ModelParameters& 
   if (reml.ok) var = reml.variance;
   st.sigma2 = var[0];
   st.s = detail::pose_sigmas(var[1], var[2]);
-  RefineResult r = finish(st, reml, plan, options.noise.scale_to_view_scatter);
+  RefineResult r = finish(st, g, reml, plan, options.noise.scale_to_view_scatter);
   r.huber_threshold_px = threshold;
   return r;
 }
