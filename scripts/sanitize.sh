@@ -31,11 +31,13 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 cd "$here"
 kind=${1:?usage: scripts/sanitize.sh address|thread}
 jobs=${HANDEYE_JOBS:-$(nproc)}
-# One test per core and one more (scripts/test.sh runs two per core): the system tests wait on the
-# simulated robot's motion most of their time, and the third fills it. At two per core under ASan,
-# beside a TSan build (load 4-6), System.AbortStopsTheJogInFlightAndDropsTheQueuedOnes once saw its
-# first queued jog end before the abort came: that jog now takes 6 s instead of 3 (docs/testing.md).
-test_jobs=${HANDEYE_TEST_JOBS:-$(($(nproc) + 1))}
+# Two tests per core, as scripts/test.sh runs them: measured, the ASan suite's tests use about half
+# a core each on average (the system tests wait on the simulated robot's motion), so three at a
+# time left the two cores short of work. At two per core beside a TSan build (load 4-6),
+# System.AbortStopsTheJogInFlightAndDropsTheQueuedOnes once saw its first queued jog end before the
+# abort came: that jog now takes 6 s instead of 3, and the whole ASan suite passed at four at a
+# time beside another session's full suite (load 8-16; docs/testing.md).
+test_jobs=${HANDEYE_TEST_JOBS:-$((2 * $(nproc)))}
 export HANDEYE_TRIAL_FRACTION=${HANDEYE_TRIAL_FRACTION:-0.25}
 say() { echo "sanitize.sh: $*" >&2; }
 # ctest with the longest tests first (scripts/ctest-costs.sh), timed.
